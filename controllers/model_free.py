@@ -1,0 +1,174 @@
+"""The model-free controller of the paper (section IV, eq. 5 and 20), in discrete time.
+
+Continuous time: k = q''_ref - kp (q - q_ref) - kd (q' - q'_ref), e = q'' - k, u' = -gamma e. With
+estimates (eq. 20) e_hat = q''_hat - k(q, q'_hat), and with explicit Euler at the control period:
+
+    u[k+1] = u[k] - gamma * control_dt * e_hat[k]
+
+and u[k+1] is the torque applied over the next interval. The acceleration measured at tick k is the
+response to u[k] (q'' = alpha + M^-1 u), so with the ``ideal`` or ``finite_difference`` estimator the
+input error obeys e_u[k+1] = (I - gamma dt M^-1) e_u[k] + ..., which is stable only while
+
+    gamma * control_dt * lambda_max(M(q)^-1) < 2            (see :func:`gamma_bound`)
+
+(per-joint gains Gamma = diag(gamma): control_dt * lambda_max(Gamma^1/2 M^-1 Gamma^1/2) < 2). A lagging
+estimator (savgol, kalman, levant) adds phase lag to this loop and lowers the usable gamma below the
+bound. The controller uses no model; only :func:`gamma_bound` and :meth:`ModelFree.check` read M(q).
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from controllers._common import ControllerError, check_dt, check_measurement, gain, jsonable, not_reset, per_joint
+from controllers.base import Measurement
+from controllers.estimators import make_estimator
+
+if TYPE_CHECKING:
+    from plants import Plant
+
+
+class GammaWarning(UserWarning):
+    """gamma exceeds the discrete-time stability bound 2 / (control_dt lambda_max(M^-1)): expect divergence."""
+
+
+def _lambda_max_minv(plant: "Plant", q) -> float:
+    m = plant.reference().mass_matrix(np.asarray(q, dtype=float))
+    return 1.0 / float(np.linalg.eigvalsh(m)[0])
+
+
+def gamma_bound(plant: "Plant", control_dt: float, q=None) -> float:
+    """The largest stable scalar gamma at one configuration: 2 / (control_dt * lambda_max(M(q)^-1)).
+
+    Args:
+        plant: the plant (its Pinocchio reference model gives M(q)).
+        control_dt: control period in s.
+        q: configuration (n,) in rad; default ``plant.q0``. The bound holds at that configuration only:
+            M(q) changes along a trajectory, so use :func:`gamma_bound_over` for a set of configurations.
+
+    Returns:
+        gamma in 1/(kg m^2 s) (it multiplies acceleration errors into torque rates: N m / s per rad/s^2).
+        pendulum3 at q = 0, 1 ms: 14.63 (lambda_max(M^-1) = 136.7).
+    """
+    dt = check_dt(control_dt, "gamma_bound")
+    q = plant.q0 if q is None else q
+    return 2.0 / (dt * _lambda_max_minv(plant, q))
+
+
+def gamma_bound_over(plant: "Plant", control_dt: float, qs) -> float:
+    """The minimum of :func:`gamma_bound` over configurations ``qs`` (m, n) in rad."""
+    qs = np.atleast_2d(np.asarray(qs, dtype=float))
+    if qs.ndim != 2 or qs.shape[1] != plant.n or qs.shape[0] == 0:
+        raise ControllerError(f"gamma_bound_over: qs has shape {qs.shape}, expected (m, {plant.n})")
+    return min(gamma_bound(plant, control_dt, q) for q in qs)
+
+
+class ModelFree:
+    """The paper's model-free controller: u[k+1] = u[k] - gamma control_dt (q''_hat - k), eq. 5 / 20.
+
+    k = q''_ref - kp (q - q_ref) - kd (q'_hat - q'_ref), with q the measured position and (q'_hat,
+    q''_hat) from the estimator. ``compute`` returns the updated u (N m). No model is used.
+
+    Parameters:
+        gamma: adaptation gain in N m/s per rad/s^2, scalar or (n,) per joint, > 0. Stable (with an
+            ideal or finite-difference estimator) below :func:`gamma_bound`; reset warns with
+            :class:`GammaWarning` above it at ``plant.q0``.
+        kp: position gain of the target dynamics in 1/s^2, scalar or (n,), > 0.
+        kd: velocity gain in 1/s, scalar or (n,), > 0.
+        estimator: name, dict or instance (default ``"finite_difference"``: position-only).
+        u0: initial torque (n,) or scalar in N m (default zeros). A nonzero u0 such as g(q0) is a model
+            the caller brings in; the controller itself stays model-free.
+        anti_windup: when True, the update starts from ``measurement.tau_applied`` (the torque the plant
+            actually received after the harness's limits) instead of the unclipped u[k], so u cannot
+            integrate past a torque limit. Default False: the paper's law.
+    """
+
+    name = "model_free"
+
+    def __init__(self, gamma, kp, kd, estimator="finite_difference", u0=None, anti_windup: bool = False) -> None:
+        self.gamma = gain(gamma, "gamma", self.name)
+        self.kp = gain(kp, "kp", self.name)
+        self.kd = gain(kd, "kd", self.name)
+        if u0 is not None:
+            a = np.array(u0, dtype=float)
+            if a.ndim > 1 or not np.all(np.isfinite(a)):
+                raise ControllerError(f"{self.name}: u0 must be None, a finite scalar or a (n,) array, got {u0!r}")
+            u0 = float(a) if a.ndim == 0 else a
+        self.u0 = u0
+        self.anti_windup = bool(anti_windup)
+        self.estimator = make_estimator(estimator)
+        self._u = None
+
+    def load(self, plant: "Plant", control_dt: float, q=None) -> float:
+        """control_dt * lambda_max(Gamma^1/2 M(q)^-1 Gamma^1/2) / 2 at q (default plant.q0).
+
+        Below 1 the gamma loop is stable at q (for a scalar gamma this is gamma / gamma_bound).
+        """
+        dt = check_dt(control_dt, self.name)
+        g = np.sqrt(per_joint(self.gamma, plant.n, "gamma", self.name, plant.name))
+        m = plant.reference().mass_matrix(np.asarray(plant.q0 if q is None else q, dtype=float))
+        s = np.linalg.eigvalsh(np.linalg.inv(m) * np.outer(g, g))[-1]
+        return float(dt * s / 2.0)
+
+    def check(self, plant: "Plant", control_dt: float, q=None) -> float:
+        """Warn (:class:`GammaWarning`) if gamma exceeds the stability bound at q; returns :meth:`load`."""
+        load = self.load(plant, control_dt, q)
+        if load >= 1.0:
+            where = "q0" if q is None else "q"
+            warnings.warn(
+                f"model_free: gamma = {jsonable(self.gamma)} is {load:.3g} x the discrete-time stability bound "
+                f"(gamma_bound = {gamma_bound(plant, control_dt, q):.4g} = 2 / (control_dt lambda_max(M^-1)) "
+                f"at {where} of {plant.name!r}, control_dt = {control_dt:g} s); expect divergence",
+                GammaWarning,
+                stacklevel=3,
+            )
+        return load
+
+    def reset(self, plant: "Plant", control_dt: float) -> None:
+        dt = check_dt(control_dt, self.name)
+        n = plant.n
+        self._n = n
+        self._dt = dt
+        self._gamma = per_joint(self.gamma, n, "gamma", self.name, plant.name)
+        self._kp = per_joint(self.kp, n, "kp", self.name, plant.name)
+        self._kd = per_joint(self.kd, n, "kd", self.name, plant.name)
+        self._u = np.zeros(n) if self.u0 is None else per_joint(self.u0, n, "u0", self.name, plant.name)
+        self._first = True
+        self.estimator.reset(n, dt, np.asarray(plant.q0, dtype=float))
+        self.check(plant, dt)
+
+    def compute(self, measurement: Measurement) -> np.ndarray:
+        if self._u is None:
+            raise not_reset(self.name)
+        m = measurement
+        check_measurement(m, self._n, self.name)
+        qd, qdd = self.estimator.update(m)
+        q = np.asarray(m.q, dtype=float)
+        k = np.asarray(m.qdd_ref) - self._kp * (q - np.asarray(m.q_ref)) - self._kd * (qd - np.asarray(m.qd_ref))
+        e = qdd - k  # eq. 20
+        u = self._u
+        if self.anti_windup and not self._first:
+            u = np.asarray(m.tau_applied, dtype=float)
+        self._first = False
+        self._u = u - self._gamma * self._dt * e
+        return self._u.copy()
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "gamma": jsonable(self.gamma),
+            "kp": jsonable(self.kp),
+            "kd": jsonable(self.kd),
+            "estimator": self.estimator.describe(),
+            "u0": jsonable(self.u0),
+            "anti_windup": self.anti_windup,
+        }
+
+    def __repr__(self) -> str:
+        return (
+            f"ModelFree(gamma={jsonable(self.gamma)!r}, kp={jsonable(self.kp)!r}, kd={jsonable(self.kd)!r}, "
+            f"estimator={self.estimator!r}, u0={jsonable(self.u0)!r}, anti_windup={self.anti_windup!r})"
+        )

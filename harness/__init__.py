@@ -1,0 +1,46 @@
+"""simxval's harness: engines, the closed loop, comparisons, experiments, reports and the CLI.
+
+Heavy parts (simulators, pandas, matplotlib) load on first use:
+
+>>> import harness
+>>> harness.engine_names()
+['dart', 'mujoco', 'pybullet']
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from harness.engines import (
+    Engine,
+    EngineError,
+    EngineSettings,
+    PhysicsError,
+    UnsupportedFeatureError,
+    engine_names,
+    make_engine,
+    register_engine,
+)
+
+_LAZY = {
+    "audit": "harness.audit:audit",
+    "AuditResult": "harness.audit:AuditResult",
+    "simulate": "harness.loop:simulate",
+    "Trajectory": "harness.loop:Trajectory",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        module, _, attr = _LAZY[name].partition(":")
+        value = getattr(importlib.import_module(module), attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'harness' has no attribute {name!r}")
+
+
+__all__ = [
+    "Engine", "EngineError", "EngineSettings", "PhysicsError", "UnsupportedFeatureError", "engine_names",
+    "make_engine", "register_engine", *_LAZY,
+]

@@ -1,0 +1,149 @@
+"""The ``simxval`` command line. User mistakes end in one line on stderr and exit code 2, never a traceback."""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from typing import List, Optional
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Cross-validate controllers on MuJoCo, PyBullet and DART.")
+
+
+class OutputFormat(str, Enum):
+    table = "table"
+    json = "json"
+    csv = "csv"
+
+
+class UserError(Exception):
+    """A mistake in what the user asked for; printed as one line."""
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from harness.engines import EngineError
+    from plants import PlantError, URDFError
+
+    errors: list[type[BaseException]] = [UserError, PlantError, URDFError, EngineError, KeyError, ValueError, FileNotFoundError]
+    try:
+        from harness.experiments import ExperimentError
+
+        errors.append(ExperimentError)
+    except ImportError:  # pragma: no cover
+        pass
+    return tuple(errors)
+
+
+def _fail(message: str) -> None:
+    typer.echo(f"simxval: error: {message}", err=True)
+    raise typer.Exit(code=2)
+
+
+def _check_names(kind: str, given: Optional[List[str]], known: List[str]) -> List[str]:
+    if not given:
+        return known
+    for name in given:
+        if name not in known:
+            raise UserError(f"unknown {kind} {name!r}; known {kind}s: {', '.join(known)}")
+    return list(given)
+
+
+@app.command("list")
+def list_cmd() -> None:
+    """List plants, engines, controllers and experiments."""
+    import plants
+    from harness.engines import engine_names
+
+    typer.echo("plants:")
+    for name in plants.names():
+        plant = plants.get(name)
+        typer.echo(f"  {name:<20} {plant.n} joints  {plant.description}")
+    typer.echo("engines:")
+    for name in engine_names():
+        typer.echo(f"  {name}")
+    try:
+        import controllers
+
+        typer.echo("controllers:")
+        for name in controllers.controller_names():
+            typer.echo(f"  {name}")
+        typer.echo("estimators:")
+        for name in sorted(controllers.ESTIMATORS):
+            typer.echo(f"  {name}")
+    except (ImportError, AttributeError):  # pragma: no cover - controllers package incomplete
+        pass
+    try:
+        from harness.experiments import experiment_names
+
+        typer.echo("experiments:")
+        for name in experiment_names():
+            typer.echo(f"  {name}")
+    except ImportError:
+        pass
+
+
+@app.command("audit")
+def audit_cmd(
+    plant: Optional[List[str]] = typer.Option(None, "--plant", "-p", help="Plant name (repeatable; default: all)."),
+    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine name (repeatable; default: all)."),
+    samples: int = typer.Option(20, help="Random states per pair."),
+    seed: int = typer.Option(0, help="Seed of the random states."),
+    fmt: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table, json or csv."),
+) -> None:
+    """Compare each engine's M(q), bias and forward dynamics with Pinocchio's on every plant."""
+    import plants
+    from harness.audit import audit
+    from harness.engines import engine_names
+
+    plant_names = _check_names("plant", plant, plants.names())
+    engines = _check_names("engine", engine, engine_names())
+    rows = []
+    for plant_name in plant_names:
+        for engine_name in engines:
+            rows.append(audit(plants.get(plant_name), engine_name, samples=samples, seed=seed).to_dict())
+    if fmt is OutputFormat.json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    import pandas as pd
+
+    frame = pd.DataFrame(rows).drop(columns=["settings"])
+    if fmt is OutputFormat.csv:
+        typer.echo(frame.to_csv(index=False), nl=False)
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="Model audit: worst relative error against Pinocchio")
+    for column in ("plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err"):
+        table.add_column(column, justify="left" if column in ("plant", "engine") else "right")
+    for row in rows:
+        table.add_row(row["plant"], row["engine"], *(f"{row[k]:.2e}" for k in ("mass_rel_err", "bias_rel_err", "qdd_rel_err")))
+    Console().print(table)
+
+
+def main(argv: Optional[List[str]] = None) -> None:
+    """Console-script entry point: runs the app, turning user mistakes into one line and exit code 2."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except _user_errors() as exc:
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        typer.echo(f"simxval: error: {message}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("simxval: interrupted; finished cases are kept (use --resume)", err=True)
+        sys.exit(130)
+    except Exception as exc:  # click usage errors
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        raise
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

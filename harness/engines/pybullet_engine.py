@@ -1,0 +1,200 @@
+"""PyBullet backend. The only module that imports ``pybullet``.
+
+Traps handled here (each measured, see shared/notes/engines.md):
+- Every joint has a velocity motor by default: switched off with VELOCITY_CONTROL and forces = 0.
+- Inertia is recomputed from collision shapes unless ``URDF_USE_INERTIA_FROM_FILE``.
+- Links have linear/angular damping 0.04 and joints a speed clamp of 100 rad/s: both set to 0 / off.
+- Gravity defaults to 0 and the time step to 1/240 s: both set from the settings.
+- ``TORQUE_CONTROL`` forces are cleared after every ``stepSimulation``: they are sent before every step.
+- A load failure raises ``pybullet.error``: turned into EngineError naming the file.
+- Each engine owns its own DIRECT physics client, so several engines can live in one process.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from contextlib import contextmanager
+from typing import Any, ClassVar
+
+import numpy as np
+
+from harness.engines.base import (
+    CAP_AUDIT,
+    CAP_COUPLE_JOINTS,
+    CAP_PIN_POINT,
+    EngineBase,
+    EngineError,
+    EngineSettings,
+    UnsupportedFeatureError,
+)
+
+
+@contextmanager
+def _quiet_stdout():
+    """pybullet prints its build time on import (to stderr) and warnings on load (to stdout) from C."""
+    import ctypes
+
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            os.dup2(devnull.fileno(), 2)
+            yield
+    finally:
+        libc.fflush(None)  # C stdio buffers would otherwise print after the descriptors are restored
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
+
+
+with _quiet_stdout():
+    import pybullet
+
+
+class PybulletEngine(EngineBase):
+    """A plant in PyBullet (Featherstone multibody, ``stepSimulation``)."""
+
+    name: ClassVar[str] = "pybullet"
+    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
+    integrators: ClassVar[tuple[str, ...]] = ("euler",)
+
+    def __init__(self, plant, settings: EngineSettings | None = None):
+        super().__init__(plant, settings)
+        self.client = pybullet.connect(pybullet.DIRECT)
+        c = self.client
+        try:
+            pybullet.resetSimulation(physicsClientId=c)
+            pybullet.setGravity(*self.settings.gravity, physicsClientId=c)
+            pybullet.setPhysicsEngineParameter(
+                fixedTimeStep=self.settings.dt, numSubSteps=0, deterministicOverlappingPairs=1, physicsClientId=c
+            )
+            try:
+                with _quiet_stdout():
+                    self.body = pybullet.loadURDF(
+                        str(plant.prepared.engine_path),
+                        useFixedBase=True,
+                        flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+                        physicsClientId=c,
+                    )
+            except pybullet.error as exc:
+                raise EngineError(f"PyBullet could not load {plant.urdf}: {exc}") from None
+            names = {}
+            for index in range(pybullet.getNumJoints(self.body, physicsClientId=c)):
+                info = pybullet.getJointInfo(self.body, index, physicsClientId=c)
+                names[info[1].decode()] = (index, info[2])
+            missing = [j for j in plant.joints if j not in names]
+            if missing or len(names) != self.n:
+                raise EngineError(f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected {list(plant.joints)}")
+            self.joint_index = [names[j][0] for j in plant.joints]
+            self._link_index = {pybullet.getJointInfo(self.body, i, physicsClientId=c)[12].decode(): i for i in range(self.n)}
+            self._link_index[plant.prepared.root] = -1
+            pybullet.setJointMotorControlArray(
+                self.body, self.joint_index, pybullet.VELOCITY_CONTROL, forces=[0.0] * self.n, physicsClientId=c
+            )
+            for link in range(-1, self.n):
+                pybullet.changeDynamics(
+                    self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                    maxJointVelocity=float(self.settings.max_abs_qd) * 10, physicsClientId=c,
+                )
+                pybullet.setCollisionFilterGroupMask(self.body, link, 0, 0, physicsClientId=c)
+            self.neutralised += [
+                f"time step {self.settings.dt} s (PyBullet default 1/240 s), numSubSteps 0",
+                f"gravity {list(self.settings.gravity)} m/s^2 (PyBullet default 0)",
+                "velocity motors off (VELOCITY_CONTROL, forces = 0)",
+                "URDF_USE_INERTIA_FROM_FILE (default recomputes inertia from collision shapes)",
+                "link linear/angular damping 0 (default 0.04), joint damping 0",
+                f"maxJointVelocity {float(self.settings.max_abs_qd) * 10} rad/s (default clamp 100 rad/s)",
+                "collision filter masks 0 (no self-collision)",
+                "torques re-sent before every stepSimulation (TORQUE_CONTROL is cleared each step)",
+            ]
+            self._add_constraints()
+            self.set_state(np.array(plant.q0), np.array(plant.qd0))
+        except BaseException:
+            self.close()
+            raise
+
+    def _add_constraints(self) -> None:
+        for constraint in self.plant.constraints:
+            translate = getattr(self, f"_add_{type(constraint).__name__}", None)
+            if translate is None:
+                raise UnsupportedFeatureError(f"engine 'pybullet' cannot enforce constraint {constraint!r}")
+            translate(constraint)
+
+    def set_state(self, q, qd) -> None:
+        q = self._vector(q, self.n, "q")
+        qd = self._vector(qd, self.n, "qd")
+        pybullet.resetJointStatesMultiDof(
+            self.body, self.joint_index, [[v] for v in q], targetVelocities=[[v] for v in qd], physicsClientId=self.client
+        )
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        states = pybullet.getJointStates(self.body, self.joint_index, physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def step(self, tau, n_steps: int = 1) -> None:
+        c, body, joints = self.client, self.body, self.joint_index
+        tau = np.asarray(tau, dtype=float)
+        forces = tau.tolist()
+        for _ in range(n_steps):
+            if self._has_damping:
+                qd = np.array([s[1] for s in pybullet.getJointStates(body, joints, physicsClientId=c)])
+                forces = (tau - self._damping * qd).tolist()
+            pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL, forces=forces, physicsClientId=c)
+            pybullet.stepSimulation(physicsClientId=c)
+        q, qd = self.get_state()
+        self._check_state(q, qd)
+
+    # -- audit
+    def mass_matrix(self, q) -> np.ndarray:
+        q = self._vector(q, self.n, "q")
+        return np.array(pybullet.calculateMassMatrix(self.body, q.tolist(), physicsClientId=self.client))
+
+    def bias(self, q, qd) -> np.ndarray:
+        q = self._vector(q, self.n, "q")
+        qd = self._vector(qd, self.n, "qd")
+        return np.array(
+            pybullet.calculateInverseDynamics(self.body, q.tolist(), qd.tolist(), [0.0] * self.n, physicsClientId=self.client)
+        )
+
+    def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        """PyBullet exposes no forward dynamics call: take one step from (q, q') with tau and read the
+        velocity change (exact for its semi-implicit Euler: q'+ = q' + dt q''), then restore the state."""
+        q = self._vector(q, self.n, "q")
+        qd = self._vector(qd, self.n, "qd")
+        tau = self._vector(tau, self.n, "tau")
+        c = self.client
+        saved = pybullet.saveState(physicsClientId=c)
+        try:
+            self.set_state(q, qd)
+            pybullet.setJointMotorControlArray(self.body, self.joint_index, pybullet.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
+            pybullet.stepSimulation(physicsClientId=c)
+            _, qd_next = self.get_state()
+        finally:
+            pybullet.restoreState(saved, physicsClientId=c)
+            pybullet.removeState(saved, physicsClientId=c)
+        return (qd_next - qd) / self.settings.dt
+
+    @classmethod
+    def version(cls) -> str:
+        from importlib.metadata import version
+
+        return f"{version('pybullet')} (API {pybullet.getAPIVersion()})"
+
+    def settings_record(self) -> dict[str, Any]:
+        record = super().settings_record()
+        params = pybullet.getPhysicsEngineParameters(physicsClientId=self.client) if self.client is not None else {}
+        record["native"] = {k: (float(v) if isinstance(v, (int, float)) else str(v)) for k, v in params.items()}
+        return record
+
+    def close(self) -> None:
+        if getattr(self, "client", None) is not None:
+            try:
+                pybullet.disconnect(physicsClientId=self.client)
+            except pybullet.error:  # pragma: no cover - already gone
+                pass
+            self.client = None

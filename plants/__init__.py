@@ -1,0 +1,17 @@
+"""Plants: URDF-described mechanisms, their registry and their Pinocchio reference dynamics.
+
+>>> import plants
+>>> plants.names()[:3]
+['arm4', 'fourbar', 'panda']
+>>> p = plants.get("pendulum3"); p.n
+3
+"""
+
+from plants.builtin import register_builtins as _register_builtins
+from plants.registry import UnknownPlantError, get, names, register, registry, unregister
+from plants.spec import Plant, PlantError
+from plants.urdf import URDFError
+
+_register_builtins()
+
+__all__ = ["Plant", "PlantError", "URDFError", "UnknownPlantError", "get", "names", "register", "registry", "unregister"]

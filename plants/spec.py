@@ -1,0 +1,206 @@
+"""The plant specification: a URDF, its actuated joints, limits, initial state and constraints."""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
+
+import numpy as np
+
+from plants.urdf import PreparedURDF, URDFError, prepare, read_urdf
+
+if TYPE_CHECKING:
+    from plants.constraints import Constraint, ConstraintModel
+    from plants.reference import ReferenceDynamics
+
+
+class PlantError(ValueError):
+    """A plant specification that cannot be used (bad names, shapes or values)."""
+
+
+def _vector(values, n: int, what: str, plant: str, *, positive: bool = False) -> tuple[float, ...] | None:
+    if values is None:
+        return None
+    arr = np.broadcast_to(np.asarray(values, dtype=float), (n,)) if np.ndim(values) == 0 else np.asarray(values, dtype=float)
+    if arr.shape != (n,):
+        raise PlantError(f"plant {plant!r}: {what} has {arr.size} values, the plant has {n} joints")
+    if not np.all(np.isfinite(arr)) and not (positive and np.all(~np.isnan(arr))):
+        raise PlantError(f"plant {plant!r}: {what} = {arr.tolist()} contains NaN or infinite values")
+    if positive and np.any(arr <= 0):
+        raise PlantError(f"plant {plant!r}: {what} = {arr.tolist()} must be > 0")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A fully actuated, fixed-base mechanism described by a URDF.
+
+    Attributes:
+        name: registry name, e.g. ``"pendulum3"``.
+        urdf: path of the user's URDF (never modified; normalised copies are cached, see ``plants.urdf``).
+        joints: actuated joint names; this order is the order of q, q' and tau everywhere in simxval.
+        torque_limits: (n,) actuator limits in N m (N for prismatic joints), or None for unlimited.
+            The harness applies them when a run asks for the plant's limits; engines' own clamps stay off.
+        q0, qd0: default initial state, (n,) in rad and rad/s.
+        constraints: holonomic constraints (``plants.PinPoint``, ``plants.CoupleJoints``).
+        package_dirs: folders searched for ``package://`` meshes.
+        locked_joints: (joint, position) pairs welded in place before anything simulates the URDF.
+        description: one line for listings and reports.
+    """
+
+    name: str
+    urdf: Path
+    joints: tuple[str, ...]
+    torque_limits: tuple[float, ...] | None = None
+    q0: tuple[float, ...] = ()
+    qd0: tuple[float, ...] = ()
+    constraints: tuple["Constraint", ...] = ()
+    package_dirs: tuple[Path, ...] = ()
+    locked_joints: tuple[tuple[str, float], ...] = ()
+    description: str = ""
+
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | os.PathLike,
+        *,
+        name: str | None = None,
+        joints: Sequence[str] | None = None,
+        torque_limits: Sequence[float] | float | str | None = None,
+        q0: Sequence[float] | None = None,
+        qd0: Sequence[float] | None = None,
+        constraints: Iterable["Constraint"] = (),
+        package_dirs: Iterable[str | os.PathLike] = (),
+        locked_joints: dict[str, float] | None = None,
+        description: str = "",
+    ) -> "Plant":
+        """Read, check and describe a URDF; raise ``URDFError``/``PlantError`` with a one-line reason.
+
+        ``joints`` defaults to every moving joint in file order; ``torque_limits="urdf"`` takes the URDF's
+        ``effort`` limits. The URDF is parsed and normalised here, so a bad file fails now, not in a worker.
+        """
+        path = Path(path).expanduser().resolve()
+        dirs = tuple(Path(d).expanduser().resolve() for d in package_dirs)
+        model = read_urdf(path, dirs)
+        locked = tuple(sorted((locked_joints or {}).items()))
+        prepared = _prepare(path, dirs, locked, _mtime(path))
+        name = name or model.robot_name
+        if joints is None:
+            joints = prepared.joints
+        joints = tuple(joints)
+        if sorted(joints) != sorted(prepared.joints) or len(set(joints)) != len(joints):
+            raise PlantError(
+                f"plant {name!r}: joints must be a permutation of the moving joints {list(prepared.joints)}, got {list(joints)}"
+                " (lock any joint you do not actuate)"
+            )
+        n = len(joints)
+        if isinstance(torque_limits, str):
+            if torque_limits != "urdf":
+                raise PlantError(f"plant {name!r}: torque_limits={torque_limits!r}; use 'urdf', a number or {n} numbers")
+            order = [prepared.joints.index(j) for j in joints]
+            torque_limits = prepared.effort[order]
+        plant = cls(
+            name=name,
+            urdf=path,
+            joints=joints,
+            torque_limits=_vector(torque_limits, n, "torque_limits", name, positive=True),
+            q0=_vector(q0 if q0 is not None else np.zeros(n), n, "q0", name),
+            qd0=_vector(qd0 if qd0 is not None else np.zeros(n), n, "qd0", name),
+            constraints=tuple(constraints),
+            package_dirs=dirs,
+            locked_joints=locked,
+            description=description,
+        )
+        plant.validate()
+        return plant
+
+    # -- derived data (cached per process; the dataclass itself stays a frozen, hashable value)
+    @property
+    def n(self) -> int:
+        """Number of actuated joints."""
+        return len(self.joints)
+
+    @property
+    def prepared(self) -> PreparedURDF:
+        """The normalised reference and engine URDFs (see ``plants.urdf.prepare``)."""
+        return _prepare(self.urdf, self.package_dirs, self.locked_joints, _mtime(self.urdf))
+
+    @property
+    def damping(self) -> np.ndarray:
+        """Viscous joint damping (n,) in N m s/rad, applied by the harness on every engine."""
+        prepared = self.prepared
+        return prepared.damping[[prepared.joints.index(j) for j in self.joints]]
+
+    def reference(self) -> "ReferenceDynamics":
+        """The Pinocchio reference dynamics (one instance per process and plant)."""
+        return _reference(self)
+
+    def constraint_model(self) -> "ConstraintModel":
+        """phi(q), J(q), psi(q, q') and the paper's projectors for this plant's constraints."""
+        from plants.constraints import ConstraintModel
+
+        return _constraint_model(self, ConstraintModel)
+
+    def validate(self) -> None:
+        """Check the spec against its URDF; raise ``PlantError`` naming what is wrong."""
+        if not self.name or not isinstance(self.name, str):
+            raise PlantError("a plant needs a non-empty name")
+        for what, values in (("q0", self.q0), ("qd0", self.qd0)):
+            if len(values) != self.n:
+                raise PlantError(f"plant {self.name!r}: {what} has {len(values)} values, the plant has {self.n} joints")
+            if not all(math.isfinite(v) for v in values):
+                raise PlantError(f"plant {self.name!r}: {what} = {list(values)} contains NaN or infinite values")
+        for constraint in self.constraints:
+            constraint.check(self)
+
+    def with_(self, **changes: Any) -> "Plant":
+        """A copy with some fields changed, validated (``dataclasses.replace`` + ``validate``)."""
+        plant = replace(self, **changes)
+        plant.validate()
+        return plant
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-friendly record of the spec, for provenance."""
+        return {
+            "name": self.name,
+            "urdf": str(self.urdf),
+            "joints": list(self.joints),
+            "torque_limits": None if self.torque_limits is None else list(self.torque_limits),
+            "q0": list(self.q0),
+            "qd0": list(self.qd0),
+            "constraints": [c.describe() for c in self.constraints],
+            "locked_joints": dict(self.locked_joints),
+            "damping": self.damping.tolist(),
+            "normalisation": list(self.prepared.changes),
+        }
+
+
+def _mtime(path: Path) -> float:
+    try:
+        return path.stat().st_mtime
+    except OSError:
+        return 0.0
+
+
+@functools.lru_cache(maxsize=None)
+def _prepare(path: Path, package_dirs: tuple[Path, ...], locked: tuple[tuple[str, float], ...], mtime: float) -> PreparedURDF:
+    return prepare(read_urdf(path, package_dirs), dict(locked))
+
+
+@functools.lru_cache(maxsize=None)
+def _reference(plant: Plant) -> "ReferenceDynamics":
+    from plants.reference import ReferenceDynamics
+
+    return ReferenceDynamics(plant.prepared.reference_path, plant.joints, plant.damping)
+
+
+@functools.lru_cache(maxsize=None)
+def _constraint_model(plant: Plant, cls):
+    return cls(plant)
+
+
+__all__ = ["Plant", "PlantError", "URDFError"]

@@ -1,0 +1,507 @@
+"""Reading, checking and normalising user URDFs so every engine and Pinocchio see one model.
+
+A URDF goes through three steps before anything simulates it:
+
+1. ``read_urdf`` parses it and checks what could make engines disagree or fail silently: negative mass,
+   inertia tensors that are not positive semi-definite or break the triangle inequality, zero joint axes,
+   unsupported joint types, ``<mimic>`` (ignored by PyBullet), Coulomb friction (modelled differently by
+   every engine), meshes that cannot be found. Each problem raises :class:`URDFError` naming the file.
+2. ``prepare`` writes two normalised copies into a content-addressed cache folder:
+
+   - the *reference* URDF, for Pinocchio: geometry stripped, axes normalised, ``continuous`` written as
+     ``revolute`` (so that q is an angle, nq == nv), locked joints made fixed, damping removed (the harness
+     applies it, see below), fixed joints and massless frames kept so their frames can be queried;
+   - the *engine* URDF, for MuJoCo, PyBullet and DART: the same, plus every fixed joint merged into its
+     parent (composite mass, centre of mass and inertia), so no engine ever sees a massless link or a
+     fixed joint (PyBullet and DART would give a link without ``<inertial>`` 1 kg), every moving revolute
+     joint written as ``continuous`` (no engine enforces position limits: they are contact-like events that
+     each engine resolves differently) and every inertia written as a full tensor in an unrotated frame.
+
+3. Joint damping (``<dynamics damping>``) is not left to the engines (MuJoCo integrates it implicitly,
+   PyBullet and DART explicitly): the plant keeps it and the harness applies tau = -damping * q' before
+   every physics step on every engine, and the reference dynamics subtract the same torque.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: Joint types that become a degree of freedom.
+MOVING_TYPES = ("revolute", "continuous", "prismatic")
+SUPPORTED_TYPES = MOVING_TYPES + ("fixed",)
+
+#: Absolute tolerance used when checking inertia tensors (kg m^2).
+_INERTIA_TOL = 1e-12
+
+
+class URDFError(ValueError):
+    """A URDF that simxval cannot simulate identically on every engine."""
+
+
+@dataclass(frozen=True)
+class Inertial:
+    """Mass properties of one link, expressed in the link frame.
+
+    mass in kg, com (3,) in m, inertia (3, 3) in kg m^2 about the centre of mass in link-frame axes.
+    """
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+    @staticmethod
+    def zero() -> "Inertial":
+        return Inertial(0.0, np.zeros(3), np.zeros((3, 3)))
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """One URDF joint after normalisation. Lengths in m, angles in rad, axis a unit (3,) vector."""
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: np.ndarray  # (4, 4) homogeneous transform parent -> joint frame
+    axis: np.ndarray
+    damping: float
+    friction: float
+    effort: float | None
+    mimic: str | None
+
+
+@dataclass
+class URDFModel:
+    """A parsed, checked URDF: links with their mass properties and joints in document order."""
+
+    path: Path
+    robot_name: str
+    links: dict[str, Inertial]
+    joints: list[JointInfo]
+    root: str
+    meshes: list[str] = field(default_factory=list)
+
+    def moving_joints(self) -> list[JointInfo]:
+        return [j for j in self.joints if j.type in MOVING_TYPES]
+
+
+def _floats(text: str | None, n: int, default: float, what: str, path: Path) -> np.ndarray:
+    if text is None:
+        return np.full(n, default)
+    try:
+        values = np.array([float(v) for v in text.split()])
+    except ValueError:
+        raise URDFError(f"{path}: {what} = {text!r} is not a list of {n} numbers") from None
+    if values.shape != (n,) or not np.all(np.isfinite(values)):
+        raise URDFError(f"{path}: {what} = {text!r} must be {n} finite numbers")
+    return values
+
+
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw (rad) to a (3, 3) rotation: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_to_matrix` (rad)."""
+    pitch = np.arctan2(-rot[2, 0], np.hypot(rot[0, 0], rot[1, 0]))
+    if abs(np.cos(pitch)) < 1e-12:  # gimbal lock: put everything into yaw
+        return np.array([0.0, pitch, np.arctan2(-rot[0, 1], rot[1, 1])])
+    return np.array([np.arctan2(rot[2, 1], rot[2, 2]), pitch, np.arctan2(rot[1, 0], rot[0, 0])])
+
+
+def _origin(elem: ET.Element | None, what: str, path: Path) -> np.ndarray:
+    transform = np.eye(4)
+    if elem is None:
+        return transform
+    transform[:3, :3] = rpy_to_matrix(_floats(elem.get("rpy"), 3, 0.0, f"{what} origin rpy", path))
+    transform[:3, 3] = _floats(elem.get("xyz"), 3, 0.0, f"{what} origin xyz", path)
+    return transform
+
+
+def _check_inertia(inertia: np.ndarray, link: str, path: Path) -> None:
+    moments = np.linalg.eigvalsh(inertia)
+    if moments[0] < -_INERTIA_TOL:
+        raise URDFError(
+            f"{path}: link {link!r} has an inertia tensor with a negative principal moment "
+            f"({moments[0]:.3g} kg m^2); a physical inertia is positive semi-definite"
+        )
+    a, b, c = moments
+    if a + b < c - 1e-9 * max(c, 1e-300) - _INERTIA_TOL:
+        raise URDFError(
+            f"{path}: link {link!r} has principal moments {a:.6g}, {b:.6g}, {c:.6g} kg m^2 that violate the "
+            "triangle inequality (I1 + I2 >= I3); no rigid body has such an inertia"
+        )
+
+
+def _resolve_mesh(filename: str, urdf_dir: Path, package_dirs: tuple[Path, ...]) -> Path | None:
+    if filename.startswith("package://"):
+        rest = filename[len("package://") :]
+        package, _, relative = rest.partition("/")
+        for base in package_dirs:
+            for candidate in (base / package / relative, base / relative):
+                if candidate.exists():
+                    return candidate
+        return None
+    if filename.startswith("file://"):
+        filename = filename[len("file://") :]
+    candidate = Path(filename)
+    if not candidate.is_absolute():
+        candidate = urdf_dir / candidate
+    return candidate if candidate.exists() else None
+
+
+def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> URDFModel:
+    """Parse and check a URDF file; raise :class:`URDFError` naming the file for anything unsupported."""
+    path = Path(path)
+    if not path.is_file():
+        raise URDFError(f"{path}: URDF file not found")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise URDFError(f"{path}: malformed URDF ({exc})") from None
+    if root.tag != "robot":
+        raise URDFError(f"{path}: the root element is <{root.tag}>, a URDF needs <robot>")
+
+    links: dict[str, Inertial] = {}
+    meshes: list[str] = []
+    for link in root.findall("link"):
+        name = link.get("name")
+        if not name:
+            raise URDFError(f"{path}: a <link> has no name")
+        if name in links:
+            raise URDFError(f"{path}: link {name!r} is defined twice")
+        for mesh in link.iter("mesh"):
+            filename = mesh.get("filename", "")
+            if _resolve_mesh(filename, path.parent, package_dirs) is None:
+                hint = " (pass package_dirs=[...] with the folder that holds the package)" if filename.startswith("package://") else ""
+                raise URDFError(f"{path}: link {name!r} refers to mesh {filename!r} that cannot be found{hint}")
+            meshes.append(filename)
+        inertial = link.find("inertial")
+        if inertial is None:
+            links[name] = Inertial.zero()
+            continue
+        mass_elem = inertial.find("mass")
+        mass = float(_floats(None if mass_elem is None else mass_elem.get("value"), 1, 0.0, f"link {name!r} mass", path)[0])
+        if mass < 0:
+            raise URDFError(f"{path}: link {name!r} has negative mass {mass} kg; mass must be >= 0")
+        frame = _origin(inertial.find("origin"), f"link {name!r} inertial", path)
+        elem = inertial.find("inertia")
+        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        vals = {k: 0.0 for k in keys}
+        if elem is not None:
+            for k in keys:
+                vals[k] = float(_floats(elem.get(k), 1, 0.0, f"link {name!r} inertia {k}", path)[0])
+        local = np.array(
+            [
+                [vals["ixx"], vals["ixy"], vals["ixz"]],
+                [vals["ixy"], vals["iyy"], vals["iyz"]],
+                [vals["ixz"], vals["iyz"], vals["izz"]],
+            ]
+        )
+        _check_inertia(local, name, path)
+        rot = frame[:3, :3]
+        links[name] = Inertial(mass, frame[:3, 3].copy(), rot @ local @ rot.T)
+
+    joints: list[JointInfo] = []
+    children: set[str] = set()
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        jtype = joint.get("type")
+        if not name:
+            raise URDFError(f"{path}: a <joint> has no name")
+        if jtype not in SUPPORTED_TYPES:
+            raise URDFError(
+                f"{path}: joint {name!r} has type {jtype!r}; supported types are {', '.join(SUPPORTED_TYPES)}"
+            )
+        parent_elem, child_elem = joint.find("parent"), joint.find("child")
+        if parent_elem is None or child_elem is None:
+            raise URDFError(f"{path}: joint {name!r} needs <parent link=...> and <child link=...>")
+        parent, child = parent_elem.get("link"), child_elem.get("link")
+        for end in (parent, child):
+            if end not in links:
+                raise URDFError(f"{path}: joint {name!r} refers to link {end!r} which is not defined")
+        if child in children:
+            raise URDFError(f"{path}: link {child!r} is the child of two joints; URDF needs a tree")
+        children.add(child)
+        axis = _floats(joint.find("axis").get("xyz") if joint.find("axis") is not None else None, 3, 0.0, f"joint {name!r} axis", path)
+        if joint.find("axis") is None:
+            axis = np.array([1.0, 0.0, 0.0])  # the URDF default
+        norm = float(np.linalg.norm(axis))
+        if jtype in MOVING_TYPES and norm < 1e-9:
+            raise URDFError(f"{path}: joint {name!r} has a zero axis; give a non-zero direction")
+        dyn = joint.find("dynamics")
+        damping = float(dyn.get("damping", 0.0)) if dyn is not None else 0.0
+        friction = float(dyn.get("friction", 0.0)) if dyn is not None else 0.0
+        if damping < 0:
+            raise URDFError(f"{path}: joint {name!r} has negative damping {damping} N m s/rad; it must be >= 0")
+        limit = joint.find("limit")
+        effort = float(limit.get("effort")) if limit is not None and limit.get("effort") is not None else None
+        mimic = joint.find("mimic")
+        joints.append(
+            JointInfo(
+                name=name,
+                type=jtype,
+                parent=parent,
+                child=child,
+                origin=_origin(joint.find("origin"), f"joint {name!r}", path),
+                axis=axis / norm if norm > 0 else axis,
+                damping=damping,
+                friction=friction,
+                effort=effort,
+                mimic=mimic.get("joint") if mimic is not None else None,
+            )
+        )
+    roots = [name for name in links if name not in children]
+    if len(roots) != 1:
+        raise URDFError(f"{path}: expected one root link, found {len(roots)} ({', '.join(roots[:5])})")
+    return URDFModel(path, root.get("name", path.stem), links, joints, roots[0], meshes)
+
+
+# --------------------------------------------------------------------------------------------------
+# Writing the normalised copies
+
+
+@dataclass(frozen=True)
+class PreparedURDF:
+    """The two normalised URDFs of a plant and what the normalisation did.
+
+    ``frame_in_engine`` maps every link name of the original URDF to ``(engine_link, transform)``: the link
+    of the engine URDF it was merged into and the (4, 4) pose of the original link frame in that link.
+    """
+
+    reference_path: Path
+    engine_path: Path
+    joints: tuple[str, ...]
+    damping: np.ndarray
+    effort: np.ndarray
+    frame_in_engine: dict[str, tuple[str, np.ndarray]]
+    engine_links: tuple[str, ...]
+    root: str
+    changes: tuple[str, ...]
+
+
+def _fmt(values) -> str:
+    return " ".join(repr(float(v)) for v in np.ravel(values))
+
+
+def _inertial_element(inertial: Inertial) -> ET.Element:
+    elem = ET.Element("inertial")
+    ET.SubElement(elem, "origin", xyz=_fmt(inertial.com), rpy="0 0 0")
+    ET.SubElement(elem, "mass", value=repr(float(inertial.mass)))
+    i = inertial.inertia
+    ET.SubElement(
+        elem,
+        "inertia",
+        ixx=repr(float(i[0, 0])), ixy=repr(float(i[0, 1])), ixz=repr(float(i[0, 2])),
+        iyy=repr(float(i[1, 1])), iyz=repr(float(i[1, 2])), izz=repr(float(i[2, 2])),
+    )
+    return elem
+
+
+def _combine(a: Inertial, b: Inertial, b_in_a: np.ndarray) -> Inertial:
+    """Composite of ``a`` and ``b`` (b's frame at pose ``b_in_a``), expressed in a's frame."""
+    rot, pos = b_in_a[:3, :3], b_in_a[:3, 3]
+    com_b = rot @ b.com + pos
+    inertia_b = rot @ b.inertia @ rot.T
+    mass = a.mass + b.mass
+    if mass <= 0:
+        return Inertial(0.0, np.zeros(3), np.zeros((3, 3)))
+    com = (a.mass * a.com + b.mass * com_b) / mass
+
+    def shifted(m: float, inertia: np.ndarray, c: np.ndarray) -> np.ndarray:
+        d = c - com
+        return inertia + m * (d @ d * np.eye(3) - np.outer(d, d))
+
+    return Inertial(mass, com, shifted(a.mass, a.inertia, a.com) + shifted(b.mass, inertia_b, com_b))
+
+
+def _joint_element(joint: JointInfo, jtype: str, parent: str, origin: np.ndarray, effort: float) -> ET.Element:
+    elem = ET.Element("joint", name=joint.name, type=jtype)
+    ET.SubElement(elem, "origin", xyz=_fmt(origin[:3, 3]), rpy=_fmt(matrix_to_rpy(origin[:3, :3])))
+    ET.SubElement(elem, "parent", link=parent)
+    ET.SubElement(elem, "child", link=joint.child)
+    if jtype != "fixed":
+        ET.SubElement(elem, "axis", xyz=_fmt(joint.axis))
+    if jtype in ("revolute", "prismatic"):
+        # Limits far outside any reachable state: Pinocchio needs them for revolute, PyBullet enforces
+        # lower <= upper, and none of them should ever act.
+        ET.SubElement(elem, "limit", lower="-1e6", upper="1e6", effort=repr(effort), velocity="1e6")
+    elif jtype == "continuous":
+        ET.SubElement(elem, "limit", effort=repr(effort), velocity="1e6")
+    return elem
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("SIMXVAL_CACHE")
+    return Path(base) if base else Path.home() / ".cache" / "simxval"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+#: Mass (kg) and principal inertia (kg m^2) given to a massless link that ends a moving joint, in
+#: the reference and engine URDF alike: MuJoCo refuses massless moving bodies, the others would give 1 kg.
+PLACEHOLDER_MASS = 1e-9
+PLACEHOLDER_INERTIA = 1e-12
+
+
+def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> PreparedURDF:
+    """Write the reference and engine URDFs for ``model`` (see the module docstring) and describe them.
+
+    ``locked_joints`` maps joint names to the position (rad or m) at which they are welded.
+    """
+    locked = dict(locked_joints or {})
+    by_name = {j.name: j for j in model.joints}
+    for name in locked:
+        if name not in by_name or by_name[name].type not in MOVING_TYPES:
+            raise URDFError(f"{model.path}: locked joint {name!r} is not a moving joint of this URDF")
+    changes: list[str] = []
+    links = dict(model.links)
+    joints: list[JointInfo] = []
+    for joint in model.joints:
+        if joint.name in locked:
+            value = locked[joint.name]
+            move = np.eye(4)
+            if joint.type == "prismatic":
+                move[:3, 3] = joint.axis * value
+            else:
+                from scipy.spatial.transform import Rotation
+
+                move[:3, :3] = Rotation.from_rotvec(joint.axis * value).as_matrix()
+            joint = JointInfo(joint.name, "fixed", joint.parent, joint.child, joint.origin @ move, joint.axis, 0.0, 0.0, None, None)
+            changes.append(f"joint {joint.name!r} locked at {value}")
+        elif joint.type in MOVING_TYPES:
+            if joint.mimic is not None:
+                raise URDFError(
+                    f"{model.path}: joint {joint.name!r} mimics {joint.mimic!r}; PyBullet ignores <mimic>, so lock the "
+                    "joint (locked_joints={...}) or express the coupling as a plants.CoupleJoints constraint"
+                )
+            if joint.friction != 0:
+                raise URDFError(
+                    f"{model.path}: joint {joint.name!r} has Coulomb friction {joint.friction}; each engine models it "
+                    "differently (MuJoCo frictionloss, PyBullet motor, DART Coulomb), so set friction to 0"
+                )
+        joints.append(joint)
+
+    moving = [j for j in joints if j.type in MOVING_TYPES]
+    if not moving:
+        raise URDFError(f"{model.path}: no moving joints; a plant needs at least one degree of freedom")
+    # --- reference URDF: keep the tree, normalise the parts
+    ref = ET.Element("robot", name=model.robot_name)
+    for name, inertial in links.items():
+        link = ET.SubElement(ref, "link", name=name)
+        if inertial.mass > 0:
+            link.append(_inertial_element(inertial))
+    for joint in joints:
+        jtype = "revolute" if joint.type == "continuous" else joint.type
+        ref.append(_joint_element(joint, jtype, joint.parent, joint.origin, joint.effort or 1e6))
+
+    # --- engine URDF: merge fixed joints into their parents
+    frame_in_engine: dict[str, tuple[str, np.ndarray]] = {model.root: (model.root, np.eye(4))}
+    order: list[str] = [model.root]
+    children_of: dict[str, list[JointInfo]] = {}
+    for joint in joints:
+        children_of.setdefault(joint.parent, []).append(joint)
+    stack = [model.root]  # walk the tree: a fixed joint may come before its parent's joint in the file
+    while stack:
+        link = stack.pop()
+        for joint in reversed(children_of.get(link, [])):
+            if joint.type == "fixed":
+                host, pose = frame_in_engine[joint.parent]
+                frame_in_engine[joint.child] = (host, pose @ joint.origin)
+            else:
+                frame_in_engine[joint.child] = (joint.child, np.eye(4))
+                order.append(joint.child)
+            stack.append(joint.child)
+    merged: dict[str, Inertial] = {name: Inertial.zero() for name in order}
+    for name, (host, pose) in frame_in_engine.items():
+        merged[host] = _combine(merged[host], links[name], pose)
+    merged_away = sorted(n for n, (h, _) in frame_in_engine.items() if h != n)
+    if merged_away:
+        changes.append(f"fixed links merged into their parents for the engines: {', '.join(merged_away)}")
+    for joint in moving:
+        if merged[joint.child].mass == 0:
+            subtree_has_mass = False
+            stack = [joint.child]
+            while stack:
+                link = stack.pop()
+                for child_joint in children_of.get(link, []):
+                    if merged.get(frame_in_engine[child_joint.child][0], Inertial.zero()).mass > 0:
+                        subtree_has_mass = True
+                    stack.append(child_joint.child)
+            if not subtree_has_mass:
+                raise URDFError(
+                    f"{model.path}: joint {joint.name!r} moves only massless links; its mass matrix would be singular"
+                )
+            placeholder = Inertial(PLACEHOLDER_MASS, np.zeros(3), np.eye(3) * PLACEHOLDER_INERTIA)
+            merged[joint.child] = placeholder
+            links[joint.child] = placeholder
+            changes.append(
+                f"massless moving link {joint.child!r} given {PLACEHOLDER_MASS} kg in the reference and every engine"
+            )
+            # keep the reference in step with the placeholder
+            for elem in ref.findall("link"):
+                if elem.get("name") == joint.child:
+                    for old in elem.findall("inertial"):
+                        elem.remove(old)
+                    elem.append(_inertial_element(placeholder))
+
+    if merged[model.root].mass == 0:
+        # The root is welded to the world, so its mass cannot act; DART warns on (and may crash with) a
+        # massless body, so the engines get 1 kg there.
+        merged[model.root] = Inertial(1.0, np.zeros(3), np.eye(3) * 1e-3)
+        changes.append(f"massless root link {model.root!r} given 1 kg for the engines (welded to the world: no effect)")
+    eng = ET.Element("robot", name=model.robot_name)
+    for name in order:
+        link = ET.SubElement(eng, "link", name=name)
+        link.append(_inertial_element(merged[name]))
+    for joint in moving:
+        host, pose = frame_in_engine[joint.parent]
+        jtype = "continuous" if joint.type in ("revolute", "continuous") else "prismatic"
+        eng.append(_joint_element(joint, jtype, host, pose @ joint.origin, joint.effort or 1e6))
+    if any(j.type == "revolute" for j in moving):
+        changes.append("revolute position limits removed (no engine enforces them alike)")
+    if any(j.damping for j in moving):
+        changes.append("joint damping taken out of the URDF and applied by the harness as -damping * qd")
+    if model.meshes:
+        changes.append(f"{len(model.meshes)} visual/collision meshes dropped (simxval plants are contact-free)")
+
+    ref_text = ET.tostring(ref, encoding="unicode")
+    eng_text = ET.tostring(eng, encoding="unicode")
+    digest = hashlib.sha256((ref_text + eng_text).encode()).hexdigest()[:16]
+    folder = _cache_dir() / "urdf" / digest
+    ref_path, eng_path = folder / "reference.urdf", folder / "engine.urdf"
+    if not ref_path.exists():
+        _write_atomic(ref_path, ref_text)
+    if not eng_path.exists():
+        _write_atomic(eng_path, eng_text)
+    return PreparedURDF(
+        reference_path=ref_path,
+        engine_path=eng_path,
+        joints=tuple(j.name for j in moving),
+        damping=np.array([j.damping for j in moving]),
+        effort=np.array([j.effort if j.effort else np.inf for j in moving]),
+        frame_in_engine=frame_in_engine,
+        engine_links=tuple(order),
+        root=model.root,
+        changes=tuple(changes),
+    )
