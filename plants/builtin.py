@@ -57,8 +57,37 @@ def panda() -> Plant:
     )
 
 
+#: The four-bar: pendulum3's tip pinned where it is at this configuration (rad).
+FOURBAR_Q0 = (0.5, -1.3, 1.6)
+
+
+def fourbar() -> Plant:
+    from plants.constraints import PinPoint
+
+    base = pendulum(3)
+    anchor = base.reference().point_position("tip", FOURBAR_Q0)
+    return base.with_(
+        name="fourbar",
+        q0=FOURBAR_Q0,
+        constraints=(PinPoint("tip", (0.0, 0.0, 0.0), tuple(anchor)),),
+        description="pendulum3 with its tip pinned to a world point: a closed planar chain, 1 dof, 3 motors",
+    )
+
+
+def pendulum3_coupled() -> Plant:
+    from plants.constraints import CoupleJoints
+
+    return pendulum(3).with_(
+        name="pendulum3_coupled",
+        constraints=(CoupleJoints("joint1", "joint2", ratio=1.0, offset=0.0),),
+        description="pendulum3 with joint2 = joint1 enforced by a joint coupling, 2 dof, 3 motors",
+    )
+
+
 def register_builtins() -> None:
     for n in (1, 2, 3):
         register(lambda n=n: pendulum(n), name=f"pendulum{n}")
     register(arm4, name="arm4")
     register(panda, name="panda")
+    register(fourbar, name="fourbar")
+    register(pendulum3_coupled, name="pendulum3_coupled")

@@ -1,12 +1,24 @@
-"""Holonomic constraints phi(q) = 0, written once and translated by each engine (see issue 4)."""
+"""Holonomic constraints phi(q) = 0, written once, engine-neutral, and their Pinocchio model.
+
+Specs (frozen dataclasses) belong to a plant; each engine translates them into its own mechanism.
+:class:`ConstraintModel` gives the quantities of the paper's Section V from the reference model:
+phi(q), J(q) = dphi/dq (full row rank checked), psi(q, q') (eq. 31), Phi = J^T J, the projectors P_Phi
+and P_beta (eq. 52) and the constrained dynamics of eq. 32-38.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol, Sequence
+
+import numpy as np
 
 if TYPE_CHECKING:
     from plants.spec import Plant
+
+
+class ConstraintError(ValueError):
+    """A constraint that does not fit its plant, or a configuration that cannot satisfy it."""
 
 
 class Constraint(Protocol):
@@ -15,3 +27,214 @@ class Constraint(Protocol):
     def check(self, plant: "Plant") -> None: ...
 
     def describe(self) -> dict[str, Any]: ...
+
+
+def _vec3(values, what: str) -> tuple[float, float, float]:
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ConstraintError(f"{what} = {values!r}; expected 3 finite numbers (m)")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class PinPoint:
+    """Hold ``point_in_link`` (m, in the frame of URDF link ``link``) at ``anchor_in_world`` (m).
+
+    phi(q) = B (p(q) - anchor), where the rows of B span the directions the point can move in: all three
+    for a spatial plant, the two in-plane directions for a planar one (found from the Jacobian's range;
+    the out-of-plane row would be identically zero and make J rank-deficient).
+    """
+
+    link: str
+    point_in_link: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    anchor_in_world: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point_in_link", _vec3(self.point_in_link, "PinPoint point_in_link"))
+        object.__setattr__(self, "anchor_in_world", _vec3(self.anchor_in_world, "PinPoint anchor_in_world"))
+
+    def check(self, plant: "Plant") -> None:
+        if self.link not in plant.prepared.frame_in_engine:
+            known = ", ".join(sorted(plant.prepared.frame_in_engine))
+            raise ConstraintError(f"PinPoint: plant {plant.name!r} has no link {self.link!r}; links: {known}")
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": "PinPoint", "link": self.link, "point_in_link": list(self.point_in_link), "anchor_in_world": list(self.anchor_in_world)}
+
+
+@dataclass(frozen=True)
+class CoupleJoints:
+    """Couple two joints: q_b = ratio * q_a + offset (rad), i.e. phi(q) = q_b - ratio q_a - offset."""
+
+    joint_a: str
+    joint_b: str
+    ratio: float = 1.0
+    offset: float = 0.0
+
+    def check(self, plant: "Plant") -> None:
+        for joint in (self.joint_a, self.joint_b):
+            if joint not in plant.joints:
+                raise ConstraintError(f"CoupleJoints: plant {plant.name!r} has no joint {joint!r}; joints: {', '.join(plant.joints)}")
+        if self.joint_a == self.joint_b:
+            raise ConstraintError("CoupleJoints: joint_a and joint_b must differ")
+        if not (np.isfinite(self.ratio) and np.isfinite(self.offset)) or self.ratio == 0:
+            raise ConstraintError(f"CoupleJoints: ratio = {self.ratio}, offset = {self.offset}; ratio must be finite and non-zero")
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": "CoupleJoints", "joint_a": self.joint_a, "joint_b": self.joint_b, "ratio": self.ratio, "offset": self.offset}
+
+
+@dataclass
+class ConstraintModel:
+    """The constraint model of a plant, from its Pinocchio reference. All in plant joint order.
+
+    Shapes: phi (m,), J (m, n), psi (m,), Phi (n, n). Units: m for PinPoint rows, rad for CoupleJoints rows.
+    """
+
+    plant: "Plant"
+    rows: int = field(init=False)
+    _bases: list = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.ref = self.plant.reference()
+        self.n = self.plant.n
+        self._bases = []
+        self._index = {j: i for i, j in enumerate(self.plant.joints)}
+        for constraint in self.plant.constraints:
+            if isinstance(constraint, PinPoint):
+                self._bases.append(self._motion_basis(constraint))
+            elif isinstance(constraint, CoupleJoints):
+                self._bases.append(None)
+            else:
+                raise ConstraintError(f"unknown constraint type {type(constraint).__name__}")
+        self.rows = sum(1 if b is None else b.shape[0] for b in self._bases)
+        q0 = np.array(self.plant.q0)
+        rank = np.linalg.matrix_rank(self.jacobian(q0), tol=1e-9)
+        if rank < self.rows:
+            raise ConstraintError(
+                f"plant {self.plant.name!r}: the constraint Jacobian has rank {rank} < {self.rows} rows at q0; "
+                "the constraints are redundant or singular there"
+            )
+        if self.rows >= self.n:
+            raise ConstraintError(f"plant {self.plant.name!r}: {self.rows} constraint rows leave no degree of freedom ({self.n} joints)")
+
+    def _motion_basis(self, pin: PinPoint) -> np.ndarray:
+        """Orthonormal rows spanning the directions the point can move in (from J at sampled q)."""
+        rng = np.random.default_rng(12345)
+        stack = [self.ref.point_jacobian(pin.link, rng.uniform(-np.pi, np.pi, self.n), pin.point_in_link) for _ in range(8)]
+        u, s, _ = np.linalg.svd(np.hstack(stack))
+        keep = s > 1e-9 * s[0]
+        return u[:, keep].T
+
+    # -- the model
+    def phi(self, q) -> np.ndarray:
+        """Constraint values phi(q), (m,)."""
+        q = np.asarray(q, dtype=float)
+        out = []
+        for constraint, basis in zip(self.plant.constraints, self._bases):
+            if basis is None:
+                a, b = self._index[constraint.joint_a], self._index[constraint.joint_b]
+                out.append([q[b] - constraint.ratio * q[a] - constraint.offset])
+            else:
+                p = self.ref.point_position(constraint.link, q, constraint.point_in_link)
+                out.append(basis @ (p - np.asarray(constraint.anchor_in_world)))
+        return np.concatenate(out)
+
+    def jacobian(self, q) -> np.ndarray:
+        """J(q) = dphi/dq, (m, n)."""
+        q = np.asarray(q, dtype=float)
+        out = []
+        for constraint, basis in zip(self.plant.constraints, self._bases):
+            if basis is None:
+                row = np.zeros((1, self.n))
+                row[0, self._index[constraint.joint_b]] = 1.0
+                row[0, self._index[constraint.joint_a]] = -constraint.ratio
+                out.append(row)
+            else:
+                out.append(basis @ self.ref.point_jacobian(constraint.link, q, constraint.point_in_link))
+        return np.vstack(out)
+
+    def psi(self, q, qd) -> np.ndarray:
+        """psi(q, q') = J'(q, q') q' (eq. 31: psi + J q'' = 0 along constrained motion), (m,)."""
+        out = []
+        for constraint, basis in zip(self.plant.constraints, self._bases):
+            if basis is None:
+                out.append([0.0])
+            else:
+                out.append(basis @ self.ref.point_acceleration_drift(constraint.link, q, qd, constraint.point_in_link))
+        return np.concatenate(out)
+
+    def Phi(self, q) -> np.ndarray:
+        """Phi = J^T J, (n, n), positive semi-definite (the paper's Section V.C)."""
+        jac = self.jacobian(q)
+        return jac.T @ jac
+
+    def projector_phi(self, q) -> np.ndarray:
+        """P_Phi = J^T (J J^T)^-1 J: orthogonal projector onto Im(J^T), the constraint-force space (n, n)."""
+        jac = self.jacobian(q)
+        return jac.T @ np.linalg.solve(jac @ jac.T, jac)
+
+    def projector_beta(self, q) -> np.ndarray:
+        """P_beta = I - P_Phi: projector onto Ker(J), the directions the plant can move in (eq. 52)."""
+        return np.eye(self.n) - self.projector_phi(q)
+
+    def violation(self, q) -> float:
+        """||phi(q)|| (m or rad)."""
+        return float(np.linalg.norm(self.phi(q)))
+
+    def velocity_violation(self, q, qd) -> float:
+        """||J(q) q'|| (m/s or rad/s)."""
+        return float(np.linalg.norm(self.jacobian(q) @ np.asarray(qd, dtype=float)))
+
+    # -- constrained dynamics (eq. 28-38)
+    def forward_dynamics(self, q, qd, tau) -> tuple[np.ndarray, np.ndarray]:
+        """Constrained q'' (n,) and multipliers lambda (m,) for torque tau (N m), joint damping included.
+
+        Solves M q'' + h = tau + J^T lambda, J q'' = -psi (eq. 28, 31), the same as eq. 32 with
+        M_tilde of eq. 33 and psi_tilde of eq. 34.
+        """
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        mass = self.ref.mass_matrix(q)
+        h = self.ref.bias(q, qd) - self.ref.damping_torque(qd)
+        jac = self.jacobian(q)
+        m = jac.shape[0]
+        kkt = np.block([[mass, -jac.T], [jac, np.zeros((m, m))]])
+        rhs = np.concatenate([np.asarray(tau, dtype=float) - h, -self.psi(q, qd)])
+        sol = np.linalg.solve(kkt, rhs)
+        return sol[: self.n], sol[self.n :]
+
+    def m_tilde(self, q) -> np.ndarray:
+        """M_tilde of eq. 33, (n, n): the constrained plant's input matrix beta (eq. 38)."""
+        minv = np.linalg.inv(self.ref.mass_matrix(q))
+        jac = self.jacobian(q)
+        return minv - minv @ jac.T @ np.linalg.solve(jac @ minv @ jac.T, jac @ minv)
+
+    def step_euler(self, q, qd, tau, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """One semi-implicit Euler step of the exact constrained dynamics (no drift correction)."""
+        qdd, _ = self.forward_dynamics(q, qd, tau)
+        qd_next = np.asarray(qd) + dt * qdd
+        return np.asarray(q) + dt * qd_next, qd_next
+
+    def project(self, q, *, tol: float = 1e-12, max_iter: int = 100) -> np.ndarray:
+        """The configuration nearest to q (to first order) with phi = 0, by Gauss-Newton minimum-norm
+        corrections q <- q - J^+ phi(q). Raises ConstraintError if no such configuration is reachable."""
+        q = np.array(q, dtype=float)
+        if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+            raise ConstraintError(f"project: q = {np.asarray(q).tolist()} must be {self.n} finite numbers")
+        for _ in range(max_iter):
+            residual = self.phi(q)
+            if np.linalg.norm(residual) < tol:
+                return q
+            q = q - np.linalg.pinv(self.jacobian(q)) @ residual
+        raise ConstraintError(
+            f"plant {self.plant.name!r}: no configuration near {np.round(q, 6).tolist()} satisfies its constraints "
+            f"(|phi| = {np.linalg.norm(self.phi(q)):.3g} after {max_iter} iterations); choose a reachable target"
+        )
+
+
+def project(plant: "Plant", q: Sequence[float]) -> np.ndarray:
+    """``plant.constraint_model().project(q)`` (identity for an unconstrained plant)."""
+    if not plant.constraints:
+        return np.asarray(q, dtype=float)
+    return plant.constraint_model().project(q)

@@ -145,6 +145,12 @@ class Plant:
 
         return _constraint_model(self, ConstraintModel)
 
+    def project(self, q) -> np.ndarray:
+        """The configuration nearest to q (n,) that satisfies the plant's constraints (q itself if none)."""
+        from plants.constraints import project
+
+        return project(self, q)
+
     def validate(self) -> None:
         """Check the spec against its URDF; raise ``PlantError`` naming what is wrong."""
         if not self.name or not isinstance(self.name, str):
