@@ -123,6 +123,59 @@ def audit_cmd(
     Console().print(table)
 
 
+class ExecutorName(str, Enum):
+    serial = "serial"
+    process = "process"
+    dask = "dask"
+
+
+@app.command("run")
+def run_cmd(
+    experiment: str = typer.Argument("paper", help="A built-in experiment name or a .toml file."),
+    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine (repeatable; default: the experiment's)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Output folder (default reports/<experiment>)."),
+    workers: Optional[int] = typer.Option(None, "--workers", "-w", help="Worker processes (default: one per core)."),
+    executor: ExecutorName = typer.Option(ExecutorName.process, "--executor", help="serial, process or dask."),
+    address: Optional[str] = typer.Option(None, "--address", help="Dask scheduler address (tcp://...); default a local cluster."),
+    resume: bool = typer.Option(False, "--resume", help="Skip cases already finished in the output folder."),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+) -> None:
+    """Run an experiment on every engine, store the results and write the report."""
+    from harness.engines import engine_names
+    from harness.experiments import load
+    from harness.runner import run_experiment
+
+    spec = load(experiment)
+    engines = _check_names("engine", engine, engine_names()) if engine else None
+    if workers is not None and workers < 1:
+        raise UserError(f"--workers {workers}; give a number of worker processes >= 1")
+    out_dir = out or f"reports/{spec.name}"
+    summary = run_experiment(
+        spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume, progress=not no_progress
+    )
+    statuses = ", ".join(f"{k} {v}" for k, v in sorted(summary.statuses.items()))
+    typer.echo(
+        f"{summary.cases} cases ({summary.ran} run, {summary.skipped} already done): {statuses}; "
+        f"{summary.independent}/{summary.groups} groups engine-independent; {summary.wall_time_s:.1f} s"
+    )
+    for failure in summary.failures[:10]:
+        typer.echo(f"  failed: {failure}", err=True)
+    typer.echo(f"report: {summary.report}")
+
+
+@app.command("report")
+def report_cmd(out: str = typer.Argument(..., help="A folder written by `simxval run`.")) -> None:
+    """Regenerate the report of a finished run from its stored results (nothing is rerun)."""
+    from pathlib import Path
+
+    from harness.report import write_report
+
+    folder = Path(out)
+    if not (folder / "cases.parquet").exists():
+        raise UserError(f"{folder}: no cases.parquet here; give a folder written by `simxval run`")
+    typer.echo(f"report: {write_report(folder)}")
+
+
 def main(argv: Optional[List[str]] = None) -> None:
     """Console-script entry point: runs the app, turning user mistakes into one line and exit code 2."""
     try:
