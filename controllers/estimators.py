@@ -4,18 +4,17 @@ Every estimator implements :class:`controllers.base.Estimator`: ``reset(n, dt, q
 ``update(measurement)`` once per sample, returning ``(qd_hat, qdd_hat)``, (n,) each in rad/s and rad/s^2,
 from this and earlier samples only. ``reset`` clears every state, so a run repeated gives identical output.
 
-=================  =====================================================================  =================
-name               method                                                                 lag (q'' | q')
-=================  =====================================================================  =================
-``ideal``          the engine's true q' and mean q'' (full state; not position-only)      none
-``finite_difference`` backward differences of q                                           dt | dt/2
-``savgol``         causal end-point Savitzky-Golay fit over the last ``window`` samples    none for a
-                                                                                          polynomial of
-                                                                                          degree <= order
-``levant``         Levant's 2nd-order robust exact differentiator (sliding mode)          finite-time
-                                                                                          convergence
-``kalman``         per-joint constant-acceleration Kalman filter (steady-state gain)      set by jerk_psd
-=================  =====================================================================  =================
+- ``ideal``: the engine's true q' and mean q'' (the paper's full-state case; not position-only). No lag.
+- ``finite_difference``: backward differences of q. Lag dt/2 on q', dt on q''; noise gain 1/dt, 1/dt^2.
+- ``savgol``: causal end-point Savitzky-Golay fit over the last ``window`` samples. No lag for
+  polynomials of degree <= order; moderate noise gain.
+- ``levant``: Levant's second-order robust exact differentiator (sliding mode). Exact after a
+  finite-time transient if |q'''| <= L; lowest noise gain of the set on smooth signals.
+- ``kalman``: per-joint constant-acceleration Kalman filter (steady-state gain). Lag set by jerk_psd.
+
+Measured on q = 0.5 sin(2 pi t) rad at 1 ms with 1e-4 rad noise, rms error of q'' (rad/s^2): finite
+differences 247, savgol 18.0, kalman 3.3, levant 1.6 (tests/controllers/conftest.py). In the model-free
+loop, though, a lagging estimator lowers the usable gamma far below ``gamma_bound`` (see model_free).
 
 Use :func:`make_estimator` to build one from a name (``ESTIMATORS`` lists them) and keyword parameters.
 scipy is imported only by the estimators that need it, when they are reset.
@@ -206,9 +205,9 @@ class Levant(_Base):
     1 Hz, 0.5 rad sine: q'' error 5.6 rad/s^2 held vs 0.41 interpolated, and 0.42 with one substep).
 
     Parameters:
-        L: Lipschitz constant of q'', i.e. an upper bound on |q'''| in rad/s^3 (default 200, enough for a
-            1 Hz, 1 rad sine (|q'''| <= 248 only for amplitudes above 0.8 rad) and for the settled part of
-            the pendulum step responses). Exactness needs |q'''| <= L; a larger L converges faster but
+        L: Lipschitz constant of q'', i.e. an upper bound on |q'''| in rad/s^3 (default 200: a 1 Hz sine
+            has |q'''| = 248 A, so amplitudes up to 0.8 rad). A step reference has unbounded jerk at the
+            step, so the differentiator loses exactness for a transient there. Exactness needs |q'''| <= L; a larger L converges faster but
             passes more noise (error on q'' ~ L^(2/3) s^(1/3) for noise std s) and chatters more
             (~ L dt on q'').
         substeps: explicit-Euler substeps per sample (default 10), integer >= 1.

@@ -12,8 +12,9 @@ input error obeys e_u[k+1] = (I - gamma dt M^-1) e_u[k] + ..., which is stable o
     gamma * control_dt * lambda_max(M(q)^-1) < 2            (see :func:`gamma_bound`)
 
 (per-joint gains Gamma = diag(gamma): control_dt * lambda_max(Gamma^1/2 M^-1 Gamma^1/2) < 2). A lagging
-estimator (savgol, kalman, levant) adds phase lag to this loop and lowers the usable gamma below the
-bound. The controller uses no model; only :func:`gamma_bound` and :meth:`ModelFree.check` read M(q).
+estimator (savgol, kalman, levant) adds phase lag to this loop and lowers the usable gamma far below the
+bound: on pendulum3 at 1 ms (bound 14.6), kp = 25, kd = 10, no noise, savgol(15, 3) and kalman(1e4) no
+longer settle at gamma = 2 and levant(200) diverges at gamma = 2; kalman(jerk_psd=1e7) still works at 5. The controller uses no model; only :func:`gamma_bound` and :meth:`ModelFree.check` read M(q).
 """
 
 from __future__ import annotations
