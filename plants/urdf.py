@@ -103,6 +103,20 @@ def _floats(text: str | None, n: int, default: float, what: str, path: Path) -> 
     return values
 
 
+def _scalar(elem: ET.Element | None, key: str, default: float | None, what: str, path: Path) -> float | None:
+    """A finite float attribute of ``elem`` (``default`` when the element or attribute is absent)."""
+    if elem is None or elem.get(key) is None:
+        return default
+    text = elem.get(key)
+    try:
+        value = float(text)
+    except ValueError:
+        raise URDFError(f"{path}: {what} {key} = {text!r} is not a number") from None
+    if not np.isfinite(value):
+        raise URDFError(f"{path}: {what} {key} = {text!r} must be finite")
+    return value
+
+
 def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
     """URDF fixed-axis roll-pitch-yaw (rad) to a (3, 3) rotation: R = Rz(yaw) Ry(pitch) Rx(roll)."""
     r, p, y = rpy
@@ -245,12 +259,14 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
         if jtype in MOVING_TYPES and norm < 1e-9:
             raise URDFError(f"{path}: joint {name!r} has a zero axis; give a non-zero direction")
         dyn = joint.find("dynamics")
-        damping = float(dyn.get("damping", 0.0)) if dyn is not None else 0.0
-        friction = float(dyn.get("friction", 0.0)) if dyn is not None else 0.0
+        damping = _scalar(dyn, "damping", 0.0, f"joint {name!r} dynamics", path)
+        friction = _scalar(dyn, "friction", 0.0, f"joint {name!r} dynamics", path)
         if damping < 0:
             raise URDFError(f"{path}: joint {name!r} has negative damping {damping} N m s/rad; it must be >= 0")
         limit = joint.find("limit")
-        effort = float(limit.get("effort")) if limit is not None and limit.get("effort") is not None else None
+        effort = _scalar(limit, "effort", None, f"joint {name!r} limit", path)
+        if effort is not None and effort <= 0:
+            raise URDFError(f"{path}: joint {name!r} has effort limit {effort}; it must be > 0 (N m or N)")
         mimic = joint.find("mimic")
         joints.append(
             JointInfo(
