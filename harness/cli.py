@@ -63,6 +63,8 @@ def list_cmd() -> None:
     typer.echo("engines:")
     for name in engine_names():
         typer.echo(f"  {name}")
+    for name in sorted(set(engine_names(include_reference=True)) - set(engine_names())):
+        typer.echo(f"  {name}  (reference)")
     try:
         import controllers
 
@@ -98,7 +100,7 @@ def audit_cmd(
     from harness.engines import engine_names
 
     plant_names = _check_names("plant", plant, plants.names())
-    engines = _check_names("engine", engine, engine_names())
+    engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else engine_names()
     rows = []
     for plant_name in plant_names:
         for engine_name in engines:
@@ -146,7 +148,7 @@ def run_cmd(
     from harness.runner import run_experiment
 
     spec = load(experiment)
-    engines = _check_names("engine", engine, engine_names()) if engine else None
+    engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
     if workers is not None and workers < 1:
         raise UserError(f"--workers {workers}; give a number of worker processes >= 1")
     out_dir = out or f"reports/{spec.name}"

@@ -5,7 +5,7 @@ File layout (every key is checked; unknown keys and wrong types are errors namin
     [experiment]
     name = "paper"                     # required
     description = "..."
-    engines = ["dart", "mujoco", "pybullet"]   # default: every registered engine
+    engines = ["dart", "mujoco", "pybullet"]   # default: the three simulators; any registered engine may be named
     seeds = [0]                        # noise seeds; each seed is a case
     audit = true                       # also audit every plant used, on every engine
 
@@ -239,8 +239,8 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
             raise ExperimentError(f"{source}: unknown top-level key {key!r}; valid: experiment, tolerances, scenario, controller")
     head = _check_table(data.get("experiment"), _EXPERIMENT_KEYS, "experiment", source, required=("name",))
     tolerances = _check_table(data.get("tolerances", {}), _TOLERANCE_KEYS, "tolerances", source)
-    known_engines = engine_names()
-    engines = head.get("engines", known_engines)
+    known_engines = engine_names(include_reference=True)
+    engines = head.get("engines", engine_names())
     for engine in engines:
         if engine not in known_engines:
             raise ExperimentError(f"{source}: experiment.engines: unknown engine {engine!r}; known engines: {', '.join(known_engines)}")

@@ -265,8 +265,10 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
             raise URDFError(f"{path}: joint {name!r} has negative damping {damping} N m s/rad; it must be >= 0")
         limit = joint.find("limit")
         effort = _scalar(limit, "effort", None, f"joint {name!r} limit", path)
-        if effort is not None and effort <= 0:
-            raise URDFError(f"{path}: joint {name!r} has effort limit {effort}; it must be > 0 (N m or N)")
+        if effort is not None and effort < 0:
+            raise URDFError(f"{path}: joint {name!r} has effort limit {effort}; it must be >= 0 (N m or N)")
+        if effort == 0:  # many URDFs write 0 for "not given" (fixed joints, xacro defaults)
+            effort = None
         mimic = joint.find("mimic")
         joints.append(
             JointInfo(
