@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.controller_names()
-['computed_torque', 'model_free', 'pd']
+['computed_torque', 'constrained_model_free', 'model_free', 'pd']
 >>> c = controllers.make_controller("model_free", gamma=10.0, kp=25.0, kd=10.0)
 >>> c.describe()["estimator"]
 {'name': 'finite_difference'}
@@ -82,6 +82,7 @@ class _ControllerRegistry(Mapping):
     """Read-only view: name -> controller class (entry points are imported on access)."""
 
     def __getitem__(self, name: str) -> type:
+        _load_entry_points()
         if name not in _registry:
             raise UnknownControllerError(f"unknown controller {name!r}; known controllers: {', '.join(controller_names())}")
         return _resolve(name)
@@ -126,7 +127,24 @@ def unregister_controller(name: str) -> None:
     del _registry[name]
 
 
+_entry_points_loaded = False
+
+
+def _load_entry_points() -> None:
+    """Add controllers that installed packages declare in the ``simxval.controllers`` entry-point group
+    (``name = "module:Class"``), lazily: nothing is imported until the controller is asked for."""
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group="simxval.controllers"):
+        _registry.setdefault(ep.name, ep.value)
+
+
 def controller_names() -> list[str]:
+    _load_entry_points()
     return sorted(_registry)
 
 
@@ -167,3 +185,8 @@ def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
 register_controller("computed_torque", ComputedTorque)
 register_controller("model_free", ModelFree)
 register_controller("pd", PD)
+
+from controllers.constrained_model_free import ConstrainedModelFree  # noqa: E402  (section V, eq. 58 / 66)
+
+__all__.append("ConstrainedModelFree")
+register_controller("constrained_model_free", ConstrainedModelFree)

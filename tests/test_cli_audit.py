@@ -89,5 +89,5 @@ def test_list(capsys):
     for line in out.split("engines:\n")[1].splitlines():
         if not line.startswith("  "):
             break  # the next section (controllers, ...)
-        listed.add(line.strip())
-    assert listed == set(harness.engine_names())
+        listed.add(line.split()[0])
+    assert listed == set(harness.engines.engine_names(include_reference=True))

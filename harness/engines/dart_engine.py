@@ -86,15 +86,121 @@ class DartEngine(EngineBase):
         ]
         self._body = {skel.getBodyNode(i).getName(): skel.getBodyNode(i) for i in range(skel.getNumBodyNodes())}
         self._pending_constraints: list = []
+        self._constraint_record: list[dict[str, Any]] = []
+        self._mimic: list[tuple] = []  # (plant index, child body, parent body, axis in child body frame)
         self.set_state(np.array(plant.q0), np.array(plant.qd0))
         self._add_constraints()
 
     def _add_constraints(self) -> None:
+        if not self.plant.constraints:
+            return
+        # DART's JointConstraint ERP is a process-wide static (default 0.01, which left the pin 0.24 rad off
+        # after 3 s, engines.md); every constrained DART engine sets it to the same value.
+        erp = float(self.settings.option("dart_erp", 0.8))
+        max_erv = float(self.settings.option("dart_max_error_reduction_velocity", 10.0))
+        cfm = float(self.settings.option("dart_cfm", 1e-9))
+        if not (0.0 < erp <= 1.0) or not max_erv > 0 or not cfm >= 1e-9:
+            raise EngineError(f"engine 'dart': dart_erp = {erp} must be in (0, 1], dart_max_error_reduction_velocity = {max_erv} > 0, dart_cfm = {cfm} >= 1e-9")
+        joint_constraint = dart.constraint.JointConstraint
+        joint_constraint.setErrorReductionParameter(erp)
+        joint_constraint.setMaxErrorReductionVelocity(max_erv)
+        joint_constraint.setConstraintForceMixing(cfm)
+        self._constraint_solver = {"erp": erp, "max_error_reduction_velocity": max_erv, "cfm": cfm}
         for constraint in self.plant.constraints:
             translate = getattr(self, f"_add_{type(constraint).__name__}", None)
             if translate is None:
                 raise UnsupportedFeatureError(f"engine 'dart' cannot enforce constraint {constraint!r}")
             translate(constraint)
+        self.neutralised += [
+            f"JointConstraint (BallJointConstraint) ERP {erp} (DART default 0.01, process-wide static), max error "
+            f"reduction velocity {max_erv} m/s (default 10), CFM {cfm:g} (default 1e-9)",
+            *(f"constraint {r['type']}: {r['dart']}" for r in self._constraint_record),
+        ]
+
+    def _add_PinPoint(self, constraint) -> None:
+        # BallJointConstraint(body, p) stores p in the body frame at the CURRENT state and p in the world:
+        # build it at a feasible configuration so both equal the spec, then put the state back. Its two
+        # offsets stay fixed afterwards, so a later set_state does not re-anchor it.
+        host, pose = self.plant.prepared.frame_in_engine[constraint.link]
+        body = self._body.get(host)
+        if body is None or host == self.plant.prepared.root:
+            raise UnsupportedFeatureError(f"engine 'dart' cannot pin a point of link {host!r} ({constraint!r})")
+        q, qd = self.get_state()
+        feasible = self.plant.constraint_model().project(q)
+        self.set_state(feasible, np.zeros(self.n))
+        point_in_body = pose[:3, :3] @ np.asarray(constraint.point_in_link) + pose[:3, 3]
+        transform = body.getWorldTransform()
+        world_point = np.asarray(transform.rotation()) @ point_in_body + np.asarray(transform.translation())
+        gap = float(np.linalg.norm(world_point - np.asarray(constraint.anchor_in_world)))
+        ball = dart.constraint.BallJointConstraint(body, np.asarray(constraint.anchor_in_world, dtype=float))
+        self.world.getConstraintSolver().addConstraint(ball)
+        self._pending_constraints.append(ball)
+        self.set_state(q, qd)
+        self._constraint_record.append(
+            {**constraint.describe(), "dart": f"BallJointConstraint(body {host!r}, world anchor), built at a feasible q "
+             f"(point-anchor gap {gap:.2g} m there)", "body": host, "feasible_q": feasible.tolist()}
+        )
+
+    def _add_CoupleJoints(self, constraint) -> None:
+        # joint_b becomes a MIMIC joint of joint_a with a bilateral CouplerConstraint (the default Motor type
+        # acts on joint_b only, with no reaction on joint_a). Traps measured here, dartpy 6.20:
+        # - mMimicDofProps must have exactly getNumDofs() entries: the 6 default entries of JointProperties
+        #   make CouplerConstraint::excite dereference null reference joints (segfault in world.step);
+        # - a MIMIC joint ignores its commanded force, so joint_b's torque is applied as the equal and
+        #   opposite moment pair tau_b * axis on its child and parent bodies (exactly a joint torque);
+        # - the coupler removes the whole position error each step (no ERP) but its impulse model reads
+        #   only joint_b's velocity change, so it is not exact: see the report in tests/constraints.
+        joint_a = self.skeleton.getJoint(constraint.joint_a)
+        joint_b = self.skeleton.getJoint(constraint.joint_b)
+        if not isinstance(joint_b, dart.dynamics.RevoluteJoint):
+            raise UnsupportedFeatureError(
+                f"engine 'dart' cannot couple {constraint.joint_b!r} ({type(joint_b).__name__}): only a revolute joint_b is supported ({constraint!r})"
+            )
+        props = joint_b.getRevoluteJointProperties()
+        mimic = dart.dynamics.MimicDofProperties()
+        mimic.mReferenceJoint = joint_a
+        mimic.mReferenceDofIndex = 0
+        mimic.mMultiplier = float(constraint.ratio)
+        mimic.mOffset = float(constraint.offset)
+        mimic.mConstraintType = dart.dynamics.MimicConstraintType.Coupler
+        props.mMimicDofProps = [mimic]
+        props.mActuatorType = dart.dynamics.ActuatorType.MIMIC
+        joint_b.setProperties(props)
+        joint_b.setUseCouplerConstraint(True)
+        child, parent = joint_b.getChildBodyNode(), joint_b.getParentBodyNode()
+        axis = np.asarray(joint_b.getTransformFromChildBodyNode().rotation()) @ np.asarray(joint_b.getAxis(), dtype=float)
+        self._mimic.append((self.plant.joints.index(constraint.joint_b), child, parent, axis))
+        self.step = self._step_mimic  # instance attribute: the unconstrained step stays untouched
+        self._constraint_record.append(
+            {**constraint.describe(), "dart": f"{constraint.joint_b!r} MIMIC of {constraint.joint_a!r}, MimicConstraintType.Coupler, "
+             "its torque applied as a moment pair on its child/parent bodies"}
+        )
+
+    def _apply_mimic_torques(self, tau: np.ndarray) -> None:
+        bodies = {}
+        for _, child, parent, _ in self._mimic:
+            for body in (child, parent):
+                if body is not None:
+                    bodies[body.getName()] = body
+        for body in bodies.values():
+            body.setExtTorque(np.zeros(3), False)
+        for i, child, parent, axis in self._mimic:
+            moment = float(tau[i]) * (np.asarray(child.getWorldTransform().rotation()) @ axis)
+            child.addExtTorque(moment, False)
+            if parent is not None:
+                parent.addExtTorque(-moment, False)
+
+    def _step_mimic(self, tau, n_steps: int = 1) -> None:
+        """``step`` for plants with coupled joints: as ``step`` plus the MIMIC joints' torques as moment pairs."""
+        skel, world = self.skeleton, self.world
+        tau = np.asarray(tau, dtype=float)
+        for _ in range(n_steps):
+            total = tau - self._damping * self.get_state()[1] if self._has_damping else tau
+            skel.setForces(self._full(total))
+            self._apply_mimic_torques(total)
+            world.step()
+        q, qd = self.get_state()
+        self._check_state(q, qd)
 
     def _full(self, x: np.ndarray) -> np.ndarray:
         if self._identity:
@@ -148,9 +254,13 @@ class DartEngine(EngineBase):
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
         self._at(q, qd)
         self.skeleton.setForces(self._full(self._vector(tau, self.n, "tau")))
+        if self._mimic:
+            self._apply_mimic_torques(self._vector(tau, self.n, "tau"))
         self.skeleton.computeForwardDynamics()
         qdd = self._pick(self.skeleton.getAccelerations()).copy()
         self.skeleton.resetGeneralizedForces()
+        if self._mimic:
+            self.skeleton.clearExternalForces()
         return qdd
 
     @classmethod
@@ -160,6 +270,8 @@ class DartEngine(EngineBase):
     def settings_record(self) -> dict[str, Any]:
         record = super().settings_record()
         record["native"] = {"time_step": float(self.world.getTimeStep()), "gravity": np.asarray(self.world.getGravity()).tolist()}
+        if self._constraint_record:
+            record["constraints"] = {"constraints": list(self._constraint_record), "solver": dict(self._constraint_solver)}
         return record
 
     def close(self) -> None:

@@ -58,11 +58,14 @@ class MujocoEngine(EngineBase):
             raise EngineError(f"{plant.prepared.engine_path}: not an engine URDF")
         try:
             self.spec = mujoco.MjSpec.from_string(head + sep + _COMPILER + tail)
+            self._constraint_record: list[dict[str, Any]] = []
             self._add_constraints()
             self.model = self.spec.compile()
         except ValueError as exc:
             raise EngineError(f"MuJoCo could not load {plant.urdf}: {exc}") from None
         m = self.model
+        if plant.constraints:
+            self._configure_constraint_solver()
         m.opt.timestep = self.settings.dt
         m.opt.integrator = _INTEGRATORS[self.settings.integrator]
         m.opt.gravity[:] = self.settings.gravity
@@ -95,13 +98,83 @@ class MujocoEngine(EngineBase):
         self._full_m = np.zeros((self.n, self.n))
         self.set_state(np.array(plant.q0), np.array(plant.qd0))
 
-    # -- constraints (issue 4 adds the translations)
+    # -- constraints
     def _add_constraints(self) -> None:
         for constraint in self.plant.constraints:
             translate = getattr(self, f"_add_{type(constraint).__name__}", None)
             if translate is None:
                 raise UnsupportedFeatureError(f"engine 'mujoco' cannot enforce constraint {constraint!r}")
             translate(constraint)
+
+    def _solref_solimp(self) -> tuple[list[float], list[float]]:
+        """Constraint stiffness: solref (time constant s, damping ratio), solimp (d0, dwidth, width, mid, power).
+
+        MuJoCo clamps a time constant below 2 dt up to 2 dt, so the tightest usable one is 2 dt
+        (engines.md: default (0.02, 1) left the connect 0.57 rad off after 3 s)."""
+        dt = self.settings.dt
+        solref = [float(v) for v in self.settings.option("mujoco_solref", (2.0 * dt, 1.0))]
+        solimp = [float(v) for v in self.settings.option("mujoco_solimp", (0.99, 0.999, 0.001, 0.5, 2.0))]
+        if len(solref) != 2 or len(solimp) not in (2, 3, 5):
+            raise EngineError(f"engine 'mujoco': mujoco_solref = {solref} needs 2 values, mujoco_solimp = {solimp} 2, 3 or 5")
+        solimp = solimp + [0.001, 0.5, 2.0][len(solimp) - 2 :]
+        return solref, solimp
+
+    def _add_PinPoint(self, constraint) -> None:
+        # A body-based connect stores its anchor from qpos0; two sites pin the point and the world anchor
+        # independently of any state.
+        host, pose = self.plant.prepared.frame_in_engine[constraint.link]
+        point = pose[:3, :3] @ np.asarray(constraint.point_in_link) + pose[:3, 3]
+        k = len(self._constraint_record)
+        body = self.spec.body(host)
+        if body is None and host == self.plant.prepared.root:
+            body = self.spec.worldbody
+        if body is None:
+            raise EngineError(f"MuJoCo model of {self.plant.name!r} has no body {host!r} for {constraint!r}")
+        on_link, on_world = f"simxval_pin{k}_point", f"simxval_pin{k}_anchor"
+        body.add_site(name=on_link, pos=point.tolist())
+        self.spec.worldbody.add_site(name=on_world, pos=list(constraint.anchor_in_world))
+        solref, solimp = self._solref_solimp()
+        self.spec.add_equality(
+            name=f"simxval_pin{k}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=on_link, name2=on_world, solref=solref, solimp=solimp,
+        )
+        self._constraint_record.append(
+            {**constraint.describe(), "mujoco": "equality connect between sites", "site_body": host,
+             "site_pos_in_body": point.tolist(), "solref": solref, "solimp": solimp}
+        )
+
+    def _add_CoupleJoints(self, constraint) -> None:
+        # mjEQ_JOINT: joint1 - qpos0_1 = poly(joint2 - qpos0_2), poly = data[0] + data[1] x + ... + data[4] x^4.
+        # Here joint1 = joint_b, joint2 = joint_a; URDF hinges and slides have qpos0 = 0 (checked after compile).
+        solref, solimp = self._solref_solimp()
+        k = len(self._constraint_record)
+        equality = self.spec.add_equality(
+            name=f"simxval_couple{k}", type=mujoco.mjtEq.mjEQ_JOINT, name1=constraint.joint_b, name2=constraint.joint_a,
+            solref=solref, solimp=solimp,
+        )
+        data = np.zeros(len(equality.data))
+        data[:2] = float(constraint.offset), float(constraint.ratio)
+        equality.data = data
+        self._constraint_record.append(
+            {**constraint.describe(), "mujoco": "equality joint, polycoef [offset, ratio, 0, 0, 0] (joint_b = poly(joint_a))",
+             "solref": solref, "solimp": solimp}
+        )
+
+    def _configure_constraint_solver(self) -> None:
+        """Solver settings for constrained plants (unconstrained ones keep MuJoCo's defaults untouched)."""
+        m = self.model
+        for constraint in self.plant.constraints:
+            if type(constraint).__name__ == "CoupleJoints":
+                for joint in (constraint.joint_a, constraint.joint_b):
+                    if m.qpos0[int(m.joint(joint).qposadr[0])] != 0:
+                        raise EngineError(f"MuJoCo joint {joint!r} has qpos0 != 0; the coupling polynomial assumes 0")
+        m.opt.iterations = int(self.settings.option("mujoco_iterations", 100))
+        m.opt.tolerance = float(self.settings.option("mujoco_tolerance", 1e-12))
+        self.neutralised += [
+            f"constraint solver: iterations {m.opt.iterations}, tolerance {m.opt.tolerance:g} (MuJoCo default 100, 1e-8)",
+            *(f"constraint {c['type']}: {c['mujoco']}, solref {c['solref']}, solimp {c['solimp']} "
+              "(MuJoCo default solref (0.02, 1), solimp (0.9, 0.95, 0.001, 0.5, 2))" for c in self._constraint_record),
+        ]
 
     # -- state
     def set_state(self, q, qd) -> None:
@@ -163,6 +236,16 @@ class MujocoEngine(EngineBase):
         return self.data.qfrc_bias[self._vadr].copy()
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        if self.plant.constraints:
+            # the audit compares the tree model: equality constraints are switched off for this call only
+            m = self.model
+            saved = int(m.opt.disableflags)
+            m.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_EQUALITY)
+            try:
+                self._at(q, qd, tau)
+            finally:
+                m.opt.disableflags = saved
+            return self.data.qacc[self._vadr].copy()
         self._at(q, qd, tau)
         return self.data.qacc[self._vadr].copy()
 
@@ -179,6 +262,13 @@ class MujocoEngine(EngineBase):
             "disableflags": int(m.opt.disableflags),
             "gravity": m.opt.gravity.tolist(),
         }
+        if self._constraint_record:
+            record["constraints"] = {
+                "equalities": list(self._constraint_record),
+                "iterations": int(m.opt.iterations),
+                "tolerance": float(m.opt.tolerance),
+                "solver": mujoco.mjtSolver(m.opt.solver).name,
+            }
         return record
 
     def close(self) -> None:

@@ -112,6 +112,8 @@ class PybulletEngine(EngineBase):
                 "collision filter masks 0 (no self-collision)",
                 "torques re-sent before every stepSimulation (TORQUE_CONTROL is cleared each step)",
             ]
+            self._constraint_ids: list[int] = []
+            self._constraint_record: list[dict[str, Any]] = []
             self._add_constraints()
             self.set_state(np.array(plant.q0), np.array(plant.qd0))
         except BaseException:
@@ -124,6 +126,78 @@ class PybulletEngine(EngineBase):
             if translate is None:
                 raise UnsupportedFeatureError(f"engine 'pybullet' cannot enforce constraint {constraint!r}")
             translate(constraint)
+        if self.plant.constraints:
+            self._configure_constraint_solver()
+
+    def _constraint_options(self) -> tuple[float, float]:
+        """(erp, maxForce): per-constraint error reduction (fraction of the position error removed per step)
+        and force cap (N or N m). engines.md: erp 0.8, maxForce 1e6 held the pin to 8.3e-6 m."""
+        erp = float(self.settings.option("pybullet_erp", 0.8))
+        max_force = float(self.settings.option("pybullet_max_force", 1e8))
+        if not (0.0 <= erp <= 1.0) or not max_force > 0:
+            raise EngineError(f"engine 'pybullet': pybullet_erp = {erp} must be in [0, 1], pybullet_max_force = {max_force} > 0")
+        return erp, max_force
+
+    def _add_PinPoint(self, constraint) -> None:
+        c = self.client
+        host, pose = self.plant.prepared.frame_in_engine[constraint.link]
+        link = self._link_index[host]
+        if link < 0:
+            raise UnsupportedFeatureError(f"engine 'pybullet' cannot pin a point of the fixed root link {host!r} ({constraint!r})")
+        point = pose[:3, :3] @ np.asarray(constraint.point_in_link) + pose[:3, 3]  # in the engine link frame
+        # constraint pivots are given in the link's inertial (COM) frame, not its URDF link frame
+        info = pybullet.getDynamicsInfo(self.body, link, physicsClientId=c)
+        com_pos, com_orn = np.asarray(info[3]), info[4]
+        rot = np.asarray(pybullet.getMatrixFromQuaternion(com_orn)).reshape(3, 3)
+        pivot = rot.T @ (point - com_pos)
+        erp, max_force = self._constraint_options()
+        uid = pybullet.createConstraint(
+            self.body, link, -1, -1, pybullet.JOINT_POINT2POINT, [0.0, 0.0, 0.0],
+            parentFramePosition=pivot.tolist(), childFramePosition=list(constraint.anchor_in_world), physicsClientId=c,
+        )
+        pybullet.changeConstraint(uid, maxForce=max_force, erp=erp, physicsClientId=c)
+        self._constraint_ids.append(uid)
+        self._constraint_record.append(
+            {**constraint.describe(), "pybullet": "JOINT_POINT2POINT to the world (-1)", "link_index": link,
+             "pivot_in_com_frame": pivot.tolist(), "erp": erp, "maxForce": max_force}
+        )
+
+    def _add_CoupleJoints(self, constraint) -> None:
+        # btMultiBodyGearConstraint holds q_parent + gearRatio * q_child = relativePositionTarget; with
+        # parent = joint_a, child = joint_b: q_b = ratio q_a + offset <=> q_a - q_b / ratio = -offset / ratio.
+        c = self.client
+        index = dict(zip(self.plant.joints, self.joint_index))
+        a, b = index[constraint.joint_a], index[constraint.joint_b]
+        gear_ratio = -1.0 / float(constraint.ratio)
+        target = -float(constraint.offset) / float(constraint.ratio)
+        erp, max_force = self._constraint_options()
+        uid = pybullet.createConstraint(
+            self.body, a, self.body, b, pybullet.JOINT_GEAR, [0.0, 1.0, 0.0],
+            parentFramePosition=[0.0, 0.0, 0.0], childFramePosition=[0.0, 0.0, 0.0], physicsClientId=c,
+        )
+        pybullet.changeConstraint(
+            uid, gearRatio=gear_ratio, relativePositionTarget=target, maxForce=max_force, erp=erp, physicsClientId=c
+        )
+        self._constraint_ids.append(uid)
+        self._constraint_record.append(
+            {**constraint.describe(), "pybullet": "JOINT_GEAR (q_a + gearRatio q_b = relativePositionTarget)",
+             "gearRatio": gear_ratio, "relativePositionTarget": target, "erp": erp, "maxForce": max_force}
+        )
+
+    def _configure_constraint_solver(self) -> None:
+        """Global solver settings, changed only for constrained plants (unconstrained runs keep the defaults)."""
+        params = {
+            "erp": float(self.settings.option("pybullet_global_erp", 0.8)),
+            "numSolverIterations": int(self.settings.option("pybullet_solver_iterations", 200)),
+            "solverResidualThreshold": float(self.settings.option("pybullet_solver_residual", 1e-12)),
+        }
+        pybullet.setPhysicsEngineParameter(**params, physicsClientId=self.client)
+        self._solver_params = params
+        self.neutralised += [
+            f"constraint solver: global erp {params['erp']} (default 0.2), numSolverIterations "
+            f"{params['numSolverIterations']} (default 50), solverResidualThreshold {params['solverResidualThreshold']:g} (default 1e-7)",
+            *(f"constraint {r['type']}: {r['pybullet']}, erp {r['erp']}, maxForce {r['maxForce']:g}" for r in self._constraint_record),
+        ]
 
     def set_state(self, q, qd) -> None:
         q = self._vector(q, self.n, "q")
@@ -169,6 +243,9 @@ class PybulletEngine(EngineBase):
         tau = self._vector(tau, self.n, "tau")
         c = self.client
         saved = pybullet.saveState(physicsClientId=c)
+        # the audit compares the tree model: constraints are relaxed (maxForce 0) for this one step
+        for uid in self._constraint_ids:
+            pybullet.changeConstraint(uid, maxForce=0.0, physicsClientId=c)
         try:
             self.set_state(q, qd)
             pybullet.setJointMotorControlArray(self.body, self.joint_index, pybullet.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
@@ -177,6 +254,8 @@ class PybulletEngine(EngineBase):
         finally:
             pybullet.restoreState(saved, physicsClientId=c)
             pybullet.removeState(saved, physicsClientId=c)
+            for uid, record in zip(self._constraint_ids, self._constraint_record):
+                pybullet.changeConstraint(uid, maxForce=record["maxForce"], physicsClientId=c)
         return (qd_next - qd) / self.settings.dt
 
     @classmethod
@@ -189,6 +268,8 @@ class PybulletEngine(EngineBase):
         record = super().settings_record()
         params = pybullet.getPhysicsEngineParameters(physicsClientId=self.client) if self.client is not None else {}
         record["native"] = {k: (float(v) if isinstance(v, (int, float)) else str(v)) for k, v in params.items()}
+        if self._constraint_record:
+            record["constraints"] = {"constraints": list(self._constraint_record), "solver": dict(self._solver_params)}
         return record
 
     def close(self) -> None:

@@ -30,9 +30,14 @@ PARAMS = {
 ESTIMATORS = ["ideal", "finite_difference", "savgol", "levant", "kalman"]
 
 
+#: The built-in controllers; constrained_model_free needs a constrained plant and is checked in
+#: tests/constraints/test_constraint_model.py, the others here on pendulum3.
+BUILTIN = ["computed_torque", "constrained_model_free", "model_free", "pd"]
+
+
 def test_names():
-    assert controller_names() == ["computed_torque", "model_free", "pd"]
-    assert set(PARAMS) == set(CONTROLLERS)
+    assert set(BUILTIN) <= set(controller_names())
+    assert set(PARAMS) == set(BUILTIN) - {"constrained_model_free"}
 
 
 @pytest.mark.parametrize("estimator", ESTIMATORS)
@@ -67,7 +72,7 @@ def test_per_joint_gains(pendulum3):
         (lambda: ModelFree(np.nan, 1.0, 1.0), "gamma must be finite and > 0"),
         (lambda: ModelFree(1.0, "a", 1.0), "kp must be a number"),
         (lambda: ModelFree(1.0, 1.0, 1.0, u0=[[1.0]]), "u0 must be"),
-        (lambda: make_controller("lqr"), "unknown controller 'lqr'; known controllers: computed_torque, model_free, pd"),
+        (lambda: make_controller("lqr"), "unknown controller 'lqr'; known controllers: computed_torque, constrained_model_free, model_free, pd"),
         (lambda: make_controller("pd", kp=1.0, kd=1.0, ki=1.0), r"'pd' has no parameter\(s\) ki; valid params: kp, kd, gravity_compensation, estimator"),
         (lambda: make_controller("model_free", kp=1.0, kd=1.0), r"'model_free' needs parameter\(s\) gamma"),
         (lambda: make_controller("pd", kp=1.0, kd=1.0, estimator="magic"), "unknown estimator 'magic'"),

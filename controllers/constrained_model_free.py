@@ -1,0 +1,92 @@
+"""The model-free controller for constrained plants (the paper's section V, eq. 58 and 66), in discrete time.
+
+Continuous time: u' = -gamma e_hat - rho Phi(q) u, Phi = J^T J with J = dphi/dq (eq. 58; eq. 66 with the
+estimated acceleration error e_hat of eq. 20). Explicit Euler at the control period:
+
+    u[k+1] = u[k] - control_dt * (gamma * e_hat[k] + rho * Phi(q[k]) u[k])
+
+with q[k] the measured position. Why rho: torque in Im(J^T) (the constraint-force space, projector P_Phi) is
+absorbed by the constraint and never shows in q'', so the gamma loop cannot see it; without rho it stays
+wherever the transient left it and random-walks under noise. The rho term decays it at rate
+rho * lambda(Phi) (discrete: stable while rho * control_dt * lambda_max(Phi) < 2), leaving P_beta u to the
+gamma loop. With rho = 0 this is exactly :class:`controllers.ModelFree`.
+
+The controller reads the constraint model (``plant.constraint_model()``: J at the measured q, from
+Pinocchio) and nothing else of the plant's dynamics; the paper assumes the constraint equations are known.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from controllers._common import ControllerError, check_dt, check_measurement, gain, not_reset
+from controllers.base import Measurement
+from controllers.model_free import ModelFree
+
+if TYPE_CHECKING:
+    from plants import Plant
+
+
+class ConstrainedModelFree(ModelFree):
+    """u[k+1] = u[k] - control_dt (gamma e_hat + rho J(q)^T J(q) u[k]), eq. 58 / 66.
+
+    Parameters (as :class:`ModelFree`, plus rho):
+        gamma: adaptation gain in N m/s per rad/s^2, scalar or (n,), > 0 (stable below
+            :func:`controllers.gamma_bound` of the unconstrained plant).
+        rho: constraint-space decay gain, scalar >= 0, in 1/s per unit of Phi (Phi = J^T J has units
+            m^2/rad^2 for PinPoint rows and 1 for CoupleJoints rows). rho = 0 gives ModelFree.
+        kp, kd: target-dynamics gains in 1/s^2 and 1/s.
+        estimator: name, dict or instance (default ``"finite_difference"``).
+        u0: initial torque (n,) or scalar in N m (default zeros).
+        anti_windup: as in ModelFree (default False: the paper's law).
+
+    ``reset`` raises ControllerError for a plant without constraints (use ``model_free`` there).
+    """
+
+    name = "constrained_model_free"
+
+    def __init__(self, gamma, rho, kp, kd, estimator="finite_difference", u0=None, anti_windup: bool = False) -> None:
+        super().__init__(gamma, kp, kd, estimator=estimator, u0=u0, anti_windup=anti_windup)
+        rho_value = gain(rho, "rho", self.name, allow_zero=True)
+        if np.ndim(rho_value) != 0:
+            raise ControllerError(f"{self.name}: rho must be a scalar >= 0, got {rho!r}")
+        self.rho = float(rho_value)
+        self._constraints = None
+
+    def reset(self, plant: "Plant", control_dt: float) -> None:
+        check_dt(control_dt, self.name)
+        if not plant.constraints:
+            raise ControllerError(f"{self.name}: plant {plant.name!r} has no constraints; use 'model_free' for unconstrained plants")
+        self._constraints = plant.constraint_model()
+        super().reset(plant, control_dt)
+
+    def compute(self, measurement: Measurement) -> np.ndarray:
+        if self._u is None or self._constraints is None:
+            raise not_reset(self.name)
+        m = measurement
+        check_measurement(m, self._n, self.name)
+        qd, qdd = self.estimator.update(m)
+        q = np.asarray(m.q, dtype=float)
+        k = np.asarray(m.qdd_ref) - self._kp * (q - np.asarray(m.q_ref)) - self._kd * (qd - np.asarray(m.qd_ref))
+        e = qdd - k  # eq. 20
+        u = self._u
+        if self.anti_windup and not self._first:
+            u = np.asarray(m.tau_applied, dtype=float)
+        self._first = False
+        if self.rho:
+            jac = self._constraints.jacobian(q)
+            self._u = u - self._dt * (self._gamma * e + self.rho * (jac.T @ (jac @ u)))  # eq. 66
+        else:
+            self._u = u - self._gamma * self._dt * e
+        return self._u.copy()
+
+    def describe(self) -> dict[str, Any]:
+        out = super().describe()
+        out["name"] = self.name
+        out["rho"] = self.rho
+        return out
+
+    def __repr__(self) -> str:
+        return super().__repr__().replace("ModelFree(", f"ConstrainedModelFree(rho={self.rho!r}, ", 1)
