@@ -178,6 +178,66 @@ def report_cmd(out: str = typer.Argument(..., help="A folder written by `simxval
     typer.echo(f"report: {write_report(folder)}")
 
 
+class BenchFormat(str, Enum):
+    table = "table"
+    json = "json"
+
+
+@app.command("bench")
+def bench_cmd(
+    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine (repeatable; default: the three simulators)."),
+    fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json."),
+    no_sweep: bool = typer.Option(False, "--no-sweep", help="Skip the 1- and 2-worker sweep benchmark."),
+) -> None:
+    """Raw engine steps/s against the harness's closed loop, and sweep cases/s with 1 and 2 workers."""
+    from harness.bench import run_bench
+    from harness.engines import engine_names
+
+    engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
+    result = run_bench(engines, sweep=not no_sweep)
+    if fmt is BenchFormat.json:
+        typer.echo(json.dumps(result, indent=2))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"Throughput on {result['plant']}, dt = control_dt = 1 ms (steps/s)")
+    for column in ("engine", "raw", "harness CT", "harness MF", "ratio CT", "ratio MF"):
+        table.add_column(column, justify="left" if column == "engine" else "right")
+    for name, row in result["engines"].items():
+        table.add_row(
+            name, f"{row['raw_steps_per_s']:,.0f}", f"{row['harness_computed_torque_steps_per_s']:,.0f}",
+            f"{row['harness_model_free_steps_per_s']:,.0f}", f"{row['ratio_computed_torque']:.2f}", f"{row['ratio_model_free']:.2f}",
+        )
+    console = Console()
+    console.print(table)
+    if "sweep" in result:
+        sweep = result["sweep"]
+        console.print(
+            f"sweep of {sweep['cases']} cases: {sweep['cases_per_s_1_worker']:.2f} cases/s with 1 worker, "
+            f"{sweep['cases_per_s_2_workers']:.2f} with 2 ({sweep['speedup']:.2f}x)"
+        )
+
+
+@app.command("converge")
+def converge_cmd(
+    target: str = typer.Argument(..., help="An experiment name or file, or a stored case (OUT/cases/<id>)."),
+    dt: float = typer.Option(1e-3, "--dt", help="Coarsest physics time step (s)."),
+    levels: int = typer.Option(4, "--levels", help="Number of time steps: dt, dt/2, dt/4, ..."),
+    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine or engine:integrator (repeatable)."),
+    fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for the table and the log-log figure."),
+) -> None:
+    """Split cross-engine gaps into a numerical part (vanishes with dt) and a modelling residual."""
+    from harness.converge import converge_cli
+
+    if levels < 2:
+        raise UserError(f"--levels {levels}; a convergence study needs at least 2 levels")
+    if not dt > 0:
+        raise UserError(f"--dt {dt}; give a positive time step in s")
+    converge_cli(target, dt=dt, levels=levels, engines=list(engine) if engine else None, fmt=fmt.value, out=out)
+
+
 def main(argv: Optional[List[str]] = None) -> None:
     """Console-script entry point: runs the app, turning user mistakes into one line and exit code 2."""
     try:

@@ -11,6 +11,9 @@ off every default that would make it disagree with the others and lists what it 
 
 from __future__ import annotations
 
+import math
+import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
@@ -156,6 +159,35 @@ class EngineBase:
                 f"engine {self.name!r}: runaway state (|q| max {np.max(np.abs(q)):.3g} rad, "
                 f"|qd| max {np.max(np.abs(qd)):.3g} rad/s)"
             )
+
+    def _torque(self, tau) -> np.ndarray:
+        """tau as a float (n,) array; ValueError for a wrong shape, PhysicsError for a non-finite value
+        (MuJoCo would reset, PyBullet poison its state and DART drop the torque, each silently)."""
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (self.n,):
+            raise ValueError(f"engine {self.name!r}: tau has shape {tau.shape}; expected ({self.n},)")
+        if not math.isfinite(float(np.add.reduce(tau))):  # any NaN or inf makes the sum non-finite
+            raise PhysicsError(f"engine {self.name!r}: non-finite torque {tau.tolist()}")
+        return tau
+
+    @contextmanager
+    def _state_kept(self):
+        """Restore (q, q') afterwards: the audit queries must not move a running simulation."""
+        q, qd = self.get_state()
+        try:
+            yield
+        finally:
+            self.set_state(q, qd)
+
+    def raw_loop(self, steps: int) -> float:
+        """Seconds for ``steps`` iterations of: apply a torque, step, read (q, q') through the simulator's
+        native API with nothing else (the benchmark baseline). Engines override it."""
+        zero = np.zeros(self.n)
+        start = time.perf_counter()
+        for _ in range(steps):
+            self.step(zero)
+            self.get_state()
+        return time.perf_counter() - start
 
     @staticmethod
     def _vector(values, n: int, what: str) -> np.ndarray:

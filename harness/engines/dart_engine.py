@@ -12,6 +12,7 @@ Traps handled here (each measured, see shared/notes/engines.md):
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -193,7 +194,7 @@ class DartEngine(EngineBase):
     def _step_mimic(self, tau, n_steps: int = 1) -> None:
         """``step`` for plants with coupled joints: as ``step`` plus the MIMIC joints' torques as moment pairs."""
         skel, world = self.skeleton, self.world
-        tau = np.asarray(tau, dtype=float)
+        tau = self._torque(tau)
         for _ in range(n_steps):
             total = tau - self._damping * self.get_state()[1] if self._has_damping else tau
             skel.setForces(self._full(total))
@@ -224,7 +225,7 @@ class DartEngine(EngineBase):
 
     def step(self, tau, n_steps: int = 1) -> None:
         skel, world = self.skeleton, self.world
-        tau = np.asarray(tau, dtype=float)
+        tau = self._torque(tau)
         full = self._full(tau)
         for _ in range(n_steps):
             if self._has_damping:
@@ -243,15 +244,31 @@ class DartEngine(EngineBase):
         return x if self._identity else x[self._index]
 
     def mass_matrix(self, q) -> np.ndarray:
-        self._at(q, np.zeros(self.n))
-        m = np.asarray(self.skeleton.getMassMatrix(), dtype=float)
-        return m if self._identity else m[np.ix_(self._index, self._index)]
+        with self._state_kept():
+            self._at(q, np.zeros(self.n))
+            m = np.asarray(self.skeleton.getMassMatrix(), dtype=float)
+            return m if self._identity else m[np.ix_(self._index, self._index)]
 
     def bias(self, q, qd) -> np.ndarray:
-        self._at(q, qd)
-        return self._pick(self.skeleton.getCoriolisAndGravityForces()).copy()
+        with self._state_kept():
+            self._at(q, qd)
+            return self._pick(self.skeleton.getCoriolisAndGravityForces()).copy()
+
+    def raw_loop(self, steps: int) -> float:
+        skel, world = self.skeleton, self.world
+        tau = np.zeros(self.n)
+        start = time.perf_counter()
+        for _ in range(steps):
+            skel.setForces(tau)
+            world.step()
+            skel.getPositions(), skel.getVelocities()
+        return time.perf_counter() - start
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        with self._state_kept():
+            return self._forward_dynamics(q, qd, tau)
+
+    def _forward_dynamics(self, q, qd, tau) -> np.ndarray:
         self._at(q, qd)
         self.skeleton.setForces(self._full(self._vector(tau, self.n, "tau")))
         if self._mimic:

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import time
+
 import mujoco
 import numpy as np
 
@@ -195,7 +197,7 @@ class MujocoEngine(EngineBase):
     def step(self, tau, n_steps: int = 1) -> None:
         m, d = self.model, self.data
         applied = d.qfrc_applied
-        tau = np.asarray(tau, dtype=float)
+        tau = self._torque(tau)
         for _ in range(n_steps):
             if self._has_damping:
                 qd = d.qvel if self._identity else d.qvel[self._vadr]
@@ -227,15 +229,31 @@ class MujocoEngine(EngineBase):
         mujoco.mj_forward(self.model, d)
 
     def mass_matrix(self, q) -> np.ndarray:
-        self._at(q, np.zeros(self.n))
-        mujoco.mj_fullM(self.model, self.data, self._full_m)
-        return self._full_m[np.ix_(self._vadr, self._vadr)].copy()
+        with self._state_kept():
+            self._at(q, np.zeros(self.n))
+            mujoco.mj_fullM(self.model, self.data, self._full_m)
+            return self._full_m[np.ix_(self._vadr, self._vadr)].copy()
 
     def bias(self, q, qd) -> np.ndarray:
-        self._at(q, qd)
-        return self.data.qfrc_bias[self._vadr].copy()
+        with self._state_kept():
+            self._at(q, qd)
+            return self.data.qfrc_bias[self._vadr].copy()
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        with self._state_kept():
+            return self._forward_dynamics(q, qd, tau)
+
+    def raw_loop(self, steps: int) -> float:
+        m, d = self.model, self.data
+        tau = np.zeros(self.n)
+        start = time.perf_counter()
+        for _ in range(steps):
+            d.qfrc_applied[:] = tau
+            mujoco.mj_step(m, d)
+            d.qpos.copy(), d.qvel.copy()
+        return time.perf_counter() - start
+
+    def _forward_dynamics(self, q, qd, tau) -> np.ndarray:
         if self.plant.constraints:
             # the audit compares the tree model: equality constraints are switched off for this call only
             m = self.model

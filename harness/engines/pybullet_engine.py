@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from contextlib import contextmanager
 from typing import Any, ClassVar
 
@@ -212,7 +213,7 @@ class PybulletEngine(EngineBase):
 
     def step(self, tau, n_steps: int = 1) -> None:
         c, body, joints = self.client, self.body, self.joint_index
-        tau = np.asarray(tau, dtype=float)
+        tau = self._torque(tau)
         forces = tau.tolist()
         for _ in range(n_steps):
             if self._has_damping:
@@ -222,6 +223,16 @@ class PybulletEngine(EngineBase):
             pybullet.stepSimulation(physicsClientId=c)
         q, qd = self.get_state()
         self._check_state(q, qd)
+
+    def raw_loop(self, steps: int) -> float:
+        c, body, joints = self.client, self.body, self.joint_index
+        forces = [0.0] * self.n
+        start = time.perf_counter()
+        for _ in range(steps):
+            pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL, forces=forces, physicsClientId=c)
+            pybullet.stepSimulation(physicsClientId=c)
+            pybullet.getJointStates(body, joints, physicsClientId=c)
+        return time.perf_counter() - start
 
     # -- audit
     def mass_matrix(self, q) -> np.ndarray:

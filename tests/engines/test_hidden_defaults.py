@@ -149,8 +149,9 @@ def test_mujoco_autoreset_disabled(make, mujoco):
     engine = make("mujoco", "pendulum3")
     assert engine.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
     engine.set_state(Q, QD)
+    engine.data.qvel[0] = np.nan  # a bad state from inside (a NaN torque is refused before MuJoCo sees it)
     with pytest.raises(PhysicsError, match="mujoco"):
-        engine.step(np.array([np.nan, 0.0, 0.0]))
+        engine.step(np.zeros(3))
     q, qd = engine.get_state()
     # the diverged state is kept for inspection; an autoreset would have put back finite default values
     assert not np.all(np.isfinite(np.concatenate([q, qd])))
@@ -158,8 +159,9 @@ def test_mujoco_autoreset_disabled(make, mujoco):
     scratch = make("mujoco", "pendulum3")
     scratch.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
     scratch.set_state(Q, QD)
+    scratch.data.qvel[0] = np.nan
     with pytest.raises(PhysicsError):
-        scratch.step(np.array([np.nan, 0.0, 0.0]))
+        scratch.step(np.zeros(3))
     assert np.all(np.isfinite(np.concatenate(scratch.get_state())))
 
 
@@ -336,53 +338,27 @@ def test_divergence_raises_within_n_steps(make, engine_name):
         engine.step(np.full(3, 1e9), n_steps=5)
 
 
-# Known package bugs (see the reasons). Keyed by engine so the xfail is strict on exactly the engines that
-# show the bug: an engine that gets fixed then XPASSes and fails, and the entry must be removed.
-NAN_TORQUE_BUG = {
-    "dart": "DartEngine.step passes a NaN/inf torque to Skeleton.setForces; DART logs 'Non-finite ... "
-    "Skipping' and steps with that torque dropped, so step() returns normally with a finite state",
-}
-STATE_MUTATION_BUG = {
-    "mujoco": "MujocoEngine.mass_matrix/bias/forward_dynamics write (q, qd) into MjData and leave it there",
-    "dart": "DartEngine.mass_matrix/bias/forward_dynamics call set_state(q, qd) and leave it there",
-}
-
-
-def _known_bug(request, table, key):
-    if key in table:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=table[key]))
+# Each of these was a bug once (DART dropped a NaN torque silently, no engine checked tau's length, MuJoCo
+# and DART audit queries moved the simulation): EngineBase._torque and _state_kept now guard all engines.
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf], ids=["nan", "inf"])
-def test_non_finite_torque_raises(request, make, engine_name, bad):
-    _known_bug(request, NAN_TORQUE_BUG, engine_name)
+def test_non_finite_torque_raises(make, engine_name, bad):
     engine = make(engine_name, "pendulum3")
     engine.set_state(Q, QD)
     with pytest.raises(PhysicsError):
         engine.step(np.array([bad, 0.0, 0.0]))
 
 
-#: (engine, torque length) -> reason, for pendulum3 (3 joints)
-WRONG_LENGTH_TORQUE_BUG = {
-    **{("dart", n): "DartEngine.step does not check tau's shape; Skeleton.setForces logs 'Invalid number of "
-       "entries ... Nothing will be set!' and the step runs with zero torque" for n in (1, 2, 4)},
-    ("mujoco", 1): "MujocoEngine.step writes qfrc_applied[:] = tau, which broadcasts a length-1 torque to every joint",
-    **{("pybullet", n): "PybulletEngine.step does not check tau's shape; pybullet raises pybullet.error "
-       "('number of forces should match the joint indices'), not ValueError" for n in (1, 2, 4)},
-}
-
-
 @pytest.mark.parametrize("length", [1, 2, 4])
-def test_wrong_length_torque_raises_value_error(request, make, engine_name, length):
-    # set_state raises ValueError for a wrong-length vector; step should do the same
-    _known_bug(request, WRONG_LENGTH_TORQUE_BUG, (engine_name, length))
+def test_wrong_length_torque_raises_value_error(make, engine_name, length):
+    # set_state raises ValueError for a wrong-length vector; step does the same
     engine = make(engine_name, "pendulum3")
     with pytest.raises(ValueError):
         engine.step(np.zeros(length))
 
 
-def test_audit_queries_leave_state_alone(request, make, engine_name):
-    _known_bug(request, STATE_MUTATION_BUG, engine_name)
+def test_audit_queries_leave_state_alone(make, engine_name):
     engine = make(engine_name, "pendulum3")
     engine.set_state(Q, QD)
     engine.mass_matrix(np.zeros(3))
