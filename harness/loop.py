@@ -33,6 +33,9 @@ STATUS_OK = "ok"
 STATUS_DIVERGED = "diverged"
 
 
+_sum = np.add.reduce
+
+
 class LoopError(ValueError):
     """Inconsistent closed-loop settings (time steps, shapes, limits)."""
 
@@ -126,8 +129,9 @@ def _reference_function(q_ref: ReferenceLike, n: int) -> Callable[[float], tuple
                 q, qd, qdd = (np.asarray(v, dtype=float) for v in value)
             else:
                 q, qd, qdd = np.asarray(value, dtype=float), zeros, zeros
-            if q.shape != (n,):
-                raise LoopError(f"q_ref(t) returned shape {q.shape}; expected ({n},)")
+            for what, part in (("q_ref", q), ("qd_ref", qd), ("qdd_ref", qdd)):
+                if part.shape != (n,):
+                    raise LoopError(f"q_ref(t) returned {what} of shape {part.shape}; expected ({n},)")
             return q, qd, qdd
 
         return reference
@@ -148,7 +152,11 @@ def _limits(torque_limits, plant: "Plant") -> np.ndarray | None:
         if plant.torque_limits is None:
             raise LoopError(f"torque_limits = 'plant' but plant {plant.name!r} has no torque limits")
         return np.array(plant.torque_limits)
-    limits = np.broadcast_to(np.asarray(torque_limits, dtype=float), (plant.n,)).copy()
+    limits = np.asarray(torque_limits, dtype=float)
+    if limits.ndim == 0:
+        limits = np.full(plant.n, float(limits))
+    if limits.shape != (plant.n,):
+        raise LoopError(f"torque_limits has {limits.size} values; the plant has {plant.n} joints (or give one number)")
     if np.any(~(limits > 0)):
         raise LoopError(f"torque_limits = {limits.tolist()} N m; each limit must be > 0")
     return limits
@@ -210,9 +218,14 @@ def simulate(
     ticks = int(math.floor(duration / control_dt + 1e-9))
     reference = _reference_function(q_ref, n)
     limits = _limits(torque_limits, plant)
+    lower = None if limits is None else -limits
     q_start = _state_vector(plant.q0 if q0 is None else q0, n, "q0")
     qd_start = _state_vector(plant.qd0 if qd0 is None else qd0, n, "qd0")
-    noise = np.broadcast_to(np.asarray(noise_std, dtype=float), (n,)).copy()
+    noise = np.asarray(noise_std, dtype=float)
+    if noise.ndim == 0:
+        noise = np.full(n, float(noise))
+    if noise.shape != (n,):
+        raise LoopError(f"noise_std has {noise.size} values; the plant has {n} joints (or give one number)")
     if np.any(noise < 0) or not np.all(np.isfinite(noise)):
         raise LoopError(f"noise_std = {noise_std!r} rad; it must be >= 0")
     if not (quantization >= 0 and math.isfinite(quantization)):
@@ -269,11 +282,11 @@ def simulate(
             if tau_cmd.shape != (n,):
                 raise LoopError(f"controller {controller.name!r} returned shape {tau_cmd.shape}; expected ({n},)")
             cmd_log[k] = tau_cmd
-            if not np.all(np.isfinite(tau_cmd)):
+            if not math.isfinite(_sum(tau_cmd)):  # any NaN or inf makes the sum non-finite
                 status, status_time = STATUS_DIVERGED, float(time_k)
                 message = f"controller {controller.name!r} returned a non-finite torque at t = {time_k:.6g} s"
                 break
-            tau = np.clip(tau_cmd, -limits, limits) if limits is not None else tau_cmd
+            tau = np.minimum(np.maximum(tau_cmd, lower), limits) if limits is not None else tau_cmd
             tau_log[k] = tau
             try:
                 sim.step(tau, substeps)

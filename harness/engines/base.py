@@ -149,8 +149,14 @@ class EngineBase:
             )
 
     def _check_state(self, q: np.ndarray, qd: np.ndarray) -> None:
-        # one cheap comparison per vector in the common case (NaN compares False)
-        if np.abs(q).max() <= self.settings.max_abs_q and np.abs(qd).max() <= self.settings.max_abs_qd:
+        # the common case in ~0.5 us for small n (numpy reductions cost ~1 us each on tiny arrays);
+        # the sum catches NaN and inf, which max/min comparisons can miss
+        ql, qdl = q.tolist(), qd.tolist()
+        if (
+            math.isfinite(sum(ql) + sum(qdl))
+            and max(ql) <= self.settings.max_abs_q and -min(ql) <= self.settings.max_abs_q
+            and max(qdl) <= self.settings.max_abs_qd and -min(qdl) <= self.settings.max_abs_qd
+        ):
             return
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             raise PhysicsError(f"engine {self.name!r}: non-finite state q={q}, qd={qd}")
@@ -166,7 +172,7 @@ class EngineBase:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.n,):
             raise ValueError(f"engine {self.name!r}: tau has shape {tau.shape}; expected ({self.n},)")
-        if not math.isfinite(float(np.add.reduce(tau))):  # any NaN or inf makes the sum non-finite
+        if not math.isfinite(sum(tau.tolist())):  # any NaN or inf makes the sum non-finite
             raise PhysicsError(f"engine {self.name!r}: non-finite torque {tau.tolist()}")
         return tau
 

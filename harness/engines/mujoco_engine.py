@@ -41,6 +41,8 @@ _INTEGRATORS = {
 }
 
 _WARNINGS = tuple(int(w) for w in mujoco.mjtWarning.__members__.values() if w.name != "mjNWARNING")
+# the warnings that mean a diverging state (the others, e.g. a full contact buffer, cannot occur here)
+_BADQPOS, _BADQVEL, _BADQACC = (int(getattr(mujoco.mjtWarning, n)) for n in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC"))
 
 _COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" balanceinertia="false" angle="radian"/></mujoco>'
 
@@ -97,6 +99,7 @@ class MujocoEngine(EngineBase):
         self._vadr = np.array(vadr)
         self._identity = bool(np.all(self._qadr == np.arange(self.n)) and np.all(self._vadr == np.arange(self.n)))
         self._warnings = 0
+        self._bad_state_warnings = tuple(self.data.warning[i] for i in (_BADQPOS, _BADQVEL, _BADQACC))
         self._full_m = np.zeros((self.n, self.n))
         self.set_state(np.array(plant.q0), np.array(plant.qd0))
 
@@ -209,14 +212,14 @@ class MujocoEngine(EngineBase):
             else:
                 applied[self._vadr] = total
             mujoco.mj_step(m, d)
-        warning = d.warning  # indexing is cheap; iterating the list is not (~40 us)
-        count = sum(warning[i].number for i in _WARNINGS)
+        bad_qpos, bad_qvel, bad_qacc = self._bad_state_warnings  # live views into d.warning
+        count = bad_qpos.number + bad_qvel.number + bad_qacc.number
         if count != self._warnings:
             self._warnings = count
+            warning = d.warning
             names = [mujoco.mjtWarning(i).name for i in _WARNINGS if warning[i].number]
             raise PhysicsError(f"engine 'mujoco' flagged instability ({', '.join(names)}) at t = {d.time:.6g} s")
-        q, qd = self.get_state()
-        self._check_state(q, qd)
+        self._check_state(d.qpos, d.qvel)  # views: _check_state only reads
 
     # -- audit
     def _at(self, q, qd, tau=None) -> None:
