@@ -81,13 +81,14 @@ def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None
 
 @dataclass(frozen=True)
 class Tolerances:
-    """What decides a verdict. ``q_max_dev`` (rad): largest allowed pairwise max |q_a - q_b|;
-    ``metric_rel_spread``: largest allowed (max - min) / max(|mean|, metric_abs_floor) of each metric;
-    ``metric_abs_floor``: below this absolute size a metric's spread is measured absolutely."""
+    """What decides a verdict. ``q_max_dev`` (rad): largest allowed pairwise max |q_a - q_b|. A metric
+    agrees across engines when max - min <= max(metric_rel_spread * |mean|, metric_abs_floor): relative
+    for sizeable values, absolute (in the metric's own unit) for values near zero, whose relative spread
+    says nothing (a final error of 1e-10 rad on one engine and 3e-10 rad on another agree)."""
 
     q_max_dev: float = 1e-8
     metric_rel_spread: float = 1e-6
-    metric_abs_floor: float = 1e-9
+    metric_abs_floor: float = 1e-8
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -145,13 +146,17 @@ def compare_group(group: str, trajectories: Mapping[str, "Trajectory"], metrics:
         if np.all(np.isnan(values)):
             continue
         if np.any(np.isnan(values)):
-            spread = math.inf
+            spread, difference, allowed = math.inf, math.inf, 0.0
         else:
-            scale = max(abs(float(values.mean())), tolerances.metric_abs_floor)
-            spread = float((values.max() - values.min()) / scale)
+            mean = abs(float(values.mean()))
+            difference = float(values.max() - values.min())
+            spread = difference / max(mean, 1e-300)
+            allowed = max(tolerances.metric_rel_spread * mean, tolerances.metric_abs_floor)
         comparison.spreads[name] = spread
-        if name in VERDICT_METRICS and all(s == "ok" for s in statuses.values()) and spread > tolerances.metric_rel_spread:
+        if name in VERDICT_METRICS and all(s == "ok" for s in statuses.values()) and difference > allowed:
             comparison.engine_independent = False
             worst = engines[int(np.nanargmax(values))], engines[int(np.nanargmin(values))]
-            comparison.reasons.append(f"{name} spread {spread:.3g} > {tolerances.metric_rel_spread:.3g} ({worst[0]} vs {worst[1]})")
+            comparison.reasons.append(
+                f"{name} differs by {difference:.3g} ({spread:.3g} relative) > allowed {allowed:.3g} ({worst[0]} vs {worst[1]})"
+            )
     return comparison

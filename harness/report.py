@@ -129,7 +129,10 @@ def figure_deviation(out: Path, cases, trajectories, scenario: str) -> Path | No
     if sub["engine"].nunique() < 2:
         return None
     limits = list(dict.fromkeys(sub["torque_limits"]))
-    fig, axes = plt.subplots(1, len(limits), figsize=(6.0 * len(limits), 3.8), squeeze=False, sharey=True)
+    pairs = sub["engine"].nunique() * (sub["engine"].nunique() - 1) // 2
+    legend_rows = (sub["variant"].nunique() * pairs + 2) // 3
+    height = 4.2 + 0.2 * legend_rows
+    fig, axes = plt.subplots(1, len(limits), figsize=(6.5 * len(limits), height), squeeze=False, sharey=True)
     for c, limit in enumerate(limits):
         ax = axes[0][c]
         part = sub[sub["torque_limits"] == limit]
@@ -148,8 +151,7 @@ def figure_deviation(out: Path, cases, trajectories, scenario: str) -> Path | No
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
     fig.suptitle(f"{scenario}: cross-engine deviation\n(1e-17 rad floor = identical)", fontsize=11)
-    rows = (len(labels) + 2) // 3
-    fig.tight_layout(rect=(0, min(0.05 * rows + 0.02, 0.6), 1, 0.92))
+    fig.tight_layout(rect=(0, min((0.2 * legend_rows + 0.25) / height, 0.6), 1, 0.9))
     path = out / f"deviation_{scenario}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
