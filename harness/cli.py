@@ -152,6 +152,10 @@ def run_cmd(
     if workers is not None and workers < 1:
         raise UserError(f"--workers {workers}; give a number of worker processes >= 1")
     out_dir = out or f"reports/{spec.name}"
+    from harness.runner import gamma_warnings
+
+    for warning in gamma_warnings(spec.cases(engines), spec.plants()):
+        typer.echo(f"simxval: warning: {warning}", err=True)
     summary = run_experiment(
         spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume, progress=not no_progress
     )
@@ -162,7 +166,11 @@ def run_cmd(
     )
     for failure in summary.failures[:10]:
         typer.echo(f"  failed: {failure}", err=True)
+    if len(summary.failures) > 10:
+        typer.echo(f"  ... and {len(summary.failures) - 10} more (see cases.parquet)", err=True)
     typer.echo(f"report: {summary.report}")
+    if summary.failures:  # a diverged or not engine-independent case is a finding; a crashed one is not
+        raise typer.Exit(code=1)
 
 
 @app.command("report")

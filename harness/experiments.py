@@ -161,10 +161,14 @@ class Experiment:
             if len(target) != plant.n or not all(math.isfinite(v) for v in target):
                 raise ExperimentError(f"{self.source}: scenario {scenario['name']!r} target = {target} must be {plant.n} finite numbers")
             if plant.constraints:
-                model = plant.constraint_model()
-                q0 = model.project(q0).tolist()
-                projected = model.project(target)
-                target = projected.tolist()
+                from plants.constraints import ConstraintError
+
+                try:
+                    model = plant.constraint_model()
+                    q0 = model.project(q0).tolist()
+                    target = model.project(target).tolist()
+                except ConstraintError as exc:
+                    raise ExperimentError(f"{self.source}: scenario {scenario['name']!r}: {exc}") from None
             for controller in self.controllers:
                 if "scenarios" in controller and scenario["name"] not in controller["scenarios"]:
                     continue

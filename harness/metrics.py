@@ -27,7 +27,12 @@ def step_metrics(t: np.ndarray, y: np.ndarray, y0: float, target: float) -> dict
     if abs(step) < 1e-12 or len(t) < 3 or not np.all(np.isfinite(y)):
         return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
     normalised = (np.asarray(y) - y0) / step  # the response of a unit step
-    info = control.step_info(normalised, T=np.asarray(t) - t[0], yfinal=1.0, SettlingTimeThreshold=SETTLING_THRESHOLD, RiseTimeLimits=RISE_LIMITS)
+    if normalised.max() < RISE_LIMITS[0]:  # never left the start: no rise, no settling
+        return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
+    try:
+        info = control.step_info(normalised, T=np.asarray(t) - t[0], yfinal=1.0, SettlingTimeThreshold=SETTLING_THRESHOLD, RiseTimeLimits=RISE_LIMITS)
+    except (IndexError, ValueError):  # step_info needs a response that crosses its rise limits
+        return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
     return {
         "overshoot_pct": float(info["Overshoot"]),
         "rise_time": float(info["RiseTime"]),
@@ -126,6 +131,9 @@ def compare_group(group: str, trajectories: Mapping[str, "Trajectory"], metrics:
     if len(set(statuses.values())) > 1:
         comparison.engine_independent = False
         comparison.reasons.append("status differs: " + ", ".join(f"{e}={s}" for e, s in statuses.items()))
+    elif set(statuses.values()) <= {"error", "unsupported"}:
+        comparison.engine_independent = False
+        comparison.reasons.append(f"no engine ran the case (all {next(iter(statuses.values()), 'missing')})")
     for a, b in itertools.combinations(engines, 2):
         qa, qb = trajectories[a].q, trajectories[b].q
         rows = min(len(qa), len(qb))

@@ -107,7 +107,8 @@ def figure_step_responses(out: Path, cases, trajectories, scenario: str) -> Path
             if r == len(engines) - 1:
                 ax.set_xlabel("time (s)")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=9, frameon=False)
+    if labels:
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=9, frameon=False)
     fig.suptitle(f"{scenario}: step response of joint {joint + 1} per engine\n(solid: computed torque, dotted: model-free)", fontsize=11)
     fig.tight_layout(rect=(0, 0.06 + 0.01 * (len(labels) // 5), 1, 0.95))
     path = out / f"step_response_{scenario}.png"
@@ -149,7 +150,8 @@ def figure_deviation(out: Path, cases, trajectories, scenario: str) -> Path | No
         ax.set_ylabel("max over joints |q_a - q_b| (rad)")
         ax.grid(True, which="both", alpha=0.3)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
+    if labels:
+        fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
     fig.suptitle(f"{scenario}: cross-engine deviation\n(1e-17 rad floor = identical)", fontsize=11)
     fig.tight_layout(rect=(0, min((0.2 * legend_rows + 0.25) / height, 0.6), 1, 0.9))
     path = out / f"deviation_{scenario}.png"
@@ -186,7 +188,8 @@ def figure_constraints(out: Path, cases, scenario: str) -> Path | None:
         ax.set_xlabel("time (s)")
         ax.set_ylabel("constraint violation ||phi(q)|| (m)")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(fontsize=8)
     fig.tight_layout()
     path = out / f"constraints_{scenario}.png"
     fig.savefig(path, dpi=110)
@@ -205,6 +208,9 @@ def tables(out: Path, cases) -> dict[str, Any]:
         keep = [c for c in ("plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err", "error") if c in audit]
         result["audit"] = audit[keep]
     metrics = [m for m in TABLE_METRICS if m in cases]
+    if not metrics:
+        result["status"] = cases.groupby(["engine", "status"]).size().unstack(fill_value=0).reset_index()
+        return result
     long = cases.melt(id_vars=["scenario", "variant", "torque_limits", "engine"], value_vars=metrics, var_name="metric")
     long["metric"] = [f"{m} ({TABLE_METRICS[m]})" for m in long["metric"]]
     wide = long.pivot_table(index=["scenario", "variant", "torque_limits", "metric"], columns="engine", values="value", aggfunc="first", sort=False)

@@ -87,7 +87,11 @@ def run_case(task: CaseTask) -> dict[str, Any]:
     folder = case_dir(Path(task.out_dir), case.case_id)
     started = time.perf_counter()
     record: dict[str, Any] = {"case_id": case.case_id, "group_id": case.group_id, "spec": spec, "metrics": {}}
+    import warnings
+
     try:
+        # the parent has already warned once per controller (gamma_warnings); workers stay quiet
+        warnings.simplefilter("ignore", controllers.GammaWarning)
         controller = controllers.make_controller(controller_spec["type"], **controller_spec["params"])
         limits = _torque_limits(scenario["torque_limits"], plant)
         trajectory = simulate(
@@ -162,8 +166,7 @@ def summary_row(record: dict[str, Any]) -> dict[str, Any]:
         "status": record.get("status", STATUS_ERROR),
         "status_time": record.get("status_time"),
         "message": record.get("message", ""),
-        "wall_time_s": record.get("wall_time_s"),
-    }
+    }  # wall time stays in case.json: cases.parquet is a pure function of the specs and seeds
     for key, value in record.get("metrics", {}).items():
         row[key] = value
     return row
@@ -191,6 +194,7 @@ class RunSummary:
     report: Path | None
     wall_time_s: float
     failures: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
 
 def run_experiment(
@@ -213,6 +217,7 @@ def run_experiment(
     out.mkdir(parents=True, exist_ok=True)
     cases = experiment.cases(engines)
     plants_by_scenario = experiment.plants()
+    warnings = gamma_warnings(cases, plants_by_scenario)
     tasks = [CaseTask(case, plants_by_scenario[case.spec["scenario"]["name"]], str(out)) for case in cases]
     rows: dict[str, dict[str, Any]] = {}
     todo = []
@@ -255,8 +260,31 @@ def run_experiment(
     return RunSummary(
         out_dir=out, cases=len(cases), ran=len(todo), skipped=len(tasks) - len(todo), statuses=statuses,
         groups=len(verdicts), independent=sum(1 for v in verdicts if v["engine_independent"]), report=report_path,
-        wall_time_s=time.perf_counter() - started, failures=failures,
+        wall_time_s=time.perf_counter() - started, failures=failures, warnings=warnings,
     )
+
+
+def gamma_warnings(cases: list[Case], plants_by_scenario: dict[str, Any]) -> list[str]:
+    """One line per distinct controller whose gamma exceeds the discrete-time stability bound (the run
+    goes ahead: a diverging case is a finding, reported with status 'diverged')."""
+    import controllers
+
+    seen, out = set(), []
+    for case in cases:
+        spec = case.spec
+        params = spec["controller"]["params"]
+        if "gamma" not in params or case.group_id in seen:
+            continue
+        seen.add(case.group_id)
+        plant = plants_by_scenario[spec["scenario"]["name"]]
+        bound = controllers.gamma_bound(plant, spec["scenario"]["control_dt"], spec["scenario"]["q0"])
+        gamma = np.max(np.atleast_1d(params["gamma"]))
+        if gamma > bound:
+            out.append(
+                f"{spec['scenario']['name']}/{spec['controller']['label']}: gamma = {gamma:.4g} exceeds the stability bound "
+                f"{bound:.4g} (2 / (control_dt lambda_max(M^-1)) at q0); expect divergence"
+            )
+    return sorted(set(out))
 
 
 def _write_cases_table(out: Path, rows: list[dict[str, Any]]) -> None:
