@@ -24,9 +24,13 @@ _entries: dict[str, Union[str, type]] = {
     "dart": "harness.engines.dart_engine:DartEngine",
     "mujoco": "harness.engines.mujoco_engine:MujocoEngine",
     "pybullet": "harness.engines.pybullet_engine:PybulletEngine",
+    "reference": "harness.engines.reference_engine:ReferenceEngine",
 }
-_install_hint = {"dart": "dartpy", "mujoco": "mujoco", "pybullet": "pybullet"}
+_install_hint = {"dart": "dartpy", "mujoco": "mujoco", "pybullet": "pybullet", "reference": "pin scipy"}
 _BUILTIN = ("dart", "mujoco", "pybullet")
+#: Engines that are references rather than simulators under test: accepted wherever an engine name is,
+#: but not listed by ``engine_names()`` (so "every engine" means every simulator).
+_REFERENCES = {"reference"}
 _entry_points_loaded = False
 
 
@@ -48,26 +52,39 @@ def _load_entry_points() -> None:
         _entries.setdefault(ep.name, ep.value)
 
 
-def register_engine(name: str, engine: Union[str, type], *, overwrite: bool = False) -> None:
-    """Register an engine class (or a lazy ``"module:Class"`` string) under ``name``."""
+def register_engine(name: str, engine: Union[str, type], *, overwrite: bool = False, reference: bool = False) -> None:
+    """Register an engine class (or a lazy ``"module:Class"`` string) under ``name``.
+
+    ``reference=True`` marks a reference model rather than a simulator under test: it is accepted
+    wherever an engine name is, but ``engine_names()`` lists it only with ``include_reference=True``.
+    """
     if name in _entries and not overwrite:
         raise EngineError(f"an engine named {name!r} is already registered; pass overwrite=True to replace it")
     _entries[name] = engine
+    if reference:
+        _REFERENCES.add(name)
+    else:
+        _REFERENCES.discard(name)
 
 
 def unregister_engine(name: str) -> None:
     """Remove a registered engine (not the built-in ones)."""
-    if name in _BUILTIN:
+    if name in _BUILTIN or name == "reference":
         raise EngineError(f"engine {name!r} is built in and cannot be removed")
     _entries.pop(name, None)
+    _REFERENCES.discard(name)
 
 
-def engine_names(*, builtin_only: bool = False) -> list[str]:
-    """Sorted names of the registered engines (``["dart", "mujoco", "pybullet"]`` out of the box)."""
+def engine_names(*, builtin_only: bool = False, include_reference: bool = False) -> list[str]:
+    """Sorted names of the registered simulators (``["dart", "mujoco", "pybullet"]`` out of the box).
+
+    ``builtin_only``: only the three built-in simulators; ``include_reference``: also reference engines
+    such as ``"reference"`` (Pinocchio integrated by DOP853).
+    """
     if builtin_only:
         return sorted(_BUILTIN)
     _load_entry_points()
-    return sorted(_entries)
+    return sorted(name for name in _entries if include_reference or name not in _REFERENCES)
 
 
 def engines() -> Mapping[str, Union[str, type]]:

@@ -1,0 +1,231 @@
+"""The reference "engine": Pinocchio's dynamics stepped by simxval itself, no simulator involved.
+
+It answers the question a convergence study needs answered: what would a *perfect* engine do with the same
+plant, the same zero-order-hold torques and the same time grid? Two integrators:
+
+``"euler"`` (the ``EngineSettings`` default)
+    The discrete reference: one semi-implicit Euler step per physics step, exactly
+    ``plant.reference().step_euler`` (``ConstraintModel.step_euler`` for constrained plants), the rule all
+    three simulators use. Joint damping is evaluated at the start of each step and held over it, as the
+    harness does on every engine.
+
+``"dop853"``
+    The continuous reference: the ODE q' = v, v' = q''(q, v, tau) integrated by
+    ``scipy.integrate.solve_ivp(method="DOP853")`` to ``rtol`` / ``atol`` (default 1e-12 each; engine
+    options ``"rtol"`` / ``"atol"``, and ``"max_step"`` in s, default unlimited). The torque is held constant over each ``step`` call (zero-order hold,
+    exactly as engines see it), but joint damping -damping * v is *inside* the ODE, i.e. continuous: that is
+    the continuous truth, whereas every engine holds the damping torque of the step's start over the step
+    (an O(dt) difference that vanishes with dt). Because the torque is constant over a whole ``step(tau,
+    n_steps)`` call, the call is integrated as one interval [t, t + n_steps dt]: the result does not depend
+    on dt beyond the tolerance, so a convergence study can run it once at the control period.
+
+Constrained plants (``pin_point``, ``couple_joints``): q'' and the multipliers come from the exact KKT system
+of ``plants.constraints.ConstraintModel.forward_dynamics`` (eq. 28, 31): J q'' = -psi. Without stabilisation
+phi drifts only as fast as the integration error, so with DOP853 phi stays at the integrator tolerance and
+Baumgarte stabilisation is OFF by default. Engine option ``"baumgarte"`` = omega (1/s) replaces the
+acceleration constraint by J q'' = -psi - 2 omega J q' - omega^2 phi (critically damped drift decay); it is
+mostly useful with ``"euler"``, whose drift grows like dt.
+
+Nothing here clamps torques, enforces joint limits or adds contacts: there is nothing to neutralise, but
+the record lists what the model assumes.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from harness.engines.base import (
+    CAP_AUDIT,
+    CAP_COUPLE_JOINTS,
+    CAP_INTEGRATORS,
+    CAP_PIN_POINT,
+    EngineBase,
+    EngineError,
+    EngineSettings,
+    PhysicsError,
+    UnsupportedFeatureError,
+)
+
+#: Default solve_ivp tolerances of the "dop853" integrator (relative, absolute in rad and rad/s).
+DEFAULT_RTOL = 1e-12
+DEFAULT_ATOL = 1e-12
+#: scipy raises the relative tolerance to 100 * eps (2.2e-14) with a warning below this.
+_MIN_RTOL = 100 * np.finfo(float).eps
+
+
+class ReferenceEngine(EngineBase):
+    """A plant simulated by Pinocchio + semi-implicit Euler (``"euler"``) or + DOP853 (``"dop853"``)."""
+
+    name: ClassVar[str] = "reference"
+    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
+    integrators: ClassVar[tuple[str, ...]] = ("euler", "dop853")
+
+    def __init__(self, plant, settings: EngineSettings | None = None):
+        super().__init__(plant, settings)
+        from plants.reference import ReferenceDynamics
+
+        s = self.settings
+        path = plant.prepared.reference_path
+        try:
+            # own instances: own pinocchio.Data, and the settings' gravity (plant.reference() uses the default)
+            self._dyn = ReferenceDynamics(path, plant.joints, plant.damping, gravity=s.gravity)
+            self._tree = (
+                ReferenceDynamics(path, plant.joints, np.zeros(plant.n), gravity=s.gravity) if self._has_damping else self._dyn
+            )
+        except ValueError as exc:
+            raise EngineError(f"Pinocchio could not load {plant.urdf}: {exc}") from None
+        self.rtol = float(s.option("rtol", DEFAULT_RTOL))
+        self.atol = float(s.option("atol", DEFAULT_ATOL))
+        if not (_MIN_RTOL <= self.rtol < 1) or not (0 < self.atol < 1):
+            raise EngineError(
+                f"engine 'reference': rtol = {self.rtol:g}, atol = {self.atol:g}; need {_MIN_RTOL:.2g} <= rtol < 1 and 0 < atol < 1"
+            )
+        self.max_step = float(s.option("max_step", np.inf))
+        if not self.max_step > 0:
+            raise EngineError(f"engine 'reference': max_step = {self.max_step!r} s must be > 0")
+        self.baumgarte = float(s.option("baumgarte", 0.0))
+        if not (np.isfinite(self.baumgarte) and self.baumgarte >= 0):
+            raise EngineError(f"engine 'reference': baumgarte = {self.baumgarte!r} 1/s must be >= 0")
+        self._cm = self._constraint_model() if plant.constraints else None
+        self._euler = s.integrator == "euler"
+        self._first_step: float | None = None
+        self._closed = False
+        self.time = 0.0
+        if self._euler:
+            self.neutralised.append("semi-implicit Euler, q'' from Pinocchio; joint damping held over each step (as on every engine)")
+        else:
+            self.neutralised += [
+                f"scipy.integrate.solve_ivp DOP853, rtol {self.rtol:g}, atol {self.atol:g}, over each step call",
+                "torque held constant over each step call (zero-order hold); joint damping continuous inside the ODE "
+                "(engines hold it over each physics step)",
+            ]
+        self.neutralised.append("no torque clamp, no joint limits, no contacts")
+        if self._cm is not None:
+            self.neutralised.append(
+                "constraints exact (KKT of ConstraintModel.forward_dynamics), "
+                + (f"Baumgarte omega {self.baumgarte:g} 1/s" if self.baumgarte else "no Baumgarte stabilisation")
+            )
+        self.set_state(np.array(plant.q0), np.array(plant.qd0))
+
+    def _constraint_model(self):
+        from plants.constraints import ConstraintError, ConstraintModel, CoupleJoints, PinPoint
+
+        for constraint in self.plant.constraints:
+            if not isinstance(constraint, (PinPoint, CoupleJoints)):
+                raise UnsupportedFeatureError(f"engine 'reference' cannot enforce constraint {constraint!r}")
+        try:
+            model = ConstraintModel(self.plant)  # a fresh instance (plant.constraint_model() is shared)
+        except ConstraintError as exc:
+            raise EngineError(f"engine 'reference': {exc}") from None
+        model.ref = self._dyn  # same model, this engine's gravity and scratch data
+        return model
+
+    # -- dynamics
+    def _qdd(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q'' (n,) rad/s^2 with joint damping, constrained if the plant is."""
+        cm = self._cm
+        if cm is None:
+            return self._dyn.forward_dynamics(q, qd, tau)
+        if not self.baumgarte:
+            return cm.forward_dynamics(q, qd, tau)[0]
+        w = self.baumgarte
+        ref = cm.ref
+        mass = ref.mass_matrix(q)
+        h = ref.bias(q, qd) - ref.damping_torque(qd)
+        jac = cm.jacobian(q)
+        m = jac.shape[0]
+        kkt = np.block([[mass, -jac.T], [jac, np.zeros((m, m))]])
+        rhs = np.concatenate([tau - h, -cm.psi(q, qd) - 2.0 * w * (jac @ qd) - w * w * cm.phi(q)])
+        return np.linalg.solve(kkt, rhs)[: self.n]
+
+    # -- state
+    def set_state(self, q, qd) -> None:
+        self._q = self._vector(q, self.n, "q").copy()
+        self._qd = self._vector(qd, self.n, "qd").copy()
+        self._first_step = None  # so a re-run from the same state repeats bit for bit
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._q.copy(), self._qd.copy()
+
+    def step(self, tau, n_steps: int = 1) -> None:
+        tau = self._vector(tau, self.n, "tau")
+        if not np.all(np.isfinite(tau)):
+            raise PhysicsError(f"engine 'reference': non-finite torque {tau} at t = {self.time:.6g} s")
+        if n_steps < 1:
+            return
+        dt = self.settings.dt
+        if self._euler:
+            q, qd = self._q, self._qd
+            for _ in range(n_steps):
+                qd = qd + dt * self._qdd(q, qd, tau)
+                q = q + dt * qd
+                self._check_state(q, qd)
+            self._q, self._qd = q, qd
+        else:
+            self._integrate(tau, n_steps * dt)
+        self.time += n_steps * dt
+
+    def _integrate(self, tau: np.ndarray, span: float) -> None:
+        from scipy.integrate import solve_ivp
+
+        n = self.n
+
+        def rhs(_t, y):
+            return np.concatenate((y[n:], self._qdd(y[:n], y[n:], tau)))
+
+        y0 = np.concatenate((self._q, self._qd))
+        first = self._first_step if self._first_step is not None and self._first_step < min(span, self.max_step) else None
+        with np.errstate(all="ignore"):  # a diverging state is reported below, not as a warning
+            sol = solve_ivp(rhs, (0.0, span), y0, method="DOP853", rtol=self.rtol, atol=self.atol,
+                            first_step=first, max_step=self.max_step)
+        if sol.status != 0:
+            raise PhysicsError(f"engine 'reference': DOP853 failed at t = {self.time:.6g} s: {sol.message}")
+        y = sol.y[:, -1]
+        q, qd = y[:n].copy(), y[n:].copy()
+        self._check_state(q, qd)
+        if sol.t.size > 2:  # the last step is cut to hit the end; the one before is the solver's own choice
+            self._first_step = float(sol.t[-2] - sol.t[-3])
+        self._q, self._qd = q, qd
+
+    # -- audit: the tree model straight from Pinocchio (no damping, constraints switched off)
+    def mass_matrix(self, q) -> np.ndarray:
+        return self._dyn.mass_matrix(self._vector(q, self.n, "q")).copy()
+
+    def bias(self, q, qd) -> np.ndarray:
+        return self._dyn.bias(self._vector(q, self.n, "q"), self._vector(qd, self.n, "qd"))
+
+    def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        return self._tree.forward_dynamics(self._vector(q, self.n, "q"), self._vector(qd, self.n, "qd"), self._vector(tau, self.n, "tau"))
+
+    # -- records
+    @classmethod
+    def version(cls) -> str:
+        import pinocchio
+        import scipy
+
+        return f"pin {pinocchio.__version__}, scipy {scipy.__version__}"
+
+    def settings_record(self) -> dict[str, Any]:
+        record = super().settings_record()
+        native: dict[str, Any] = {
+            "integrator": self.settings.integrator,
+            "method": "semi-implicit Euler (ReferenceDynamics.step_euler)" if self._euler else "scipy.integrate.solve_ivp DOP853",
+            "damping": "held over each physics step" if self._euler else "continuous (inside the ODE)",
+            "gravity": list(self.settings.gravity),
+        }
+        if not self._euler:
+            native.update(rtol=self.rtol, atol=self.atol, max_step=self.max_step if np.isfinite(self.max_step) else None,
+                          interval="one solve_ivp call per step() call")
+        if self._cm is not None:
+            native["constraints"] = {
+                "method": "exact KKT (ConstraintModel.forward_dynamics)",
+                "baumgarte_omega": self.baumgarte,
+                "constraints": [c.describe() for c in self.plant.constraints],
+            }
+        record["native"] = native
+        return record
+
+    def close(self) -> None:
+        self._closed = True
