@@ -65,21 +65,12 @@ class ConstrainedModelFree(ModelFree):
     def compute(self, measurement: Measurement) -> np.ndarray:
         if self._u is None or self._constraints is None:
             raise not_reset(self.name)
-        m = measurement
-        check_measurement(m, self._n, self.name)
-        qd, qdd = self.estimator.update(m)
-        q = np.asarray(m.q, dtype=float)
-        k = np.asarray(m.qdd_ref) - self._kp * (q - np.asarray(m.q_ref)) - self._kd * (qd - np.asarray(m.qd_ref))
-        e = qdd - k  # eq. 20
-        u = self._u
-        if self.anti_windup and not self._first:
-            u = np.asarray(m.tau_applied, dtype=float)
-        self._first = False
+        e, u = self._error_and_input(measurement)
         if self.rho:
-            jac = self._constraints.jacobian(q)
+            jac = self._constraints.jacobian(np.asarray(measurement.q, dtype=float))
             self._u = u - self._dt * (self._gamma * e + self.rho * (jac.T @ (jac @ u)))  # eq. 66
         else:
-            self._u = u - self._gamma * self._dt * e
+            self._u = u - self._gamma_dt * e  # rho = 0: exactly ModelFree
         return self._u.copy()
 
     def describe(self) -> dict[str, Any]:

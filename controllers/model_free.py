@@ -134,6 +134,7 @@ class ModelFree:
         self._n = n
         self._dt = dt
         self._gamma = per_joint(self.gamma, n, "gamma", self.name, plant.name)
+        self._gamma_dt = self._gamma * dt
         self._kp = per_joint(self.kp, n, "kp", self.name, plant.name)
         self._kd = per_joint(self.kd, n, "kd", self.name, plant.name)
         self._u = np.zeros(n) if self.u0 is None else per_joint(self.u0, n, "u0", self.name, plant.name)
@@ -144,18 +145,22 @@ class ModelFree:
     def compute(self, measurement: Measurement) -> np.ndarray:
         if self._u is None:
             raise not_reset(self.name)
-        m = measurement
+        e, u = self._error_and_input(measurement)
+        self._u = u - self._gamma_dt * e
+        return self._u.copy()
+
+    def _error_and_input(self, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
+        """The estimated acceleration error e_hat (eq. 20) and the input u[k] to update."""
         check_measurement(m, self._n, self.name)
         qd, qdd = self.estimator.update(m)
-        q = np.asarray(m.q, dtype=float)
-        k = np.asarray(m.qdd_ref) - self._kp * (q - np.asarray(m.q_ref)) - self._kd * (qd - np.asarray(m.qd_ref))
-        e = qdd - k  # eq. 20
+        # e = q''_hat - k with k = q''_ref - kp (q - q_ref) - kd (q'_hat - q'_ref), written without
+        # temporaries for k (this runs every tick: each small-array operation costs ~0.5 us)
+        e = qdd - m.qdd_ref + self._kp * (np.asarray(m.q) - m.q_ref) + self._kd * (qd - m.qd_ref)
         u = self._u
         if self.anti_windup and not self._first:
             u = np.asarray(m.tau_applied, dtype=float)
         self._first = False
-        self._u = u - self._gamma * self._dt * e
-        return self._u.copy()
+        return e, u
 
     def describe(self) -> dict[str, Any]:
         return {

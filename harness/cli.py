@@ -209,13 +209,14 @@ def bench_cmd(
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"Throughput on {result['plant']}, dt = control_dt = 1 ms (steps/s)")
-    for column in ("engine", "raw", "harness CT", "harness MF", "ratio CT", "ratio MF"):
+    table = Table(title=f"Physics steps/s on {result['plant']}, dt = 1 ms; control_dt = dt, and 10:1 = control_dt 10 ms")
+    for column in ("engine", "raw", "harness CT", "harness MF", "ratio CT", "ratio MF", "ratio CT 10:1", "ratio MF 10:1"):
         table.add_column(column, justify="left" if column == "engine" else "right")
     for name, row in result["engines"].items():
         table.add_row(
             name, f"{row['raw_steps_per_s']:,.0f}", f"{row['harness_computed_torque_steps_per_s']:,.0f}",
             f"{row['harness_model_free_steps_per_s']:,.0f}", f"{row['ratio_computed_torque']:.2f}", f"{row['ratio_model_free']:.2f}",
+            f"{row['substeps_10']['ratio_computed_torque']:.2f}", f"{row['substeps_10']['ratio_model_free']:.2f}",
         )
     console = Console()
     console.print(table)

@@ -149,8 +149,6 @@ def make_executor(name: str = "process", workers: int | None = None, address: st
     if name == "serial":
         return SerialExecutor()
     if name == "process":
-        if workers == 1:
-            return SerialExecutor()
         return ProcessExecutor(workers)
     if name == "dask":
         return DaskExecutor(workers, address)

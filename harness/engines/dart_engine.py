@@ -76,6 +76,7 @@ class DartEngine(EngineBase):
             joint.setForceUpperLimit(0, np.inf)
             index.append(joint.getIndexInSkeleton(0))
         self._index = np.array(index)
+        self._after_step: tuple[np.ndarray, np.ndarray] | None = None
         self._identity = bool(np.all(self._index == np.arange(self.n)))
         self.neutralised += [
             f"time step {self.settings.dt} s (DART default 0.001 s)",
@@ -196,12 +197,13 @@ class DartEngine(EngineBase):
         skel, world = self.skeleton, self.world
         tau = self._torque(tau)
         for _ in range(n_steps):
-            total = tau - self._damping * self.get_state()[1] if self._has_damping else tau
+            total = tau - self._damping * self._read_state()[1] if self._has_damping else tau
             skel.setForces(self._full(total))
             self._apply_mimic_torques(total)
             world.step()
-        q, qd = self.get_state()
+        q, qd = self._read_state()
         self._check_state(q, qd)
+        self._after_step = (q, qd)
 
     def _full(self, x: np.ndarray) -> np.ndarray:
         if self._identity:
@@ -213,10 +215,16 @@ class DartEngine(EngineBase):
     def set_state(self, q, qd) -> None:
         q = self._vector(q, self.n, "q")
         qd = self._vector(qd, self.n, "qd")
+        self._after_step = None
         self.skeleton.setPositions(self._full(q))
         self.skeleton.setVelocities(self._full(qd))
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        # step() already read the state to check it: hand those arrays out once instead of reading again
+        state, self._after_step = self._after_step, None
+        return state if state is not None else self._read_state()
+
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
         q = np.asarray(self.skeleton.getPositions(), dtype=float)
         qd = np.asarray(self.skeleton.getVelocities(), dtype=float)
         if self._identity:
@@ -229,11 +237,12 @@ class DartEngine(EngineBase):
         full = self._full(tau)
         for _ in range(n_steps):
             if self._has_damping:
-                full = self._full(tau - self._damping * self.get_state()[1])
+                full = self._full(tau - self._damping * self._read_state()[1])
             skel.setForces(full)
             world.step()
-        q, qd = self.get_state()
+        q, qd = self._read_state()
         self._check_state(q, qd)
+        self._after_step = (q, qd)
 
     # -- audit
     def _at(self, q, qd) -> None:

@@ -92,6 +92,7 @@ class PybulletEngine(EngineBase):
             if missing or len(names) != self.n:
                 raise EngineError(f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected {list(plant.joints)}")
             self.joint_index = [names[j][0] for j in plant.joints]
+            self._after_step: tuple[np.ndarray, np.ndarray] | None = None
             self._link_index = {pybullet.getJointInfo(self.body, i, physicsClientId=c)[12].decode(): i for i in range(self.n)}
             self._link_index[plant.prepared.root] = -1
             pybullet.setJointMotorControlArray(
@@ -203,13 +204,20 @@ class PybulletEngine(EngineBase):
     def set_state(self, q, qd) -> None:
         q = self._vector(q, self.n, "q")
         qd = self._vector(qd, self.n, "qd")
+        self._after_step = None
         pybullet.resetJointStatesMultiDof(
             self.body, self.joint_index, [[v] for v in q], targetVelocities=[[v] for v in qd], physicsClientId=self.client
         )
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        states = pybullet.getJointStates(self.body, self.joint_index, physicsClientId=self.client)
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+        # step() already read the state to check it: hand those arrays out once instead of asking again
+        # (getJointStates is ~2.5 us, a third of a closed-loop tick)
+        state, self._after_step = self._after_step, None
+        return state if state is not None else self._read_state()
+
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
+        q, qd = list(zip(*pybullet.getJointStates(self.body, self.joint_index, physicsClientId=self.client)))[:2]
+        return np.array(q), np.array(qd)
 
     def step(self, tau, n_steps: int = 1) -> None:
         c, body, joints = self.client, self.body, self.joint_index
@@ -221,8 +229,9 @@ class PybulletEngine(EngineBase):
                 forces = (tau - self._damping * qd).tolist()
             pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL, forces=forces, physicsClientId=c)
             pybullet.stepSimulation(physicsClientId=c)
-        q, qd = self.get_state()
+        q, qd = self._read_state()
         self._check_state(q, qd)
+        self._after_step = (q, qd)
 
     def raw_loop(self, steps: int) -> float:
         c, body, joints = self.client, self.body, self.joint_index
