@@ -267,6 +267,18 @@ def write_report(out_dir: str | Path) -> Path:
             if path is not None:
                 figures.append((f"{title}: {scenario}", path))
     tabs = tables(out, cases)
+    converge_dir = out / "converge"
+    if (converge_dir / "converge.json").exists():
+        study = json.loads((converge_dir / "converge.json").read_text())
+        import pandas as pd
+
+        keep = ["engine", "integrator", "status", "order", "residual", "residual_romberg", "numerical"]
+        rows = pd.DataFrame(study["engines"])
+        tabs["convergence"] = rows[[c for c in keep if c in rows]]
+        if study.get("pairs"):
+            tabs["convergence_pairs"] = pd.DataFrame(study["pairs"])
+        if (converge_dir / "converge.png").exists():
+            figures.append((f"Time-step convergence: {study.get('case', {}).get('label', '')}".rstrip(": "), converge_dir / "converge.png"))
     (out / "tables").mkdir(exist_ok=True)
     for name, frame in tabs.items():
         frame.to_csv(out / "tables" / f"{name}.csv", index=False)
@@ -284,6 +296,8 @@ def write_report(out_dir: str | Path) -> Path:
         ("Verdicts", "Each row is a group of cases that differ only in the engine. *worst_q_dev* is the largest pairwise max |q_a - q_b| over the run (rad); a group is engine-independent when it is below *q_tolerance* and every metric's relative spread is below the experiment's tolerance.", "verdicts"),
         ("Metrics per engine", "One row per case group and metric, engines as columns.", "metrics"),
         ("Model audit", "Worst relative error over 20 random states of each engine's mass matrix, bias forces and forward dynamics against Pinocchio.", "audit"),
+        ("Time-step convergence", "Each engine's max |q - q_reference| (rad) against Pinocchio integrated by DOP853, at dt, dt/2, ...: *order* is the observed order of convergence, *numerical* the gap at the coarsest dt, *residual* the Richardson-extrapolated gap at dt -> 0 (two finest levels) and *residual_romberg* the extrapolation over all levels: what is left there is a modelling difference, not a numerical one.", "convergence"),
+        ("Cross-engine gap, numerical vs modelling", "Gap between engine pairs at the coarsest dt and extrapolated to dt -> 0 (rad).", "convergence_pairs"),
         ("Case status", "Cases per engine and status.", "status"),
     ]
 
@@ -299,8 +313,9 @@ def write_report(out_dir: str | Path) -> Path:
         f"<p>{escape(experiment.get('description', ''))}</p><p><b>Summary.</b> {escape(summary)}</p>",
     ]
     for title, path in figures:
-        md += [f"## {title}", "", f"![{title}]({path.name})", ""]
-        html += [f"<h2>{escape(title)}</h2>", f"<img src='{escape(path.name)}' alt='{escape(title)}'>"]
+        rel = path.relative_to(out).as_posix()
+        md += [f"## {title}", "", f"![{title}]({rel})", ""]
+        html += [f"<h2>{escape(title)}</h2>", f"<img src='{escape(rel)}' alt='{escape(title)}'>"]
     for title, text, key in sections:
         if key not in tabs:
             continue
