@@ -23,9 +23,11 @@ from harness.engines import (
     register_engine,
 )
 
+# imported eagerly (it is light): the submodule harness.audit would otherwise shadow the function
+# as soon as anything imports it
+from harness.audit import AuditResult, audit  # noqa: E402
+
 _LAZY = {
-    "audit": "harness.audit:audit",
-    "AuditResult": "harness.audit:AuditResult",
     "simulate": "harness.loop:simulate",
     "Trajectory": "harness.loop:Trajectory",
 }
@@ -41,6 +43,6 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "Engine", "EngineError", "EngineSettings", "PhysicsError", "UnsupportedFeatureError", "engine_names",
+    "AuditResult", "audit", "Engine", "EngineError", "EngineSettings", "PhysicsError", "UnsupportedFeatureError", "engine_names",
     "make_engine", "register_engine", *_LAZY,
 ]

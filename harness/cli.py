@@ -247,26 +247,34 @@ def converge_cmd(
     converge_cli(target, dt=dt, levels=levels, engines=list(engine) if engine else None, fmt=fmt.value, out=out)
 
 
+_INTERRUPTED = "simxval: interrupted; finished cases are kept (use --resume)"
+
+
 def main(argv: Optional[List[str]] = None) -> None:
     """Console-script entry point: runs the app, turning user mistakes into one line and exit code 2."""
     try:
-        app(args=argv, standalone_mode=False)
+        # standalone_mode=False: typer returns the exit code (typer.Exit, Ctrl-C as 130) instead of
+        # exiting, and raises usage errors for us to print as one line
+        code = app(args=argv, standalone_mode=False)
     except typer.Exit as exc:
-        sys.exit(exc.exit_code)
+        code = exc.exit_code
     except _user_errors() as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         typer.echo(f"simxval: error: {message}", err=True)
         sys.exit(2)
     except KeyboardInterrupt:
-        typer.echo("simxval: interrupted; finished cases are kept (use --resume)", err=True)
-        sys.exit(130)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
+        code = 130
+    except Exception as exc:
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):  # a click/typer usage error
+            message = exc.format_message()
+            if not message:  # no arguments: the help has been printed
+                sys.exit(exc.exit_code)
+            typer.echo(f"simxval: error: {message} (see simxval --help)", err=True)
+            sys.exit(2)
         raise
+    if code == 130:
+        typer.echo(_INTERRUPTED, err=True)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

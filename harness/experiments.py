@@ -147,6 +147,19 @@ class Experiment:
         out: list[Case] = []
         for scenario in self.scenarios:
             plant = plants_by_scenario[scenario["name"]]
+            digest_of_plant = plant_digest(plant)
+            where = f"{self.source}: scenario {scenario['name']!r}"
+            for key in ("noise_std", "quantization"):
+                values = scenario.get(key, 0.0)
+                for value in values if isinstance(values, list) else [values]:
+                    if not isinstance(value, (int, float)) or isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
+                        raise ExperimentError(f"{where}: {key} = {value!r}; it must be a number >= 0 (rad)")
+            limit_values = scenario.get("torque_limits", "none")
+            for item in limit_values if isinstance(limit_values, list) and limit_values and not isinstance(limit_values[0], (int, float)) else [limit_values]:
+                if isinstance(item, list) and (len(item) != plant.n or not all(isinstance(v, (int, float)) and v > 0 for v in item)):
+                    raise ExperimentError(f"{where}: torque_limits = {item!r}; give {plant.n} positive numbers (N m), \"none\" or \"plant\"")
+                if item == "plant" and plant.torque_limits is None:
+                    raise ExperimentError(f"{where}: torque_limits = \"plant\" but plant {plant.name!r} has no torque limits")
             grids = {k: scenario[k] if isinstance(scenario.get(k), list) and k != "torque_limits" else [scenario.get(k)] for k in ("noise_std", "quantization")}
             limits = scenario.get("torque_limits", "none")
             limit_grid = limits if isinstance(limits, list) and (not limits or not isinstance(limits[0], (int, float))) else [limits]
@@ -165,10 +178,15 @@ class Experiment:
 
                 try:
                     model = plant.constraint_model()
-                    q0 = model.project(q0).tolist()
-                    target = model.project(target).tolist()
                 except ConstraintError as exc:
-                    raise ExperimentError(f"{self.source}: scenario {scenario['name']!r}: {exc}") from None
+                    raise ExperimentError(f"{where}: {exc}") from None
+                projected = {}
+                for what, vector in (("q0", q0), ("target", target)):
+                    try:
+                        projected[what] = model.project(vector).tolist()
+                    except ConstraintError as exc:
+                        raise ExperimentError(f"{where}: {what} = {vector} cannot be made feasible: {exc}") from None
+                q0, target = projected["q0"], projected["target"]
             for controller in self.controllers:
                 if "scenarios" in controller and scenario["name"] not in controller["scenarios"]:
                     continue
@@ -189,6 +207,7 @@ class Experiment:
                                     "name": scenario["name"],
                                     "plant": plant.name,
                                     "urdf": scenario.get("urdf"),
+                                    "plant_digest": digest_of_plant,
                                     "q0": q0,
                                     "target": target,
                                     "duration": float(scenario.get("duration", 5.0)),
@@ -203,7 +222,7 @@ class Experiment:
                                 "seed": int(seed),
                             }
                             group = _digest(base)
-                            for engine in chosen:
+                            for engine in dict.fromkeys(chosen):
                                 spec = {**base, "engine": engine}
                                 out.append(Case(spec=spec, case_id=_digest(spec), group_id=group))
         return out
@@ -212,20 +231,30 @@ class Experiment:
 def _scenario_plant(scenario: dict[str, Any], base_dir: Path, source: str):
     import plants
 
+    where = f"{source}: scenario {scenario.get('name')!r}"
     if "urdf" in scenario:
         path = Path(scenario["urdf"])
         path = path if path.is_absolute() else (base_dir / path)
-        name = scenario.get("plant") or path.stem
+        # always the user's file, never a registered plant of the same name
+        name = scenario.get("plant") or f"{path.stem} (urdf)"
         try:
-            return plants.get(name)
-        except plants.UnknownPlantError:
             return plants.Plant.from_urdf(path, name=name)
+        except (plants.URDFError, plants.PlantError) as exc:
+            raise ExperimentError(f"{where}: {exc}") from None
     if "plant" not in scenario:
-        raise ExperimentError(f"{source}: scenario {scenario.get('name')!r} needs plant = \"NAME\" or urdf = \"PATH\"")
+        raise ExperimentError(f"{where} needs plant = \"NAME\" or urdf = \"PATH\"")
     try:
         return plants.get(scenario["plant"])
     except plants.UnknownPlantError as exc:
-        raise ExperimentError(f"{source}: scenario {scenario['name']!r}: {exc}") from None
+        raise ExperimentError(f"{where}: {exc}") from None
+
+
+def plant_digest(plant) -> str:
+    """A hash of everything that defines a plant's dynamics (normalised URDF content, joints, limits,
+    constraints, initial state), so a case id changes when the model does, not when a path does."""
+    description = plant.describe()
+    description.pop("urdf", None)
+    return _digest({"urdf": plant.prepared.reference_path.parent.name, **description})
 
 
 def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> Experiment:
@@ -248,9 +277,15 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
     for engine in engines:
         if engine not in known_engines:
             raise ExperimentError(f"{source}: experiment.engines: unknown engine {engine!r}; known engines: {', '.join(known_engines)}")
+    if not engines:
+        raise ExperimentError(f"{source}: experiment.engines is empty; list at least one of {', '.join(known_engines)}")
+    if len(set(engines)) != len(engines):
+        raise ExperimentError(f"{source}: experiment.engines = {engines!r} lists an engine twice")
     seeds = head.get("seeds", [0])
     if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         raise ExperimentError(f"{source}: experiment.seeds = {seeds!r} must be a non-empty list of integers")
+    if len(set(seeds)) != len(seeds):
+        raise ExperimentError(f"{source}: experiment.seeds = {seeds!r} lists a seed twice")
     scenarios = data.get("scenario", [])
     if not isinstance(scenarios, list) or not scenarios:
         raise ExperimentError(f"{source}: an experiment needs at least one [[scenario]]")
@@ -261,6 +296,11 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
             raise ExperimentError(f"{source}: scenario name {scenario['name']!r} is used twice")
         names.add(scenario["name"])
         _check_table(scenario.get("tolerances", {}), _TOLERANCE_KEYS, f"scenario[{i}].tolerances", source)
+        for key in ("noise_std", "quantization", "torque_limits"):
+            if isinstance(scenario.get(key), list) and not scenario[key]:
+                raise ExperimentError(f"{source}: scenario[{i}].{key} is an empty list; give a value or a non-empty grid")
+            if isinstance(scenario.get(key), list) and len(set(map(str, scenario[key]))) != len(scenario[key]) and key != "torque_limits":
+                raise ExperimentError(f"{source}: scenario[{i}].{key} = {scenario[key]!r} lists a value twice")
         for key in ("duration", "dt", "control_dt"):
             if key in scenario and not (scenario[key] > 0 and math.isfinite(scenario[key])):
                 raise ExperimentError(f"{source}: scenario[{i}].{key} = {scenario[key]!r} must be > 0")
@@ -294,6 +334,8 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
         for key, values in controller.get("grid", {}).items():
             if not isinstance(values, list) or not values:
                 raise ExperimentError(f"{source}: controller[{i}].grid.{key} must be a non-empty list")
+            if len(set(map(repr, values))) != len(values):
+                raise ExperimentError(f"{source}: controller[{i}].grid.{key} = {values!r} lists a value twice")
         try:  # build one instance now so a wrong parameter fails here, not in a worker
             params = {**controller.get("params", {}), **{k: v[0] for k, v in controller.get("grid", {}).items()}}
             if "gamma_fraction" in params:

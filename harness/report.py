@@ -321,7 +321,7 @@ def write_report(out_dir: str | Path) -> Path:
             continue
         frame = tabs[key]
         md += [f"## {title}", "", text, "", frame.to_markdown(index=False, floatfmt=".3g"), "", f"CSV: `tables/{key}.csv`", ""]
-        styler = frame.style.format(_fmt).hide(axis="index")
+        styler = frame.style.format(_fmt).hide(axis="index").set_uuid(key)  # fixed ids: a reproducible file
         if key == "verdicts":
             styler = styler.map(lambda v: "background-color:#e6f4e6" if v is True else ("background-color:#fbe3e3" if v is False else ""), subset=["engine_independent"])
         html += [f"<h2>{escape(title)}</h2>", f"<p>{escape(text)}</p>", styler.to_html(), f"<p>CSV: <code>tables/{key}.csv</code></p>"]

@@ -243,7 +243,13 @@ def run_experiment(
     finally:
         if bar:
             bar.close()
-        # keep whatever finished, even when interrupted
+        # keep whatever finished, even when interrupted: cases whose workers finished while the pool was
+        # shutting down are on disk but were never reported back
+        for case in cases:
+            if case.case_id not in rows:
+                record = load_case_record(out, case.case_id)
+                if record is not None:
+                    rows[case.case_id] = summary_row(record)
         _write_cases_table(out, [rows[c.case_id] for c in cases if c.case_id in rows])
     if experiment.audit:
         write_audit(out, experiment, engines or experiment.engines)

@@ -222,14 +222,16 @@ class ConstraintModel:
         q = np.array(q, dtype=float)
         if q.shape != (self.n,) or not np.all(np.isfinite(q)):
             raise ConstraintError(f"project: q = {np.asarray(q).tolist()} must be {self.n} finite numbers")
+        start = q.copy()
         for _ in range(max_iter):
             residual = self.phi(q)
             if np.linalg.norm(residual) < tol:
                 return q
             q = q - np.linalg.pinv(self.jacobian(q)) @ residual
         raise ConstraintError(
-            f"plant {self.plant.name!r}: no configuration near {np.round(q, 6).tolist()} satisfies its constraints "
-            f"(|phi| = {np.linalg.norm(self.phi(q)):.3g} after {max_iter} iterations); choose a reachable target"
+            f"plant {self.plant.name!r}: no configuration near q = {np.round(start, 6).tolist()} satisfies its constraints "
+            f"(|phi| = {np.linalg.norm(self.phi(q)):.3g} after {max_iter} Gauss-Newton iterations); the constraint may be "
+            "unreachable, or q too far from a feasible configuration"
         )
 
 

@@ -1,0 +1,161 @@
+"""`simxval run` and `simxval report` on bad input, through harness.cli.main (the console-script entry point):
+exit code 2, one line on stderr that names the mistake and what would be valid, no traceback, nothing run.
+A gamma above the stability bound is a warning, not an error.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+import controllers
+import harness
+import plants
+from harness.cli import main
+
+GOOD_URDF = (Path(plants.__file__).parent / "models" / "pendulum1.urdf").read_text()
+
+EXPERIMENT = """
+[experiment]
+name = "cli"
+engines = {engines}
+
+[[scenario]]
+name = "s"
+{plant}
+target = [0.3]
+duration = 0.2
+dt = 1e-3
+{extra}
+
+[[controller]]
+label = "mf"
+type = "model_free"
+params = {{ kp = 25.0, kd = 10.0, {gamma} }}
+"""
+
+
+def experiment(plant='plant = "pendulum1"', extra="", gamma="gamma_fraction = 0.5") -> str:
+    return EXPERIMENT.format(engines=json.dumps(harness.engine_names(builtin_only=True)), plant=plant, extra=extra, gamma=gamma)
+
+
+def run(capsys, argv) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of main(argv); a normal return counts as exit code 0."""
+    try:
+        main([str(a) for a in argv])
+        code = 0
+    except SystemExit as exc:
+        code = 0 if exc.code is None else exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_user_error(capsys, argv, *fragments) -> str:
+    code, out, err = run(capsys, argv)
+    assert "Traceback" not in out + err, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("simxval: error: "), err
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+    assert code == 2, (code, err)
+    return lines[0]
+
+
+@pytest.fixture
+def write(tmp_path):
+    def _write(name: str, text: str) -> Path:
+        path = tmp_path / name
+        path.write_text(text)
+        return path
+
+    return _write
+
+
+def test_unknown_experiment_name(capsys, tmp_path):
+    assert_user_error(capsys, ["run", "papr", "--out", tmp_path / "out"], "'papr'", "paper, quick", ".toml")
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_experiment_file(capsys, tmp_path):
+    missing = tmp_path / "nothere.toml"
+    assert_user_error(capsys, ["run", missing, "--out", tmp_path / "out"], str(missing), "not found")
+
+
+BAD_FILES = {
+    "wrong key": (experiment(extra="speed = 2.0"), ["scenario[0].speed", "valid keys", "duration"]),
+    "wrong type": (experiment().replace("duration = 0.2", 'duration = "5"'), ["scenario[0].duration", "'5'", "int/float"]),
+    "unknown plant": (experiment(plant='plant = "pendulum7"'), ["'pendulum7'", "known plants", "pendulum1"]),
+    "control_dt not a multiple of dt": (experiment(extra="control_dt = 2.5e-3"), ["control_dt = 0.0025", "whole multiple of dt = 0.001"]),
+    "nan in q0": (experiment(extra="q0 = [nan]"), ["scenario 's'", "q0 = [nan]", "1 finite numbers"]),
+    "invalid TOML": (experiment().replace("target = [0.3]", "target = [0.3"), ["not valid TOML", "line"]),
+}
+
+
+@pytest.mark.parametrize("text, fragments", BAD_FILES.values(), ids=BAD_FILES.keys())
+def test_bad_experiment_file(capsys, tmp_path, write, text, fragments):
+    path = write("exp.toml", text)
+    line = assert_user_error(capsys, ["run", path, "--out", tmp_path / "out", "--no-progress"], *fragments)
+    assert str(path) in line  # names the file
+    assert not (tmp_path / "out").exists()
+
+
+BAD_URDFS = {
+    "missing": (None, ["missing.urdf", "not found"]),
+    "truncated XML": (GOOD_URDF[: len(GOOD_URDF) // 2], ["bad.urdf", "malformed URDF"]),
+    "negative mass": (GOOD_URDF.replace('<mass value="1.0"/>', '<mass value="-1.0"/>'), ["bad.urdf", "link 'link1'", "negative mass -1.0 kg", ">= 0"]),
+}
+
+
+@pytest.mark.parametrize("urdf, fragments", BAD_URDFS.values(), ids=BAD_URDFS.keys())
+def test_bad_urdf(capsys, tmp_path, write, urdf, fragments):
+    name = "missing.urdf" if urdf is None else "bad.urdf"
+    if urdf is not None:
+        write(name, urdf)
+    path = write("exp.toml", experiment(plant=f'urdf = "{name}"'))
+    line = assert_user_error(capsys, ["run", path, "--out", tmp_path / "out", "--no-progress"], *fragments)
+    assert str(tmp_path / name) in line  # resolved next to the experiment file, not the working directory
+
+
+def test_unknown_engine(capsys, tmp_path):
+    assert_user_error(capsys, ["run", "quick", "--engine", "bullet", "--out", tmp_path / "out"], "'bullet'", "known engines", "mujoco", "pybullet")
+
+
+@pytest.mark.parametrize("workers", ["0", "-2"])
+def test_workers_below_one(capsys, tmp_path, workers):
+    assert_user_error(capsys, ["run", "quick", "--workers", workers, "--out", tmp_path / "out"], f"--workers {workers}", ">= 1")
+
+
+@pytest.mark.parametrize("folder", ["empty", "absent"])
+def test_report_without_results(capsys, tmp_path, folder):
+    target = tmp_path / folder
+    if folder == "empty":
+        target.mkdir()
+    assert_user_error(capsys, ["report", target], str(target), "cases.parquet", "simxval run")
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["run", "quick", "--executor", "threads"], "threads"),
+    (["run", "quick", "--workers", "two"], "--workers"),
+    (["rn", "quick"], "rn"),
+], ids=["bad executor", "non-integer workers", "unknown command"])
+def test_usage_errors(capsys, argv, fragment):
+    code, out, err = run(capsys, argv)
+    assert "Traceback" not in out + err and fragment in err
+    assert code == 2
+
+
+@pytest.mark.engines
+def test_gamma_above_the_bound_warns_and_runs(capsys, tmp_path, write):
+    bound = controllers.gamma_bound(plants.get("pendulum1"), 1e-3)
+    path = write("exp.toml", experiment(gamma="gamma = 1000.0"))
+    code, out, err = run(capsys, ["run", path, "--out", tmp_path / "out", "--no-progress"])
+    assert code == 0, err
+    warnings = [line for line in err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "error" not in err, err
+    assert "gamma = 1000" in warnings[0] and f"{bound:.4g}" in warnings[0], (bound, warnings)
+    cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
+    assert len(cases) == len(harness.engine_names(builtin_only=True)) and set(cases["status"]) == {"diverged"}
