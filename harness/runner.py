@@ -234,6 +234,8 @@ def run_experiment(
         "scenario_tolerances": {s["name"]: experiment.tolerances_for(s).to_dict() for s in experiment.scenarios},
     })
     runner = make_executor(executor, workers, address)
+    if todo:
+        preload(sorted({c.engine for c in cases}))
     bar = _progress(progress, len(todo))
     try:
         for task, row in runner.run(run_case, todo, crashed_case):
@@ -291,6 +293,22 @@ def gamma_warnings(cases: list[Case], plants_by_scenario: dict[str, Any]) -> lis
                 f"{bound:.4g} (2 / (control_dt lambda_max(M^-1)) at q0); expect divergence"
             )
     return sorted(set(out))
+
+
+def preload(engines: list[str]) -> None:
+    """Import what every case needs before workers are forked, so each worker does not pay for it
+    again (python-control alone takes ~1.8 s to import, about twenty 2-second cases' worth)."""
+    import control  # noqa: F401  (step_info)
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+
+    from harness.engines import get_engine_class
+    from harness.provenance import git_revision, package_versions
+
+    for engine in engines:
+        get_engine_class(engine)
+    git_revision()
+    package_versions()
 
 
 def _write_cases_table(out: Path, rows: list[dict[str, Any]]) -> None:
@@ -353,7 +371,8 @@ def compare_results(out: Path, experiment: Experiment | None = None) -> list[dic
         tol = Tolerances(**tolerances.get(first["scenario"], {}))
         trajectories, metrics = {}, {}
         for _, row in group.iterrows():
-            loaded = load_trajectory(out, row["case_id"])
+            # a single-engine group has nothing to compare: skip reading its trajectory
+            loaded = load_trajectory(out, row["case_id"]) if len(group) > 1 else None
             if loaded is None:
                 loaded = (np.zeros(0), np.zeros((0, 1)))
             trajectories[row["engine"]] = _StoredTrajectory(row["status"], *loaded)
