@@ -166,6 +166,15 @@ class EngineBase:
                 f"|qd| max {np.max(np.abs(qd)):.3g} rad/s)"
             )
 
+    def _translate_constraints(self) -> None:
+        """Hand each of the plant's constraints to the engine's ``_add_<ConstraintType>`` method;
+        UnsupportedFeatureError naming the engine and the constraint if there is none."""
+        for constraint in self.plant.constraints:
+            translate = getattr(self, f"_add_{type(constraint).__name__}", None)
+            if translate is None:
+                raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r}")
+            translate(constraint)
+
     def _torque(self, tau) -> np.ndarray:
         """tau as a float (n,) array; ValueError for a wrong shape, PhysicsError for a non-finite value
         (MuJoCo would reset, PyBullet poison its state and DART drop the torque, each silently)."""

@@ -108,11 +108,7 @@ class DartEngine(EngineBase):
         joint_constraint.setMaxErrorReductionVelocity(max_erv)
         joint_constraint.setConstraintForceMixing(cfm)
         self._constraint_solver = {"erp": erp, "max_error_reduction_velocity": max_erv, "cfm": cfm}
-        for constraint in self.plant.constraints:
-            translate = getattr(self, f"_add_{type(constraint).__name__}", None)
-            if translate is None:
-                raise UnsupportedFeatureError(f"engine 'dart' cannot enforce constraint {constraint!r}")
-            translate(constraint)
+        self._translate_constraints()
         self.neutralised += [
             f"JointConstraint (BallJointConstraint) ERP {erp} (DART default 0.01, process-wide static), max error "
             f"reduction velocity {max_erv} m/s (default 10), CFM {cfm:g} (default 1e-9)",

@@ -31,7 +31,6 @@ from harness.engines.base import (
     EngineError,
     EngineSettings,
     PhysicsError,
-    UnsupportedFeatureError,
 )
 
 _INTEGRATORS = {
@@ -105,11 +104,7 @@ class MujocoEngine(EngineBase):
 
     # -- constraints
     def _add_constraints(self) -> None:
-        for constraint in self.plant.constraints:
-            translate = getattr(self, f"_add_{type(constraint).__name__}", None)
-            if translate is None:
-                raise UnsupportedFeatureError(f"engine 'mujoco' cannot enforce constraint {constraint!r}")
-            translate(constraint)
+        self._translate_constraints()
 
     def _solref_solimp(self) -> tuple[list[float], list[float]]:
         """Constraint stiffness: solref (time constant s, damping ratio), solimp (d0, dwidth, width, mid, power).

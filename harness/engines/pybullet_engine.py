@@ -123,11 +123,7 @@ class PybulletEngine(EngineBase):
             raise
 
     def _add_constraints(self) -> None:
-        for constraint in self.plant.constraints:
-            translate = getattr(self, f"_add_{type(constraint).__name__}", None)
-            if translate is None:
-                raise UnsupportedFeatureError(f"engine 'pybullet' cannot enforce constraint {constraint!r}")
-            translate(constraint)
+        self._translate_constraints()
         if self.plant.constraints:
             self._configure_constraint_solver()
 
