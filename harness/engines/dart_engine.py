@@ -96,21 +96,26 @@ class DartEngine(EngineBase):
     def _add_constraints(self) -> None:
         if not self.plant.constraints:
             return
-        # DART's JointConstraint ERP is a process-wide static (default 0.01, which left the pin 0.24 rad off
-        # after 3 s, engines.md); every constrained DART engine sets it to the same value.
+        # The pin is a BallJointConstraint, a DynamicJointConstraint: its ERP is a process-wide static of
+        # that class (default 0.01, which left the pin 0.24 rad off after 3 s, engines.md), NOT of
+        # JointConstraint (joint limits), whose statics have no effect on it. Every constrained DART engine
+        # sets the same value.
         erp = float(self.settings.option("dart_erp", 0.8))
         max_erv = float(self.settings.option("dart_max_error_reduction_velocity", 10.0))
         cfm = float(self.settings.option("dart_cfm", 1e-9))
         if not (0.0 < erp <= 1.0) or not max_erv > 0 or not cfm >= 1e-9:
             raise EngineError(f"engine 'dart': dart_erp = {erp} must be in (0, 1], dart_max_error_reduction_velocity = {max_erv} > 0, dart_cfm = {cfm} >= 1e-9")
-        joint_constraint = dart.constraint.JointConstraint
+        joint_constraint = dart.constraint.DynamicJointConstraint
         joint_constraint.setErrorReductionParameter(erp)
         joint_constraint.setMaxErrorReductionVelocity(max_erv)
         joint_constraint.setConstraintForceMixing(cfm)
+        applied = (joint_constraint.getErrorReductionParameter(), joint_constraint.getMaxErrorReductionVelocity(), joint_constraint.getConstraintForceMixing())
+        if applied != (erp, max_erv, cfm):
+            raise EngineError(f"engine 'dart': constraint stabilisation did not take: asked {(erp, max_erv, cfm)}, got {applied}")
         self._constraint_solver = {"erp": erp, "max_error_reduction_velocity": max_erv, "cfm": cfm}
         self._translate_constraints()
         self.neutralised += [
-            f"JointConstraint (BallJointConstraint) ERP {erp} (DART default 0.01, process-wide static), max error "
+            f"DynamicJointConstraint (BallJointConstraint) ERP {erp} (DART default 0.01, process-wide static), max error "
             f"reduction velocity {max_erv} m/s (default 10), CFM {cfm:g} (default 1e-9)",
             *(f"constraint {r['type']}: {r['dart']}" for r in self._constraint_record),
         ]

@@ -128,8 +128,9 @@ class PybulletEngine(EngineBase):
             self._configure_constraint_solver()
 
     def _constraint_options(self) -> tuple[float, float]:
-        """(erp, maxForce): per-constraint error reduction (fraction of the position error removed per step)
-        and force cap (N or N m). engines.md: erp 0.8, maxForce 1e6 held the pin to 8.3e-6 m."""
+        """(erp, maxForce): per-constraint error reduction (fraction of the position error removed per step;
+        it acts on JOINT_GEAR only) and force cap (N or N m). engines.md: erp 0.8, maxForce 1e6 held the pin
+        to 8.3e-6 m."""
         erp = float(self.settings.option("pybullet_erp", 0.8))
         max_force = float(self.settings.option("pybullet_max_force", 1e8))
         if not (0.0 <= erp <= 1.0) or not max_force > 0:
@@ -148,16 +149,20 @@ class PybulletEngine(EngineBase):
         com_pos, com_orn = np.asarray(info[3]), info[4]
         rot = np.asarray(pybullet.getMatrixFromQuaternion(com_orn)).reshape(3, 3)
         pivot = rot.T @ (point - com_pos)
-        erp, max_force = self._constraint_options()
+        _, max_force = self._constraint_options()
         uid = pybullet.createConstraint(
             self.body, link, -1, -1, pybullet.JOINT_POINT2POINT, [0.0, 0.0, 0.0],
             parentFramePosition=pivot.tolist(), childFramePosition=list(constraint.anchor_in_world), physicsClientId=c,
         )
-        pybullet.changeConstraint(uid, maxForce=max_force, erp=erp, physicsClientId=c)
+        # changeConstraint(erp=...) has no effect on a multibody point-to-point constraint (measured on
+        # PyBullet 3.2.7: identical trajectories for 0.2 and 0.8); the global erp of setPhysicsEngineParameter
+        # governs it, so that is what is recorded (see _configure_constraint_solver)
+        pybullet.changeConstraint(uid, maxForce=max_force, physicsClientId=c)
         self._constraint_ids.append(uid)
+        global_erp = float(self.settings.option("pybullet_global_erp", 0.8))
         self._constraint_record.append(
-            {**constraint.describe(), "pybullet": "JOINT_POINT2POINT to the world (-1)", "link_index": link,
-             "pivot_in_com_frame": pivot.tolist(), "erp": erp, "maxForce": max_force}
+            {**constraint.describe(), "pybullet": "JOINT_POINT2POINT to the world (-1), stabilised by the global erp",
+             "link_index": link, "pivot_in_com_frame": pivot.tolist(), "erp": global_erp, "maxForce": max_force}
         )
 
     def _add_CoupleJoints(self, constraint) -> None:

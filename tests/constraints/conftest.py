@@ -3,7 +3,8 @@
 Measured with mujoco 4.0.1, pybullet 3.2.7, dartpy 6.20.0, pin 4.1.0 on the 2-core test machine, with the
 engines' default constraint settings (MuJoCo solref (2 dt, 1), solimp (0.99, 0.999, 0.001, 0.5, 2),
 tolerance 1e-12; PyBullet erp 0.8 per constraint and global, maxForce 1e8, 200 solver iterations;
-DART JointConstraint ERP 0.8). The closed loop is ConstrainedModelFree(gamma = 0.5 gamma_bound(pendulum3,
+DART DynamicJointConstraint ERP 0.8 (the class of its BallJointConstraint pin; the numbers before that fix,
+when ERP stayed at DART's default 0.01, are kept in brackets). The closed loop is ConstrainedModelFree(gamma = 0.5 gamma_bound(pendulum3,
 1 ms) = 7.31, rho, kp = 25, kd = 10), finite differences, no torque limits, control_dt = dt.
 """
 
@@ -23,17 +24,18 @@ RHO = 50.0  # 1/s per unit of Phi: P_Phi u decays with time constant 1 / (rho la
 #: name -> (value, reason)
 TOL = {
     # 5 s step runs at dt = 1 ms, max over the run of ||phi(q)||. Measured fourbar (m): MuJoCo 1.96e-7,
-    # PyBullet 1.8e-8, DART 1.23e-6; pendulum3_coupled (rad): MuJoCo 6.7e-6, PyBullet 9.4e-10,
+    # PyBullet 1.8e-8, DART 1.9e-8 [1.23e-6]; pendulum3_coupled (rad): MuJoCo 6.7e-6, PyBullet 9.4e-10,
     # DART 1.2e-3 (xfail: its CouplerConstraint, see test_constraint_engines.py).
     "violation_fourbar": (1e-5, "the issue's bound, m"),
     "violation_coupled": (1e-5, "the issue's bound, rad"),
-    # halving dt: fourbar MuJoCo 1.96e-7 -> 5.2e-8, PyBullet 1.8e-8 -> 4.4e-9, DART 1.23e-6 -> 3.5e-7;
+    # halving dt: fourbar MuJoCo 1.96e-7 -> 4.9e-8, PyBullet 1.8e-8 -> 4.4e-9, DART 1.9e-8 -> 4.7e-9;
     # coupled MuJoCo 6.7e-6 -> 1.7e-6, PyBullet 9.4e-10 -> 4.7e-10 (about dt^2, PyBullet dt).
     "dt_shrink_factor": (0.75, "violation at dt/2 must be below 0.75 x the violation at dt (measured 0.25-0.5)"),
-    # fourbar step, 5 s: pairwise max |q_a - q_b| MuJoCo-PyBullet 5.9e-7, MuJoCo-DART 3.6e-6,
-    # PyBullet-DART 3.0e-6 rad; each engine vs the exact constrained reference (KKT + semi-implicit Euler,
-    # no drift correction: its own ||phi|| reaches 5.4e-6 m) 1.29e-5 .. 1.34e-5 rad.
-    "cross_engine": (2e-5, "measured <= 3.6e-6 rad; the brief's bar is 1e-3"),
+    # fourbar step, 5 s: pairwise max |q_a - q_b| MuJoCo-PyBullet 6.0e-7, MuJoCo-DART 6.0e-7,
+    # PyBullet-DART 2.4e-9 [3.0e-6] rad: what is left is MuJoCo's soft pin (solref 2 dt), which holds a
+    # 6e-7 rad offset under load; each engine vs the exact constrained reference (KKT + semi-implicit
+    # Euler, no drift correction: its own ||phi|| reaches 5.4e-6 m) 1.29e-5 .. 1.34e-5 rad.
+    "cross_engine": (2e-6, "measured <= 6.0e-7 rad (MuJoCo's soft pin); the brief's bar is 1e-3"),
     "vs_reference": (5e-5, "measured <= 1.34e-5 rad, dominated by the reference's own drift"),
     # rho study (fourbar step, 5 s, no noise): ||P_Phi u|| peak 0.339 N m at 0.24 s; final 0.0824 (rho = 0,
     # 24 % of the peak, flat from 1.25 s on); rho = 50: peak 0.201, final 2e-5 (MuJoCo) / 4e-8 (PyBullet, DART)
