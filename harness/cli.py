@@ -36,11 +36,6 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
-def _fail(message: str) -> None:
-    typer.echo(f"simxval: error: {message}", err=True)
-    raise typer.Exit(code=2)
-
-
 def _check_names(kind: str, given: Optional[List[str]], known: List[str]) -> List[str]:
     if not given:
         return known

@@ -67,12 +67,6 @@ def case_dir(out_dir: Path, case_id: str) -> Path:
     return Path(out_dir) / "cases" / case_id
 
 
-def _torque_limits(spec_limits: Any, plant) -> Any:
-    if spec_limits in (None, "none"):
-        return None
-    return spec_limits  # "plant" or a list, resolved by simulate
-
-
 def run_case(task: CaseTask) -> dict[str, Any]:
     """Run one case and store it; never raises for a failing case (the status says what happened)."""
     import controllers
@@ -93,7 +87,7 @@ def run_case(task: CaseTask) -> dict[str, Any]:
         # the parent has already warned once per controller (gamma_warnings); workers stay quiet
         warnings.simplefilter("ignore", controllers.GammaWarning)
         controller = controllers.make_controller(controller_spec["type"], **controller_spec["params"])
-        limits = _torque_limits(scenario["torque_limits"], plant)
+        limits = None if scenario["torque_limits"] in (None, "none") else scenario["torque_limits"]  # "plant" or N m
         trajectory = simulate(
             plant,
             spec["engine"],

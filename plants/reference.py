@@ -135,7 +135,8 @@ class ReferenceDynamics:
         qp = self._to_pin(q)
         pin.computeJointJacobians(self.model, self.data, qp)
         pin.updateFramePlacements(self.model, self.data)
-        jac = pin.getFrameJacobian(self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        # eigenpy hands a 6 x 1 matrix back as a (6,) vector: keep the (6, nv) shape for 1-dof plants
+        jac = np.asarray(pin.getFrameJacobian(self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, self.n)
         rot = self.data.oMf[fid].rotation
         offset = rot @ np.asarray(point, dtype=float)
         lin = jac[:3] - _skew(offset) @ jac[3:]

@@ -87,9 +87,6 @@ class URDFModel:
     root: str
     meshes: list[str] = field(default_factory=list)
 
-    def moving_joints(self) -> list[JointInfo]:
-        return [j for j in self.joints if j.type in MOVING_TYPES]
-
 
 def _floats(text: str | None, n: int, default: float, what: str, path: Path) -> np.ndarray:
     if text is None:
