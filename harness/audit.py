@@ -21,6 +21,21 @@ class AuditResult:
 
     Each error is max over samples of ||engine - reference|| / max(||reference||, 1e-12) (Frobenius norm
     for M). ``settings`` is the engine's ``settings_record()``.
+
+    For a constrained plant the engine takes one step with its constraints active from a feasible state
+    (phi = 0, J q' = 0), giving q'' = (q'+ - q') / dt (exact for semi-implicit Euler), compared with the
+    constrained dynamics of eq. 32-38 (``ConstraintModel.forward_dynamics``):
+
+    - ``constrained_qdd_rel_err``: the motion part, P q'' with P = I - M^-1 J^T (J M^-1 J^T)^-1 J the
+      M-orthogonal projector onto Ker J. Constraint forces J^T lambda add only M^-1 J^T (...) to q'', which
+      P removes, so this is independent of how an engine solves for lambda and tests that its constraint
+      acts exactly along J^T (the right point, axis, ratio);
+    - ``constraint_formulation_rel_err``: the whole q''. Engines solve the constraint differently: DART and
+      PyBullet enforce J q'+ = 0 at the velocity level (an impulse), MuJoCo a soft acceleration-level
+      equality (solref/solimp), eq. 32 J q'' = -psi exactly. The difference lies in the constraint
+      direction and does not accumulate along a trajectory; it is reported, not judged.
+
+    Both are None for an unconstrained plant.
     """
 
     plant: str
@@ -30,6 +45,8 @@ class AuditResult:
     mass_rel_err: float
     bias_rel_err: float
     qdd_rel_err: float
+    constrained_qdd_rel_err: float | None = None
+    constraint_formulation_rel_err: float | None = None
     settings: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -38,6 +55,33 @@ class AuditResult:
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-12))
+
+
+#: Feasible audit states are drawn this far (rad) from the plant's q0 and then projected onto phi = 0.
+CONSTRAINED_Q_SPREAD = 0.3
+
+
+def _constrained_audit(plant, sim, rng, samples: int) -> tuple[float, float]:
+    model = plant.constraint_model()
+    ref = plant.reference()
+    dt = sim.settings.dt
+    worst_motion = worst_full = 0.0
+    for _ in range(samples):
+        q = model.project(np.array(plant.q0) + rng.uniform(-CONSTRAINED_Q_SPREAD, CONSTRAINED_Q_SPREAD, plant.n))
+        jac = model.jacobian(q)
+        null = np.eye(plant.n) - np.linalg.pinv(jac) @ jac  # q' in the tangent space: J q' = 0
+        qd = null @ rng.uniform(-AUDIT_QD_RANGE, AUDIT_QD_RANGE, plant.n)
+        tau = rng.uniform(-AUDIT_TAU_RANGE, AUDIT_TAU_RANGE, plant.n)
+        sim.set_state(q, qd)
+        sim.step(tau)
+        qdd_engine = (sim.get_state()[1] - qd) / dt
+        qdd_ref, _ = model.forward_dynamics(q, qd, tau)
+        minv = np.linalg.inv(ref.mass_matrix(q))
+        motion = np.eye(plant.n) - minv @ jac.T @ np.linalg.solve(jac @ minv @ jac.T, jac)
+        worst_motion = max(worst_motion, _rel(motion @ qdd_engine, motion @ qdd_ref))
+        worst_full = max(worst_full, _rel(qdd_engine, qdd_ref))
+    sim.set_state(np.array(plant.q0), np.array(plant.qd0))
+    return worst_motion, worst_full
 
 
 def audit(plant, engine: str, samples: int = 20, seed: int = 0, settings: EngineSettings | None = None) -> AuditResult:
@@ -65,6 +109,7 @@ def audit(plant, engine: str, samples: int = 20, seed: int = 0, settings: Engine
             # engines' own forward dynamics carry no damping: the harness adds it as a torque
             qdd_ref = ref.forward_dynamics(q, qd, tau - ref.damping_torque(qd))
             worst["qdd"] = max(worst["qdd"], _rel(sim.forward_dynamics(q, qd, tau), qdd_ref))
+        motion, formulation = _constrained_audit(plant, sim, rng, samples) if plant.constraints else (None, None)
         return AuditResult(
             plant=plant.name,
             engine=engine,
@@ -73,6 +118,8 @@ def audit(plant, engine: str, samples: int = 20, seed: int = 0, settings: Engine
             mass_rel_err=worst["mass"],
             bias_rel_err=worst["bias"],
             qdd_rel_err=worst["qdd"],
+            constrained_qdd_rel_err=motion,
+            constraint_formulation_rel_err=formulation,
             settings=sim.settings_record(),
         )
     finally:

@@ -113,10 +113,13 @@ def audit_cmd(
     from rich.table import Table
 
     table = Table(title="Model audit: worst relative error against Pinocchio")
-    for column in ("plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err"):
+    columns = ["mass_rel_err", "bias_rel_err", "qdd_rel_err"]
+    if any(row["constrained_qdd_rel_err"] is not None for row in rows):
+        columns += ["constrained_qdd_rel_err", "constraint_formulation_rel_err"]
+    for column in ("plant", "engine", *columns):
         table.add_column(column, justify="left" if column in ("plant", "engine") else "right")
     for row in rows:
-        table.add_row(row["plant"], row["engine"], *(f"{row[k]:.2e}" for k in ("mass_rel_err", "bias_rel_err", "qdd_rel_err")))
+        table.add_row(row["plant"], row["engine"], *("-" if row[k] is None else f"{row[k]:.2e}" for k in columns))
     Console().print(table)
 
 

@@ -205,7 +205,8 @@ def tables(out: Path, cases) -> dict[str, Any]:
     audit_path = out / "audit.json"
     if audit_path.exists():
         audit = pd.DataFrame(json.loads(audit_path.read_text()))
-        keep = [c for c in ("plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err", "error") if c in audit]
+        keep = [c for c in ("plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err", "constrained_qdd_rel_err",
+                            "constraint_formulation_rel_err", "error") if c in audit]
         result["audit"] = audit[keep]
     metrics = [m for m in TABLE_METRICS if m in cases]
     if not metrics:
@@ -295,7 +296,7 @@ def write_report(out_dir: str | Path) -> Path:
     sections = [
         ("Verdicts", "Each row is a group of cases that differ only in the engine. *worst_q_dev* is the largest pairwise max |q_a - q_b| over the run (rad); a group is engine-independent when it is below *q_tolerance* and every metric's relative spread is below the experiment's tolerance.", "verdicts"),
         ("Metrics per engine", "One row per case group and metric, engines as columns.", "metrics"),
-        ("Model audit", "Worst relative error over 20 random states of each engine's mass matrix, bias forces and forward dynamics against Pinocchio.", "audit"),
+        ("Model audit", "Worst relative error over 20 random states of each engine's mass matrix, bias forces and forward dynamics against Pinocchio. For constrained plants, *constrained_qdd_rel_err* compares the motion part (the M-orthogonal projection onto Ker J) of one constrained step's acceleration with eq. 32; *constraint_formulation_rel_err* the whole acceleration, which differs because DART and PyBullet enforce the constraint at the velocity level, MuJoCo softly at the acceleration level (reported, not judged).", "audit"),
         ("Time-step convergence", "Each engine's max |q - q_reference| (rad) against Pinocchio integrated by DOP853, at dt, dt/2, ...: *order* is the observed order of convergence, *numerical* the gap at the coarsest dt, *residual* the Richardson-extrapolated gap at dt -> 0 (two finest levels) and *residual_romberg* the extrapolation over all levels: what is left there is a modelling difference, not a numerical one.", "convergence"),
         ("Cross-engine gap, numerical vs modelling", "Gap between engine pairs at the coarsest dt and extrapolated to dt -> 0 (rad).", "convergence_pairs"),
         ("Case status", "Cases per engine and status.", "status"),

@@ -46,7 +46,7 @@ def test_audit_csv(capsys, engine_name):
     code, out, err = run(capsys, ["audit", "-p", "pendulum2", "-e", engine_name, "--format", "csv", "--samples", "2"])
     assert code == 0, err
     header = out.splitlines()[0]
-    assert header == "plant,engine,samples,seed,mass_rel_err,bias_rel_err,qdd_rel_err"
+    assert header == "plant,engine,samples,seed,mass_rel_err,bias_rel_err,qdd_rel_err,constrained_qdd_rel_err,constraint_formulation_rel_err"
     rows = list(csv.DictReader(io.StringIO(out)))
     assert len(rows) == 1 and rows[0]["plant"] == "pendulum2" and rows[0]["engine"] == engine_name
     assert rows[0]["samples"] == "2"

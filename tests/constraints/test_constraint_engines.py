@@ -179,3 +179,16 @@ def test_dart_refuses_a_prismatic_mimic(monkeypatch):
     monkeypatch.setattr(dartpy.dynamics, "RevoluteJoint", type("NotThisJoint", (), {}))
     with pytest.raises(UnsupportedFeatureError, match="engine 'dart' cannot couple 'joint2'"):
         DartEngine(plants.get("pendulum3_coupled"))
+
+
+#: The motion part of a constrained step's acceleration (M-orthogonal projection onto Ker J) against eq. 32:
+#: measured 4e-14 (DART), 2e-13 (MuJoCo), 1.8e-11 (PyBullet) relative over 20 feasible states.
+CONSTRAINED_AUDIT_REL = 1e-9
+
+
+@pytest.mark.engines
+@pytest.mark.parametrize("plant_name", ["fourbar", "pendulum3_coupled"])
+def test_constrained_audit_motion_part(engine_name, plant_name):
+    result = harness.audit(plant_name, engine_name)
+    assert result.constrained_qdd_rel_err <= CONSTRAINED_AUDIT_REL, result
+    assert result.constraint_formulation_rel_err is not None  # reported, formulation-dependent
