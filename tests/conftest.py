@@ -10,6 +10,8 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+from typing import Callable
+
 import pytest
 
 import harness
@@ -59,3 +61,20 @@ def make():
     yield _make
     for engine in built:
         engine.close()
+
+
+@pytest.fixture
+def cli(capsys) -> Callable[[list[str]], tuple[int, str, str]]:
+    """``cli(argv) -> (exit code, stdout, stderr)`` of ``harness.cli.main(argv)``; a normal return is 0."""
+    from harness.cli import main
+
+    def run(argv: list[str]) -> tuple[int, str, str]:
+        try:
+            main([str(a) for a in argv])
+            code = 0
+        except SystemExit as exc:
+            code = 0 if exc.code is None else exc.code
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run

@@ -10,25 +10,15 @@ import pytest
 
 import harness
 import plants
-from harness.cli import main
 
 AUDIT_KEYS = {"plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err", "settings"}
 
 
-def run(capsys, argv) -> tuple[int, str, str]:
-    """(exit code, stdout, stderr) of main(argv); a normal return counts as exit code 0."""
-    try:
-        main(argv)
-        code = 0
-    except SystemExit as exc:
-        code = 0 if exc.code is None else exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.mark.engines
-def test_audit_json(capsys, tol):
-    code, out, err = run(capsys, ["audit", "--plant", "pendulum1", "--format", "json", "--samples", "5"])
+def test_audit_json(cli, tol):
+    code, out, err = cli(["audit", "--plant", "pendulum1", "--format", "json", "--samples", "5"])
     assert code == 0, err
     rows = json.loads(out)
     assert [row["engine"] for row in rows] == harness.engine_names()
@@ -42,8 +32,8 @@ def test_audit_json(capsys, tol):
 
 
 @pytest.mark.engines
-def test_audit_csv(capsys, engine_name):
-    code, out, err = run(capsys, ["audit", "-p", "pendulum2", "-e", engine_name, "--format", "csv", "--samples", "2"])
+def test_audit_csv(cli, engine_name):
+    code, out, err = cli(["audit", "-p", "pendulum2", "-e", engine_name, "--format", "csv", "--samples", "2"])
     assert code == 0, err
     header = out.splitlines()[0]
     assert header == "plant,engine,samples,seed,mass_rel_err,bias_rel_err,qdd_rel_err,constrained_qdd_rel_err,constraint_formulation_rel_err"
@@ -53,8 +43,8 @@ def test_audit_csv(capsys, engine_name):
 
 
 @pytest.mark.engines
-def test_audit_table(capsys):
-    code, out, err = run(capsys, ["audit", "-p", "pendulum1", "-e", harness.engine_names()[0], "--samples", "1"])
+def test_audit_table(cli):
+    code, out, err = cli(["audit", "-p", "pendulum1", "-e", harness.engine_names()[0], "--samples", "1"])
     assert code == 0, err
     assert "pendulum1" in out and "mass_rel_err" in out
 
@@ -67,8 +57,8 @@ def test_audit_table(capsys):
     ],
     ids=["unknown_plant", "unknown_engine"],
 )
-def test_unknown_name_is_a_user_error(capsys, argv, kind, known):
-    code, out, err = run(capsys, argv)
+def test_unknown_name_is_a_user_error(cli, argv, kind, known):
+    code, out, err = cli(argv)
     assert code == 2
     assert "Traceback" not in err
     lines = err.strip().splitlines()
@@ -78,8 +68,8 @@ def test_unknown_name_is_a_user_error(capsys, argv, kind, known):
         assert name in lines[0]
 
 
-def test_list(capsys):
-    code, out, err = run(capsys, ["list"])
+def test_list(cli):
+    code, out, err = cli(["list"])
     assert code == 0, err
     assert "plants:" in out and "engines:" in out
     plant_block = out.split("plants:")[1].split("engines:")[0]

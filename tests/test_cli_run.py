@@ -14,7 +14,6 @@ import pytest
 import controllers
 import harness
 import plants
-from harness.cli import main
 
 GOOD_URDF = (Path(plants.__file__).parent / "models" / "pendulum1.urdf").read_text()
 
@@ -42,19 +41,10 @@ def experiment(plant='plant = "pendulum1"', extra="", gamma="gamma_fraction = 0.
     return EXPERIMENT.format(engines=json.dumps(harness.engine_names(builtin_only=True)), plant=plant, extra=extra, gamma=gamma)
 
 
-def run(capsys, argv) -> tuple[int, str, str]:
-    """(exit code, stdout, stderr) of main(argv); a normal return counts as exit code 0."""
-    try:
-        main([str(a) for a in argv])
-        code = 0
-    except SystemExit as exc:
-        code = 0 if exc.code is None else exc.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
-def assert_user_error(capsys, argv, *fragments) -> str:
-    code, out, err = run(capsys, argv)
+def assert_user_error(cli, argv, *fragments) -> str:
+    code, out, err = cli(argv)
     assert "Traceback" not in out + err, err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
@@ -75,14 +65,14 @@ def write(tmp_path):
     return _write
 
 
-def test_unknown_experiment_name(capsys, tmp_path):
-    assert_user_error(capsys, ["run", "papr", "--out", tmp_path / "out"], "'papr'", "paper, quick", ".toml")
+def test_unknown_experiment_name(cli, tmp_path):
+    assert_user_error(cli, ["run", "papr", "--out", tmp_path / "out"], "'papr'", "paper, quick", ".toml")
     assert not (tmp_path / "out").exists()
 
 
-def test_missing_experiment_file(capsys, tmp_path):
+def test_missing_experiment_file(cli, tmp_path):
     missing = tmp_path / "nothere.toml"
-    assert_user_error(capsys, ["run", missing, "--out", tmp_path / "out"], str(missing), "not found")
+    assert_user_error(cli, ["run", missing, "--out", tmp_path / "out"], str(missing), "not found")
 
 
 BAD_FILES = {
@@ -96,9 +86,9 @@ BAD_FILES = {
 
 
 @pytest.mark.parametrize("text, fragments", BAD_FILES.values(), ids=BAD_FILES.keys())
-def test_bad_experiment_file(capsys, tmp_path, write, text, fragments):
+def test_bad_experiment_file(cli, tmp_path, write, text, fragments):
     path = write("exp.toml", text)
-    line = assert_user_error(capsys, ["run", path, "--out", tmp_path / "out", "--no-progress"], *fragments)
+    line = assert_user_error(cli, ["run", path, "--out", tmp_path / "out", "--no-progress"], *fragments)
     assert str(path) in line  # names the file
     assert not (tmp_path / "out").exists()
 
@@ -111,30 +101,30 @@ BAD_URDFS = {
 
 
 @pytest.mark.parametrize("urdf, fragments", BAD_URDFS.values(), ids=BAD_URDFS.keys())
-def test_bad_urdf(capsys, tmp_path, write, urdf, fragments):
+def test_bad_urdf(cli, tmp_path, write, urdf, fragments):
     name = "missing.urdf" if urdf is None else "bad.urdf"
     if urdf is not None:
         write(name, urdf)
     path = write("exp.toml", experiment(plant=f'urdf = "{name}"'))
-    line = assert_user_error(capsys, ["run", path, "--out", tmp_path / "out", "--no-progress"], *fragments)
+    line = assert_user_error(cli, ["run", path, "--out", tmp_path / "out", "--no-progress"], *fragments)
     assert str(tmp_path / name) in line  # resolved next to the experiment file, not the working directory
 
 
-def test_unknown_engine(capsys, tmp_path):
-    assert_user_error(capsys, ["run", "quick", "--engine", "bullet", "--out", tmp_path / "out"], "'bullet'", "known engines", "mujoco", "pybullet")
+def test_unknown_engine(cli, tmp_path):
+    assert_user_error(cli, ["run", "quick", "--engine", "bullet", "--out", tmp_path / "out"], "'bullet'", "known engines", "mujoco", "pybullet")
 
 
 @pytest.mark.parametrize("workers", ["0", "-2"])
-def test_workers_below_one(capsys, tmp_path, workers):
-    assert_user_error(capsys, ["run", "quick", "--workers", workers, "--out", tmp_path / "out"], f"--workers {workers}", ">= 1")
+def test_workers_below_one(cli, tmp_path, workers):
+    assert_user_error(cli, ["run", "quick", "--workers", workers, "--out", tmp_path / "out"], f"--workers {workers}", ">= 1")
 
 
 @pytest.mark.parametrize("folder", ["empty", "absent"])
-def test_report_without_results(capsys, tmp_path, folder):
+def test_report_without_results(cli, tmp_path, folder):
     target = tmp_path / folder
     if folder == "empty":
         target.mkdir()
-    assert_user_error(capsys, ["report", target], str(target), "cases.parquet", "simxval run")
+    assert_user_error(cli, ["report", target], str(target), "cases.parquet", "simxval run")
 
 
 @pytest.mark.parametrize("argv, fragment", [
@@ -142,17 +132,17 @@ def test_report_without_results(capsys, tmp_path, folder):
     (["run", "quick", "--workers", "two"], "--workers"),
     (["rn", "quick"], "rn"),
 ], ids=["bad executor", "non-integer workers", "unknown command"])
-def test_usage_errors(capsys, argv, fragment):
-    code, out, err = run(capsys, argv)
+def test_usage_errors(cli, argv, fragment):
+    code, out, err = cli(argv)
     assert "Traceback" not in out + err and fragment in err
     assert code == 2
 
 
 @pytest.mark.engines
-def test_gamma_above_the_bound_warns_and_runs(capsys, tmp_path, write):
+def test_gamma_above_the_bound_warns_and_runs(cli, tmp_path, write):
     bound = controllers.gamma_bound(plants.get("pendulum1"), 1e-3)
     path = write("exp.toml", experiment(gamma="gamma = 1000.0"))
-    code, out, err = run(capsys, ["run", path, "--out", tmp_path / "out", "--no-progress"])
+    code, out, err = cli(["run", path, "--out", tmp_path / "out", "--no-progress"])
     assert code == 0, err
     warnings = [line for line in err.splitlines() if "warning" in line]
     assert len(warnings) == 1 and "error" not in err, err

@@ -32,23 +32,6 @@ def engines_toml() -> str:
 
 
 @pytest.fixture
-def cli(capsys) -> Callable[[list[str]], tuple[int, str, str]]:
-    """``cli(argv) -> (exit code, stdout, stderr)`` of ``harness.cli.main(argv)``; a normal return is 0."""
-    from harness.cli import main
-
-    def run(argv: list[str]) -> tuple[int, str, str]:
-        try:
-            main([str(a) for a in argv])
-            code = 0
-        except SystemExit as exc:
-            code = 0 if exc.code is None else exc.code
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
-
-
-@pytest.fixture
 def write_experiment(tmp_path) -> Callable[[str, str], Path]:
     """``write_experiment(text, name="exp.toml") -> path`` of the file written into tmp_path."""
 
