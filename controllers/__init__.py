@@ -18,17 +18,25 @@ that every controller and estimator should pass.
 
 from __future__ import annotations
 
-import importlib
 import inspect
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 from controllers._common import ControllerError
 from controllers.base import Controller, Estimator, Measurement
 from controllers.computed_torque import ComputedTorque
-from controllers.estimators import ESTIMATORS, EstimatorError, estimator_names, make_estimator
+from controllers.estimators import (
+    ESTIMATORS,
+    EstimatorError,
+    UnknownEstimatorError,
+    estimator_names,
+    make_estimator,
+    register_estimator,
+    unregister_estimator,
+)
 from controllers.model_free import GammaWarning, ModelFree, gamma_bound, gamma_bound_over
 from controllers.pd import PD
+from plants.registry import Registry, UnknownNameError, accept_class
 
 __all__ = [
     "CONTROLLERS",
@@ -43,6 +51,7 @@ __all__ = [
     "ModelFree",
     "PD",
     "UnknownControllerError",
+    "UnknownEstimatorError",
     "controller_names",
     "estimator_names",
     "gamma_bound",
@@ -50,102 +59,41 @@ __all__ = [
     "make_controller",
     "make_estimator",
     "register_controller",
+    "register_estimator",
     "unregister_controller",
+    "unregister_estimator",
 ]
 
 
-class UnknownControllerError(ControllerError, KeyError):
-    """An unknown controller name; the message lists the known ones."""
-
-    def __str__(self) -> str:  # KeyError would repr() the message
-        return str(self.args[0]) if self.args else ""
+class UnknownControllerError(ControllerError, UnknownNameError):
+    """An unknown controller name; the message suggests the closest and lists the known ones."""
 
 
-# name -> class or "module:Class" entry point (resolved and cached on first use)
-_registry: dict[str, type | str] = {}
-
-
-def _resolve(name: str) -> type:
-    entry = _registry[name]
-    if isinstance(entry, str):
-        module, _, attr = entry.partition(":")
-        try:
-            cls = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as exc:
-            raise ControllerError(f"controller {name!r}: cannot load entry point {entry!r}: {exc}") from exc
-        _registry[name] = cls
-        return cls
-    return entry
-
-
-class _ControllerRegistry(Mapping):
-    """Read-only view: name -> controller class (entry points are imported on access)."""
-
-    def __getitem__(self, name: str) -> type:
-        _load_entry_points()
-        if name not in _registry:
-            raise UnknownControllerError(f"unknown controller {name!r}; known controllers: {', '.join(controller_names())}")
-        return _resolve(name)
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(sorted(_registry))
-
-    def __len__(self) -> int:
-        return len(_registry)
-
-    def __contains__(self, name: object) -> bool:
-        return name in _registry
-
-    def __repr__(self) -> str:
-        return f"CONTROLLERS({', '.join(sorted(_registry))})"
-
+#: name -> controller class or lazy "module:Class" (entry-point group ``simxval.controllers``).
+_REGISTRY: Registry[type] = Registry(
+    "controller", error=ControllerError, unknown_error=UnknownControllerError, group="simxval.controllers",
+    accept=accept_class(ControllerError, "controller"),
+)
 
 #: name -> controller class, read-only (use :func:`register_controller` to add).
-CONTROLLERS: Mapping[str, type] = _ControllerRegistry()
+CONTROLLERS: Mapping[str, type] = _REGISTRY.resolved()
 
 
-def register_controller(name: str, cls: type | str, overwrite: bool = False) -> None:
+def register_controller(name: str, cls: type | str, *, overwrite: bool = False) -> None:
     """Add a controller class (or a lazy ``"module:Class"`` entry point) under ``name``.
 
-    Raises ControllerError if the name is taken and ``overwrite`` is False.
+    Raises ControllerError if the name is taken and ``overwrite`` is False, or ``cls`` is not a class.
     """
-    if not isinstance(name, str) or not name:
-        raise ControllerError(f"controller name must be a non-empty string, got {name!r}")
-    if isinstance(cls, str):
-        if ":" not in cls:
-            raise ControllerError(f"controller {name!r}: entry point {cls!r} must look like 'module:Class'")
-    elif not isinstance(cls, type):
-        raise ControllerError(f"controller {name!r}: expected a class or a 'module:Class' string, got {cls!r}")
-    if name in _registry and not overwrite:
-        raise ControllerError(f"controller {name!r} is already registered; pass overwrite=True to replace it")
-    _registry[name] = cls
+    _REGISTRY.register(name, cls, overwrite=overwrite)
 
 
 def unregister_controller(name: str) -> None:
-    if name not in _registry:
-        raise UnknownControllerError(f"unknown controller {name!r}; known controllers: {', '.join(controller_names())}")
-    del _registry[name]
-
-
-_entry_points_loaded = False
-
-
-def _load_entry_points() -> None:
-    """Add controllers that installed packages declare in the ``simxval.controllers`` entry-point group
-    (``name = "module:Class"``), lazily: nothing is imported until the controller is asked for."""
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return
-    _entry_points_loaded = True
-    from importlib.metadata import entry_points
-
-    for ep in entry_points(group="simxval.controllers"):
-        _registry.setdefault(ep.name, ep.value)
+    """Remove a registered controller; unknown and built-in names raise."""
+    _REGISTRY.unregister(name)
 
 
 def controller_names() -> list[str]:
-    _load_entry_points()
-    return sorted(_registry)
+    return _REGISTRY.names()
 
 
 def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
@@ -166,7 +114,7 @@ def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
         params = {**spec, **params}
     else:
         name = spec
-    cls = CONTROLLERS[name]
+    cls = _REGISTRY.get(name)
     sig = inspect.signature(cls.__init__)
     valid = [p for p in sig.parameters if p != "self"]
     takes_kwargs = any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
@@ -182,11 +130,8 @@ def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
     return cls(**params)
 
 
-register_controller("computed_torque", ComputedTorque)
-register_controller("model_free", ModelFree)
-register_controller("pd", PD)
-
 from controllers.constrained_model_free import ConstrainedModelFree  # noqa: E402  (section V, eq. 58 / 66)
 
 __all__.append("ConstrainedModelFree")
-register_controller("constrained_model_free", ConstrainedModelFree)
+for _cls in (ComputedTorque, ModelFree, PD, ConstrainedModelFree):
+    _REGISTRY.register(_cls.name, _cls, builtin=True)

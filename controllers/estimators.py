@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from controllers.base import Estimator, Measurement
+from plants.registry import Registry, UnknownNameError, accept_class
 
 __all__ = [
     "ESTIMATORS",
@@ -39,8 +39,11 @@ __all__ = [
     "Kalman",
     "Levant",
     "SavitzkyGolay",
+    "UnknownEstimatorError",
     "estimator_names",
     "make_estimator",
+    "register_estimator",
+    "unregister_estimator",
 ]
 
 
@@ -350,20 +353,35 @@ def _jsonable(value):
 
 # -- registry
 
-_ESTIMATORS: dict[str, type] = {
-    Ideal.name: Ideal,
-    FiniteDifference.name: FiniteDifference,
-    SavitzkyGolay.name: SavitzkyGolay,
-    Levant.name: Levant,
-    Kalman.name: Kalman,
-}
 
-#: name -> estimator class (read-only view).
-ESTIMATORS: Mapping[str, type] = MappingProxyType(_ESTIMATORS)
+class UnknownEstimatorError(EstimatorError, UnknownNameError):
+    """An unknown estimator name; the message suggests the closest and lists the known ones."""
+
+
+#: name -> estimator class or lazy "module:Class" (entry-point group ``simxval.estimators``).
+_REGISTRY: Registry[type] = Registry(
+    "estimator", error=EstimatorError, unknown_error=UnknownEstimatorError, group="simxval.estimators",
+    accept=accept_class(EstimatorError, "estimator"),
+)
+for _cls in (Ideal, FiniteDifference, SavitzkyGolay, Levant, Kalman):
+    _REGISTRY.register(_cls.name, _cls, builtin=True)
+
+#: name -> estimator class (read-only view; use :func:`register_estimator` to add).
+ESTIMATORS: Mapping[str, type] = _REGISTRY.resolved()
+
+
+def register_estimator(name: str, cls: type | str, *, overwrite: bool = False) -> None:
+    """Add an estimator class (or a lazy ``"module:Class"`` entry point) under ``name``."""
+    _REGISTRY.register(name, cls, overwrite=overwrite)
+
+
+def unregister_estimator(name: str) -> None:
+    """Remove a registered estimator; unknown and built-in names raise."""
+    _REGISTRY.unregister(name)
 
 
 def estimator_names() -> list[str]:
-    return sorted(_ESTIMATORS)
+    return _REGISTRY.names()
 
 
 def make_estimator(spec="ideal", **params) -> Estimator:
@@ -386,9 +404,7 @@ def make_estimator(spec="ideal", **params) -> Estimator:
                 raise EstimatorError(f"estimator {spec!r} is already built; pass params only with a name")
             return spec
         raise EstimatorError(f"estimator must be a name, a dict or an Estimator, got {spec!r}")
-    cls = _ESTIMATORS.get(spec)
-    if cls is None:
-        raise EstimatorError(f"unknown estimator {spec!r}; valid names: {', '.join(estimator_names())}")
+    cls = _REGISTRY.get(spec)
     valid = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
     unknown = sorted(set(params) - set(valid))
     if unknown:

@@ -8,10 +8,14 @@
 """
 
 from plants.builtin import register_builtins as _register_builtins
-from plants.registry import UnknownPlantError, get, names, register, registry, unregister
+from plants.registry import PLANTS, Registry, UnknownNameError, UnknownPlantError, get, names, register, registry, unregister
 from plants.spec import Plant, PlantError
 from plants.urdf import URDFError
 
 _register_builtins()
+PLANTS.mark_builtin()
 
-__all__ = ["Plant", "PlantError", "URDFError", "UnknownPlantError", "get", "names", "register", "registry", "unregister"]
+__all__ = [
+    "PLANTS", "Plant", "PlantError", "Registry", "URDFError", "UnknownNameError", "UnknownPlantError", "get", "names",
+    "register", "registry", "unregister",
+]

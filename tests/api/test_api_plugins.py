@@ -154,6 +154,11 @@ def test_entry_points_register_plants_controllers_and_engines(tmp_path, monkeypa
 
         class PluginPD(PD):
             name = "plugin_pd"
+
+        from controllers.estimators import FiniteDifference
+
+        class PluginFD(FiniteDifference):
+            name = "plugin_fd"
     """))
     info = tmp_path / "simxval_plugin_demo-0.1.dist-info"
     info.mkdir()
@@ -163,6 +168,8 @@ def test_entry_points_register_plants_controllers_and_engines(tmp_path, monkeypa
         plugin_pendulum = simxval_plugin_demo:double_pendulum
         [simxval.controllers]
         plugin_pd = simxval_plugin_demo:PluginPD
+        [simxval.estimators]
+        plugin_fd = simxval_plugin_demo:PluginFD
         [simxval.engines]
         plugin_engine = harness.engines.reference_engine:ReferenceEngine
     """))
@@ -170,21 +177,24 @@ def test_entry_points_register_plants_controllers_and_engines(tmp_path, monkeypa
     import controllers as controllers_pkg
     import harness.engines as engines_pkg
 
-    plant_registry = sys.modules["plants.registry"]  # `plants.registry` the attribute is the view function
+    import controllers.estimators as estimators_pkg
 
-    for module in (plant_registry, controllers_pkg, engines_pkg):
-        monkeypatch.setattr(module, "_entry_points_loaded", False)
+    # every registry reads its entry-point group once: make each read it again, now that the package is there
+    for registry in (plants.PLANTS, controllers_pkg._REGISTRY, estimators_pkg._REGISTRY, getattr(engines_pkg, "ENGINES", engines_pkg)):
+        monkeypatch.setattr(registry, "_entry_points_loaded", False)
     try:
         assert "plugin_pendulum" in plants.names()
         assert "simxval_plugin_demo" not in sys.modules  # listed lazily
         assert plants.get("plugin_pendulum").n == 2
         assert "plugin_pd" in controllers.controller_names()
         assert controllers.make_controller("plugin_pd", kp=5.0, kd=1.0).name == "plugin_pd"
+        assert controllers.make_estimator("plugin_fd").name == "plugin_fd"
         assert "plugin_engine" in engines_pkg.engine_names()
         assert engines_pkg.get_engine_class("plugin_engine").__name__ == "ReferenceEngine"
     finally:
         plants.unregister("plugin_pendulum")
         controllers.unregister_controller("plugin_pd")
+        controllers.unregister_estimator("plugin_fd")
         engines_pkg.unregister_engine("plugin_engine")
 
 

@@ -114,7 +114,7 @@ def test_per_joint_independent(name, meas):
 
 
 def test_make_estimator_errors():
-    with pytest.raises(ValueError, match="valid names: finite_difference, ideal, kalman, levant, savgol"):
+    with pytest.raises(ValueError, match="known estimators: finite_difference, ideal, kalman, levant, savgol"):
         make_estimator("butterworth")
     with pytest.raises(ValueError, match=r"'savgol' has no parameter\(s\) windw; valid params: window, order"):
         make_estimator("savgol", windw=11)

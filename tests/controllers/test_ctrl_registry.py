@@ -104,11 +104,11 @@ def test_register_lazy_entry_point_and_refuse_duplicates():
     finally:
         unregister_controller("pd_copy")
     assert "pd_copy" not in controller_names()
-    with pytest.raises(ValueError, match="module:Class"):
+    with pytest.raises(ValueError, match="module:attr"):
         register_controller("bad", "controllers.pd.PD")
     register_controller("broken", "controllers.nothing:Here")
     try:
-        with pytest.raises(ValueError, match="cannot load entry point"):
+        with pytest.raises(ValueError, match="needs a package that is not installed"):
             CONTROLLERS["broken"]
     finally:
         unregister_controller("broken")

@@ -19,7 +19,8 @@ def scratch_name():
     """A registry name that is removed again after the test."""
     name = "test_registry_scratch_plant"
     yield name
-    plants.unregister(name)
+    if name in plants.names():
+        plants.unregister(name)
 
 
 def pendulum1(name: str, **kwargs) -> Plant:
@@ -112,6 +113,26 @@ def test_factory_returning_non_plant(scratch_name):
     plants.register(lambda: 42, name=scratch_name)
     with pytest.raises(PlantError, match="returned int"):
         plants.get(scratch_name)
+
+
+@pytest.mark.parametrize("entry", [42, "pendulum1", None, Plant], ids=["int", "string", "None", "class"])
+def test_register_refuses_what_is_not_a_plant(scratch_name, entry):
+    with pytest.raises(PlantError, match="register a plants.Plant|module:attr"):
+        plants.register(entry, name=scratch_name)
+    assert scratch_name not in plants.names()
+
+
+def test_unregister_unknown_and_builtin():
+    with pytest.raises(UnknownPlantError, match="unknown plant 'no_such_plant'"):
+        plants.unregister("no_such_plant")
+    with pytest.raises(PlantError, match="built in"):
+        plants.unregister("pendulum3")
+    assert "pendulum3" in plants.names()
+
+
+def test_unknown_plant_suggests_the_closest():
+    with pytest.raises(UnknownPlantError, match=r"unknown plant 'pendulm3' \(did you mean 'pendulum3'\?\)"):
+        plants.get("pendulm3")
 
 
 def test_registry_view_is_read_only():
