@@ -361,6 +361,25 @@ def _joint_element(joint: JointInfo, jtype: str, parent: str, origin: np.ndarray
     return elem
 
 
+#: PyBullet reads a URDF with ``readLine(file, buffer, 8192)`` and appends a newline after every piece, so
+#: a line of 8192 bytes or more is cut in two: a number at the cut splits (``-0.5`` becomes ``-0`` and
+#: ``.5``) and the file loads as a different model or not at all. Every written line must be shorter.
+PYBULLET_MAX_LINE = 8191
+
+
+def _urdf_text(robot: ET.Element) -> str:
+    """The text of a normalised URDF: one element per line (see ``PYBULLET_MAX_LINE``), floats as ``repr``."""
+    ET.indent(robot, space="  ")
+    text = ET.tostring(robot, encoding="unicode") + "\n"
+    longest = max(text.splitlines(), key=len)
+    if len(longest.encode()) >= PYBULLET_MAX_LINE:  # only reachable with kilobyte-long names
+        raise URDFError(
+            f"a line of the normalised URDF of {robot.get('name')!r} is {len(longest.encode())} bytes long; PyBullet "
+            f"cuts lines at {PYBULLET_MAX_LINE} bytes: shorten the names in {longest[:60]!r}..."
+        )
+    return text
+
+
 def _cache_dir() -> Path:
     base = os.environ.get("SIMXVAL_CACHE")
     return Path(base) if base else Path.home() / ".cache" / "simxval"
@@ -500,8 +519,7 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> 
     if model.meshes:
         changes.append(f"{len(model.meshes)} visual/collision meshes dropped (simxval plants are contact-free)")
 
-    ref_text = ET.tostring(ref, encoding="unicode")
-    eng_text = ET.tostring(eng, encoding="unicode")
+    ref_text, eng_text = _urdf_text(ref), _urdf_text(eng)
     digest = hashlib.sha256((ref_text + eng_text).encode()).hexdigest()[:16]
     folder = _cache_dir() / "urdf" / digest
     ref_path, eng_path = folder / "reference.urdf", folder / "engine.urdf"
