@@ -93,34 +93,43 @@ def audit(plant, engine: str, samples: int = 20, seed: int = 0, settings: Engine
         plant = plants_pkg.get(plant)
     if samples < 1:
         raise ValueError(f"samples = {samples}; the audit needs at least 1 sample")
-    ref = plant.reference()
     sim = make_engine(engine, plant, settings)
     try:
-        if CAP_AUDIT not in sim.capabilities:
-            sim.require(CAP_AUDIT, "the model audit")
-        rng = np.random.default_rng(seed)
-        worst = {"mass": 0.0, "bias": 0.0, "qdd": 0.0}
-        for _ in range(samples):
-            q = rng.uniform(-np.pi, np.pi, plant.n)
-            qd = rng.uniform(-AUDIT_QD_RANGE, AUDIT_QD_RANGE, plant.n)
-            tau = rng.uniform(-AUDIT_TAU_RANGE, AUDIT_TAU_RANGE, plant.n)
-            worst["mass"] = max(worst["mass"], _rel(sim.mass_matrix(q), ref.mass_matrix(q)))
-            worst["bias"] = max(worst["bias"], _rel(sim.bias(q, qd), ref.bias(q, qd)))
-            # engines' own forward dynamics carry no damping: the harness adds it as a torque
-            qdd_ref = ref.forward_dynamics(q, qd, tau - ref.damping_torque(qd))
-            worst["qdd"] = max(worst["qdd"], _rel(sim.forward_dynamics(q, qd, tau), qdd_ref))
-        motion, formulation = _constrained_audit(plant, sim, rng, samples) if plant.constraints else (None, None)
-        return AuditResult(
-            plant=plant.name,
-            engine=engine,
-            samples=samples,
-            seed=seed,
-            mass_rel_err=worst["mass"],
-            bias_rel_err=worst["bias"],
-            qdd_rel_err=worst["qdd"],
-            constrained_qdd_rel_err=motion,
-            constraint_formulation_rel_err=formulation,
-            settings=sim.settings_record(),
-        )
+        return audit_engine(plant, sim, samples=samples, seed=seed)
     finally:
         sim.close()
+
+
+def audit_engine(plant, sim, samples: int = 20, seed: int = 0) -> AuditResult:
+    """:func:`audit` of an engine instance ``sim`` already holding ``plant`` (its state is restored after)."""
+    if samples < 1:
+        raise ValueError(f"samples = {samples}; the audit needs at least 1 sample")
+    if CAP_AUDIT not in sim.capabilities:
+        sim.require(CAP_AUDIT, "the model audit")
+    ref = plant.reference()
+    q_kept, qd_kept = sim.get_state()
+    rng = np.random.default_rng(seed)
+    worst = {"mass": 0.0, "bias": 0.0, "qdd": 0.0}
+    for _ in range(samples):
+        q = rng.uniform(-np.pi, np.pi, plant.n)
+        qd = rng.uniform(-AUDIT_QD_RANGE, AUDIT_QD_RANGE, plant.n)
+        tau = rng.uniform(-AUDIT_TAU_RANGE, AUDIT_TAU_RANGE, plant.n)
+        worst["mass"] = max(worst["mass"], _rel(sim.mass_matrix(q), ref.mass_matrix(q)))
+        worst["bias"] = max(worst["bias"], _rel(sim.bias(q, qd), ref.bias(q, qd)))
+        # engines' own forward dynamics carry no damping: the harness adds it as a torque
+        qdd_ref = ref.forward_dynamics(q, qd, tau - ref.damping_torque(qd))
+        worst["qdd"] = max(worst["qdd"], _rel(sim.forward_dynamics(q, qd, tau), qdd_ref))
+    motion, formulation = _constrained_audit(plant, sim, rng, samples) if plant.constraints else (None, None)
+    sim.set_state(q_kept, qd_kept)
+    return AuditResult(
+        plant=plant.name,
+        engine=sim.name,
+        samples=samples,
+        seed=seed,
+        mass_rel_err=worst["mass"],
+        bias_rel_err=worst["bias"],
+        qdd_rel_err=worst["qdd"],
+        constrained_qdd_rel_err=motion,
+        constraint_formulation_rel_err=formulation,
+        settings=sim.settings_record(),
+    )
