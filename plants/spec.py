@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
-from plants.urdf import PreparedURDF, URDFError, prepare, read_urdf
+from plants.urdf import PreparedURDF, URDFError, _cache_dir, prepare, read_urdf
 
 if TYPE_CHECKING:
     from plants.constraints import Constraint, ConstraintModel
@@ -87,7 +87,7 @@ class Plant:
         dirs = tuple(Path(d).expanduser().resolve() for d in package_dirs)
         model = read_urdf(path, dirs)
         locked = tuple(sorted((locked_joints or {}).items()))
-        prepared = _prepare(path, dirs, locked, _mtime(path))
+        prepared = _prepare(path, dirs, locked, _mtime(path), _cache_dir())
         name = name or model.robot_name
         if joints is None:
             joints = prepared.joints
@@ -126,8 +126,9 @@ class Plant:
 
     @property
     def prepared(self) -> PreparedURDF:
-        """The normalised reference and engine URDFs (see ``plants.urdf.prepare``)."""
-        return _prepare(self.urdf, self.package_dirs, self.locked_joints, _mtime(self.urdf))
+        """The normalised reference and engine URDFs (see ``plants.urdf.prepare``), their cached files checked
+        on every access (``PreparedURDF.verified``: rewritten if someone edited them)."""
+        return _prepare(self.urdf, self.package_dirs, self.locked_joints, _mtime(self.urdf), _cache_dir()).verified()
 
     @property
     def damping(self) -> np.ndarray:
@@ -193,7 +194,10 @@ def _mtime(path: Path) -> float:
 
 
 @functools.lru_cache(maxsize=None)
-def _prepare(path: Path, package_dirs: tuple[Path, ...], locked: tuple[tuple[str, float], ...], mtime: float) -> PreparedURDF:
+def _prepare(
+    path: Path, package_dirs: tuple[Path, ...], locked: tuple[tuple[str, float], ...], mtime: float, cache: Path
+) -> PreparedURDF:
+    # keyed by the user's file's mtime and the cache folder: an edited URDF or a new SIMXVAL_CACHE prepares again
     return prepare(read_urdf(path, package_dirs), dict(locked))
 
 

@@ -24,8 +24,10 @@ A URDF goes through three steps before anything simulates it:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import secrets
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -297,6 +299,10 @@ class PreparedURDF:
 
     ``frame_in_engine`` maps every link name of the original URDF to ``(engine_link, transform)``: the link
     of the engine URDF it was merged into and the (4, 4) pose of the original link frame in that link.
+
+    The files live in a content-addressed cache folder that anyone can edit. :meth:`verified` checks that they
+    still hold ``texts`` and rewrites them if not; ``Plant.prepared`` calls it on every access, so an engine
+    that reads ``plant.prepared.engine_path`` reads the model the plant was prepared with.
     """
 
     reference_path: Path
@@ -308,6 +314,19 @@ class PreparedURDF:
     engine_links: tuple[str, ...]
     root: str
     changes: tuple[str, ...]
+    #: (reference URDF text, engine URDF text): what the two files must hold
+    texts: tuple[str, str] = field(default=("", ""), repr=False, compare=False)
+
+    def verified(self) -> "PreparedURDF":
+        """``self``, after making sure both cached files hold ``texts`` (rewritten if edited or deleted).
+
+        Cheap on the hot path: one ``os.stat`` per file while the file is unchanged since this process last
+        compared it; a changed file (inode, size, mtime or ctime) or a new process compares the bytes.
+        Raises :class:`URDFError` if a file has to be written and the cache folder is not writable.
+        """
+        _ensure_file(self.reference_path, self.texts[0])
+        _ensure_file(self.engine_path, self.texts[1])
+        return self
 
 
 def _fmt(values) -> str:
@@ -381,15 +400,71 @@ def _urdf_text(robot: ET.Element) -> str:
 
 
 def _cache_dir() -> Path:
+    """The simxval cache folder: ``$SIMXVAL_CACHE``, else ``~/.cache/simxval``."""
     base = os.environ.get("SIMXVAL_CACHE")
-    return Path(base) if base else Path.home() / ".cache" / "simxval"
+    if base:
+        return Path(base).expanduser()
+    try:
+        return Path.home() / ".cache" / "simxval"
+    except RuntimeError:  # no HOME and no passwd entry
+        raise URDFError("cannot find a home folder for the URDF cache; set SIMXVAL_CACHE to a writable folder") from None
 
 
-def _write_atomic(path: Path, text: str) -> None:
+#: path of a cached file -> (inode, size, mtime_ns, ctime_ns) when this process last found it holding the
+#: right bytes. ctime cannot be set from user space, so any write or replace changes the signature.
+_verified_files: dict[Path, tuple[int, int, int, int]] = {}
+
+
+def _signature(stat: os.stat_result) -> tuple[int, int, int, int]:
+    return (stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns)
+
+
+def _ensure_file(path: Path, text: str) -> None:
+    """Make ``path`` hold ``text`` (UTF-8): trust an unchanged signature, else compare, else rewrite."""
+    data = text.encode()
+    try:
+        stat = os.stat(path)
+    except OSError:  # missing, or a path through a file (NotADirectoryError): written below
+        stat = None
+    if stat is not None:
+        if _verified_files.get(path) == _signature(stat):
+            return
+        try:
+            intact = stat.st_size == len(data) and path.read_bytes() == data
+        except OSError:
+            intact = False
+        if intact:
+            _verified_files[path] = _signature(stat)  # the stat taken before reading: a later edit shows
+            return
+    try:
+        _write_atomic(path, data)
+        _verified_files[path] = _signature(os.stat(path))
+    except OSError as exc:
+        root = path.parent.parent.parent  # <cache>/urdf/<digest>/<file>
+        where = f" ({exc.filename})" if exc.filename else ""
+        raise URDFError(
+            f"cannot write the URDF cache in {root}: {exc.strerror or exc}{where}; set SIMXVAL_CACHE to a "
+            "writable folder"
+        ) from None
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file next to ``path`` and rename it over ``path``.
+
+    Readers see the old file or the new one, never a part; a failed write (full disk, quota, file size
+    limit) removes the temporary file and raises the OSError.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with open(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 #: Mass (kg) and principal inertia (kg m^2) given to a massless link that ends a moving joint, in
@@ -522,14 +597,9 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> 
     ref_text, eng_text = _urdf_text(ref), _urdf_text(eng)
     digest = hashlib.sha256((ref_text + eng_text).encode()).hexdigest()[:16]
     folder = _cache_dir() / "urdf" / digest
-    ref_path, eng_path = folder / "reference.urdf", folder / "engine.urdf"
-    if not ref_path.exists():
-        _write_atomic(ref_path, ref_text)
-    if not eng_path.exists():
-        _write_atomic(eng_path, eng_text)
-    return PreparedURDF(
-        reference_path=ref_path,
-        engine_path=eng_path,
+    prepared = PreparedURDF(
+        reference_path=folder / "reference.urdf",
+        engine_path=folder / "engine.urdf",
         joints=tuple(j.name for j in moving),
         damping=np.array([j.damping for j in moving]),
         effort=np.array([j.effort if j.effort else np.inf for j in moving]),
@@ -537,4 +607,6 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> 
         engine_links=tuple(order),
         root=model.root,
         changes=tuple(changes),
+        texts=(ref_text, eng_text),
     )
+    return prepared.verified()
