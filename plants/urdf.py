@@ -232,6 +232,7 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
 
     joints: list[JointInfo] = []
     children: set[str] = set()
+    joint_names: set[str] = set()
     for joint in root.findall("joint"):
         name = joint.get("name")
         jtype = joint.get("type")
@@ -248,8 +249,13 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
         for end in (parent, child):
             if end not in links:
                 raise URDFError(f"{path}: joint {name!r} refers to link {end!r} which is not defined")
+        if parent == child:
+            raise URDFError(f"{path}: joint {name!r} has link {child!r} as both parent and child; URDF needs a tree")
         if child in children:
             raise URDFError(f"{path}: link {child!r} is the child of two joints; URDF needs a tree")
+        if name in joint_names:
+            raise URDFError(f"{path}: joint {name!r} is defined twice")
+        joint_names.add(name)
         children.add(child)
         axis = _floats(joint.find("axis").get("xyz") if joint.find("axis") is not None else None, 3, 0.0, f"joint {name!r} axis", path)
         if joint.find("axis") is None:
@@ -283,10 +289,45 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
                 mimic=mimic.get("joint") if mimic is not None else None,
             )
         )
-    roots = [name for name in links if name not in children]
-    if len(roots) != 1:
-        raise URDFError(f"{path}: expected one root link, found {len(roots)} ({', '.join(roots[:5])})")
-    return URDFModel(path, root.get("name", path.stem), links, joints, roots[0], meshes)
+    return URDFModel(path, root.get("name", path.stem), links, joints, _tree_root(path, links, joints), meshes)
+
+
+def _tree_root(path: Path, links: dict[str, Inertial], joints: list[JointInfo]) -> str:
+    """The root link of a URDF whose joints must form one tree; URDFError naming the loop or the strays."""
+    if not links:
+        raise URDFError(f"{path}: no <link> elements; a URDF needs at least a root link and one moving joint")
+    parent_joint = {j.child: j for j in joints}  # one parent per link is checked while reading
+    roots = [name for name in links if name not in parent_joint]
+    if len(roots) > 1:
+        raise URDFError(
+            f"{path}: {len(roots)} links are the child of no joint ({', '.join(roots[:5])}); a URDF is one tree "
+            "with one root link: connect the others with a joint or remove them"
+        )
+    reached = set(roots)
+    children_of: dict[str, list[str]] = {}
+    for j in joints:
+        children_of.setdefault(j.parent, []).append(j.child)
+    stack = list(roots)
+    while stack:
+        for child in children_of.get(stack.pop(), []):
+            reached.add(child)
+            stack.append(child)
+    unreached = [name for name in links if name not in reached]
+    if unreached:  # every link has a parent joint, so following parents from any of them ends in a loop
+        link, seen = unreached[0], []
+        while link not in seen:
+            seen.append(link)
+            link = parent_joint[link].parent
+        loop = [parent_joint[c] for c in seen[seen.index(link):][::-1]]  # parent -> child order
+        first = min(range(len(loop)), key=lambda i: joints.index(loop[i]))  # start at the first in the file
+        loop = loop[first:] + loop[:first]
+        steps = ", ".join(f"{j.name!r} ({j.parent} -> {j.child})" for j in loop)
+        without_root = " and no link is left as the root" if not roots else ""
+        raise URDFError(
+            f"{path}: joints {steps} form a loop through links {', '.join(repr(j.parent) for j in loop)}{without_root}; "
+            "a URDF must be a tree (model a closed chain with a plants.PinPoint constraint)"
+        )
+    return roots[0]
 
 
 # --------------------------------------------------------------------------------------------------

@@ -112,6 +112,26 @@ BAD = {
     "undefined_link": (lambda: (link("base", None), joint("j", "base", "ghost"), link("arm")), ["'j'", "'ghost'", "not defined"]),
     "link_defined_twice": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), link("arm")), ["'arm'", "twice"]),
     "two_roots": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), link("stray")), ["root link", "stray"]),
+    # tree shapes that once ended in a bare KeyError ("simxval: error: b") or a message naming no joint
+    "loop_of_two_links": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("ab", "a", "b"), joint("ba", "b", "a"),
+                 link("a"), link("b")),
+        ["loop", "'ab' (a -> b)", "'ba' (b -> a)", "'a'", "'b'"],
+    ),
+    "loop_of_three_links": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("ab", "a", "b"), joint("bc", "b", "c"),
+                 joint("ca", "c", "a"), link("a"), link("b"), link("c")),
+        ["loop", "'ab'", "'bc'", "'ca'", "'a', 'b', 'c'"],
+    ),
+    "root_is_a_child": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("back", "arm", "base")),
+        ["loop", "'j' (base -> arm)", "'back' (arm -> base)", "no link is left as the root"],
+    ),
+    "joint_to_itself": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("self", "arm", "arm")),
+                        ["'self'", "both parent and child"]),
+    "joint_defined_twice": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("j", "arm", "hand"),
+                                     link("hand")), ["'j'", "twice"]),
+    "no_links": (lambda: (), ["no <link>"]),
     "no_moving_joint": (lambda: (link("base"), joint("j", "base", "arm", jtype="fixed"), link("arm")), ["no moving joints"]),
     "only_massless_links_move": (lambda: (link("base"), joint("j", "base", "arm"), link("arm", None)), ["'j'", "massless"]),
     "bad_origin": (
