@@ -227,6 +227,13 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
             ]
         )
         _check_inertia(local, name, path)
+        if mass == 0 and np.any(local != 0):
+            # the reference drops the inertial of a massless link while the engines would keep its tensor
+            raise URDFError(
+                f"{path}: link {name!r} has mass 0 but a non-zero inertia tensor (largest entry "
+                f"{np.abs(local).max():.3g} kg m^2); a massless link has no inertia: give it its mass or zero the "
+                "tensor"
+            )
         rot = frame[:3, :3]
         links[name] = Inertial(mass, frame[:3, 3].copy(), rot @ local @ rot.T)
 
@@ -323,8 +330,9 @@ def _tree_root(path: Path, links: dict[str, Inertial], joints: list[JointInfo]) 
         loop = loop[first:] + loop[:first]
         steps = ", ".join(f"{j.name!r} ({j.parent} -> {j.child})" for j in loop)
         without_root = " and no link is left as the root" if not roots else ""
+        links_text = ", ".join(repr(j.parent) for j in loop)
         raise URDFError(
-            f"{path}: joints {steps} form a loop through links {', '.join(repr(j.parent) for j in loop)}{without_root}; "
+            f"{path}: joints {steps} form a loop through links {links_text}{without_root}; "
             "a URDF must be a tree (model a closed chain with a plants.PinPoint constraint)"
         )
     return roots[0]
@@ -448,7 +456,8 @@ def _cache_dir() -> Path:
     try:
         return Path.home() / ".cache" / "simxval"
     except RuntimeError:  # no HOME and no passwd entry
-        raise URDFError("cannot find a home folder for the URDF cache; set SIMXVAL_CACHE to a writable folder") from None
+        message = "cannot find a home folder for the URDF cache; set SIMXVAL_CACHE to a writable folder"
+        raise URDFError(message) from None
 
 
 #: path of a cached file -> (inode, size, mtime_ns, ctime_ns) when this process last found it holding the
@@ -512,6 +521,55 @@ def _write_atomic(path: Path, data: bytes) -> None:
 #: the reference and engine URDF alike: MuJoCo refuses massless moving bodies, the others would give 1 kg.
 PLACEHOLDER_MASS = 1e-9
 PLACEHOLDER_INERTIA = 1e-12
+
+# Floors for every moving body the engines see (a link with the links welded to it merged in), checked before
+# any engine loads the model. Measured with mujoco 4.0.1: its compiler refuses a moving body lighter than
+# mjMINVAL = 1e-15 kg ("mass and inertia of moving bodies must be larger than mjMINVAL") and, on ANY body,
+# a non-zero inertia tensor whose smallest principal moment is below mjEPS = 1e-14 kg m^2 ("inertia must
+# have positive eigenvalues": its URDF import passes every non-zero tensor as fullinertia), while PyBullet,
+# DART and Pinocchio load such bodies; the plant would fail in MuJoCo alone.
+#: Smallest principal moment (kg m^2) of a moving body: 100x MuJoCo's mjEPS, because MuJoCo re-diagonalises
+#: the tensor and loses ~1e-16 of the largest moment, so bodies up to 1e2 kg m^2 stay clear of its limit.
+#: Equal to PLACEHOLDER_INERTIA.
+MIN_PRINCIPAL_INERTIA = 1e-12
+#: Smallest mass (kg) of a moving body: the harness's own placeholder for a massless frame. A lighter "mass"
+#: is a massless frame in all but name (write mass 0 to have it treated as one); no inertia it could have
+#: (m k^2, radius of gyration k of a few mm) clears MuJoCo's 1e-14 kg m^2 (a 1e-12 kg link fails there).
+MIN_BODY_MASS = PLACEHOLDER_MASS
+#: Mass (kg) and principal inertia (kg m^2) the engines get for a root link whose own are massless or
+#: degenerate: the root is welded to the world, so they cannot act.
+ROOT_PLACEHOLDER_MASS = 1.0
+ROOT_PLACEHOLDER_INERTIA = 1e-3
+
+
+def _well_formed(body: Inertial) -> bool:
+    return body.mass >= MIN_BODY_MASS and float(np.linalg.eigvalsh(body.inertia)[0]) >= MIN_PRINCIPAL_INERTIA
+
+
+def _moments_text(body: Inertial) -> str:
+    return ", ".join(f"{m:.3g}" for m in np.linalg.eigvalsh(body.inertia))
+
+
+def _check_moving_body(
+    model: URDFModel, joint: JointInfo, body: Inertial, frame_in_engine: dict[str, tuple[str, np.ndarray]]
+) -> None:
+    """Refuse a moving engine body (``joint.child`` with its welded links merged) below the floors."""
+    if _well_formed(body):
+        return
+    welded = sorted(name for name, (host, _) in frame_in_engine.items() if host == joint.child and name != joint.child)
+    what = f"link {joint.child!r}" + (f" (with {', '.join(map(repr, welded))} welded to it)" if welded else "")
+    if body.mass < MIN_BODY_MASS:
+        raise URDFError(
+            f"{model.path}: {what}, moved by joint {joint.name!r}, weighs {body.mass:.3g} kg, below the "
+            f"{MIN_BODY_MASS:g} kg floor of a moving body (plants.urdf.MIN_BODY_MASS); give it its real mass, or "
+            "mass 0 if it is a massless frame"
+        )
+    raise URDFError(
+        f"{model.path}: {what}, moved by joint {joint.name!r}, has principal moments of inertia "
+        f"{_moments_text(body)} kg m^2, a point mass or a thin rod: the smallest is below the "
+        f"{MIN_PRINCIPAL_INERTIA:g} kg m^2 floor of a moving body (plants.urdf.MIN_PRINCIPAL_INERTIA; MuJoCo refuses "
+        "such bodies); give the link its inertia tensor"
+    )
 
 
 def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> PreparedURDF:
@@ -614,12 +672,24 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> 
                     for old in elem.findall("inertial"):
                         elem.remove(old)
                     elem.append(_inertial_element(placeholder))
+        else:
+            _check_moving_body(model, joint, merged[joint.child], frame_in_engine)
 
-    if merged[model.root].mass == 0:
-        # The root is welded to the world, so its mass cannot act; DART warns on (and may crash with) a
-        # massless body, so the engines get 1 kg there.
-        merged[model.root] = Inertial(1.0, np.zeros(3), np.eye(3) * 1e-3)
-        changes.append(f"massless root link {model.root!r} given 1 kg for the engines (welded to the world: no effect)")
+    root_body = merged[model.root]
+    if root_body.mass == 0 or not _well_formed(root_body):
+        # The root is welded to the world, so its mass properties cannot act; DART warns on (and may crash
+        # with) a massless body and MuJoCo refuses a degenerate tensor even on a static body.
+        merged[model.root] = Inertial(ROOT_PLACEHOLDER_MASS, np.zeros(3), np.eye(3) * ROOT_PLACEHOLDER_INERTIA)
+        if root_body.mass == 0:
+            changes.append(
+                f"massless root link {model.root!r} given 1 kg for the engines (welded to the world: no effect)"
+            )
+        else:
+            changes.append(
+                f"root link {model.root!r} ({root_body.mass:.6g} kg, principal moments "
+                f"{_moments_text(root_body)} kg m^2) given {ROOT_PLACEHOLDER_MASS} kg and {ROOT_PLACEHOLDER_INERTIA} "
+                "kg m^2 for the engines (welded to the world: no effect)"
+            )
     eng = ET.Element("robot", name=model.robot_name)
     for name in order:
         link = ET.SubElement(eng, "link", name=name)
