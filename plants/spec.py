@@ -86,7 +86,7 @@ class Plant:
         path = Path(path).expanduser().resolve()
         dirs = tuple(Path(d).expanduser().resolve() for d in package_dirs)
         model = read_urdf(path, dirs)
-        locked = tuple(sorted((locked_joints or {}).items()))
+        locked = _locked_joints(locked_joints or {}, name or model.robot_name)
         prepared = _prepare(path, dirs, locked, _mtime(path), _cache_dir())
         name = name or model.robot_name
         if joints is None:
@@ -161,6 +161,7 @@ class Plant:
                 raise PlantError(f"plant {self.name!r}: {what} has {len(values)} values, the plant has {self.n} joints")
             if not all(math.isfinite(v) for v in values):
                 raise PlantError(f"plant {self.name!r}: {what} = {list(values)} contains NaN or infinite values")
+        _locked_joints(dict(self.locked_joints), self.name)
         for constraint in self.constraints:
             constraint.check(self)
 
@@ -184,6 +185,23 @@ class Plant:
             "damping": self.damping.tolist(),
             "normalisation": list(self.prepared.changes),
         }
+
+
+def _locked_joints(locked: dict[str, float], plant: str) -> tuple[tuple[str, float], ...]:
+    """``locked`` as sorted (joint, position) pairs; PlantError for a position that is not a finite number."""
+    out = []
+    for joint, value in locked.items():
+        try:
+            position = float(value)
+        except (TypeError, ValueError):
+            position = math.nan
+        if not math.isfinite(position):
+            raise PlantError(
+                f"plant {plant!r}: locked_joints[{joint!r}] = {value!r}; a locked joint's position must be a finite "
+                "number (rad, or m for a prismatic joint)"
+            )
+        out.append((str(joint), position))
+    return tuple(sorted(out))
 
 
 def _mtime(path: Path) -> float:

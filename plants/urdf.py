@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import numbers
 import os
 import secrets
 import xml.etree.ElementTree as ET
@@ -579,9 +580,11 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> 
     """
     locked = dict(locked_joints or {})
     by_name = {j.name: j for j in model.joints}
-    for name in locked:
+    for name, value in locked.items():
         if name not in by_name or by_name[name].type not in MOVING_TYPES:
             raise URDFError(f"{model.path}: locked joint {name!r} is not a moving joint of this URDF")
+        if not isinstance(value, numbers.Real) or not np.isfinite(value):
+            raise URDFError(f"{model.path}: locked joint {name!r} = {value!r}; its position must be a finite number")
     changes: list[str] = []
     links = dict(model.links)
     joints: list[JointInfo] = []

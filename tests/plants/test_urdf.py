@@ -379,3 +379,27 @@ def test_prepare_is_content_addressed():
     again = Plant.from_urdf(plant.urdf, name="pendulum3_again")
     assert again.prepared.engine_path == plant.prepared.engine_path
     assert again.prepared.reference_path == plant.prepared.reference_path
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -float("inf"), "abc", [0.1], None])
+def test_locked_joint_position_must_be_finite(value):
+    # a NaN lock once gave a NaN model that DART audited as "ok"
+    with pytest.raises(plants.PlantError) as info:
+        Plant.from_urdf(MODELS / "pendulum2.urdf", name="locked_bad", locked_joints={"joint2": value})
+    message = str(info.value)
+    assert "\n" not in message and "'joint2'" in message and "finite" in message, message
+
+
+def test_locked_joint_position_checked_on_copies():
+    plant = Plant.from_urdf(MODELS / "pendulum2.urdf", name="locked_ok", locked_joints={"joint2": 0.3})
+    with pytest.raises(plants.PlantError, match="'joint2'.*finite"):
+        plant.with_(locked_joints=(("joint2", float("nan")),))
+
+
+def test_prepare_refuses_a_non_finite_lock():
+    from plants.urdf import prepare
+
+    path = MODELS / "pendulum2.urdf"
+    with pytest.raises(URDFError) as info:
+        prepare(read_urdf(path), {"joint2": float("nan")})
+    assert_one_line_error(info, path, "'joint2'", "finite")
