@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
-from plants.urdf import PreparedURDF, URDFError, _cache_dir, prepare, read_urdf
+from plants.urdf import FRICTION_POLICIES, PreparedURDF, URDFError, _cache_dir, prepare, read_urdf
 
 if TYPE_CHECKING:
     from plants.constraints import Constraint, ConstraintModel
@@ -49,6 +49,9 @@ class Plant:
         constraints: holonomic constraints (``plants.PinPoint``, ``plants.CoupleJoints``).
         package_dirs: folders searched for ``package://`` meshes.
         locked_joints: (joint, position) pairs welded in place before anything simulates the URDF.
+        friction: what to do with Coulomb friction in the URDF, one of ``plants.urdf.FRICTION_POLICIES``:
+            ``"refuse"`` (the default: engines model it differently) or ``"drop"`` (removed for every engine and
+            the reference; listed in ``prepared.changes`` and so in every result's provenance).
         description: one line for listings and reports.
     """
 
@@ -61,6 +64,7 @@ class Plant:
     constraints: tuple["Constraint", ...] = ()
     package_dirs: tuple[Path, ...] = ()
     locked_joints: tuple[tuple[str, float], ...] = ()
+    friction: str = "refuse"
     description: str = ""
 
     @classmethod
@@ -76,18 +80,21 @@ class Plant:
         constraints: Iterable["Constraint"] = (),
         package_dirs: Iterable[str | os.PathLike] = (),
         locked_joints: dict[str, float] | None = None,
+        friction: str = "refuse",
         description: str = "",
     ) -> "Plant":
         """Read, check and describe a URDF; raise ``URDFError``/``PlantError`` with a one-line reason.
 
         ``joints`` defaults to every moving joint in file order; ``torque_limits="urdf"`` takes the URDF's
-        ``effort`` limits. The URDF is parsed and normalised here, so a bad file fails now, not in a worker.
+        ``effort`` limits; ``friction="drop"`` removes Coulomb friction instead of refusing the URDF. The URDF is
+        parsed and normalised here, so a bad file fails now, not in a worker.
         """
         path = Path(path).expanduser().resolve()
         dirs = tuple(Path(d).expanduser().resolve() for d in package_dirs)
         model = read_urdf(path, dirs)
         locked = _locked_joints(locked_joints or {}, name or model.robot_name)
-        prepared = _prepare(path, dirs, locked, _mtime(path), _cache_dir())
+        _check_friction(friction, name or model.robot_name)
+        prepared = _prepare(path, dirs, locked, friction, _mtime(path), _cache_dir())
         name = name or model.robot_name
         if joints is None:
             joints = prepared.joints
@@ -113,6 +120,7 @@ class Plant:
             constraints=tuple(constraints),
             package_dirs=dirs,
             locked_joints=locked,
+            friction=friction,
             description=description,
         )
         plant.validate()
@@ -128,7 +136,8 @@ class Plant:
     def prepared(self) -> PreparedURDF:
         """The normalised reference and engine URDFs (see ``plants.urdf.prepare``), their cached files checked
         on every access (``PreparedURDF.verified``: rewritten if someone edited them)."""
-        return _prepare(self.urdf, self.package_dirs, self.locked_joints, _mtime(self.urdf), _cache_dir()).verified()
+        key = (self.urdf, self.package_dirs, self.locked_joints, self.friction, _mtime(self.urdf), _cache_dir())
+        return _prepare(*key).verified()
 
     @property
     def damping(self) -> np.ndarray:
@@ -162,6 +171,7 @@ class Plant:
             if not all(math.isfinite(v) for v in values):
                 raise PlantError(f"plant {self.name!r}: {what} = {list(values)} contains NaN or infinite values")
         _locked_joints(dict(self.locked_joints), self.name)
+        _check_friction(self.friction, self.name)
         for constraint in self.constraints:
             constraint.check(self)
 
@@ -182,6 +192,7 @@ class Plant:
             "qd0": list(self.qd0),
             "constraints": [c.describe() for c in self.constraints],
             "locked_joints": dict(self.locked_joints),
+            "friction": self.friction,
             "damping": self.damping.tolist(),
             "normalisation": list(self.prepared.changes),
         }
@@ -204,6 +215,14 @@ def _locked_joints(locked: dict[str, float], plant: str) -> tuple[tuple[str, flo
     return tuple(sorted(out))
 
 
+def _check_friction(friction: Any, plant: str) -> None:
+    if friction not in FRICTION_POLICIES:
+        raise PlantError(
+            f"plant {plant!r}: friction={friction!r}; valid values: 'refuse' (a URDF with Coulomb friction is "
+            "refused, the default) or 'drop' (it is removed for every engine and the reference, and recorded)"
+        )
+
+
 def _mtime(path: Path) -> float:
     try:
         return path.stat().st_mtime
@@ -213,10 +232,15 @@ def _mtime(path: Path) -> float:
 
 @functools.lru_cache(maxsize=None)
 def _prepare(
-    path: Path, package_dirs: tuple[Path, ...], locked: tuple[tuple[str, float], ...], mtime: float, cache: Path
+    path: Path,
+    package_dirs: tuple[Path, ...],
+    locked: tuple[tuple[str, float], ...],
+    friction: str,
+    mtime: float,
+    cache: Path,
 ) -> PreparedURDF:
     # keyed by the user's file's mtime and the cache folder: an edited URDF or a new SIMXVAL_CACHE prepares again
-    return prepare(read_urdf(path, package_dirs), dict(locked))
+    return prepare(read_urdf(path, package_dirs), dict(locked), friction)
 
 
 @functools.lru_cache(maxsize=None)

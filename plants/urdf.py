@@ -30,7 +30,7 @@ import numbers
 import os
 import secrets
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -573,11 +573,20 @@ def _check_moving_body(
     )
 
 
-def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> PreparedURDF:
+#: What ``prepare`` does with Coulomb friction (``<dynamics friction>``) on a moving joint: ``"refuse"`` it
+#: (MuJoCo frictionloss, PyBullet motors and DART Coulomb friction are different models), or ``"drop"`` it for
+#: every engine and the reference alike, recorded in ``PreparedURDF.changes``.
+FRICTION_POLICIES = ("refuse", "drop")
+
+
+def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None, friction: str = "refuse") -> PreparedURDF:
     """Write the reference and engine URDFs for ``model`` (see the module docstring) and describe them.
 
-    ``locked_joints`` maps joint names to the position (rad or m) at which they are welded.
+    ``locked_joints`` maps joint names to the position (rad or m) at which they are welded; ``friction`` is
+    one of ``FRICTION_POLICIES``.
     """
+    if friction not in FRICTION_POLICIES:
+        raise URDFError(f"friction={friction!r}; valid values: {', '.join(map(repr, FRICTION_POLICIES))}")
     locked = dict(locked_joints or {})
     by_name = {j.name: j for j in model.joints}
     for name, value in locked.items():
@@ -588,6 +597,7 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> 
     changes: list[str] = []
     links = dict(model.links)
     joints: list[JointInfo] = []
+    dropped_friction: list[str] = []
     for joint in model.joints:
         if joint.name in locked:
             value = locked[joint.name]
@@ -606,12 +616,21 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None) -> 
                     f"{model.path}: joint {joint.name!r} mimics {joint.mimic!r}; PyBullet ignores <mimic>, so lock the "
                     "joint (locked_joints={...}) or express the coupling as a plants.CoupleJoints constraint"
                 )
-            if joint.friction != 0:
+            if joint.friction != 0 and friction == "refuse":
                 raise URDFError(
                     f"{model.path}: joint {joint.name!r} has Coulomb friction {joint.friction}; each engine models it "
-                    "differently (MuJoCo frictionloss, PyBullet motor, DART Coulomb), so set friction to 0"
+                    "differently (MuJoCo frictionloss, PyBullet motor, DART Coulomb), so set friction to 0 or pass "
+                    "friction='drop' to remove it on every engine"
                 )
+            if joint.friction != 0:
+                dropped_friction.append(f"{joint.name} {joint.friction:g}")
+                joint = replace(joint, friction=0.0)
         joints.append(joint)
+    if dropped_friction:
+        changes.append(
+            f"Coulomb friction dropped for every engine and the reference (friction='drop'): "
+            f"{', '.join(dropped_friction)} (N m, or N for prismatic joints)"
+        )
 
     moving = [j for j in joints if j.type in MOVING_TYPES]
     if not moving:

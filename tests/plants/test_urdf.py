@@ -103,7 +103,8 @@ BAD = {
     "floating_joint": (lambda: two_link(jtype="floating"), ["'joint2'", "'floating'"]),
     "planar_joint": (lambda: two_link(jtype="planar"), ["'joint2'", "'planar'"]),
     "mimic_not_locked": (lambda: two_link(extra='<mimic joint="joint1" multiplier="1"/>'), ["'joint2'", "mimic", "locked_joints"]),
-    "coulomb_friction": (lambda: two_link(extra='<dynamics damping="0" friction="0.1"/>'), ["'joint2'", "Coulomb friction"]),
+    "coulomb_friction": (lambda: two_link(extra='<dynamics damping="0" friction="0.1"/>'),
+                         ["'joint2'", "Coulomb friction", "friction='drop'"]),
     "negative_damping": (lambda: two_link(extra='<dynamics damping="-0.1"/>'), ["'joint2'", "negative damping"]),
     "child_of_two_joints": (
         lambda: (link("base", None), joint("j1", "base", "arm"), joint("j2", "base", "arm"), link("arm")),
@@ -403,3 +404,63 @@ def test_prepare_refuses_a_non_finite_lock():
     with pytest.raises(URDFError) as info:
         prepare(read_urdf(path), {"joint2": float("nan")})
     assert_one_line_error(info, path, "'joint2'", "finite")
+
+
+# ------------------------------------------------------------------------------------------------------
+# friction policy: refuse (default) or drop
+
+
+@pytest.fixture
+def friction_urdfs(tmp_path) -> tuple[Path, Path]:
+    """(two_link with Coulomb friction on joint2, the same URDF without it)."""
+    with_friction = write(tmp_path, *two_link(extra='<dynamics damping="0.02" friction="0.3"/>'), name="friction.urdf")
+    without = write(tmp_path, *two_link(extra='<dynamics damping="0.02" friction="0"/>'), name="no_friction.urdf")
+    return with_friction, without
+
+
+def test_friction_drop_is_recorded(friction_urdfs):
+    plant = Plant.from_urdf(friction_urdfs[0], friction="drop")
+    assert plant.friction == "drop"
+    dropped = [c for c in plant.prepared.changes if "Coulomb friction dropped" in c]
+    assert len(dropped) == 1 and "joint2 0.3" in dropped[0], plant.prepared.changes
+    described = plant.describe()
+    assert described["friction"] == "drop" and dropped[0] in described["normalisation"]
+    for path in (plant.prepared.engine_path, plant.prepared.reference_path):
+        assert "friction" not in path.read_text()
+    np.testing.assert_array_equal(plant.damping, [0.0, 0.02])  # damping stays, applied by the harness
+
+
+def test_friction_drop_equals_the_friction_free_model(friction_urdfs, tol):
+    dropped = Plant.from_urdf(friction_urdfs[0], friction="drop")
+    free = Plant.from_urdf(friction_urdfs[1])
+    assert dropped.prepared.engine_path.read_text() == free.prepared.engine_path.read_text()
+    assert _worst_reference_difference(dropped.reference(), free.reference(), 2) <= tol.SAME_MODEL_REL
+
+
+@pytest.mark.engines
+def test_friction_drop_audit(friction_urdfs, engine_name, tol):
+    from harness.audit import audit
+
+    result = audit(Plant.from_urdf(friction_urdfs[0], friction="drop"), engine_name, samples=10)
+    assert result.mass_rel_err <= tol.AUDIT_MASS_REL and result.bias_rel_err <= tol.AUDIT_BIAS_REL
+    assert result.qdd_rel_err <= tol.AUDIT_QDD_REL
+
+
+def test_friction_policy_is_part_of_the_plant(friction_urdfs):
+    free = friction_urdfs[1]  # a friction-free URDF loads under both policies, as two different plants
+    refuse, drop = Plant.from_urdf(free, name="p"), Plant.from_urdf(free, name="p", friction="drop")
+    assert refuse.friction == "refuse" and refuse != drop and hash(refuse) != hash(drop)
+    assert refuse.describe()["friction"] == "refuse" and drop.describe()["friction"] == "drop"
+
+
+@pytest.mark.parametrize("value", ["ignore", "", None, "DROP"])
+def test_friction_policy_must_be_known(friction_urdfs, value):
+    with pytest.raises(plants.PlantError) as info:
+        Plant.from_urdf(friction_urdfs[0], friction=value)
+    message = str(info.value)
+    assert "\n" not in message and repr(value) in message and "'refuse'" in message and "'drop'" in message
+
+
+def test_friction_policy_checked_on_copies(friction_urdfs):
+    with pytest.raises(plants.PlantError, match="'refuse'.*'drop'"):
+        Plant.from_urdf(friction_urdfs[1]).with_(friction="ignore")
