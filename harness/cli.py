@@ -137,7 +137,8 @@ def run_cmd(
     workers: Optional[int] = typer.Option(None, "--workers", "-w", help="Worker processes (default: one per core)."),
     executor: ExecutorName = typer.Option(ExecutorName.process, "--executor", help="serial, process or dask."),
     address: Optional[str] = typer.Option(None, "--address", help="Dask scheduler address (tcp://...); default a local cluster."),
-    resume: bool = typer.Option(False, "--resume", help="Skip cases already finished in the output folder."),
+    resume: bool = typer.Option(False, "--resume", help="Keep cases already finished and whole in the output folder; run the rest."),
+    force: bool = typer.Option(False, "--force", help="Replace the results of a different experiment held in --out."),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
 ) -> None:
     """Run an experiment on every engine, store the results and write the report."""
@@ -149,18 +150,20 @@ def run_cmd(
     engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
     if workers is not None and workers < 1:
         raise UserError(f"--workers {workers}; give a number of worker processes >= 1")
-    out_dir = out or f"reports/{spec.name}"
+    out_dir = out or f"reports/{spec.folder_name}"
     from harness.runner import gamma_warnings
 
     for warning in gamma_warnings(spec.cases(engines), spec.plants()):
         typer.echo(f"simxval: warning: {warning}", err=True)
     summary = run_experiment(
-        spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume, progress=not no_progress
+        spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume,
+        force=force, progress=not no_progress,
     )
     statuses = ", ".join(f"{k} {v}" for k, v in sorted(summary.statuses.items()))
     typer.echo(
         f"{summary.cases} cases ({summary.ran} run, {summary.skipped} already done): {statuses}; "
-        f"{summary.independent}/{summary.groups} groups engine-independent; {summary.wall_time_s:.1f} s"
+        f"{summary.independent}/{summary.groups} groups engine-independent ({summary.dependent} engine-dependent, "
+        f"{summary.unknown} unknown); {summary.wall_time_s:.1f} s"
     )
     for failure in summary.failures[:10]:
         typer.echo(f"  failed: {failure}", err=True)
@@ -181,6 +184,8 @@ def report_cmd(out: str = typer.Argument(..., help="A folder written by `simxval
     folder = Path(out)
     if not (folder / "cases.parquet").exists():
         raise UserError(f"{folder}: no cases.parquet here; give a folder written by `simxval run`")
+    if not (folder / "experiment.json").is_file():
+        raise UserError(f"{folder}: no experiment.json here; give a folder written by `simxval run`")
     typer.echo(f"report: {write_report(folder)}")
 
 

@@ -254,9 +254,9 @@ def resolve_case(target: Union[str, Path, Mapping[str, Any], ConvergeCase]) -> C
     if path.is_dir() and (path / "case.json").is_file():
         path = path / "case.json"
     elif not path.exists() and (path.parent / "cases" / path.name / "case.json").is_file():
-        from harness.runner import load_case_record
+        from harness.store import RunFolder
 
-        record = load_case_record(path.parent, path.name)
+        record = RunFolder(path.parent).load_record(path.name)
         if record is None:
             raise ConvergeError(f"{path.parent / 'cases' / path.name / 'case.json'}: not a readable case record")
         return case_from_dict(record)

@@ -1,115 +1,215 @@
 """Experiments as data: a TOML file that expands into cases (plants x scenarios x controllers x engines x seeds).
 
-File layout (every key is checked; unknown keys and wrong types are errors naming the file and the key)::
+The file's schema is :data:`SCHEMA` (every key with its type, unit, default and an example; ``docs/experiments.md``
+is generated from it). Every key is checked when the file is parsed; unknown keys, wrong types and impossible
+values are one-line errors naming the file and the key. A short example::
 
     [experiment]
-    name = "paper"                     # required
-    description = "..."
-    engines = ["dart", "mujoco", "pybullet"]   # default: the three simulators; any registered engine may be named
-    seeds = [0]                        # noise seeds; each seed is a case
-    audit = true                       # also audit every plant used, on every engine
-
-    [tolerances]                       # verdict thresholds (harness.metrics.Tolerances)
-    q_max_dev = 1e-8                   # rad
-    metric_rel_spread = 1e-6
+    name = "paper"
+    engines = ["dart", "mujoco", "pybullet"]
 
     [[scenario]]
-    name = "step"                      # required, unique
-    plant = "pendulum3"                # a registered plant, or
-    # urdf = "robots/my.urdf"          # a URDF path, relative to this file
-    q0 = [0.0, 0.0, 0.0]               # rad; default the plant's
-    target = [0.5, 0.0, 0.0]           # rad, the step target (projected onto the constraints if any)
-    duration = 5.0                     # s
-    dt = 1e-3                          # s, physics step
-    control_dt = 1e-3                  # s, control period (a multiple of dt)
-    torque_limits = ["none", "plant"]  # "none", "plant" or [N m, ...]; a list of these is a grid
-    noise_std = 0.0                    # rad, or a list (grid)
-    quantization = 0.0                 # rad, or a list (grid)
-    engine_settings = {}               # EngineSettings fields / engine options
-    tolerances = { q_max_dev = 1e-3 }  # overrides for this scenario's verdicts
+    name = "step"
+    plant = "pendulum3"
+    target = [0.5, 0.0, 0.0]
+    torque_limits = ["none", "plant"]          # a list of settings is a grid
 
     [[controller]]
-    label = "model_free"               # required, unique
-    type = "model_free"                # a registered controller (controllers.controller_names())
-    scenarios = ["step"]               # default: all scenarios
-    params = { kp = 25.0, kd = 10.0, estimator = "finite_difference" }
-    grid = { gamma_fraction = [0.25, 0.5] }   # each combination is a case
+    label = "model_free"
+    type = "model_free"
+    params = { kp = 25.0, kd = 10.0 }
+    grid = { gamma_fraction = [0.25, 0.5] }     # each combination is a case
 
 ``gamma_fraction`` (in params or grid) sets ``gamma = gamma_fraction * controllers.gamma_bound(plant,
-control_dt)``, so an experiment can span the stable range of any plant.
+control_dt)``, so an experiment can span the stable range of any plant; it is resolved in one place,
+:func:`resolve_controller_params`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import itertools
-import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
+from harness.cases import CaseSpec, ControllerSpec, ScenarioSpec, digest
 from harness.metrics import Tolerances
+
+#: The case class the runner works with (a typed, hashed spec).
+Case = CaseSpec
 
 
 class ExperimentError(ValueError):
     """An experiment file or name that cannot be used."""
 
 
-_EXPERIMENT_KEYS = {"name": str, "description": str, "engines": list, "seeds": list, "audit": bool}
-_SCENARIO_KEYS = {
-    "name": str, "plant": str, "urdf": str, "q0": list, "target": list, "duration": (int, float), "dt": (int, float),
-    "control_dt": (int, float), "torque_limits": (str, list), "noise_std": (int, float, list),
-    "quantization": (int, float, list), "engine_settings": dict, "tolerances": dict, "description": str,
-}
-_CONTROLLER_KEYS = {"label": str, "type": str, "scenarios": list, "params": dict, "grid": dict, "description": str}
-_TOLERANCE_KEYS = {"q_max_dev": (int, float), "metric_rel_spread": (int, float), "metric_abs_floor": (int, float)}
-
-
-def _check_table(table: Any, allowed: dict[str, Any], where: str, source: str, required: tuple[str, ...] = ()) -> dict:
-    if not isinstance(table, dict):
-        raise ExperimentError(f"{source}: {where} must be a table")
-    for key, value in table.items():
-        if key not in allowed:
-            raise ExperimentError(f"{source}: unknown key {where}.{key}; valid keys: {', '.join(sorted(allowed))}")
-        expected = allowed[key]
-        if isinstance(value, bool) and expected is not bool and bool not in (expected if isinstance(expected, tuple) else (expected,)):
-            raise ExperimentError(f"{source}: {where}.{key} = {value!r} has the wrong type")
-        if not isinstance(value, expected):
-            names = "/".join(t.__name__ for t in (expected if isinstance(expected, tuple) else (expected,)))
-            raise ExperimentError(f"{source}: {where}.{key} = {value!r} should be {names}")
-    for key in required:
-        if key not in table:
-            raise ExperimentError(f"{source}: {where} needs the key {key!r}")
-    return table
+# ---------------------------------------------------------------------------------------------------------
+# the schema
 
 
 @dataclass(frozen=True)
-class Case:
-    """One run: a fully resolved spec, its stable id and the id of its engine-independent group."""
+class Key:
+    """One key of the experiment file: TOML type(s), unit, default, what it does, an example value."""
 
-    spec: dict[str, Any]
-    case_id: str
-    group_id: str
+    name: str
+    types: tuple[type, ...]
+    doc: str
+    default: str = ""
+    unit: str = ""
+    example: str = ""
+    required: bool = False
 
     @property
-    def engine(self) -> str:
-        return self.spec["engine"]
-
-    @property
-    def label(self) -> str:
-        s = self.spec
-        return f"{s['scenario']['name']}/{s['controller']['label']}{_params_label(s['controller'].get('grid_point', {}))}"
+    def type_names(self) -> str:
+        return "/".join({"str": "string", "list": "array", "dict": "table", "int": "integer", "float": "float",
+                         "bool": "boolean"}[t.__name__] for t in self.types)
 
 
-def _params_label(point: dict[str, Any]) -> str:
-    return "".join(f" {k}={v}" for k, v in sorted(point.items()))
+_NUMBER = (int, float)
+
+SCHEMA: dict[str, tuple[Key, ...]] = {
+    "experiment": (
+        Key("name", (str,), "Name of the experiment; the default output folder is reports/<name>.", required=True,
+            example='"paper"'),
+        Key("description", (str,), "One line for the report.", example='"Fig. 1 on every engine"'),
+        Key("engines", (list,), "Engines to run every case on (any registered engine).",
+            default="every registered simulator", example='["dart", "mujoco", "pybullet"]'),
+        Key("seeds", (list,), "Noise seeds; each seed is a case. Integers in [0, 2^63).", default="[0]",
+            example="[0, 1, 2]"),
+        Key("audit", (bool,), "Write the full model audit (20 random states per plant and engine) to audit.json "
+            "and the report. A short audit gates every (plant, engine) pair anyway.", default="false",
+            example="true"),
+    ),
+    "tolerances": (
+        Key("q_max_dev", _NUMBER, "Largest allowed pairwise max |q_a - q_b| over a run.", default="1e-8", unit="rad",
+            example="1e-8"),
+        Key("metric_rel_spread", _NUMBER, "Metrics agree when max - min <= this x |mean| ...", default="1e-6",
+            example="1e-6"),
+        Key("metric_abs_floor", _NUMBER, "... or <= this absolute floor (the metric's own unit), for values near 0.",
+            default="1e-8", example="1e-8"),
+        Key("status_time_dev", _NUMBER, "Cases that diverge on every engine agree when their divergence times "
+            "differ by at most this.", default="0.01", unit="s", example="0.01"),
+    ),
+    "scenario": (
+        Key("name", (str,), "Unique name of the scenario.", required=True, example='"step"'),
+        Key("description", (str,), "One line for the report.", example='"0.5 rad step of joint 1"'),
+        Key("plant", (str,), "A registered plant (`simxval list`). Give plant or urdf, not both.",
+            example='"pendulum3"'),
+        Key("urdf", (str,), "A URDF file, relative to the experiment file. Give plant or urdf, not both.",
+            example='"robots/arm.urdf"'),
+        Key("q0", (list,), "Initial joint positions (projected onto the constraints if any).", default="the plant's",
+            unit="rad", example="[0.0, 0.0, 0.0]"),
+        Key("target", (list,), "The step target (projected onto the constraints if any).", required=True, unit="rad",
+            example="[0.5, 0.0, 0.0]"),
+        Key("duration", _NUMBER, "Simulated time; at least one control period.", default="5.0", unit="s",
+            example="5.0"),
+        Key("dt", _NUMBER, "Physics time step.", default="1e-3", unit="s", example="1e-3"),
+        Key("control_dt", _NUMBER, "Control period, a whole multiple of dt.", default="dt", unit="s", example="1e-3"),
+        Key("torque_limits", (str, list), '"none", "plant" (the plant\'s limits) or one limit per joint; a list of '
+            "these is a grid. Applied by the harness, unknown to the controller.", default='"none"', unit="N m",
+            example='["none", "plant"]'),
+        Key("noise_std", (int, float, list), "Std of the Gaussian position noise; a list is a grid.", default="0.0",
+            unit="rad", example="1e-4"),
+        Key("quantization", (int, float, list), "Sensor resolution (0 = none); a list is a grid.", default="0.0",
+            unit="rad", example="1e-5"),
+        Key("engine_settings", (dict,), "EngineSettings fields (integrator, gravity, ...) and engine options "
+            "(<engine>_<option>); unknown keys are errors.", default="{}", example='{ mujoco_solref = [0.002, 1.0] }'),
+        Key("tolerances", (dict,), "Overrides of [tolerances] for this scenario's verdicts.", default="{}",
+            example="{ q_max_dev = 1e-3 }"),
+    ),
+    "controller": (
+        Key("label", (str,), "Unique label of the controller in this experiment.", required=True,
+            example='"model_free"'),
+        Key("type", (str,), "A registered controller (`simxval list`).", required=True, example='"model_free"'),
+        Key("description", (str,), "One line for the report.", example='"the paper\'s eq. 5/20"'),
+        Key("scenarios", (list,), "Scenarios this controller runs in.", default="all", example='["step"]'),
+        Key("params", (dict,), "Constructor parameters; gamma_fraction = f sets gamma = f x gamma_bound(plant, "
+            "control_dt).", default="{}", example="{ kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }"),
+        Key("grid", (dict,), "Parameters to sweep: each combination of the listed values is a case.", default="{}",
+            example="{ gamma_fraction = [0.25, 0.5] }"),
+    ),
+}
+
+#: The tables of the file (``[[...]]`` for scenario and controller).
+TABLES = ("experiment", "tolerances", "scenario", "controller")
+#: Largest seed (numpy accepts any integer; the cases table stores int64).
+MAX_SEED = 2**63 - 1
+_CONTROL_CHARACTERS = re.compile(r"[\x00-\x1f\x7f]")
 
 
-def _digest(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+def _keys(table: str) -> dict[str, Key]:
+    return {key.name: key for key in SCHEMA[table]}
+
+
+def _check_table(table: Any, schema: str, where: str, source: str) -> dict:
+    if not isinstance(table, dict):
+        raise ExperimentError(f"{source}: {where} must be a table")
+    allowed = _keys(schema)
+    for name, value in table.items():
+        if name not in allowed:
+            raise ExperimentError(f"{source}: unknown key {where}.{name}; valid keys: {', '.join(sorted(allowed))}")
+        key = allowed[name]
+        if (isinstance(value, bool) and bool not in key.types) or not isinstance(value, key.types):
+            raise ExperimentError(f"{source}: {where}.{name} = {value!r} should be {key.type_names}")
+    for key in allowed.values():
+        if key.required and key.name not in table:
+            raise ExperimentError(f"{source}: {where} needs the key {key.name!r}")
+    return table
+
+
+def _check_name(value: str, where: str, source: str) -> None:
+    if not value.strip() or _CONTROL_CHARACTERS.search(value) or len(value) > 200:
+        raise ExperimentError(f"{source}: {where} = {value!r} must be 1 to 200 printable characters")
+
+
+def safe_name(text: str) -> str:
+    """``text`` as a file or folder name: letters, digits, ``._-`` kept, anything else replaced, and a short
+    hash appended when anything changed, so two names never map to one file (``"a/b"`` -> ``"a_b-3f2c..."``)."""
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._-")[:80] or "unnamed"
+    return slug if slug == text else f"{slug}-{digest(text)[:8]}"
+
+
+def _check_tolerances(values: Mapping[str, Any], where: str, source: str) -> None:
+    for name, value in values.items():
+        if not (math.isfinite(value) and value >= 0):
+            raise ExperimentError(f"{source}: {where}.{name} = {value!r} must be a finite number >= 0")
+
+
+def _vector(values: Any, n: int, what: str, where: str) -> list[float]:
+    ok = isinstance(values, list) and len(values) == n and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values)
+    if not ok:
+        raise ExperimentError(f"{where}: {what} = {values!r} must be {n} finite numbers (rad)")
+    return [float(v) for v in values]
+
+
+def _grid(scenario: Mapping[str, Any], key: str, default: Any) -> list:
+    """The values of a grid-able scenario key (a list is a grid; torque_limits' own list form is one value)."""
+    value = scenario.get(key, default)
+    if key == "torque_limits":
+        is_grid = isinstance(value, list) and (not value or not isinstance(value[0], (int, float)))
+        return value if is_grid else [value]
+    return value if isinstance(value, list) else [value]
+
+
+def resolve_controller_params(plant, control_dt: float, params: Mapping[str, Any]) -> dict[str, Any]:
+    """Controller parameters with ``gamma_fraction`` turned into ``gamma = fraction * gamma_bound(plant,
+    control_dt, plant.q0)`` (the only place that does it)."""
+    resolved = dict(params)
+    if "gamma_fraction" in resolved:
+        import controllers
+
+        fraction = float(resolved.pop("gamma_fraction"))
+        resolved["gamma"] = fraction * controllers.gamma_bound(plant, control_dt)
+    return resolved
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the parsed experiment
 
 
 @dataclass
@@ -131,121 +231,109 @@ class Experiment:
         """Scenario name -> Plant."""
         return {s["name"]: _scenario_plant(s, self.base_dir, self.source) for s in self.scenarios}
 
-    def tolerances_for(self, scenario: dict[str, Any]) -> Tolerances:
-        merged = {**self.tolerances, **scenario.get("tolerances", {})}
-        return Tolerances(**merged)
+    def tolerances_for(self, scenario: Mapping[str, Any] | str) -> Tolerances:
+        if isinstance(scenario, str):
+            scenario = next(s for s in self.scenarios if s["name"] == scenario)
+        return Tolerances(**{**self.tolerances, **scenario.get("tolerances", {})})
 
-    def cases(self, engines: list[str] | None = None) -> list[Case]:
+    @property
+    def folder_name(self) -> str:
+        """The experiment's name as a folder name (the default output is ``reports/<folder_name>``)."""
+        return safe_name(self.name)
+
+    def experiment_id(self) -> str:
+        """A hash of the experiment's name and case groups (not of its engines, so ``--engine`` narrowing keeps
+        it, nor of its tolerances, which only the verdicts read): an output folder records it."""
+        return digest([self.name, sorted({case.group_id for case in self.cases(self.engines[:1])})])
+
+    def cases(self, engines: list[str] | None = None) -> list[CaseSpec]:
         """Expand the matrix into cases, in a stable order; ``engines`` narrows the engine list."""
-        import controllers
-
-        chosen = self.engines if not engines else engines
-        for engine in chosen:
-            if engine not in self.engines and engines is None:
-                raise ExperimentError(f"{self.source}: engine {engine!r} is not in experiment.engines")
+        chosen = list(dict.fromkeys(engines or self.engines))
         plants_by_scenario = self.plants()
-        out: list[Case] = []
+        out: list[CaseSpec] = []
         for scenario in self.scenarios:
             plant = plants_by_scenario[scenario["name"]]
-            digest_of_plant = plant_digest(plant)
-            where = f"{self.source}: scenario {scenario['name']!r}"
-            for key in ("noise_std", "quantization"):
-                values = scenario.get(key, 0.0)
-                for value in values if isinstance(values, list) else [values]:
-                    if not isinstance(value, (int, float)) or isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
-                        raise ExperimentError(f"{where}: {key} = {value!r}; it must be a number >= 0 (rad)")
-            limit_values = scenario.get("torque_limits", "none")
-            for item in limit_values if isinstance(limit_values, list) and limit_values and not isinstance(limit_values[0], (int, float)) else [limit_values]:
-                if isinstance(item, list) and (len(item) != plant.n or not all(isinstance(v, (int, float)) and v > 0 for v in item)):
-                    raise ExperimentError(f"{where}: torque_limits = {item!r}; give {plant.n} positive numbers (N m), \"none\" or \"plant\"")
-                if item == "plant" and plant.torque_limits is None:
-                    raise ExperimentError(f"{where}: torque_limits = \"plant\" but plant {plant.name!r} has no torque limits")
-            grids = {k: scenario[k] if isinstance(scenario.get(k), list) and k != "torque_limits" else [scenario.get(k)] for k in ("noise_std", "quantization")}
-            limits = scenario.get("torque_limits", "none")
-            limit_grid = limits if isinstance(limits, list) and (not limits or not isinstance(limits[0], (int, float))) else [limits]
-            dt = float(scenario.get("dt", 1e-3))
-            control_dt = float(scenario.get("control_dt", dt))
-            q0 = list(map(float, scenario.get("q0", plant.q0)))
-            if len(q0) != plant.n or not all(math.isfinite(v) for v in q0):
-                raise ExperimentError(f"{self.source}: scenario {scenario['name']!r} q0 = {q0} must be {plant.n} finite numbers")
-            if "target" not in scenario:
-                raise ExperimentError(f"{self.source}: scenario {scenario['name']!r} needs a target")
-            target = list(map(float, scenario["target"]))
-            if len(target) != plant.n or not all(math.isfinite(v) for v in target):
-                raise ExperimentError(f"{self.source}: scenario {scenario['name']!r} target = {target} must be {plant.n} finite numbers")
-            if plant.constraints:
-                from plants.constraints import ConstraintError
-
-                try:
-                    model = plant.constraint_model()
-                except ConstraintError as exc:
-                    raise ExperimentError(f"{where}: {exc}") from None
-                projected = {}
-                for what, vector in (("q0", q0), ("target", target)):
-                    try:
-                        projected[what] = model.project(vector).tolist()
-                    except ConstraintError as exc:
-                        raise ExperimentError(f"{where}: {what} = {vector} cannot be made feasible: {exc}") from None
-                q0, target = projected["q0"], projected["target"]
-            for controller in self.controllers:
-                if "scenarios" in controller and scenario["name"] not in controller["scenarios"]:
-                    continue
-                grid = controller.get("grid", {})
-                keys = sorted(grid)
-                for values in itertools.product(*(grid[k] for k in keys)):
-                    point = dict(zip(keys, values))
-                    params = {**controller.get("params", {}), **point}
-                    resolved = dict(params)
-                    if "gamma_fraction" in resolved:
-                        fraction = float(resolved.pop("gamma_fraction"))
-                        resolved["gamma"] = fraction * controllers.gamma_bound(plant, control_dt)
-                    for noise, quant, lim in itertools.product(grids["noise_std"], grids["quantization"], limit_grid):
-                        for seed in self.seeds:
-                            base = {
-                                "experiment": self.name,
-                                "scenario": {
-                                    "name": scenario["name"],
-                                    "plant": plant.name,
-                                    "urdf": scenario.get("urdf"),
-                                    "plant_digest": digest_of_plant,
-                                    "q0": q0,
-                                    "target": target,
-                                    "duration": float(scenario.get("duration", 5.0)),
-                                    "dt": dt,
-                                    "control_dt": control_dt,
-                                    "torque_limits": lim if lim is not None else "none",
-                                    "noise_std": float(noise or 0.0),
-                                    "quantization": float(quant or 0.0),
-                                    "engine_settings": scenario.get("engine_settings", {}),
-                                },
-                                "controller": {"label": controller["label"], "type": controller["type"], "params": resolved, "grid_point": point},
-                                "seed": int(seed),
-                            }
-                            group = _digest(base)
-                            for engine in dict.fromkeys(chosen):
-                                spec = {**base, "engine": engine}
-                                out.append(Case(spec=spec, case_id=_digest(spec), group_id=group))
+            for base in self._scenario_cases(scenario, plant):
+                out.extend(base.with_engine(engine) for engine in chosen)
         return out
 
+    def _scenario_cases(self, scenario: Mapping[str, Any], plant) -> list[CaseSpec]:
+        where = f"{self.source}: scenario {scenario['name']!r}"
+        for key in ("noise_std", "quantization"):
+            for value in _grid(scenario, key, 0.0):
+                if not isinstance(value, (int, float)) or isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
+                    raise ExperimentError(f"{where}: {key} = {value!r}; it must be a number >= 0 (rad)")
+        limit_grid = _grid(scenario, "torque_limits", "none")
+        for item in limit_grid:
+            if isinstance(item, list) and (len(item) != plant.n or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in item)):
+                raise ExperimentError(f"{where}: torque_limits = {item!r}; give {plant.n} positive numbers (N m), \"none\" or \"plant\"")
+            if item == "plant" and plant.torque_limits is None:
+                raise ExperimentError(f"{where}: torque_limits = \"plant\" but plant {plant.name!r} has no torque limits")
+        dt = float(scenario.get("dt", 1e-3))
+        control_dt = float(scenario.get("control_dt", dt))
+        q0 = _vector(scenario.get("q0", list(plant.q0)), plant.n, "q0", where)
+        target = _vector(scenario["target"], plant.n, "target", where)
+        if plant.constraints:
+            q0, target = self._feasible(plant, q0, target, where)
+        scenario_spec = dict(
+            name=scenario["name"], plant=plant.name, urdf=scenario.get("urdf"), plant_digest=plant_digest(plant),
+            q0=tuple(q0), target=tuple(target), duration=float(scenario.get("duration", 5.0)), dt=dt,
+            control_dt=control_dt, engine_settings=dict(scenario.get("engine_settings", {})),
+        )
+        out = []
+        for controller in self.controllers:
+            if "scenarios" in controller and scenario["name"] not in controller["scenarios"]:
+                continue
+            grid = controller.get("grid", {})
+            keys = sorted(grid)
+            for values in itertools.product(*(grid[k] for k in keys)):
+                point = dict(zip(keys, values))
+                params = resolve_controller_params(plant, control_dt, {**controller.get("params", {}), **point})
+                controller_spec = ControllerSpec(label=controller["label"], type=controller["type"], params=params,
+                                                 grid_point=point)
+                for noise, quantization, limits in itertools.product(
+                        _grid(scenario, "noise_std", 0.0), _grid(scenario, "quantization", 0.0), limit_grid):
+                    spec = ScenarioSpec(**scenario_spec, noise_std=float(noise or 0.0),
+                                        quantization=float(quantization or 0.0),
+                                        torque_limits=limits if isinstance(limits, str) else tuple(map(float, limits)))
+                    out.extend(CaseSpec(experiment=self.name, scenario=spec, controller=controller_spec, seed=int(seed),
+                                        engine="") for seed in self.seeds)
+        return out
 
-def _scenario_plant(scenario: dict[str, Any], base_dir: Path, source: str):
+    @staticmethod
+    def _feasible(plant, q0: list[float], target: list[float], where: str) -> tuple[list[float], list[float]]:
+        from plants.constraints import ConstraintError
+
+        try:
+            model = plant.constraint_model()
+        except ConstraintError as exc:
+            raise ExperimentError(f"{where}: {exc}") from None
+        projected = {}
+        for what, vector in (("q0", q0), ("target", target)):
+            try:
+                projected[what] = model.project(vector).tolist()
+            except ConstraintError as exc:
+                raise ExperimentError(f"{where}: {what} = {vector} cannot be made feasible: {exc}") from None
+        return projected["q0"], projected["target"]
+
+
+def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
     import plants
 
     where = f"{source}: scenario {scenario.get('name')!r}"
     if "urdf" in scenario:
         path = Path(scenario["urdf"])
         path = path if path.is_absolute() else (base_dir / path)
-        # always the user's file, never a registered plant of the same name
-        name = scenario.get("plant") or f"{path.stem} (urdf)"
-        try:
-            return plants.Plant.from_urdf(path, name=name)
+        try:  # always the user's file, never a registered plant of the same name
+            return plants.Plant.from_urdf(path, name=f"{path.stem} (urdf)")
         except (plants.URDFError, plants.PlantError) as exc:
             raise ExperimentError(f"{where}: {exc}") from None
     if "plant" not in scenario:
         raise ExperimentError(f"{where} needs plant = \"NAME\" or urdf = \"PATH\"")
     try:
         return plants.get(scenario["plant"])
-    except plants.UnknownPlantError as exc:
+    except plants.PlantError as exc:
         raise ExperimentError(f"{where}: {exc}") from None
 
 
@@ -254,13 +342,15 @@ def plant_digest(plant) -> str:
     constraints, initial state), so a case id changes when the model does, not when a path does."""
     description = plant.describe()
     description.pop("urdf", None)
-    return _digest({"urdf": plant.prepared.reference_path.parent.name, **description})
+    return digest({"urdf": plant.prepared.reference_path.parent.name, **description})
+
+
+# ---------------------------------------------------------------------------------------------------------
+# parsing
 
 
 def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> Experiment:
     """Parse and check an experiment from TOML text."""
-    import controllers
-    import plants
     from harness.engines import engine_names
 
     try:
@@ -268,10 +358,12 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
     except tomllib.TOMLDecodeError as exc:
         raise ExperimentError(f"{source}: not valid TOML ({exc})") from None
     for key in data:
-        if key not in ("experiment", "tolerances", "scenario", "controller"):
-            raise ExperimentError(f"{source}: unknown top-level key {key!r}; valid: experiment, tolerances, scenario, controller")
-    head = _check_table(data.get("experiment"), _EXPERIMENT_KEYS, "experiment", source, required=("name",))
-    tolerances = _check_table(data.get("tolerances", {}), _TOLERANCE_KEYS, "tolerances", source)
+        if key not in TABLES:
+            raise ExperimentError(f"{source}: unknown top-level key {key!r}; valid: {', '.join(TABLES)}")
+    head = _check_table(data.get("experiment"), "experiment", "experiment", source)
+    _check_name(head["name"], "experiment.name", source)
+    tolerances = _check_table(data.get("tolerances", {}), "tolerances", "tolerances", source)
+    _check_tolerances(tolerances, "tolerances", source)
     known_engines = engine_names(include_reference=True)
     engines = head.get("engines", engine_names())
     for engine in engines:
@@ -284,77 +376,115 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
     seeds = head.get("seeds", [0])
     if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         raise ExperimentError(f"{source}: experiment.seeds = {seeds!r} must be a non-empty list of integers")
+    if not all(0 <= s <= MAX_SEED for s in seeds):
+        raise ExperimentError(f"{source}: experiment.seeds = {seeds!r}: each seed must be in [0, 2^63 - 1]")
     if len(set(seeds)) != len(seeds):
         raise ExperimentError(f"{source}: experiment.seeds = {seeds!r} lists a seed twice")
     scenarios = data.get("scenario", [])
     if not isinstance(scenarios, list) or not scenarios:
         raise ExperimentError(f"{source}: an experiment needs at least one [[scenario]]")
-    names = set()
+    names: set[str] = set()
     for i, scenario in enumerate(scenarios):
-        _check_table(scenario, _SCENARIO_KEYS, f"scenario[{i}]", source, required=("name", "target"))
-        if scenario["name"] in names:
-            raise ExperimentError(f"{source}: scenario name {scenario['name']!r} is used twice")
-        names.add(scenario["name"])
-        _check_table(scenario.get("tolerances", {}), _TOLERANCE_KEYS, f"scenario[{i}].tolerances", source)
-        for key in ("noise_std", "quantization", "torque_limits"):
-            if isinstance(scenario.get(key), list) and not scenario[key]:
-                raise ExperimentError(f"{source}: scenario[{i}].{key} is an empty list; give a value or a non-empty grid")
-            if isinstance(scenario.get(key), list) and len(set(map(str, scenario[key]))) != len(scenario[key]) and key != "torque_limits":
-                raise ExperimentError(f"{source}: scenario[{i}].{key} = {scenario[key]!r} lists a value twice")
-        for key in ("duration", "dt", "control_dt"):
-            if key in scenario and not (scenario[key] > 0 and math.isfinite(scenario[key])):
-                raise ExperimentError(f"{source}: scenario[{i}].{key} = {scenario[key]!r} must be > 0")
-        if "plant" in scenario and "urdf" not in scenario and scenario["plant"] not in plants.names():
-            raise ExperimentError(f"{source}: scenario[{i}].plant: unknown plant {scenario['plant']!r}; known plants: {', '.join(plants.names())}")
-        limits = scenario.get("torque_limits", "none")
-        for item in limits if isinstance(limits, list) and limits and not isinstance(limits[0], (int, float)) else [limits]:
-            if isinstance(item, str) and item not in ("none", "plant"):
-                raise ExperimentError(f"{source}: scenario[{i}].torque_limits = {item!r}; use \"none\", \"plant\" or a list of N m")
-        from harness.loop import LoopError, control_substeps
-
-        try:
-            control_substeps(float(scenario.get("dt", 1e-3)), float(scenario.get("control_dt", scenario.get("dt", 1e-3))))
-        except LoopError as exc:
-            raise ExperimentError(f"{source}: scenario[{i}]: {exc}") from None
+        _check_scenario(scenario, i, names, engines, source)
     controller_list = data.get("controller", [])
     if not isinstance(controller_list, list) or not controller_list:
         raise ExperimentError(f"{source}: an experiment needs at least one [[controller]]")
-    labels = set()
-    known_controllers = controllers.controller_names()
+    labels: set[str] = set()
     for i, controller in enumerate(controller_list):
-        _check_table(controller, _CONTROLLER_KEYS, f"controller[{i}]", source, required=("label", "type"))
-        if controller["label"] in labels:
-            raise ExperimentError(f"{source}: controller label {controller['label']!r} is used twice")
-        labels.add(controller["label"])
-        if controller["type"] not in known_controllers:
-            raise ExperimentError(f"{source}: controller[{i}].type: unknown controller {controller['type']!r}; known controllers: {', '.join(known_controllers)}")
-        for scenario_name in controller.get("scenarios", []):
-            if scenario_name not in names:
-                raise ExperimentError(f"{source}: controller[{i}].scenarios: unknown scenario {scenario_name!r}; scenarios: {', '.join(sorted(names))}")
-        for key, values in controller.get("grid", {}).items():
-            if not isinstance(values, list) or not values:
-                raise ExperimentError(f"{source}: controller[{i}].grid.{key} must be a non-empty list")
-            if len(set(map(repr, values))) != len(values):
-                raise ExperimentError(f"{source}: controller[{i}].grid.{key} = {values!r} lists a value twice")
-        try:  # build one instance now so a wrong parameter fails here, not in a worker
-            params = {**controller.get("params", {}), **{k: v[0] for k, v in controller.get("grid", {}).items()}}
-            if "gamma_fraction" in params:
-                params["gamma"] = params.pop("gamma_fraction")
-            controllers.make_controller(controller["type"], **params)
-        except (TypeError, ValueError) as exc:
-            raise ExperimentError(f"{source}: controller[{i}] ({controller['label']}): {exc}") from None
+        _check_controller(controller, i, labels, names, source)
     return Experiment(
-        name=head["name"],
-        source=source,
-        description=head.get("description", ""),
-        engines=list(engines),
-        seeds=list(seeds),
-        audit=bool(head.get("audit", False)),
-        tolerances=tolerances,
-        scenarios=scenarios,
-        controllers=controller_list,
-        base_dir=base_dir or Path.cwd(),
+        name=head["name"], source=source, description=head.get("description", ""), engines=list(engines),
+        seeds=list(seeds), audit=bool(head.get("audit", False)), tolerances=tolerances, scenarios=scenarios,
+        controllers=controller_list, base_dir=base_dir or Path.cwd(),
     )
+
+
+def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], source: str) -> None:
+    import plants
+    from harness.loop import LoopError, control_substeps
+
+    where = f"scenario[{i}]"
+    _check_table(scenario, "scenario", where, source)
+    _check_name(scenario["name"], f"{where}.name", source)
+    if scenario["name"] in names:
+        raise ExperimentError(f"{source}: scenario name {scenario['name']!r} is used twice")
+    names.add(scenario["name"])
+    _check_table(scenario.get("tolerances", {}), "tolerances", f"{where}.tolerances", source)
+    _check_tolerances(scenario.get("tolerances", {}), f"{where}.tolerances", source)
+    for key in ("noise_std", "quantization", "torque_limits"):
+        value = scenario.get(key)
+        if isinstance(value, list) and not value:
+            raise ExperimentError(f"{source}: {where}.{key} is an empty list; give a value or a non-empty grid")
+        if isinstance(value, list) and key != "torque_limits" and len(set(map(str, value))) != len(value):
+            raise ExperimentError(f"{source}: {where}.{key} = {value!r} lists a value twice")
+    for key in ("duration", "dt", "control_dt"):
+        if key in scenario and not (scenario[key] > 0 and math.isfinite(scenario[key])):
+            raise ExperimentError(f"{source}: {where}.{key} = {scenario[key]!r} must be > 0")
+    if "plant" in scenario and "urdf" in scenario:
+        raise ExperimentError(f"{source}: {where} names both plant = {scenario['plant']!r} and urdf = {scenario['urdf']!r}; give one")
+    if "plant" in scenario and scenario["plant"] not in plants.names():
+        try:
+            plants.get(scenario["plant"])
+        except plants.PlantError as exc:
+            raise ExperimentError(f"{source}: {where}.plant: {exc}") from None
+    for item in _grid(scenario, "torque_limits", "none"):
+        if isinstance(item, str) and item not in ("none", "plant"):
+            raise ExperimentError(f"{source}: {where}.torque_limits = {item!r}; use \"none\", \"plant\" or a list of N m")
+    dt = float(scenario.get("dt", 1e-3))
+    control_dt = float(scenario.get("control_dt", dt))
+    try:
+        control_substeps(dt, control_dt)
+    except LoopError as exc:
+        raise ExperimentError(f"{source}: {where}: {exc}") from None
+    duration = float(scenario.get("duration", 5.0))
+    if duration < control_dt * (1 - 1e-9):
+        raise ExperimentError(f"{source}: {where}.duration = {duration!r} s is shorter than one control period "
+                              f"({control_dt:g} s): nothing would be simulated")
+    _check_engine_settings(scenario.get("engine_settings", {}), engines, f"{source}: {where}.engine_settings")
+
+
+def _check_engine_settings(settings: Mapping[str, Any], engines: list[str], where: str) -> None:
+    """Every engine setting must mean something to an engine of the experiment (see
+    ``harness.engines.check_engine_settings``)."""
+    from harness import engines as engines_pkg
+
+    check = getattr(engines_pkg, "check_engine_settings", None)
+    if check is None or not settings:
+        return
+    for engine in engines:
+        try:
+            check(engine, settings)
+        except (engines_pkg.EngineError, ValueError, TypeError) as exc:
+            raise ExperimentError(f"{where}: {exc}") from None
+
+
+def _check_controller(controller: Any, i: int, labels: set[str], scenario_names: set[str], source: str) -> None:
+    import controllers
+
+    where = f"controller[{i}]"
+    _check_table(controller, "controller", where, source)
+    _check_name(controller["label"], f"{where}.label", source)
+    if controller["label"] in labels:
+        raise ExperimentError(f"{source}: controller label {controller['label']!r} is used twice")
+    labels.add(controller["label"])
+    known = controllers.controller_names()
+    if controller["type"] not in known:
+        raise ExperimentError(f"{source}: {where}.type: unknown controller {controller['type']!r}; known controllers: {', '.join(known)}")
+    for scenario_name in controller.get("scenarios", []):
+        if scenario_name not in scenario_names:
+            raise ExperimentError(f"{source}: {where}.scenarios: unknown scenario {scenario_name!r}; scenarios: {', '.join(sorted(scenario_names))}")
+    for key, values in controller.get("grid", {}).items():
+        if not isinstance(values, list) or not values:
+            raise ExperimentError(f"{source}: {where}.grid.{key} must be a non-empty list")
+        if len(set(map(repr, values))) != len(values):
+            raise ExperimentError(f"{source}: {where}.grid.{key} = {values!r} lists a value twice")
+    try:  # build one instance now so a wrong parameter fails here, not in a worker
+        params = {**controller.get("params", {}), **{k: v[0] for k, v in controller.get("grid", {}).items()}}
+        if "gamma_fraction" in params:  # any positive gamma builds the instance; the bound comes with the plant
+            params["gamma"] = params.pop("gamma_fraction")
+        controllers.make_controller(controller["type"], **params)
+    except (TypeError, ValueError) as exc:
+        raise ExperimentError(f"{source}: {where} ({controller['label']}): {exc}") from None
 
 
 def experiment_names() -> list[str]:
@@ -369,7 +499,11 @@ def load(name_or_path: str | Path) -> Experiment:
     if candidate.suffix == ".toml" or candidate.exists():
         if not candidate.is_file():
             raise ExperimentError(f"{candidate}: experiment file not found")
-        return parse(candidate.read_text(), source=str(candidate), base_dir=candidate.resolve().parent)
+        try:
+            text = candidate.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ExperimentError(f"{candidate}: cannot read the experiment file ({exc})") from None
+        return parse(text, source=str(candidate), base_dir=candidate.resolve().parent)
     names = experiment_names()
     if str(name_or_path) not in names:
         raise ExperimentError(f"unknown experiment {str(name_or_path)!r}; built-in experiments: {', '.join(names)} (or give a .toml path)")

@@ -186,6 +186,7 @@ def simulate(
     noise_std: float | Sequence[float] = 0.0,
     quantization: float = 0.0,
     seed: int = 0,
+    check_model: bool = True,
     settings: EngineSettings | None = None,
     **engine_settings: Any,
 ) -> Trajectory:
@@ -203,8 +204,13 @@ def simulate(
             harness as a symmetric clip, unknown to the controller.
         noise_std: std of the Gaussian position noise in rad (scalar or (n,)), drawn from
             ``numpy.random.default_rng(seed)``; quantization: sensor resolution in rad (0 = none).
+        check_model: before running, check that the engine holds the plant's reference model (a few audit
+            queries against Pinocchio, once per process and plant/engine pair; ``harness.model_check``) and raise
+            ``ModelMismatchError`` if not. False skips it (the runner checks once in the parent).
         settings / engine_settings: physics settings (``EngineSettings`` fields such as ``integrator``,
             or engine-specific options); ``dt`` given here wins.
+
+    Raises LoopError for inconsistent settings (a duration shorter than one control period, shapes, limits).
     """
     import plants as plants_pkg
 
@@ -216,6 +222,8 @@ def simulate(
     if not (duration > 0 and math.isfinite(duration)):
         raise LoopError(f"duration = {duration!r} s; it must be a positive number of seconds")
     ticks = int(math.floor(duration / control_dt + 1e-9))
+    if ticks < 1:
+        raise LoopError(f"duration = {duration!r} s is shorter than one control period ({control_dt:g} s): nothing to simulate")
     reference = _reference_function(q_ref, n)
     limits = _limits(torque_limits, plant)
     lower = None if limits is None else -limits
@@ -248,7 +256,16 @@ def simulate(
     sim = make_engine(engine, plant, physics)
     status, status_time, message = STATUS_OK, None, ""
     recorded = 0
+    model_record: dict[str, Any] = {"checked": False}
     try:
+        if check_model:
+            from harness.model_check import ModelMismatchError
+            from harness.model_check import check_model as run_model_check
+
+            verdict = run_model_check(plant, engine, physics.gravity, sim=sim)
+            if verdict.ok is False:
+                raise ModelMismatchError(verdict.message)
+            model_record = {"checked": True, **verdict.to_dict()}
         sim.set_state(q_start, qd_start)
         controller.reset(plant, control_dt)
         qd_prev = qd_start.copy()
@@ -332,6 +349,7 @@ def simulate(
             },
             "controller": controller.describe(),
             "plant": plant.describe(),
+            "model_check": model_record,
         },
         provenance=provenance(),
     )

@@ -86,14 +86,30 @@ def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None
 
 @dataclass(frozen=True)
 class Tolerances:
-    """What decides a verdict. ``q_max_dev`` (rad): largest allowed pairwise max |q_a - q_b|. A metric
-    agrees across engines when max - min <= max(metric_rel_spread * |mean|, metric_abs_floor): relative
-    for sizeable values, absolute (in the metric's own unit) for values near zero, whose relative spread
-    says nothing (a final error of 1e-10 rad on one engine and 3e-10 rad on another agree)."""
+    """What decides a verdict (each a finite number >= 0).
+
+    Attributes:
+        q_max_dev: rad, largest allowed pairwise max |q_a - q_b| over a run (cases that diverge: compared up to
+            the first divergence, scaled by max(1 rad, |q|), since round-off grows with the state).
+        metric_rel_spread, metric_abs_floor: a metric agrees across engines when max - min <=
+            max(metric_rel_spread * |mean|, metric_abs_floor): relative for sizeable values, absolute (in the
+            metric's own unit) for values near zero, whose relative spread says nothing (a final error of
+            1e-10 rad on one engine and 3e-10 rad on another agree).
+        status_time_dev: s, cases that diverge on every engine agree only if their divergence times differ by
+            at most this. Measured: engines whose trajectories agree to 1e-8 diverge on the same control tick
+            (pendulum1 and pendulum3, model-free at 3 x gamma_bound: 9 and 13 ms on every engine); 10 ms is ten
+            ticks at 1 ms.
+    """
 
     q_max_dev: float = 1e-8
     metric_rel_spread: float = 1e-6
     metric_abs_floor: float = 1e-8
+    status_time_dev: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"tolerance {name} = {value!r} must be a finite number >= 0")
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -103,13 +119,26 @@ class Tolerances:
 #: crosses a band within round-off, so they are reported but judged through q_max_dev instead).
 VERDICT_METRICS = ("iae", "final_error", "peak_torque", "rms_torque", "max_constraint_violation")
 
+#: Statuses whose trajectories are compared; "unsupported" engines are listed but not judged (the engine cannot
+#: run the case: a capability gap, not a missing result); any other status (error, model_mismatch, missing,
+#: unreadable) means the group cannot be judged on that engine.
+COMPARABLE_STATUSES = ("ok", "diverged")
+EXCLUDED_STATUSES = ("unsupported",)
+
+VERDICT_INDEPENDENT = "engine-independent"
+VERDICT_DEPENDENT = "engine-dependent"
+VERDICT_UNKNOWN = "unknown"
+
 
 @dataclass
 class Comparison:
     """Cross-validation of one group of cases that differ only in the engine.
 
-    ``pairs``: rows with engine_a, engine_b, q_max_dev (rad), q_rms_dev (rad), samples compared;
-    ``spreads``: metric -> relative spread; ``engine_independent`` and the ``reasons`` when it is not.
+    ``engine_independent`` is True (every comparable engine agrees within the tolerances), False (evidence of a
+    disagreement: a status, a divergence time, a trajectory or a metric) or None ("unknown": the group could not
+    be judged, e.g. an engine's result is missing). ``reasons`` always says which rule decided, also for True.
+    ``pairs``: rows with engine_a, engine_b, q_max_dev (rad), q_rms_dev (rad), q_max_rel_dev (deviation over
+    max(1 rad, |q|)), samples compared; ``spreads``: metric -> relative spread.
     """
 
     group: str
@@ -117,40 +146,118 @@ class Comparison:
     statuses: dict[str, str]
     pairs: list[dict[str, Any]] = field(default_factory=list)
     spreads: dict[str, float] = field(default_factory=dict)
-    engine_independent: bool = True
+    engine_independent: bool | None = True
     reasons: list[str] = field(default_factory=list)
     worst_pair: str = ""
     worst_q_dev: float = 0.0
 
+    @property
+    def verdict(self) -> str:
+        """``"engine-independent"``, ``"engine-dependent"`` or ``"unknown"``."""
+        return {True: VERDICT_INDEPENDENT, False: VERDICT_DEPENDENT, None: VERDICT_UNKNOWN}[self.engine_independent]
 
-def compare_group(group: str, trajectories: Mapping[str, "Trajectory"], metrics: Mapping[str, Mapping[str, float]], tolerances: Tolerances) -> Comparison:
-    """Compare the runs of one group (engine name -> trajectory and metrics) against ``tolerances``."""
+
+def _pair_deviation(qa: np.ndarray, qb: np.ndarray) -> dict[str, Any]:
+    """Deviation of two (K, n) position records over their common, finite rows."""
+    rows = min(len(qa), len(qb))
+    a, b = np.asarray(qa[:rows], dtype=float), np.asarray(qb[:rows], dtype=float)
+    diff = np.abs(a - b)
+    finite = np.all(np.isfinite(diff), axis=1) if diff.ndim == 2 and diff.size else np.zeros(0, dtype=bool)
+    diff, scale = diff[finite], np.maximum(1.0, np.maximum(np.abs(a[finite]), np.abs(b[finite])))
+    if not len(diff):
+        return {"q_max_dev": math.nan, "q_rms_dev": math.nan, "q_max_rel_dev": math.nan, "samples": 0}
+    return {"q_max_dev": float(diff.max()), "q_rms_dev": float(np.sqrt(np.mean(diff**2))),
+            "q_max_rel_dev": float((diff / scale).max()), "samples": int(len(diff))}
+
+
+def compare_group(group: str, trajectories: Mapping[str, Any], metrics: Mapping[str, Mapping[str, float]],
+                  tolerances: Tolerances) -> Comparison:
+    """Judge the runs of one group (engine name -> trajectory-like ``.status``, ``.q`` (K, n) rad, optional
+    ``.status_time`` s; and engine -> metrics) against ``tolerances``.
+
+    Rules, in order: fewer than two comparable engines -> unknown; comparable statuses differ -> dependent; all
+    diverged -> divergence times within ``status_time_dev`` and trajectories up to the first divergence within
+    ``q_max_dev`` (scaled by max(1 rad, |q|)); all ok -> every pair within ``q_max_dev`` and every verdict metric
+    within its spread. An engine without a comparable result turns an agreement into unknown (a disagreement
+    stays a disagreement: it is evidence). Trajectories of unequal length are compared over their common rows;
+    rows with a NaN (the last tick's torque row, a diverged run's tail) are skipped.
+    """
     engines = sorted(trajectories)
-    statuses = {e: trajectories[e].status for e in engines}
+    statuses = {e: str(getattr(trajectories[e], "status", "missing")) for e in engines}
     comparison = Comparison(group=group, engines=engines, statuses=statuses)
-    if len(set(statuses.values())) > 1:
-        comparison.engine_independent = False
-        comparison.reasons.append("status differs: " + ", ".join(f"{e}={s}" for e, s in statuses.items()))
-    elif set(statuses.values()) <= {"error", "unsupported"}:
-        comparison.engine_independent = False
-        comparison.reasons.append(f"no engine ran the case (all {next(iter(statuses.values()), 'missing')})")
-    for a, b in itertools.combinations(engines, 2):
-        qa, qb = trajectories[a].q, trajectories[b].q
-        rows = min(len(qa), len(qb))
-        diff = np.abs(qa[:rows] - qb[:rows])
-        finite = np.all(np.isfinite(diff), axis=1)
-        diff = diff[finite]
-        max_dev = float(diff.max()) if len(diff) else math.nan
-        rms_dev = float(np.sqrt(np.mean(diff**2))) if len(diff) else math.nan
-        comparison.pairs.append({"engine_a": a, "engine_b": b, "q_max_dev": max_dev, "q_rms_dev": rms_dev, "samples": int(len(diff))})
-        if not math.isnan(max_dev) and max_dev > comparison.worst_q_dev:
-            comparison.worst_q_dev, comparison.worst_pair = max_dev, f"{a}-{b}"
-        if all(s == "ok" for s in statuses.values()) and not (max_dev <= tolerances.q_max_dev):
-            comparison.engine_independent = False
-            comparison.reasons.append(f"q deviation {a}-{b} = {max_dev:.3g} rad > {tolerances.q_max_dev:.3g} rad")
-    names = sorted(set().union(*(m.keys() for m in metrics.values()))) if metrics else []
+    comparable = [e for e in engines if statuses[e] in COMPARABLE_STATUSES]
+    excluded = [e for e in engines if statuses[e] in EXCLUDED_STATUSES]
+    unavailable = [e for e in engines if e not in comparable and e not in excluded]
+    reasons = comparison.reasons
+    for a, b in itertools.combinations(comparable, 2):
+        pair = {"engine_a": a, "engine_b": b, **_pair_deviation(trajectories[a].q, trajectories[b].q)}
+        comparison.pairs.append(pair)
+        if math.isfinite(pair["q_max_dev"]) and pair["q_max_dev"] >= comparison.worst_q_dev:
+            comparison.worst_q_dev, comparison.worst_pair = pair["q_max_dev"], f"{a}-{b}"
+
+    def missing_note() -> str:
+        parts = [f"{e}={statuses[e]}" for e in unavailable] + [f"{e}=unsupported (not compared)" for e in excluded]
+        return ", ".join(parts)
+
+    if len(comparable) < 2:
+        comparison.engine_independent = None
+        reasons.append(f"fewer than two engines have a comparable result ({missing_note() or 'one engine ran'})")
+        return comparison
+    verdict: bool = True
+    kinds = {statuses[e] for e in comparable}
+    tol = tolerances
+    if len(kinds) > 1:
+        verdict = False
+        reasons.append("status differs: " + ", ".join(f"{e}={statuses[e]}" for e in comparable))
+    elif kinds == {"diverged"}:
+        times = {e: getattr(trajectories[e], "status_time", None) for e in comparable}
+        known = {e: t for e, t in times.items() if t is not None and math.isfinite(t)}
+        if known:
+            late, early = max(known, key=known.get), min(known, key=known.get)
+            spread = known[late] - known[early]
+            if spread > tol.status_time_dev:
+                verdict = False
+                reasons.append(f"diverged at different times: {early} {known[early]:.4g} s, {late} {known[late]:.4g} s "
+                               f"(differ by {spread:.3g} s > status_time_dev {tol.status_time_dev:g} s)")
+            else:
+                reasons.append(f"every engine diverged, within {spread:.3g} s <= status_time_dev {tol.status_time_dev:g} s")
+        worst = max(comparison.pairs, key=lambda p: p["q_max_rel_dev"] if math.isfinite(p["q_max_rel_dev"]) else math.inf)
+        rel = worst["q_max_rel_dev"]
+        if not rel <= tol.q_max_dev:
+            verdict = False
+            reasons.append(f"before diverging, q deviation {worst['engine_a']}-{worst['engine_b']} = {rel:.3g} "
+                           f"(scaled by max(1 rad, |q|)) > q_max_dev {tol.q_max_dev:.3g}")
+        else:
+            reasons.append(f"before diverging, worst q deviation {rel:.3g} (scaled by max(1 rad, |q|), "
+                           f"{worst['engine_a']}-{worst['engine_b']}) <= q_max_dev {tol.q_max_dev:.3g}")
+    else:
+        verdict = _judge_ok_group(comparison, comparable, metrics, tol) and verdict
+    if unavailable and verdict:
+        comparison.engine_independent = None
+        reasons.insert(0, f"could not compare {missing_note()}; the others agree")
+        return comparison
+    if excluded or unavailable:
+        reasons.append(f"not compared: {missing_note()}")
+    comparison.engine_independent = verdict
+    return comparison
+
+
+def _judge_ok_group(comparison: Comparison, engines: list[str], metrics: Mapping[str, Mapping[str, float]],
+                    tol: Tolerances) -> bool:
+    """The all-ok rule: every pair's q deviation within q_max_dev and every verdict metric within its spread."""
+    reasons, verdict = comparison.reasons, True
+    for pair in comparison.pairs:
+        if not pair["q_max_dev"] <= tol.q_max_dev:
+            verdict = False
+            reasons.append(f"q deviation {pair['engine_a']}-{pair['engine_b']} = {pair['q_max_dev']:.3g} rad > "
+                           f"q_max_dev {tol.q_max_dev:.3g} rad")
+    if verdict:
+        reasons.append(f"all ok; worst q deviation {comparison.worst_q_dev:.3g} rad ({comparison.worst_pair}) <= "
+                       f"q_max_dev {tol.q_max_dev:.3g} rad")
+    names = sorted(set().union(*(metrics.get(e, {}).keys() for e in engines))) if metrics else []
+    passed = []
     for name in names:
-        values = np.array([metrics[e].get(name, math.nan) for e in engines], dtype=float)
+        values = np.array([metrics.get(e, {}).get(name, math.nan) for e in engines], dtype=float)
         if np.all(np.isnan(values)):
             continue
         if np.any(np.isnan(values)):
@@ -159,12 +266,18 @@ def compare_group(group: str, trajectories: Mapping[str, "Trajectory"], metrics:
             mean = abs(float(values.mean()))
             difference = float(values.max() - values.min())
             spread = difference / max(mean, 1e-300)
-            allowed = max(tolerances.metric_rel_spread * mean, tolerances.metric_abs_floor)
+            allowed = max(tol.metric_rel_spread * mean, tol.metric_abs_floor)
         comparison.spreads[name] = spread
-        if name in VERDICT_METRICS and all(s == "ok" for s in statuses.values()) and difference > allowed:
-            comparison.engine_independent = False
+        if name not in VERDICT_METRICS:
+            continue
+        if difference > allowed:
+            verdict = False
             worst = engines[int(np.nanargmax(values))], engines[int(np.nanargmin(values))]
-            comparison.reasons.append(
-                f"{name} differs by {difference:.3g} ({spread:.3g} relative) > allowed {allowed:.3g} ({worst[0]} vs {worst[1]})"
-            )
-    return comparison
+            reasons.append(f"{name} differs by {difference:.3g} ({spread:.3g} relative) > allowed {allowed:.3g} "
+                           f"({worst[0]} vs {worst[1]})")
+        else:
+            floor = allowed == tol.metric_abs_floor and tol.metric_abs_floor > tol.metric_rel_spread * abs(float(values.mean()))
+            passed.append(f"{name} {difference:.2g} <= " + (f"floor {allowed:.2g}" if floor else f"{tol.metric_rel_spread:g} x |mean|"))
+    if passed:
+        reasons.append("metrics agree: " + ", ".join(passed))
+    return verdict

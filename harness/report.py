@@ -13,6 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from harness.experiments import safe_name
+from harness.store import CASES_TABLE, VERDICTS_TABLE, WITH_TRAJECTORY, RunFolder, StoreError, read_json, write_atomic
+
 #: Metrics shown in the engines-as-columns table, with their units.
 TABLE_METRICS = {
     "iae": "rad s",
@@ -48,22 +51,28 @@ def _limits_label(value: str) -> str:
 
 
 def _load(out: Path):
-    import pandas as pd
-
-    from harness.runner import load_trajectory
-
-    cases = pd.read_parquet(out / "cases.parquet")
+    folder = RunFolder(out)
+    cases = folder.read_table(CASES_TABLE)
     cases["variant"] = [_variant(row) for _, row in cases.iterrows()]
     trajectories = {}
-    for case_id in cases["case_id"]:
-        loaded = load_trajectory(out, case_id)
-        if loaded is not None:
-            trajectories[case_id] = loaded
+    for case_id, status in zip(cases["case_id"], cases["status"]):
+        if status not in WITH_TRAJECTORY:
+            continue
+        try:
+            t, q, _ = folder.load_positions(case_id)
+        except StoreError:  # missing or damaged: the verdict table says so; the figures leave it out
+            continue
+        trajectories[case_id] = (t, q)
     return cases, trajectories
 
 
-def _step_joint(record: dict[str, Any]) -> int:
-    scenario = record["spec"]["scenario"]
+def _spec(out: Path, case_id: str) -> dict[str, Any]:
+    record = RunFolder(out).load_record(case_id)
+    return {} if record is None else record["spec"]
+
+
+def _step_joint(spec: dict[str, Any]) -> int:
+    scenario = spec["scenario"]
     return int(np.argmax(np.abs(np.array(scenario["target"]) - np.array(scenario["q0"]))))
 
 
@@ -74,14 +83,15 @@ def figure_step_responses(out: Path, cases, trajectories, scenario: str) -> Path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from harness.runner import load_case_record
-
     sub = cases[cases["scenario"] == scenario]
     if sub.empty:
         return None
     engines = sorted(sub["engine"].unique())
     limits = list(dict.fromkeys(sub["torque_limits"]))
-    joint = _step_joint(load_case_record(out, sub.iloc[0]["case_id"]))
+    first = _spec(out, sub.iloc[0]["case_id"])
+    if not first:  # the case folders are gone: no record of the step
+        return None
+    joint = _step_joint(first)
     fig, axes = plt.subplots(len(engines), len(limits), figsize=(6.0 * len(limits), 2.8 * len(engines) + 0.6), sharex=True, squeeze=False)
     variants = list(dict.fromkeys(sub["variant"]))
     model_free = [v for v in variants if "computed" not in v]
@@ -95,8 +105,8 @@ def figure_step_responses(out: Path, cases, trajectories, scenario: str) -> Path
                 if row["case_id"] not in trajectories:
                     continue
                 t, q = trajectories[row["case_id"]]
-                record = load_case_record(out, row["case_id"])
-                target = record["spec"]["scenario"]["target"][joint]
+                target = first["scenario"]["target"][joint] if row["group_id"] == sub.iloc[0]["group_id"] else \
+                    _spec(out, row["case_id"])["scenario"]["target"][joint]
                 style = "-" if row["controller_type"] == "computed_torque" else ":"
                 label = row["variant"] + ("" if row["status"] == "ok" else f" ({row['status']})")
                 ax.plot(t, q[:, joint] - target, linestyle=style, color=colors[row["variant"]], linewidth=1.6, label=label)
@@ -111,7 +121,7 @@ def figure_step_responses(out: Path, cases, trajectories, scenario: str) -> Path
         fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5), fontsize=9, frameon=False)
     fig.suptitle(f"{scenario}: step response of joint {joint + 1} per engine\n(solid: computed torque, dotted: model-free)", fontsize=11)
     fig.tight_layout(rect=(0, 0.06 + 0.01 * (len(labels) // 5), 1, 0.95))
-    path = out / f"step_response_{scenario}.png"
+    path = out / f"step_response_{safe_name(scenario)}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -154,7 +164,7 @@ def figure_deviation(out: Path, cases, trajectories, scenario: str) -> Path | No
         fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, frameon=False)
     fig.suptitle(f"{scenario}: cross-engine deviation\n(1e-17 rad floor = identical)", fontsize=11)
     fig.tight_layout(rect=(0, min((0.2 * legend_rows + 0.25) / height, 0.6), 1, 0.9))
-    path = out / f"deviation_{scenario}.png"
+    path = out / f"deviation_{safe_name(scenario)}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -168,8 +178,7 @@ def figure_constraints(out: Path, cases, scenario: str) -> Path | None:
     import matplotlib.pyplot as plt
     import pandas as pd
 
-    from harness.runner import case_dir
-
+    folder = RunFolder(out)
     sub = cases[cases["scenario"] == scenario]
     if "max_constraint_violation" not in sub or sub["max_constraint_violation"].isna().all():
         return None
@@ -178,10 +187,12 @@ def figure_constraints(out: Path, cases, scenario: str) -> Path | None:
     for c, variant in enumerate(variants):
         ax = axes[0][c]
         for i, (_, row) in enumerate(sub[sub["variant"] == variant].iterrows()):
-            path = case_dir(out, row["case_id"]) / "trajectory.parquet"
-            if not path.exists():
+            if row["status"] not in WITH_TRAJECTORY:
                 continue
-            frame = pd.read_parquet(path, columns=["t", "joint", "constraint_violation"])
+            try:
+                frame = folder.load_trajectory(row["case_id"], columns=["t", "joint", "constraint_violation"])
+            except StoreError:
+                continue
             first = frame.drop_duplicates("t")
             ax.semilogy(first["t"], np.maximum(first["constraint_violation"], 1e-17), color=plt.cm.tab10(i), label=row["engine"])
         ax.set_title(f"{scenario}: {variant}", fontsize=10)
@@ -191,7 +202,7 @@ def figure_constraints(out: Path, cases, scenario: str) -> Path | None:
         if ax.get_legend_handles_labels()[1]:
             ax.legend(fontsize=8)
     fig.tight_layout()
-    path = out / f"constraints_{scenario}.png"
+    path = out / f"constraints_{safe_name(scenario)}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -208,6 +219,9 @@ def tables(out: Path, cases) -> dict[str, Any]:
         keep = [c for c in ("plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err", "constrained_qdd_rel_err",
                             "constraint_formulation_rel_err", "error") if c in audit]
         result["audit"] = audit[keep]
+    checks = read_json(out / "model_check.json")
+    if checks:
+        result["model_check"] = pd.DataFrame(checks)[["plant", "engine", "ok", "mass_rel_err", "bias_rel_err", "qdd_rel_err"]]
     metrics = [m for m in TABLE_METRICS if m in cases]
     if not metrics:
         result["status"] = cases.groupby(["engine", "status"]).size().unstack(fill_value=0).reset_index()
@@ -217,24 +231,23 @@ def tables(out: Path, cases) -> dict[str, Any]:
     wide = long.pivot_table(index=["scenario", "variant", "torque_limits", "metric"], columns="engine", values="value", aggfunc="first", sort=False)
     wide.columns.name = None
     result["metrics"] = wide.reset_index()
-    verdict_path = out / "verdicts.parquet"
+    verdict_path = out / VERDICTS_TABLE
     if verdict_path.exists():
         verdicts = pd.read_parquet(verdict_path)
         if not verdicts.empty:
             names = cases.drop_duplicates("group_id").set_index("group_id")["variant"]
             verdicts.insert(1, "variant", [names.get(g, "") for g in verdicts["group_id"]])
-            result["verdicts"] = verdicts[["scenario", "variant", "torque_limits", "noise_std", "statuses", "worst_pair", "worst_q_dev", "q_tolerance", "worst_metric_spread", "engine_independent", "reasons"]]
+            result["verdicts"] = verdicts[["scenario", "variant", "torque_limits", "noise_std", "seed", "statuses", "worst_pair",
+                                           "worst_q_dev", "q_tolerance", "verdict", "reasons"]]
     result["status"] = cases.groupby(["engine", "status"]).size().unstack(fill_value=0).reset_index()
     return result
 
 
 def _provenance(out: Path, cases) -> dict[str, Any]:
-    from harness.runner import load_case_record
-
     info: dict[str, Any] = {"engines": {}}
     for engine, group in cases.groupby("engine"):
         for case_id in group["case_id"]:
-            record = load_case_record(out, case_id)
+            record = RunFolder(out).load_record(case_id)
             if record and "settings" in record:
                 info["engines"][engine] = record["settings"]["engine"]
                 info.setdefault("provenance", record.get("provenance"))
@@ -287,14 +300,21 @@ def write_report(out_dir: str | Path) -> Path:
 
     n_ok = int((cases["status"] == "ok").sum())
     verdicts = tabs.get("verdicts")
+    counts = {} if verdicts is None else verdicts["verdict"].value_counts().to_dict()
     n_groups = 0 if verdicts is None else len(verdicts)
-    n_indep = 0 if verdicts is None else int(verdicts["engine_independent"].sum())
     summary = (
         f"{len(cases)} cases ({n_ok} ok, {len(cases) - n_ok} not ok) on {cases['engine'].nunique()} engines; "
-        f"{n_indep} of {n_groups} case groups engine-independent within tolerance."
+        f"{counts.get('engine-independent', 0)} of {n_groups} case groups engine-independent within tolerance, "
+        f"{counts.get('engine-dependent', 0)} engine-dependent, {counts.get('unknown', 0)} unknown (could not be compared)."
     )
+    mismatched = cases[cases["status"] == "model_mismatch"]
+    if not mismatched.empty:
+        pairs = sorted(set(zip(mismatched["plant"], mismatched["engine"])))
+        summary += (" Not compared because the engine does not hold the reference model: "
+                    + ", ".join(f"{plant} on {engine}" for plant, engine in pairs) + " (see the model check).")
     sections = [
-        ("Verdicts", "Each row is a group of cases that differ only in the engine. *worst_q_dev* is the largest pairwise max |q_a - q_b| over the run (rad); a group is engine-independent when it is below *q_tolerance* and every metric's relative spread is below the experiment's tolerance.", "verdicts"),
+        ("Verdicts", "Each row is a group of cases that differ only in the engine. *worst_q_dev* is the largest pairwise max |q_a - q_b| over the run (rad). *verdict* is engine-independent when every engine that ran agrees within the tolerances, engine-dependent when there is evidence of a disagreement (a status, a divergence time, a trajectory or a metric), and unknown when the group could not be judged (a result missing, unreadable, or from an engine that does not hold the reference model). *reasons* gives the rule that decided.", "verdicts"),
+        ("Model check", "Before any case ran, each engine's own M(q), bias and q'' at 4 random states against Pinocchio (relative errors). An engine that fails (ok = False) does not hold the reference model: its cases have status model_mismatch and are not compared.", "model_check"),
         ("Metrics per engine", "One row per case group and metric, engines as columns.", "metrics"),
         ("Model audit", "Worst relative error over 20 random states of each engine's mass matrix, bias forces and forward dynamics against Pinocchio. For constrained plants, *constrained_qdd_rel_err* compares the motion part (the M-orthogonal projection onto Ker J) of one constrained step's acceleration with eq. 32; *constraint_formulation_rel_err* the whole acceleration, which differs because DART and PyBullet enforce the constraint at the velocity level, MuJoCo softly at the acceleration level (reported, not judged).", "audit"),
         ("Time-step convergence", "Each engine's max |q - q_reference| (rad) against Pinocchio integrated by DOP853, at dt, dt/2, ...: *order* is the observed order of convergence, *numerical* the gap at the coarsest dt, *residual* the Richardson-extrapolated gap at dt -> 0 (two finest levels) and *residual_romberg* the extrapolation over all levels: what is left there is a modelling difference, not a numerical one.", "convergence"),
@@ -302,7 +322,8 @@ def write_report(out_dir: str | Path) -> Path:
         ("Case status", "Cases per engine and status.", "status"),
     ]
 
-    md = [f"# simxval report: {experiment.get('name', out.name)}", "", experiment.get("description", ""), "", f"**Summary.** {summary}", ""]
+    md = [f"# simxval report: {_md(experiment.get('name', out.name))}", "", _md(experiment.get("description", "")), "",
+          f"**Summary.** {_md(summary)}", ""]
     html = [
         "<!doctype html><html><head><meta charset='utf-8'>",
         f"<title>simxval report: {escape(experiment.get('name', out.name))}</title>",
@@ -315,20 +336,30 @@ def write_report(out_dir: str | Path) -> Path:
     ]
     for title, path in figures:
         rel = path.relative_to(out).as_posix()
-        md += [f"## {title}", "", f"![{title}]({rel})", ""]
+        md += [f"## {_md(title)}", "", f"![{_md(title)}]({rel})", ""]
         html += [f"<h2>{escape(title)}</h2>", f"<img src='{escape(rel)}' alt='{escape(title)}'>"]
     for title, text, key in sections:
         if key not in tabs:
             continue
         frame = tabs[key]
-        md += [f"## {title}", "", text, "", frame.to_markdown(index=False, floatfmt=".3g"), "", f"CSV: `tables/{key}.csv`", ""]
-        styler = frame.style.format(_fmt).hide(axis="index").set_uuid(key)  # fixed ids: a reproducible file
+        safe = frame.map(lambda v: _md(v) if isinstance(v, str) else v)
+        md += [f"## {title}", "", text, "", safe.to_markdown(index=False, floatfmt=".3g"), "", f"CSV: `tables/{key}.csv`", ""]
+        # escape="html": scenario names, labels and messages are the user's text (fixed ids: a reproducible file)
+        styler = frame.style.format(_fmt, escape="html").format_index(escape="html", axis=1).hide(axis="index").set_uuid(key)
         if key == "verdicts":
-            styler = styler.map(lambda v: "background-color:#e6f4e6" if v is True else ("background-color:#fbe3e3" if v is False else ""), subset=["engine_independent"])
+            colours = {"engine-independent": "background-color:#e6f4e6", "engine-dependent": "background-color:#fbe3e3",
+                       "unknown": "background-color:#fff3cd"}
+            styler = styler.map(lambda v: colours.get(v, ""), subset=["verdict"])
         html += [f"<h2>{escape(title)}</h2>", f"<p>{escape(text)}</p>", styler.to_html(), f"<p>CSV: <code>tables/{key}.csv</code></p>"]
     md += ["## Provenance", "", "```json", json.dumps(prov, indent=2, default=str), "```", ""]
     html += ["<h2>Provenance</h2>", f"<pre>{escape(json.dumps(prov, indent=2, default=str))}</pre>", "</body></html>"]
     report_md = out / "report.md"
-    report_md.write_text("\n".join(md))
-    (out / "report.html").write_text("\n".join(html))
+    write_atomic(report_md, lambda tmp: tmp.write_text("\n".join(md)))
+    write_atomic(out / "report.html", lambda tmp: tmp.write_text("\n".join(html)))
     return report_md
+
+
+def _md(text: Any) -> str:
+    """User text for Markdown: HTML characters as entities (a Markdown viewer may render raw HTML) and table
+    pipes escaped."""
+    return escape(str(text), quote=False).replace("|", "\\|")

@@ -1,162 +1,132 @@
-"""Running an experiment: cases through an executor, stored as they finish, then compared and reported.
+"""Running an experiment: a model check per (plant, engine), cases through an executor, stored as they
+finish, then compared and reported.
 
-Output folder layout::
+The output folder's layout belongs to :mod:`harness.store`. A run:
 
-    OUT/cases/<case_id>/trajectory.parquet   long-format trajectory (Trajectory.to_frame())
-    OUT/cases/<case_id>/case.json            spec, status, metrics, settings, provenance (written last)
-    OUT/cases.parquet                        one row per case
-    OUT/comparisons.parquet                  one row per engine pair per group (deviations)
-    OUT/verdicts.parquet                     one row per group (engine-independent or not, and why)
-    OUT/audit.json                           the model audit of every plant used (if asked)
-    OUT/report.md, report.html, *.png, tables/*.csv
-
-Every file is written to a temporary name and renamed, so an interrupted run leaves only whole files and
-``--resume`` skips every case whose ``case.json`` exists.
+1. claims the folder for its experiment (a folder holding another experiment is refused unless ``force``);
+2. checks, once per (plant, engine) pair, that the engine holds the plant's reference model
+   (:mod:`harness.model_check`); the cases of a pair that fails are stored with status ``"model_mismatch"``
+   and its figures, and never compared;
+3. runs every other case (with ``resume``: every case not already finished and whole) and stores it;
+4. writes ``cases.parquet`` (also when interrupted), the audit if asked, the verdicts and the report.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from harness.experiments import Case, Experiment
+from harness.cases import CaseSpec
+from harness.experiments import Experiment
+from harness.model_check import STATUS_MODEL_MISMATCH
+from harness.store import (
+    AUDIT_FILE,
+    CASES_TABLE,
+    COMPARISONS_TABLE,
+    VERDICTS_TABLE,
+    RunFolder,
+    StoreError,
+)
 
 STATUS_UNSUPPORTED = "unsupported"
 STATUS_ERROR = "error"
+#: A case whose stored trajectory is missing or damaged (reported by the comparison, never stored).
+STATUS_UNREADABLE = "unreadable"
+MODEL_CHECK_FILE = "model_check.json"
 
 
 @dataclass(frozen=True)
 class CaseTask:
     """Everything a worker needs for one case (picklable: the Plant is a frozen dataclass)."""
 
-    case: Case
+    case: CaseSpec
     plant: Any
     out_dir: str
 
 
-def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
-def write_json(path: Path, obj: Any) -> None:
-    _write_atomic(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=True)))
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    return str(obj)
-
-
-def case_dir(out_dir: Path, case_id: str) -> Path:
-    return Path(out_dir) / "cases" / case_id
+def _record(case: CaseSpec) -> dict[str, Any]:
+    return {"case_id": case.case_id, "group_id": case.group_id, "spec": case.to_dict(), "metrics": {}}
 
 
 def run_case(task: CaseTask) -> dict[str, Any]:
     """Run one case and store it; never raises for a failing case (the status says what happened)."""
+    import warnings
+
     import controllers
     from harness.engines import UnsupportedFeatureError
-    from harness.loop import simulate
     from harness.metrics import case_metrics
     from harness.provenance import provenance
 
     case, plant = task.case, task.plant
-    spec = case.spec
-    scenario, controller_spec = spec["scenario"], spec["controller"]
-    folder = case_dir(Path(task.out_dir), case.case_id)
     started = time.perf_counter()
-    record: dict[str, Any] = {"case_id": case.case_id, "group_id": case.group_id, "spec": spec, "metrics": {}}
-    import warnings
-
+    record = _record(case)
+    frame = None
     try:
-        # the parent has already warned once per controller (gamma_warnings); workers stay quiet
+        # the parent has already warned once per controller (gamma_warnings) and checked the model; workers stay quiet
         warnings.simplefilter("ignore", controllers.GammaWarning)
-        controller = controllers.make_controller(controller_spec["type"], **controller_spec["params"])
-        limits = None if scenario["torque_limits"] in (None, "none") else scenario["torque_limits"]  # "plant" or N m
-        trajectory = simulate(
-            plant,
-            spec["engine"],
-            controller,
-            q_ref=np.array(scenario["target"]),
-            duration=scenario["duration"],
-            dt=scenario["dt"],
-            control_dt=scenario["control_dt"],
-            q0=np.array(scenario["q0"]),
-            torque_limits=limits,
-            noise_std=scenario["noise_std"],
-            quantization=scenario["quantization"],
-            seed=spec["seed"],
-            **scenario.get("engine_settings", {}),
-        )
-        resolved_limits = trajectory.settings["loop"]["torque_limits"]
+        trajectory = case.run(plant, check_model=False)
         record.update(
-            status=trajectory.status,
-            status_time=trajectory.status_time,
-            message=trajectory.message,
-            metrics=case_metrics(trajectory, resolved_limits),
-            settings=trajectory.settings,
-            provenance=trajectory.provenance,
+            status=trajectory.status, status_time=trajectory.status_time, message=trajectory.message,
+            metrics=case_metrics(trajectory, trajectory.settings["loop"]["torque_limits"]),
+            settings=trajectory.settings, provenance=trajectory.provenance,
         )
         frame = trajectory.to_frame()
-        _write_atomic(folder / "trajectory.parquet", lambda tmp: frame.to_parquet(tmp, index=False))
     except UnsupportedFeatureError as exc:
         record.update(status=STATUS_UNSUPPORTED, message=str(exc), provenance=provenance())
     except Exception as exc:  # fault isolation: one failing case never stops the sweep
-        record.update(status=STATUS_ERROR, message=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(), provenance=provenance())
+        record.update(status=STATUS_ERROR, message=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(),
+                      provenance=provenance())
     record["wall_time_s"] = time.perf_counter() - started
-    write_json(folder / "case.json", record)
+    try:
+        RunFolder(task.out_dir).save_case(record, frame)
+    except StoreError as exc:  # a full disk or a vanished folder: report it, keep the sweep going
+        record.update(status=STATUS_ERROR, message=f"could not store the case: {exc}", metrics={})
     return summary_row(record)
 
 
 def crashed_case(task: CaseTask, message: str) -> dict[str, Any]:
-    """The record of a case whose worker died; stored like any other case."""
+    """The record of a case whose worker died or timed out; stored like any other case."""
     from harness.provenance import provenance
 
-    record = {
-        "case_id": task.case.case_id, "group_id": task.case.group_id, "spec": task.case.spec, "metrics": {},
-        "status": STATUS_ERROR, "message": message, "provenance": provenance(), "wall_time_s": math.nan,
-    }
-    write_json(case_dir(Path(task.out_dir), task.case.case_id) / "case.json", record)
+    record = {**_record(task.case), "status": STATUS_ERROR, "message": message, "provenance": provenance(),
+              "wall_time_s": math.nan}
+    try:
+        RunFolder(task.out_dir).save_case(record)
+    except StoreError:
+        pass  # the row still reaches cases.parquet, whose write reports the disk problem
     return summary_row(record)
 
 
 def summary_row(record: dict[str, Any]) -> dict[str, Any]:
     """The ``cases.parquet`` row of a stored case record."""
-    spec = record["spec"]
-    scenario, controller = spec["scenario"], spec["controller"]
-    limits = scenario["torque_limits"]
+    import json
+
+    case = CaseSpec.from_dict(record["spec"])
+    scenario, controller = case.scenario, case.controller
+    limits = scenario.torque_limits
     row = {
         "case_id": record["case_id"],
         "group_id": record["group_id"],
-        "experiment": spec["experiment"],
-        "scenario": scenario["name"],
-        "plant": scenario["plant"],
-        "controller": controller["label"],
-        "controller_type": controller["type"],
-        "params": json.dumps(controller["params"], sort_keys=True),
-        "grid_point": json.dumps(controller.get("grid_point", {}), sort_keys=True),
-        "torque_limits": limits if isinstance(limits, str) else json.dumps(limits),
-        "noise_std": scenario["noise_std"],
-        "quantization": scenario["quantization"],
-        "dt": scenario["dt"],
-        "control_dt": scenario["control_dt"],
-        "seed": spec["seed"],
-        "engine": spec["engine"],
+        "experiment": case.experiment,
+        "scenario": scenario.name,
+        "plant": scenario.plant,
+        "controller": controller.label,
+        "controller_type": controller.type,
+        "params": json.dumps(dict(controller.params), sort_keys=True),
+        "grid_point": json.dumps(dict(controller.grid_point), sort_keys=True),
+        "torque_limits": limits if isinstance(limits, str) else json.dumps(list(limits)),
+        "noise_std": scenario.noise_std,
+        "quantization": scenario.quantization,
+        "dt": scenario.dt,
+        "control_dt": scenario.control_dt,
+        "seed": case.seed,
+        "engine": case.engine,
         "status": record.get("status", STATUS_ERROR),
         "status_time": record.get("status_time"),
         "message": record.get("message", ""),
@@ -164,16 +134,6 @@ def summary_row(record: dict[str, Any]) -> dict[str, Any]:
     for key, value in record.get("metrics", {}).items():
         row[key] = value
     return row
-
-
-def load_case_record(out_dir: Path, case_id: str) -> dict[str, Any] | None:
-    path = case_dir(out_dir, case_id) / "case.json"
-    if not path.exists():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
 
 
 @dataclass
@@ -189,6 +149,8 @@ class RunSummary:
     wall_time_s: float
     failures: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    dependent: int = 0
+    unknown: int = 0
 
 
 def run_experiment(
@@ -200,36 +162,53 @@ def run_experiment(
     workers: int | None = None,
     address: str | None = None,
     resume: bool = False,
+    force: bool = False,
     progress: bool = True,
     report: bool = True,
+    case_timeout: float | None = None,
 ) -> RunSummary:
-    """Run every case of ``experiment`` (narrowed to ``engines``), store it, compare and report."""
+    """Run every case of ``experiment`` (narrowed to ``engines``), store it, compare and report.
+
+    ``resume`` keeps every stored case that is finished and whole (see ``RunFolder.finished_record``) and runs
+    the rest; ``force`` replaces the results of a different experiment held in ``out_dir`` (refused otherwise).
+    Raises StoreError (one line) for an output folder that cannot be used.
+    """
     from harness.executors import make_executor
 
     started = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    folder = RunFolder(out_dir)
+    folder.check_usable()
+    out = folder.root
     cases = experiment.cases(engines)
     plants_by_scenario = experiment.plants()
+    experiment_id = experiment.experiment_id()
+    folder.claim(experiment_id, experiment.name, force=force)
     warnings = gamma_warnings(cases, plants_by_scenario)
-    tasks = [CaseTask(case, plants_by_scenario[case.spec["scenario"]["name"]], str(out)) for case in cases]
-    rows: dict[str, dict[str, Any]] = {}
-    todo = []
-    for task in tasks:
-        record = load_case_record(out, task.case.case_id) if resume else None
-        if record is not None:
-            rows[task.case.case_id] = summary_row(record)
-        else:
-            todo.append(task)
-    write_json(out / "experiment.json", {
-        "name": experiment.name, "source": experiment.source, "description": experiment.description,
-        "engines": engines or experiment.engines, "scenarios": experiment.scenarios, "controllers": experiment.controllers,
-        "tolerances": experiment.tolerances, "seeds": experiment.seeds,
+    chosen_engines = list(dict.fromkeys(engines or experiment.engines))
+    folder.write_experiment({
+        "experiment_id": experiment_id, "name": experiment.name, "source": experiment.source,
+        "description": experiment.description, "engines": chosen_engines, "scenarios": experiment.scenarios,
+        "controllers": experiment.controllers, "tolerances": experiment.tolerances, "seeds": experiment.seeds,
         "scenario_tolerances": {s["name"]: experiment.tolerances_for(s).to_dict() for s in experiment.scenarios},
     })
-    runner = make_executor(executor, workers, address)
+    checks = model_checks(cases, plants_by_scenario)
+    folder.write_json(MODEL_CHECK_FILE, [check.to_dict() for check in checks.values()])
+    rows: dict[str, dict[str, Any]] = {}
+    todo = []
+    for case in cases:
+        plant = plants_by_scenario[case.scenario.name]
+        check = checks.get((plant.name, case.engine))
+        if check is not None and check.ok is False:
+            rows[case.case_id] = _store_mismatch(folder, case, check)
+            continue
+        record = folder.finished_record(case) if resume else None
+        if record is not None and record["status"] != STATUS_MODEL_MISMATCH:
+            rows[case.case_id] = summary_row(record)
+        else:
+            todo.append(CaseTask(case, plant, str(out)))
+    runner = make_executor(executor, workers, address, **({} if case_timeout is None else {"case_timeout": case_timeout}))
     if todo:
-        preload(sorted({c.engine for c in cases}))
+        preload(sorted({task.case.engine for task in todo}))
     bar = _progress(progress, len(todo))
     try:
         for task, row in runner.run(run_case, todo, crashed_case):
@@ -243,13 +222,13 @@ def run_experiment(
         # shutting down are on disk but were never reported back
         for case in cases:
             if case.case_id not in rows:
-                record = load_case_record(out, case.case_id)
-                if record is not None:
+                record = folder.load_record(case.case_id)
+                if record is not None and record.get("spec") == case.to_dict():
                     rows[case.case_id] = summary_row(record)
-        _write_cases_table(out, [rows[c.case_id] for c in cases if c.case_id in rows])
+        _write_cases_table(folder, [rows[c.case_id] for c in cases if c.case_id in rows])
     if experiment.audit:
-        write_audit(out, experiment, engines or experiment.engines)
-    verdicts = compare_results(out, experiment)
+        write_audit(out, experiment, chosen_engines)
+    verdicts = compare_results(out)
     report_path = None
     if report:
         from harness.report import write_report
@@ -258,32 +237,63 @@ def run_experiment(
     statuses: dict[str, int] = {}
     for row in rows.values():
         statuses[row["status"]] = statuses.get(row["status"], 0) + 1
-    failures = [f"{r['scenario']}/{r['controller']}/{r['engine']}: {r['message']}" for r in rows.values() if r["status"] in (STATUS_ERROR,)]
+    failures = [f"{r['scenario']}/{r['controller']}/{r['engine']}: {r['message']}" for r in rows.values()
+                if r["status"] == STATUS_ERROR]
     return RunSummary(
-        out_dir=out, cases=len(cases), ran=len(todo), skipped=len(tasks) - len(todo), statuses=statuses,
-        groups=len(verdicts), independent=sum(1 for v in verdicts if v["engine_independent"]), report=report_path,
+        out_dir=out, cases=len(cases), ran=len(todo), skipped=len(cases) - len(todo), statuses=statuses,
+        groups=len(verdicts), independent=sum(1 for v in verdicts if v["engine_independent"] is True),
+        dependent=sum(1 for v in verdicts if v["engine_independent"] is False),
+        unknown=sum(1 for v in verdicts if v["engine_independent"] is None), report=report_path,
         wall_time_s=time.perf_counter() - started, failures=failures, warnings=warnings,
     )
 
 
-def gamma_warnings(cases: list[Case], plants_by_scenario: dict[str, Any]) -> list[str]:
+def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> dict[tuple[str, str], Any]:
+    """(plant name, engine) -> ModelCheck for every pair the cases use. A pair whose engine cannot even be
+    built for the plant is left out: its cases run and report their own status (unsupported or error)."""
+    from harness.engines import EngineError
+    from harness.model_check import check_model
+
+    out = {}
+    for case in cases:
+        plant = plants_by_scenario[case.scenario.name]
+        key = (plant.name, case.engine)
+        if key in out:
+            continue
+        gravity = tuple(case.scenario.engine_settings.get("gravity", (0.0, 0.0, -9.81)))
+        try:
+            out[key] = check_model(plant, case.engine, gravity)
+        except (EngineError, ValueError):
+            continue
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def _store_mismatch(folder: RunFolder, case: CaseSpec, check) -> dict[str, Any]:
+    from harness.provenance import provenance
+
+    record = {**_record(case), "status": STATUS_MODEL_MISMATCH, "message": check.message, "model_check": check.to_dict(),
+              "provenance": provenance(), "wall_time_s": 0.0}
+    folder.save_case(record)
+    return summary_row(record)
+
+
+def gamma_warnings(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> list[str]:
     """One line per distinct controller whose gamma exceeds the discrete-time stability bound (the run
     goes ahead: a diverging case is a finding, reported with status 'diverged')."""
     import controllers
 
     seen, out = set(), []
     for case in cases:
-        spec = case.spec
-        params = spec["controller"]["params"]
+        params = case.controller.params
         if "gamma" not in params or case.group_id in seen:
             continue
         seen.add(case.group_id)
-        plant = plants_by_scenario[spec["scenario"]["name"]]
-        bound = controllers.gamma_bound(plant, spec["scenario"]["control_dt"], spec["scenario"]["q0"])
+        plant = plants_by_scenario[case.scenario.name]
+        bound = controllers.gamma_bound(plant, case.scenario.control_dt, case.scenario.q0)
         gamma = np.max(np.atleast_1d(params["gamma"]))
         if gamma > bound:
             out.append(
-                f"{spec['scenario']['name']}/{spec['controller']['label']}: gamma = {gamma:.4g} exceeds the stability bound "
+                f"{case.scenario.name}/{case.controller.label}: gamma = {gamma:.4g} exceeds the stability bound "
                 f"{bound:.4g} (2 / (control_dt lambda_max(M^-1)) at q0); expect divergence"
             )
     return sorted(set(out))
@@ -305,14 +315,15 @@ def preload(engines: list[str]) -> None:
     package_versions()
 
 
-def _write_cases_table(out: Path, rows: list[dict[str, Any]]) -> None:
+def _write_cases_table(folder: RunFolder, rows: list[dict[str, Any]]) -> None:
     import pandas as pd
 
     frame = pd.DataFrame(rows)
     if frame.empty:
         return
-    frame = frame.sort_values(["scenario", "controller", "grid_point", "torque_limits", "noise_std", "seed", "engine"], kind="stable").reset_index(drop=True)
-    _write_atomic(out / "cases.parquet", lambda tmp: frame.to_parquet(tmp, index=False))
+    frame = frame.sort_values(["scenario", "controller", "grid_point", "torque_limits", "noise_std", "seed", "engine"],
+                              kind="stable").reset_index(drop=True)
+    folder.write_table(CASES_TABLE, frame)
 
 
 def write_audit(out: Path, experiment: Experiment, engines: list[str]) -> None:
@@ -326,58 +337,54 @@ def write_audit(out: Path, experiment: Experiment, engines: list[str]) -> None:
                 rows.append(audit(plant, engine).to_dict())
             except EngineError as exc:
                 rows.append({"plant": plant.name, "engine": engine, "error": str(exc)})
-    write_json(out / "audit.json", rows)
+    RunFolder(out).write_json(AUDIT_FILE, rows)
 
 
-def load_trajectory(out: Path, case_id: str):
-    """The stored trajectory of a case as (t (K,), q (K, n)) arrays, or None."""
+@dataclass
+class StoredRun:
+    """What the comparison reads of a stored case: status, divergence time and positions (K, n) rad."""
+
+    status: str
+    status_time: float | None
+    t: np.ndarray
+    q: np.ndarray
+    message: str = ""
+
+
+def compare_results(out: str | Path) -> list[dict[str, Any]]:
+    """Cross-validate every group of stored cases; writes comparisons.parquet and verdicts.parquet.
+
+    A case whose trajectory is missing, altered or unreadable takes part with status ``"unreadable"``, so its
+    group's verdict is "unknown" (never a disagreement made of NaN)."""
     import pandas as pd
 
-    path = case_dir(out, case_id) / "trajectory.parquet"
-    if not path.exists():
-        return None
-    frame = pd.read_parquet(path, columns=["t", "joint", "q"])
-    joints = list(dict.fromkeys(frame["joint"]))
-    n = len(joints)
-    t = frame["t"].to_numpy()[::n]
-    q = frame["q"].to_numpy().reshape(-1, n)
-    return t, q
+    from harness.metrics import VERDICT_METRICS, Tolerances, compare_group
+    from harness.store import WITH_TRAJECTORY
 
-
-class _StoredTrajectory:
-    def __init__(self, status: str, t: np.ndarray, q: np.ndarray):
-        self.status, self.t, self.q = status, t, q
-
-
-def compare_results(out: Path, experiment: Experiment | None = None) -> list[dict[str, Any]]:
-    """Cross-validate every group of stored cases; writes comparisons.parquet and verdicts.parquet."""
-    import pandas as pd
-
-    from harness.metrics import Tolerances, VERDICT_METRICS, compare_group
-
-    out = Path(out)
-    cases = pd.read_parquet(out / "cases.parquet")
-    info = json.loads((out / "experiment.json").read_text())
+    folder = RunFolder(out)
+    cases = folder.read_table(CASES_TABLE)
+    info = folder.experiment_info() or {}
     tolerances = info.get("scenario_tolerances", {})
     pair_rows, verdict_rows = [], []
     for group_id, group in cases.groupby("group_id", sort=False):
         first = group.iloc[0]
         tol = Tolerances(**tolerances.get(first["scenario"], {}))
-        trajectories, metrics = {}, {}
+        stored, metrics = {}, {}
         for _, row in group.iterrows():
-            # a single-engine group has nothing to compare: skip reading its trajectory
-            loaded = load_trajectory(out, row["case_id"]) if len(group) > 1 else None
-            if loaded is None:
-                loaded = (np.zeros(0), np.zeros((0, 1)))
-            trajectories[row["engine"]] = _StoredTrajectory(row["status"], *loaded)
+            status, t, q, message = row["status"], np.zeros(0), np.zeros((0, 1)), row["message"]
+            if status in WITH_TRAJECTORY and len(group) > 1:  # a single-engine group has nothing to compare
+                try:
+                    t, q, _ = folder.load_positions(row["case_id"])
+                except StoreError as exc:
+                    status, message = STATUS_UNREADABLE, str(exc)
+            status_time = row["status_time"] if pd.notna(row["status_time"]) else None
+            stored[row["engine"]] = StoredRun(status, status_time, t, q, message)
             metrics[row["engine"]] = {k: float(row[k]) for k in VERDICT_METRICS if k in row and pd.notna(row[k])}
-        comparison = compare_group(str(group_id), trajectories, metrics, tol)
-        if len(trajectories) < 2:
-            comparison.engine_independent = False
-            comparison.reasons.append("fewer than two engines ran this case")
+        comparison = compare_group(str(group_id), stored, metrics, tol)
         label = {
             "group_id": group_id, "scenario": first["scenario"], "plant": first["plant"], "controller": first["controller"],
-            "grid_point": first["grid_point"], "torque_limits": first["torque_limits"], "noise_std": first["noise_std"], "seed": first["seed"],
+            "grid_point": first["grid_point"], "torque_limits": first["torque_limits"], "noise_std": first["noise_std"],
+            "seed": first["seed"],
         }
         for pair in comparison.pairs:
             pair_rows.append({**label, **pair})
@@ -388,12 +395,16 @@ def compare_results(out: Path, experiment: Experiment | None = None) -> list[dic
             "worst_pair": comparison.worst_pair,
             "worst_q_dev": comparison.worst_q_dev,
             "q_tolerance": tol.q_max_dev,
-            "worst_metric_spread": max(comparison.spreads.values(), default=0.0),
+            "worst_metric_spread": max((v for v in comparison.spreads.values() if math.isfinite(v)), default=0.0),
+            "verdict": comparison.verdict,
             "engine_independent": comparison.engine_independent,
             "reasons": "; ".join(comparison.reasons),
         })
-    _write_atomic(out / "comparisons.parquet", lambda tmp: pd.DataFrame(pair_rows).to_parquet(tmp, index=False))
-    _write_atomic(out / "verdicts.parquet", lambda tmp: pd.DataFrame(verdict_rows).to_parquet(tmp, index=False))
+    verdicts = pd.DataFrame(verdict_rows)
+    if not verdicts.empty:
+        verdicts["engine_independent"] = verdicts["engine_independent"].astype("boolean")
+    folder.write_table(COMPARISONS_TABLE, pd.DataFrame(pair_rows))
+    folder.write_table(VERDICTS_TABLE, verdicts)
     return verdict_rows
 
 
@@ -408,7 +419,8 @@ class _progress:
     def __init__(self, enabled: bool, total: int):
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        self._bar = Progress(TextColumn("[bold]cases"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("{task.description}"), transient=False)
+        self._bar = Progress(TextColumn("[bold]cases"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                             TextColumn("{task.description}"), transient=False)
         self._bar.start()
         self._task = self._bar.add_task("", total=total)
 

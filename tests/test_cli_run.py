@@ -77,7 +77,7 @@ def test_missing_experiment_file(cli, tmp_path):
 
 BAD_FILES = {
     "wrong key": (experiment(extra="speed = 2.0"), ["scenario[0].speed", "valid keys", "duration"]),
-    "wrong type": (experiment().replace("duration = 0.2", 'duration = "5"'), ["scenario[0].duration", "'5'", "int/float"]),
+    "wrong type": (experiment().replace("duration = 0.2", 'duration = "5"'), ["scenario[0].duration", "'5'", "integer/float"]),
     "unknown plant": (experiment(plant='plant = "pendulum7"'), ["'pendulum7'", "known plants", "pendulum1"]),
     "control_dt not a multiple of dt": (experiment(extra="control_dt = 2.5e-3"), ["control_dt = 0.0025", "whole multiple of dt = 0.001"]),
     "nan in q0": (experiment(extra="q0 = [nan]"), ["scenario 's'", "q0 = [nan]", "1 finite numbers"]),
@@ -149,3 +149,54 @@ def test_gamma_above_the_bound_warns_and_runs(cli, tmp_path, write):
     assert "gamma = 1000" in warnings[0] and f"{bound:.4g}" in warnings[0], (bound, warnings)
     cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
     assert len(cases) == len(harness.engine_names(builtin_only=True)) and set(cases["status"]) == {"diverged"}
+
+
+# ---- tracebacks that reached users before issue #11
+
+
+def test_out_that_is_a_file(cli, tmp_path):
+    (tmp_path / "taken").write_text("x")
+    assert_user_error(cli, ["run", "quick", "--out", tmp_path / "taken", "--no-progress"], "--out", "is a file")
+    assert_user_error(cli, ["run", "quick", "--out", tmp_path / "taken" / "below", "--no-progress"], "cannot write there")
+
+
+@pytest.mark.parametrize("edit, fragments", [
+    ("", ["experiment.seeds", "[0, 2^63 - 1]"]),
+    ("q0 = [[0], [0]]", ["q0 = [[0], [0]]", "1 finite numbers"]),
+    ('urdf = "x.urdf"', ["names both plant", "give one"]),
+    ("duration = 0.0001", ["shorter than one control period"]),
+], ids=["huge seed", "nested q0", "plant and urdf", "short duration"])
+def test_values_that_crashed_are_one_line_errors(cli, tmp_path, write, edit, fragments):
+    text = experiment(extra=edit) if edit else experiment().replace('name = "cli"', 'name = "cli"\nseeds = [100000000000000000000000]')
+    if edit.startswith("duration"):
+        text = experiment().replace("duration = 0.2", edit)
+    assert_user_error(cli, ["run", write("exp.toml", text), "--out", tmp_path / "out", "--no-progress"], *fragments)
+
+
+def test_report_of_a_table_without_its_case_folders(cli, tmp_path):
+    out = tmp_path / "out"
+    code, _, err = cli(["run", write_quick(tmp_path), "--out", out, "--no-progress", "--executor", "serial"])
+    assert code == 0, err
+    import shutil
+
+    shutil.rmtree(out / "cases")
+    code, stdout, err = cli(["report", out])
+    assert code == 0 and "Traceback" not in err and "report:" in stdout
+    verdicts = pd.read_parquet(out / "verdicts.parquet")
+    assert len(verdicts) == 1  # written by the run; the report reads what is left and skips the lost figures
+
+
+def write_quick(tmp_path) -> Path:
+    path = tmp_path / "quick.toml"
+    path.write_text(experiment())
+    return path
+
+
+def test_second_experiment_into_a_used_out_is_refused(cli, tmp_path):
+    out = tmp_path / "out"
+    code, _, err = cli(["run", write_quick(tmp_path), "--out", out, "--no-progress", "--executor", "serial"])
+    assert code == 0, err
+    assert_user_error(cli, ["run", "quick", "--out", out, "--no-progress"], "holds experiment 'cli'", "--force")
+    code, _, err = cli(["run", "quick", "--out", out, "--no-progress", "--executor", "serial", "--force"])
+    assert code == 0, err
+    assert set(pd.read_parquet(out / "cases.parquet")["experiment"]) == {"quick"}

@@ -80,8 +80,13 @@ def test_raising_and_diverging_cases_are_isolated(tmp_path, engines_toml, faulty
     assert diverged["message"].str.contains("runaway state").all()
     assert (diverged["status_time"] > 0).all() and (diverged["duration_run"] < 0.3).all()
     verdicts = pd.read_parquet(tmp_path / "verdicts.parquet")
-    nobody = verdicts[verdicts["reasons"].str.contains("no engine ran the case")]
-    assert len(nobody) == 1 and not nobody["engine_independent"].any()
+    nobody = verdicts[verdicts["reasons"].str.contains("fewer than two engines have a comparable result")]
+    assert len(nobody) == 1 and (nobody["verdict"] == "unknown").all() and nobody["engine_independent"].isna().all()
+    assert "dart=error" in nobody["reasons"].iloc[0]
+    # every engine diverged: compared all the same (before: "engine-independent" without any comparison)
+    diverged_group = verdicts[verdicts["statuses"].str.count("=diverged") == engines]
+    assert len(diverged_group) == 1 and diverged_group["engine_independent"].all()
+    assert diverged_group["reasons"].iloc[0].startswith("every engine diverged, within 0 s")
     assert len(summary.failures) == engines and all("test_faulty raises" in f for f in summary.failures)
 
 
@@ -136,7 +141,9 @@ def test_unsupported_feature_is_its_own_status(tmp_path, cli, engines_toml):
         if not has_it:
             assert "rk4" in cases.loc[engine, "message"]
     verdict = pd.read_parquet(tmp_path / "out" / "verdicts.parquet").iloc[0]
-    assert not verdict["engine_independent"] and "status differs" in verdict["reasons"]
+    # engines without the integrator are left out; what remains is one engine, so nothing to judge
+    assert verdict["verdict"] == "unknown" and "fewer than two engines have a comparable result" in verdict["reasons"]
+    assert "unsupported (not compared)" in verdict["reasons"]
 
 
 @pytest.mark.parametrize("mode", ["exit", "segv"])

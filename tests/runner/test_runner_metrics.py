@@ -170,7 +170,10 @@ def group(offsets: dict[str, float] | None = None, statuses: dict[str, str] | No
 
 def test_identical_runs_are_engine_independent():
     comparison = compare_group("g", *group(), Tolerances())
-    assert comparison.engine_independent and comparison.reasons == []
+    assert comparison.engine_independent is True and comparison.verdict == "engine-independent"
+    # the rule that decided is stated for an agreement too
+    assert comparison.reasons[0].startswith("all ok; worst q deviation 0 rad") and "<= q_max_dev 1e-08 rad" in comparison.reasons[0]
+    assert comparison.reasons[1].startswith("metrics agree: ") and "iae 0 <= 1e-06 x |mean|" in comparison.reasons[1]
     assert [(p["engine_a"], p["engine_b"]) for p in comparison.pairs] == [("dart", "mujoco"), ("dart", "pybullet"), ("mujoco", "pybullet")]
     assert all(p["q_max_dev"] == 0.0 and p["samples"] == 1001 for p in comparison.pairs)
 
@@ -180,7 +183,7 @@ def test_offset_engine_is_named_with_its_deviation():
     assert not comparison.engine_independent
     q_reasons = [r for r in comparison.reasons if r.startswith("q deviation")]
     assert len(q_reasons) == 2, comparison.reasons  # dart-pybullet and mujoco-pybullet, not dart-mujoco
-    assert any("dart-pybullet = 1e-06 rad > 1e-08 rad" in r for r in q_reasons), q_reasons
+    assert any("dart-pybullet = 1e-06 rad > q_max_dev 1e-08 rad" in r for r in q_reasons), q_reasons
     assert any("mujoco-pybullet = 1e-06 rad" in r for r in q_reasons), q_reasons
     assert not any("dart-mujoco" in r for r in comparison.reasons)
     assert comparison.worst_q_dev == pytest.approx(1e-6, rel=1e-9)
@@ -202,7 +205,76 @@ def test_status_difference_is_not_engine_independent():
 
 def test_nobody_ran_the_case():
     comparison = compare_group("g", *group(statuses=dict.fromkeys(ENGINES, "unsupported")), Tolerances())
-    assert not comparison.engine_independent and "no engine ran the case" in comparison.reasons[0]
+    assert comparison.engine_independent is None and comparison.verdict == "unknown"
+    assert "fewer than two engines have a comparable result" in comparison.reasons[0]
+
+
+@pytest.mark.parametrize("status", ["error", "model_mismatch", "unreadable", "missing"])
+def test_a_missing_result_makes_an_agreement_unknown(status):
+    """Before: a missing trajectory became q deviation = nan > tolerance, i.e. "engines disagree"."""
+    trajectories, metrics = group(statuses={"pybullet": status})
+    trajectories["pybullet"].q = np.zeros((0, 1))  # no data, as the comparison gets it
+    comparison = compare_group("g", trajectories, metrics, Tolerances())
+    assert comparison.engine_independent is None, comparison.reasons
+    assert comparison.reasons[0] == f"could not compare pybullet={status}; the others agree"
+    assert [(p["engine_a"], p["engine_b"]) for p in comparison.pairs] == [("dart", "mujoco")]
+
+
+def test_a_missing_result_does_not_hide_a_disagreement():
+    trajectories, metrics = group({"mujoco": 1e-6}, statuses={"pybullet": "error"})
+    comparison = compare_group("g", trajectories, metrics, Tolerances())
+    assert comparison.engine_independent is False
+    assert any(r.startswith("q deviation dart-mujoco") for r in comparison.reasons)
+    assert comparison.reasons[-1] == "not compared: pybullet=error"
+
+
+def test_unsupported_engine_is_left_out_of_an_agreement():
+    comparison = compare_group("g", *group(statuses={"pybullet": "unsupported"}), Tolerances())
+    assert comparison.engine_independent is True
+    assert comparison.reasons[-1] == "not compared: pybullet=unsupported (not compared)"
+
+
+def diverged_group(times: dict[str, float], offset: float = 0.0):
+    """Three engines whose runs blow up exponentially and stop at times[e] s; mujoco shifted by ``offset`` x q."""
+    trajectories = {}
+    for engine in ENGINES:
+        t = grid(times[engine])
+        q = 1e-3 * np.exp(t / 0.01)  # 22 rad at 0.1 s
+        if engine == "mujoco":
+            q = q * (1 + offset)
+        trajectories[engine] = trajectory(t, q, 0.3, status="diverged", engine=engine)
+        trajectories[engine].status_time = times[engine]
+    return trajectories
+
+
+def test_groups_that_diverge_alike_are_compared_and_agree():
+    """Before: a group where every engine diverged was engine-independent without any comparison."""
+    comparison = compare_group("g", diverged_group(dict.fromkeys(ENGINES, 0.1)), {}, Tolerances())
+    assert comparison.engine_independent is True, comparison.reasons
+    assert comparison.reasons[0] == "every engine diverged, within 0 s <= status_time_dev 0.01 s"
+    assert comparison.reasons[1].startswith("before diverging, worst q deviation 0 (scaled by max(1 rad, |q|)")
+
+
+def test_groups_that_diverge_at_different_times_are_engine_dependent():
+    comparison = compare_group("g", diverged_group({"dart": 0.1, "mujoco": 0.1, "pybullet": 0.05}), {}, Tolerances())
+    assert comparison.engine_independent is False
+    assert comparison.reasons[0] == ("diverged at different times: pybullet 0.05 s, dart 0.1 s "
+                                     "(differ by 0.05 s > status_time_dev 0.01 s)")
+
+
+def test_groups_that_diverge_along_different_paths_are_engine_dependent():
+    # 1e-6 relative before the blow-up: the scaled deviation is 1e-6 x |q| / max(1, |q|) <= 1e-6 > 1e-8
+    comparison = compare_group("g", diverged_group(dict.fromkeys(ENGINES, 0.1), offset=1e-6), {}, Tolerances())
+    assert comparison.engine_independent is False
+    assert any(r.startswith("before diverging, q deviation dart-mujoco = 1e-06") for r in comparison.reasons), comparison.reasons
+
+
+@pytest.mark.parametrize("field", ["q_max_dev", "metric_rel_spread", "metric_abs_floor", "status_time_dev"])
+@pytest.mark.parametrize("value", [math.nan, -1e-9, math.inf])
+def test_tolerances_must_be_finite_and_not_negative(field, value):
+    """Before: NaN tolerances gave verdicts such as "3e-14 rad > nan rad"."""
+    with pytest.raises(ValueError, match=f"tolerance {field} = .* must be a finite number >= 0"):
+        Tolerances(**{field: value})
 
 
 def test_metric_near_zero_is_judged_absolutely():

@@ -1,0 +1,192 @@
+"""Typed case specs: what one run is, hashed for its id, and turned into ``simulate()`` arguments in one place.
+
+An experiment file (``harness.experiments``) expands into :class:`CaseSpec` values; every later stage (the
+runner, the executors, the store, the report, the convergence study) reads their fields. A case's id is a hash
+of :meth:`CaseSpec.to_dict`, which is also what ``case.json`` stores, so a stored case can be read back with
+:meth:`CaseSpec.from_dict` and rerun exactly.
+
+>>> spec = CaseSpec.from_dict(stored["spec"])       # doctest: +SKIP
+>>> trajectory = spec.run(plant)                     # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any, Mapping
+
+if TYPE_CHECKING:
+    from controllers import Controller
+    from harness.loop import Trajectory
+    from plants import Plant
+
+
+def digest(obj: Any) -> str:
+    """16 hex digits of the SHA-256 of ``obj`` as canonical JSON (sorted keys, no spaces)."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+def _tuple(values) -> tuple[float, ...]:
+    return tuple(float(v) for v in values)
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """The plant, initial state, reference and loop settings of a case.
+
+    Attributes:
+        name: the scenario's name in its experiment file.
+        plant: the plant's name (a registered plant, or ``"<stem> (urdf)"`` for a file named by path).
+        urdf: the URDF path a scenario named, or None for a registered plant.
+        plant_digest: hash of everything that defines the plant's dynamics (``experiments.plant_digest``).
+        q0, target: (n,) rad, already projected onto the plant's constraints.
+        duration, dt, control_dt: s.
+        torque_limits: ``"none"``, ``"plant"`` or (n,) N m, applied by the harness.
+        noise_std, quantization: sensor noise std and resolution, rad.
+        engine_settings: ``EngineSettings`` fields and engine options, shared by every engine of the case.
+    """
+
+    name: str
+    plant: str
+    urdf: str | None
+    plant_digest: str
+    q0: tuple[float, ...]
+    target: tuple[float, ...]
+    duration: float
+    dt: float
+    control_dt: float
+    torque_limits: str | tuple[float, ...] = "none"
+    noise_std: float = 0.0
+    quantization: float = 0.0
+    engine_settings: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        limits = self.torque_limits if isinstance(self.torque_limits, str) else list(self.torque_limits)
+        return {
+            "name": self.name, "plant": self.plant, "urdf": self.urdf, "plant_digest": self.plant_digest,
+            "q0": list(self.q0), "target": list(self.target), "duration": self.duration, "dt": self.dt,
+            "control_dt": self.control_dt, "torque_limits": limits, "noise_std": self.noise_std,
+            "quantization": self.quantization, "engine_settings": dict(self.engine_settings),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "ScenarioSpec":
+        limits = data.get("torque_limits", "none")
+        return cls(
+            name=data["name"], plant=data["plant"], urdf=data.get("urdf"), plant_digest=data.get("plant_digest", ""),
+            q0=_tuple(data["q0"]), target=_tuple(data["target"]), duration=float(data["duration"]),
+            dt=float(data["dt"]), control_dt=float(data["control_dt"]),
+            torque_limits="none" if limits is None else (limits if isinstance(limits, str) else _tuple(limits)),
+            noise_std=float(data.get("noise_std", 0.0)), quantization=float(data.get("quantization", 0.0)),
+            engine_settings=dict(data.get("engine_settings") or {}),
+        )
+
+    @property
+    def simulate_limits(self) -> str | tuple[float, ...] | None:
+        """``torque_limits`` as ``simulate()`` takes it (None for "none")."""
+        return None if self.torque_limits == "none" else self.torque_limits
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A controller of a case: its label in the experiment, registry type and resolved parameters.
+
+    ``params`` are what ``controllers.make_controller(type, **params)`` receives (``gamma_fraction`` already
+    turned into ``gamma``); ``grid_point`` the experiment-grid values that picked this case (for labels).
+    """
+
+    label: str
+    type: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    grid_point: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"label": self.label, "type": self.type, "params": dict(self.params), "grid_point": dict(self.grid_point)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "ControllerSpec":
+        return cls(label=data["label"], type=data["type"], params=dict(data.get("params") or {}),
+                   grid_point=dict(data.get("grid_point") or {}))
+
+    def build(self) -> "Controller":
+        import controllers
+
+        return controllers.make_controller(self.type, **self.params)
+
+    @property
+    def variant(self) -> str:
+        """The label and grid point, e.g. ``"model_free gamma_fraction=0.5"``."""
+        return self.label + "".join(f" {k}={v}" for k, v in sorted(self.grid_point.items()))
+
+
+@dataclass(frozen=True)
+class CaseSpec:
+    """One run: experiment, scenario, controller, noise seed and engine.
+
+    ``case_id`` hashes the whole spec; ``group_id`` hashes it without the engine, so the cases of a group
+    differ only in the engine and are what a cross-engine verdict compares.
+    """
+
+    experiment: str
+    scenario: ScenarioSpec
+    controller: ControllerSpec
+    seed: int
+    engine: str
+
+    # -- identity
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form stored in ``case.json`` and hashed for the ids."""
+        return {**self._group_dict(), "engine": self.engine}
+
+    def _group_dict(self) -> dict[str, Any]:
+        return {"experiment": self.experiment, "scenario": self.scenario.to_dict(), "controller": self.controller.to_dict(),
+                "seed": self.seed}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "CaseSpec":
+        return cls(experiment=data["experiment"], scenario=ScenarioSpec.from_dict(data["scenario"]),
+                   controller=ControllerSpec.from_dict(data["controller"]), seed=int(data["seed"]), engine=data["engine"])
+
+    @functools.cached_property
+    def case_id(self) -> str:
+        return digest(self.to_dict())
+
+    @functools.cached_property
+    def group_id(self) -> str:
+        return digest(self._group_dict())
+
+    @property
+    def spec(self) -> dict[str, Any]:
+        """``to_dict()`` (the stored form)."""
+        return self.to_dict()
+
+    @property
+    def label(self) -> str:
+        """``scenario/controller grid`` without the engine, e.g. ``"fig1/model_free gamma_fraction=0.5"``."""
+        return f"{self.scenario.name}/{self.controller.variant}"
+
+    def with_engine(self, engine: str) -> "CaseSpec":
+        return replace(self, engine=engine)
+
+    # -- running
+    def simulate_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of ``harness.simulate`` for this case (all but plant, engine, controller)."""
+        import numpy as np
+
+        s = self.scenario
+        return {
+            "q_ref": np.array(s.target), "duration": s.duration, "dt": s.dt, "control_dt": s.control_dt,
+            "q0": np.array(s.q0), "torque_limits": s.simulate_limits, "noise_std": s.noise_std,
+            "quantization": s.quantization, "seed": self.seed, **dict(s.engine_settings),
+        }
+
+    def run(self, plant: "Plant", **overrides: Any) -> "Trajectory":
+        """Simulate this case on ``plant`` (the scenario's plant); ``overrides`` replace simulate() arguments
+        (a convergence study changes ``dt`` and the integrator)."""
+        from harness.loop import simulate
+
+        kwargs = {**self.simulate_kwargs(), **overrides}
+        engine = kwargs.pop("engine", self.engine)
+        return simulate(plant, engine, self.controller.build(), **kwargs)
