@@ -337,12 +337,25 @@ def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
         raise ExperimentError(f"{where}: {exc}") from None
 
 
+#: Plant fields added after case ids were first published: left out of the digest at their default, so a case
+#: keeps its id (and --resume its results) across versions.
+_LATER_PLANT_FIELDS = {"friction": "refuse"}
+
+
 def plant_digest(plant) -> str:
     """A hash of everything that defines a plant's dynamics (normalised URDF content, joints, limits,
-    constraints, initial state), so a case id changes when the model does, not when a path does."""
+    constraints, initial state), so a case id changes when the model does, not when a path or the layout of
+    the normalised files does (the content is hashed with the whitespace between elements removed)."""
+    import hashlib
+
     description = plant.describe()
     description.pop("urdf", None)
-    return digest({"urdf": plant.prepared.reference_path.parent.name, **description})
+    for key, default in _LATER_PLANT_FIELDS.items():
+        if description.get(key) == default:
+            description.pop(key)
+    prepared = plant.prepared
+    texts = [re.sub(r">\s+<", "><", path.read_text().strip()) for path in (prepared.reference_path, prepared.engine_path)]
+    return digest({"urdf": hashlib.sha256("".join(texts).encode()).hexdigest()[:16], **description})
 
 
 # ---------------------------------------------------------------------------------------------------------
