@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml constraints.txt
 
 run: $(STAMP)
 	$(BIN)/simxval run paper --out reports/paper
-	$(BIN)/simxval converge paper:fig1:computed_torque --levels 4 --out reports/paper/converge
+	$(BIN)/simxval converge paper:fig1:computed_torque:0 --levels 4 --out reports/paper/converge
 	$(BIN)/simxval report reports/paper
 
 test: $(STAMP)

@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.controller_names()
-['computed_torque', 'constrained_model_free', 'model_free', 'pd']
+['computed_torque', 'constrained_model_free', 'model_free', 'pd', 'zero_torque']
 >>> c = controllers.make_controller("model_free", gamma=10.0, kp=25.0, kd=10.0)
 >>> c.describe()["estimator"]
 {'name': 'finite_difference'}
@@ -131,7 +131,8 @@ def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
 
 
 from controllers.constrained_model_free import ConstrainedModelFree  # noqa: E402  (section V, eq. 58 / 66)
+from controllers.zero_torque import ZeroTorque  # noqa: E402
 
-__all__.append("ConstrainedModelFree")
-for _cls in (ComputedTorque, ModelFree, PD, ConstrainedModelFree):
+__all__ += ["ConstrainedModelFree", "ZeroTorque"]
+for _cls in (ComputedTorque, ModelFree, PD, ConstrainedModelFree, ZeroTorque):
     _REGISTRY.register(_cls.name, _cls, builtin=True)

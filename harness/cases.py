@@ -41,7 +41,7 @@ class ScenarioSpec:
         plant: the plant's name (a registered plant, or ``"<stem> (urdf)"`` for a file named by path).
         urdf: the URDF path a scenario named, or None for a registered plant.
         plant_digest: hash of everything that defines the plant's dynamics (``experiments.plant_digest``).
-        q0, target: (n,) rad, already projected onto the plant's constraints.
+        q0, target: (n,) rad, already projected onto the plant's constraints; qd0: (n,) rad/s, () for rest.
         duration, dt, control_dt: s.
         torque_limits: ``"none"``, ``"plant"`` or (n,) N m, applied by the harness.
         noise_std, quantization: sensor noise std and resolution, rad.
@@ -61,15 +61,19 @@ class ScenarioSpec:
     noise_std: float = 0.0
     quantization: float = 0.0
     engine_settings: Mapping[str, Any] = field(default_factory=dict)
+    qd0: tuple[float, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         limits = self.torque_limits if isinstance(self.torque_limits, str) else list(self.torque_limits)
-        return {
+        out = {
             "name": self.name, "plant": self.plant, "urdf": self.urdf, "plant_digest": self.plant_digest,
             "q0": list(self.q0), "target": list(self.target), "duration": self.duration, "dt": self.dt,
             "control_dt": self.control_dt, "torque_limits": limits, "noise_std": self.noise_std,
             "quantization": self.quantization, "engine_settings": dict(self.engine_settings),
         }
+        if any(self.qd0):  # at rest it is left out, so the ids of cases from rest never change
+            out["qd0"] = list(self.qd0)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ScenarioSpec":
@@ -80,7 +84,7 @@ class ScenarioSpec:
             dt=float(data["dt"]), control_dt=float(data["control_dt"]),
             torque_limits="none" if limits is None else (limits if isinstance(limits, str) else _tuple(limits)),
             noise_std=float(data.get("noise_std", 0.0)), quantization=float(data.get("quantization", 0.0)),
-            engine_settings=dict(data.get("engine_settings") or {}),
+            engine_settings=dict(data.get("engine_settings") or {}), qd0=_tuple(data.get("qd0") or ()),
         )
 
     @property
@@ -178,8 +182,8 @@ class CaseSpec:
         s = self.scenario
         return {
             "q_ref": np.array(s.target), "duration": s.duration, "dt": s.dt, "control_dt": s.control_dt,
-            "q0": np.array(s.q0), "torque_limits": s.simulate_limits, "noise_std": s.noise_std,
-            "quantization": s.quantization, "seed": self.seed, **dict(s.engine_settings),
+            "q0": np.array(s.q0), "qd0": np.array(s.qd0) if s.qd0 else None, "torque_limits": s.simulate_limits,
+            "noise_std": s.noise_std, "quantization": s.quantization, "seed": self.seed, **dict(s.engine_settings),
         }
 
     def run(self, plant: "Plant", **overrides: Any) -> "Trajectory":

@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import sys
 from enum import Enum
+from pathlib import Path
 from typing import List, Optional
 
 import typer
+
+from harness.converge import TARGET_FORMS
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Cross-validate controllers on MuJoCo, PyBullet and DART.")
 
@@ -109,7 +112,6 @@ def audit_cmd(
     if fmt is OutputFormat.csv:
         typer.echo(frame.to_csv(index=False), nl=False)
         return
-    from rich.console import Console
     from rich.table import Table
 
     table = Table(title="Model audit: worst relative error against Pinocchio")
@@ -117,10 +119,10 @@ def audit_cmd(
     if any(row["constrained_qdd_rel_err"] is not None for row in rows):
         columns += ["constrained_qdd_rel_err", "constraint_formulation_rel_err"]
     for column in ("plant", "engine", *columns):
-        table.add_column(column, justify="left" if column in ("plant", "engine") else "right")
+        table.add_column(column, justify="left" if column in ("plant", "engine") else "right", no_wrap=True)
     for row in rows:
         table.add_row(row["plant"], row["engine"], *("-" if row[k] is None else f"{row[k]:.2e}" for k in columns))
-    Console().print(table)
+    _console().print(table)
 
 
 class ExecutorName(str, Enum):
@@ -209,7 +211,6 @@ def bench_cmd(
     if fmt is BenchFormat.json:
         typer.echo(json.dumps(result, indent=2))
         return
-    from rich.console import Console
     from rich.table import Table
 
     table = Table(title=f"Physics steps/s on {result['plant']}, dt = 1 ms; control_dt = dt, and 10:1 = control_dt 10 ms")
@@ -221,7 +222,7 @@ def bench_cmd(
             f"{row['harness_model_free_steps_per_s']:,.0f}", f"{row['ratio_computed_torque']:.2f}", f"{row['ratio_model_free']:.2f}",
             f"{row['substeps_10']['ratio_computed_torque']:.2f}", f"{row['substeps_10']['ratio_model_free']:.2f}",
         )
-    console = Console()
+    console = _console()
     console.print(table)
     if "sweep" in result:
         sweep = result["sweep"]
@@ -231,23 +232,48 @@ def bench_cmd(
         )
 
 
-@app.command("converge")
+_CONVERGE_HELP = (
+    "Split cross-engine gaps into a numerical part (vanishes with dt) and a modelling residual.\n\n"
+    "TARGET is one case, in one of these forms:\n\n" + "\n\n".join(f"  {form}" for form in TARGET_FORMS)
+    + "\n\nAn experiment without a case selector lists its cases to choose from."
+)
+
+
+@app.command("converge", help=_CONVERGE_HELP)
 def converge_cmd(
-    target: str = typer.Argument(..., help="An experiment name or file, or a stored case (OUT/cases/<id>)."),
+    target: str = typer.Argument(..., help="One case: EXPERIMENT:SCENARIO:CONTROLLER[:N], a .toml path with the same "
+                                 "selector, a stored case folder OUT/cases/<id>, or a JSON case file."),
     dt: float = typer.Option(1e-3, "--dt", help="Coarsest physics time step (s)."),
     levels: int = typer.Option(4, "--levels", help="Number of time steps: dt, dt/2, dt/4, ..."),
     engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine or engine:integrator (repeatable)."),
-    fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json."),
-    out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for the table and the log-log figure."),
+    fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json (with the pair table)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for converge.png, converge.json and converge.csv."),
 ) -> None:
-    """Split cross-engine gaps into a numerical part (vanishes with dt) and a modelling residual."""
-    from harness.converge import converge_cli
+    from harness.converge import converge
+    from harness.converge_report import print_study, study_json, write_study
 
     if levels < 2:
         raise UserError(f"--levels {levels}; a convergence study needs at least 2 levels")
     if not dt > 0:
         raise UserError(f"--dt {dt}; give a positive time step in s")
-    converge_cli(target, dt=dt, levels=levels, engines=list(engine) if engine else None, fmt=fmt.value, out=out)
+    result = converge(target, engines=list(engine) if engine else None, dt=dt, levels=levels)
+    if out is not None:
+        write_study(result, out)
+    if fmt is BenchFormat.json:
+        typer.echo(json.dumps(study_json(result), indent=2))
+        return
+    console = _console()
+    print_study(result, console)
+    if out is not None:
+        console.print(f"wrote {Path(out) / 'converge.png'}, converge.json, converge.csv")
+
+
+def _console():
+    """A rich console that never cuts a table: piped into a file, it is as wide as the widest row needs."""
+    from rich.console import Console
+
+    console = Console()
+    return console if console.is_terminal else Console(width=100_000)
 
 
 _INTERRUPTED = "simxval: interrupted; finished cases are kept (use --resume)"

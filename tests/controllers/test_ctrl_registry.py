@@ -32,12 +32,19 @@ ESTIMATORS = ["ideal", "finite_difference", "savgol", "levant", "kalman"]
 
 #: The built-in controllers; constrained_model_free needs a constrained plant and is checked in
 #: tests/constraints/test_constraint_model.py, the others here on pendulum3.
-BUILTIN = ["computed_torque", "constrained_model_free", "model_free", "pd"]
+BUILTIN = ["computed_torque", "constrained_model_free", "model_free", "pd", "zero_torque"]
 
 
 def test_names():
     assert set(BUILTIN) <= set(controller_names())
-    assert set(PARAMS) == set(BUILTIN) - {"constrained_model_free"}
+    assert set(PARAMS) == set(BUILTIN) - {"constrained_model_free", "zero_torque"}
+
+
+def test_zero_torque_conforms_and_is_zero(pendulum3):
+    controller = make_controller("zero_torque")
+    check_controller(controller, pendulum3)
+    controller.reset(pendulum3, 1e-3)
+    assert np.array_equal(controller.compute(None), np.zeros(3))
 
 
 @pytest.mark.parametrize("estimator", ESTIMATORS)

@@ -16,9 +16,6 @@ from harness.converge import (
     ConvergenceResult,
     case_from_experiment,
     converge,
-    converge_cli,
-    converge_figure,
-    converge_table,
     observed_orders,
     order_for_extrapolation,
     parse_engine,
@@ -26,6 +23,7 @@ from harness.converge import (
     richardson,
     romberg,
 )
+from harness.converge_report import converge_figure, converge_table
 from harness.engines import UnsupportedFeatureError
 
 # --- tolerances (measured with mujoco 4.0.1, pybullet 3.2.7, dartpy 6.20.0, pin 4.1.0) -------------------
@@ -171,24 +169,46 @@ def test_reference_accuracy_is_reported(small):
     assert small.reference_settings["native"]["integrator"] == "dop853"
 
 
-def test_cli_json_and_out(tmp_path, capsys):
-    code = converge_cli(str(_spec_file(tmp_path)), dt=1e-3, levels=2,
-                        engines=["reference"], fmt="json", out=str(tmp_path / "out"), duration=0.1)
-    assert code == 0
-    rows = json.loads(capsys.readouterr().out)
+def test_cli_json_and_out(tmp_path, cli):
+    code, out, err = cli(["converge", _spec_file(tmp_path), "--dt", "1e-3", "--levels", "2", "-e", "reference",
+                          "-e", "mujoco", "--format", "json", "--out", tmp_path / "out"])
+    assert code == 0, err
+    study = json.loads(out)
+    rows = study["engines"]
     assert rows[0]["engine"] == "reference" and {"order", "residual"} <= set(rows[0])
+    assert [(p["a"], p["b"]) for p in study["pairs"]] == [("reference", "mujoco")]  # before: no pair table in JSON
     assert {p.name for p in (tmp_path / "out").iterdir()} == {"converge.png", "converge.json", "converge.csv"}
 
 
-def test_cli_table(tmp_path, capsys):
-    converge_cli(str(_spec_file(tmp_path)), dt=1e-3, levels=2, engines=["reference"], fmt="table", duration=0.1)
-    out = capsys.readouterr().out
+def test_cli_table(tmp_path, cli):
+    code, out, err = cli(["converge", _spec_file(tmp_path), "--dt", "1e-3", "--levels", "2", "-e", "reference"])
+    assert code == 0, err
     assert "reference" in out and "residual" in out
+
+
+def test_cli_help_shows_every_target_form(cli):
+    from harness.converge import TARGET_FORMS
+
+    code, out, _ = cli(["converge", "--help"])
+    flat = " ".join(out.split())
+    assert code == 0
+    for form in TARGET_FORMS:
+        assert " ".join(form.split()[:1]) in flat, form
+
+
+def test_an_experiment_without_a_case_lists_its_cases(cli):
+    """Before: `simxval converge paper` silently studied the experiment's first case."""
+    code, _, err = cli(["converge", "paper"])
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "paper names 12 cases" in err and "paper:fig1:computed_torque:0 (torque_limits=none, seed=0)" in err
+    assert "paper:fourbar:constrained_model_free:1 (rho=50.0" in err
+    code, _, err = cli(["converge", "paper:fig1:model_free"])
+    assert code == 2 and "names 8 cases" in err and "paper:fig1:model_free:7 (gamma_fraction=0.75, torque_limits=plant" in err
 
 
 def _spec_file(tmp_path):
     path = tmp_path / "swing.json"
-    path.write_text(json.dumps(FREE_SWING))
+    path.write_text(json.dumps({**FREE_SWING, "duration": 0.1}))
     return path
 
 
@@ -196,15 +216,31 @@ def _spec_file(tmp_path):
 
 
 def test_experiment_case():
-    case = resolve_case("paper:fig1:model_free")
+    case = resolve_case("paper:fig1:model_free:2")
     assert case.plant.name == "pendulum3" and case.controller["type"] == "model_free"
     assert isinstance(case.controller["params"]["gamma"], float)  # gamma_fraction resolved by the experiment
     assert case.control_dt == 1e-3 and case.target == (0.5, 0.0, 0.0)
-    assert resolve_case("paper/fig1").controller["type"] == "computed_torque"  # first controller of the scenario
+    assert case.spec.controller.grid_point == {"gamma_fraction": 0.25} and case.spec.scenario.torque_limits == "none"
+    assert case.label == "paper:fig1:model_free:2"
+    assert resolve_case("paper/fig1/computed_torque/1").spec.scenario.torque_limits == "plant"
     with pytest.raises(ConvergeError, match="no scenario"):
         case_from_experiment("paper", "nope")
     with pytest.raises(ConvergeError, match="no controller"):
         case_from_experiment("paper", "fig1", "nope")
+    with pytest.raises(ConvergeError, match="no such case"):
+        resolve_case("paper:fig1:computed_torque:2")
+
+
+def test_noisy_model_free_case_is_not_applicable():
+    """Before: reported "ok" with order 0.58 and a 0.56 rad "residual"."""
+    # measured (5 s, 1e-4 rad noise, 0.75 gamma_bound): orders 0.44 and 0.70 for dt = 1, 0.5, 0.25 ms on the
+    # reference and MuJoCo alike; at 0.5 gamma_bound, or 1 s, the same noise still converges at order 0.98 .. 1.07
+    noisy = {**MODEL_FREE, "noise_std": 1e-4, "duration": 5.0,
+             "controller": {"type": "model_free", "params": {"kp": 25.0, "kd": 10.0, "gamma_fraction": 0.75}}}
+    result = converge(noisy, engines=["reference"], dt=1e-3, levels=3, reference_check=False)
+    row = result.row("reference")
+    assert row.status == "not applicable", row.summary()
+    assert "not dominated by the time step" in row.message and "sensor noise (noise_std 0.0001 rad" in row.message
 
 
 def test_stored_case_folder(tmp_path):
