@@ -1,140 +1,152 @@
-"""The engine registry. Built-in engines are ``"module:Class"`` strings imported only when first used,
-so a missing simulator costs nothing until it is asked for, and then fails with the install command."""
+"""The engine registry, on the generic :class:`plants.registry.Registry`.
+
+Built-in engines are lazy ``"module:Class"`` entries imported only when first used, so a missing simulator
+costs nothing until it is asked for, and then fails with the install command; ``import harness`` imports no
+simulator. Installed packages add engines through the ``simxval.engines`` entry-point group.
+"""
 
 from __future__ import annotations
 
-import importlib
-from types import MappingProxyType
-from typing import Mapping, Union
+from typing import Any, Mapping, Union
 
 from harness.engines.base import (
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
     CAP_PIN_POINT,
+    CAPABILITIES,
+    SETTINGS_FIELDS,
     Engine,
     EngineBase,
     EngineError,
+    EngineOption,
     EngineSettings,
+    EngineSettingsError,
     PhysicsError,
     UnsupportedFeatureError,
+    number,
+    numbers,
+    settings_from,
 )
-
-_entries: dict[str, Union[str, type]] = {
-    "dart": "harness.engines.dart_engine:DartEngine",
-    "mujoco": "harness.engines.mujoco_engine:MujocoEngine",
-    "pybullet": "harness.engines.pybullet_engine:PybulletEngine",
-    "reference": "harness.engines.reference_engine:ReferenceEngine",
-}
-_install_hint = {"dart": "dartpy", "mujoco": "mujoco", "pybullet": "pybullet", "reference": "pin scipy"}
-_BUILTIN = ("dart", "mujoco", "pybullet")
-#: Engines that are references rather than simulators under test: accepted wherever an engine name is,
-#: but not listed by ``engine_names()`` (so "every engine" means every simulator).
-_REFERENCES = {"reference"}
-_entry_points_loaded = False
+from plants.registry import Registry, UnknownNameError
 
 
-class UnknownEngineError(EngineError, KeyError):
-    """An engine name that is not registered."""
-
-    def __str__(self) -> str:
-        return self.args[0]
+class UnknownEngineError(EngineError, UnknownNameError):
+    """An engine name that is not registered; the message suggests the closest and lists the known ones."""
 
 
-def _load_entry_points() -> None:
-    global _entry_points_loaded
-    if _entry_points_loaded:
-        return
-    _entry_points_loaded = True
-    from importlib.metadata import entry_points
+def _accept_engine(name: str, entry: Any) -> None:
+    if not isinstance(entry, type):
+        raise EngineError(f"engine {name!r}: register a class or a 'module:Class' string, got {type(entry).__name__} {entry!r}")
+    missing = [a for a in ("name", "capabilities", "integrators", "step", "get_state", "set_state", "close") if not hasattr(entry, a)]
+    if missing:
+        raise EngineError(f"engine {name!r}: {entry.__qualname__} lacks {', '.join(missing)}; subclass harness.engines.EngineBase")
 
-    for ep in entry_points(group="simxval.engines"):
-        _entries.setdefault(ep.name, ep.value)
+
+class EngineRegistry(Registry[type]):
+    """The engine registry: a :class:`Registry` that also knows which engines are *references* (models to
+    compare against rather than simulators under test, such as ``"reference"``, Pinocchio + DOP853)."""
+
+    def __init__(self) -> None:
+        super().__init__(
+            "engine", error=EngineError, unknown_error=UnknownEngineError, group="simxval.engines",
+            accept=_accept_engine,
+            install_hints={"dart": "dartpy", "mujoco": "mujoco", "pybullet": "pybullet", "reference": "pin scipy"},
+        )
+        self.references: set[str] = set()
+
+    def register(self, name: str, entry: Any, *, overwrite: bool = False, builtin: bool = False,
+                 reference: bool = False) -> None:
+        super().register(name, entry, overwrite=overwrite, builtin=builtin)
+        if reference:
+            self.references.add(name)
+        else:
+            self.references.discard(name)
+
+    def unregister(self, name: str) -> None:
+        super().unregister(name)
+        self.references.discard(name)
+
+
+#: The engine registry (entries: an EngineBase subclass or a lazy "module:Class" string).
+ENGINES = EngineRegistry()
+ENGINES.register("dart", "harness.engines.dart_engine:DartEngine", builtin=True)
+ENGINES.register("mujoco", "harness.engines.mujoco_engine:MujocoEngine", builtin=True)
+ENGINES.register("pybullet", "harness.engines.pybullet_engine:PybulletEngine", builtin=True)
+ENGINES.register("reference", "harness.engines.reference_engine:ReferenceEngine", builtin=True, reference=True)
 
 
 def register_engine(name: str, engine: Union[str, type], *, overwrite: bool = False, reference: bool = False) -> None:
-    """Register an engine class (or a lazy ``"module:Class"`` string) under ``name``.
+    """Register an engine class (or a lazy ``"module:Class"`` string) under ``name``; a taken name is refused
+    unless ``overwrite=True``.
 
     ``reference=True`` marks a reference model rather than a simulator under test: it is accepted
     wherever an engine name is, but ``engine_names()`` lists it only with ``include_reference=True``.
     """
-    if name in _entries and not overwrite:
-        raise EngineError(f"an engine named {name!r} is already registered; pass overwrite=True to replace it")
-    _entries[name] = engine
-    if reference:
-        _REFERENCES.add(name)
-    else:
-        _REFERENCES.discard(name)
+    ENGINES.register(name, engine, overwrite=overwrite, reference=reference)
 
 
 def unregister_engine(name: str) -> None:
-    """Remove a registered engine (not the built-in ones)."""
-    if name in _BUILTIN or name == "reference":
-        raise EngineError(f"engine {name!r} is built in and cannot be removed")
-    _entries.pop(name, None)
-    _REFERENCES.discard(name)
+    """Remove a registered engine: UnknownEngineError for an unknown name, EngineError for a built-in one."""
+    ENGINES.unregister(name)
 
 
-def engine_names(*, builtin_only: bool = False, include_reference: bool = False) -> list[str]:
+def engine_names(*, include_reference: bool = False, builtin_only: bool = False) -> list[str]:
     """Sorted names of the registered simulators (``["dart", "mujoco", "pybullet"]`` out of the box).
 
-    ``builtin_only``: only the three built-in simulators; ``include_reference``: also reference engines
-    such as ``"reference"`` (Pinocchio integrated by DOP853).
+    ``include_reference``: also reference engines such as ``"reference"`` (Pinocchio integrated by DOP853);
+    ``builtin_only``: only the built-in simulators.
     """
+    names = ENGINES.names()
     if builtin_only:
-        return sorted(_BUILTIN)
-    _load_entry_points()
-    return sorted(name for name in _entries if include_reference or name not in _REFERENCES)
+        names = [name for name in names if ENGINES.is_builtin(name)]
+    return [name for name in names if include_reference or name not in ENGINES.references]
 
 
 def engines() -> Mapping[str, Union[str, type]]:
-    """A read-only view of the engine registry."""
-    _load_entry_points()
-    return MappingProxyType(_entries)
+    """A read-only view of the engine registry (classes, or lazy ``"module:Class"`` strings not yet imported)."""
+    return ENGINES.view()
 
 
 def get_engine_class(name: str) -> type:
-    """The engine class registered as ``name``, importing its module on first use."""
-    _load_entry_points()
-    if name not in _entries:
-        raise UnknownEngineError(f"unknown engine {name!r}; known engines: {', '.join(sorted(_entries))}")
-    entry = _entries[name]
-    if isinstance(entry, str):
-        module, _, attr = entry.partition(":")
+    """The engine class registered as ``name``, importing its module on first use (UnknownEngineError for an
+    unknown name, EngineError naming the package to install for a missing simulator)."""
+    return ENGINES.get(name)
+
+
+def check_engine_settings(engine_name: str, settings: Mapping[str, Any] | EngineSettings) -> None:
+    """Raise :class:`EngineSettingsError` (an EngineError; one line naming the engine, the key and the valid
+    keys) unless engine ``engine_name`` accepts ``settings``: ``EngineSettings`` fields and engine options as
+    one mapping (an experiment scenario's ``engine_settings``), or an ``EngineSettings``.
+
+    Options of other registered engines are ignored. Builds no engine (it imports the engine's class). Whether
+    the engine offers the integrator is a capability, checked when it is built (UnsupportedFeatureError).
+    """
+    cls = get_engine_class(engine_name)
+    if isinstance(settings, EngineSettings):
+        resolved = settings
+    else:
         try:
-            entry = getattr(importlib.import_module(module), attr)
-        except ImportError as exc:
-            hint = _install_hint.get(name, name)
-            raise EngineError(f"engine {name!r} needs a package that is not installed ({exc}); pip install {hint}") from None
-        _entries[name] = entry
-    return entry
+            resolved = settings_from(None, **dict(settings))
+        except EngineSettingsError as exc:
+            raise EngineSettingsError(f"engine {engine_name!r}: {exc}") from None
+    cls.resolve_options(resolved)
 
 
-def make_engine(name: str, plant, settings: EngineSettings | None = None, **options) -> Engine:
+def make_engine(name: str, plant, settings: EngineSettings | None = None, **options: Any) -> Engine:
     """Build engine ``name`` holding ``plant``. Keyword options become ``EngineSettings`` fields
-    (``dt``, ``integrator``, ...) or, if not fields, engine-specific ``options``."""
+    (``dt``, ``integrator``, ...) or, if not fields, engine options (``mujoco_solref``, ...); an unknown
+    keyword raises EngineSettingsError listing the valid ones."""
     cls = get_engine_class(name)
     if options:
         settings = settings_from(settings, **options)
     return cls(plant, settings or EngineSettings())
 
 
-def settings_from(base: EngineSettings | None = None, **options) -> EngineSettings:
-    """``EngineSettings`` with fields and engine options taken from keyword arguments."""
-    from dataclasses import fields, replace
-
-    base = base or EngineSettings()
-    names = {f.name for f in fields(EngineSettings)}
-    direct = {k: v for k, v in options.items() if k in names}
-    extra = dict(base.options)
-    extra.update({k: v for k, v in options.items() if k not in names})
-    if "gravity" in direct:
-        direct["gravity"] = tuple(direct["gravity"])
-    return replace(base, **direct, options=tuple(sorted(extra.items())))
-
-
 __all__ = [
-    "CAP_AUDIT", "CAP_COUPLE_JOINTS", "CAP_INTEGRATORS", "CAP_PIN_POINT", "Engine", "EngineBase", "EngineError",
-    "EngineSettings", "PhysicsError", "UnknownEngineError", "UnsupportedFeatureError", "engine_names", "engines",
-    "get_engine_class", "make_engine", "register_engine", "settings_from", "unregister_engine",
+    "CAPABILITIES", "CAP_AUDIT", "CAP_COUPLE_JOINTS", "CAP_INTEGRATORS", "CAP_PIN_POINT", "ENGINES", "Engine",
+    "EngineBase", "EngineError", "EngineOption", "EngineRegistry", "EngineSettings", "EngineSettingsError",
+    "PhysicsError", "SETTINGS_FIELDS", "UnknownEngineError", "UnsupportedFeatureError", "check_engine_settings",
+    "engine_names", "engines", "get_engine_class", "make_engine", "number", "numbers", "register_engine",
+    "settings_from", "unregister_engine",
 ]

@@ -1,4 +1,4 @@
-"""The engine protocol: the only seam between simxval and a physics simulator.
+"""The engine protocol and its template: the only seam between simxval and a physics simulator.
 
 An engine simulates one :class:`plants.Plant` from the plant's normalised *engine URDF*
 (``plant.prepared.engine_path``; fixed joints merged, geometry dropped, see ``plants.urdf``). State is in
@@ -6,16 +6,38 @@ the plant's joint order: q (n,) in rad, q' (n,) in rad/s; torques (n,) in N m.
 
 Each engine module (``harness/engines/<name>.py``) is the only place that imports its simulator. It switches
 off every default that would make it disagree with the others and lists what it changed in
-:attr:`Engine.settings_record`, so results can carry it.
+:attr:`EngineBase.neutralised`, so results can carry it (docs/engines.md has the measured facts).
+
+:class:`EngineBase` is a template (dm_control's ``Physics`` is the model): it owns ``step``, ``set_state``
+and ``get_state`` and keeps every rule that must hold on every simulator in one place - the torque's shape
+and finiteness, the plant's joint damping recomputed before every physics step, the divergence check after
+each call, the engine's settings and options, and the translation of the plant's constraints from the
+declared capabilities. An engine fills in small hooks only it knows::
+
+    _write_state(q, qd)          put (q, q') into the simulator                        (required)
+    _read_state() -> (q, qd)     fresh (n,) arrays from the simulator                  (required)
+    _apply_torque(tau)           joint torque (n,) N m for the next physics step only  (required)
+    _physics_step()              advance one physics step of settings.dt                (required)
+    version(), close()                                                                  (required)
+    _joint_velocities()          q' for the damping torque (default: _read_state()[1])
+    _simulator_instability()     the simulator's own divergence flag (default: none)
+    _advance_interval(tau, n)    hold tau for n physics steps (default: the loop above; override to integrate
+                                 the whole zero-order-hold interval at once, e.g. the reference's DOP853)
+    _add_pin_point(c)            required with CAP_PIN_POINT
+    _add_couple_joints(c)        required with CAP_COUPLE_JOINTS
+    mass_matrix, bias, forward_dynamics   required with CAP_AUDIT
 """
 
 from __future__ import annotations
 
+import abc
+import difflib
 import math
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
+from dataclasses import asdict, dataclass, field, fields
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -25,6 +47,10 @@ if TYPE_CHECKING:
 
 class EngineError(RuntimeError):
     """An engine could not load or simulate a plant."""
+
+
+class EngineSettingsError(EngineError, ValueError):
+    """A setting or engine option that does not exist or has a value the engine cannot take."""
 
 
 class UnsupportedFeatureError(EngineError):
@@ -37,9 +63,23 @@ class PhysicsError(EngineError):
 
 #: Capability names an engine may declare.
 CAP_AUDIT = "audit"  # mass_matrix / bias / forward_dynamics of the engine's own model
-CAP_PIN_POINT = "pin_point"  # plants.PinPoint constraints
-CAP_COUPLE_JOINTS = "couple_joints"  # plants.CoupleJoints constraints
-CAP_INTEGRATORS = "integrators"  # more than one integrator (see Engine.integrators)
+CAP_PIN_POINT = "pin_point"  # plants.PinPoint constraints (hook _add_pin_point)
+CAP_COUPLE_JOINTS = "couple_joints"  # plants.CoupleJoints constraints (hook _add_couple_joints)
+CAP_INTEGRATORS = "integrators"  # more than one integrator (see EngineBase.integrators)
+CAPABILITIES = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_INTEGRATORS})
+
+#: constraint capability -> (constraint class in plants.constraints, the hook that translates one)
+CONSTRAINT_HOOKS: Mapping[str, tuple[str, str]] = MappingProxyType({
+    CAP_PIN_POINT: ("PinPoint", "_add_pin_point"),
+    CAP_COUPLE_JOINTS: ("CoupleJoints", "_add_couple_joints"),
+})
+_AUDIT_METHODS = ("mass_matrix", "bias", "forward_dynamics")
+#: the template methods: an engine implements the hooks they call instead
+_TEMPLATE_METHODS = ("step", "set_state", "get_state")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# settings and options
 
 
 @dataclass(frozen=True)
@@ -49,10 +89,12 @@ class EngineSettings:
     Attributes:
         dt: physics time step in s.
         integrator: ``"euler"`` (semi-implicit Euler, every engine) or an engine-specific name listed in
-            ``Engine.integrators`` (MuJoCo: ``"implicitfast"``, ``"rk4"``).
+            ``EngineBase.integrators`` (MuJoCo: ``"implicitfast"``, ``"rk4"``).
         gravity: (3,) in m/s^2, world frame.
         max_abs_q, max_abs_qd: divergence thresholds (rad, rad/s): a state beyond them raises PhysicsError.
-        options: engine-specific settings (for example constraint stabilisation), recorded as given.
+        options: engine options as (name, value) pairs, each named ``"<engine>_<what>"`` and declared by that
+            engine (``EngineBase.options``). An option of another registered engine is ignored, so one set
+            of options can serve every engine of an experiment; any other name is an error.
     """
 
     dt: float = 1e-3
@@ -63,11 +105,24 @@ class EngineSettings:
     options: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.dt, (int, float)) and np.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"dt = {self.dt!r} s; the physics time step must be a positive number of seconds")
-
-    def option(self, key: str, default: Any = None) -> Any:
-        return dict(self.options).get(key, default)
+        if not _is_number(self.dt) or not (math.isfinite(self.dt) and self.dt > 0):
+            raise EngineSettingsError(f"dt = {self.dt!r} s; the physics time step must be a positive number of seconds")
+        if not isinstance(self.integrator, str) or not self.integrator:
+            raise EngineSettingsError(f"integrator = {self.integrator!r}; it must be an integrator name such as 'euler'")
+        gravity = tuple(self.gravity) if isinstance(self.gravity, (list, tuple, np.ndarray)) else None
+        if gravity is None or len(gravity) != 3 or not all(_is_number(g) and math.isfinite(g) for g in gravity):
+            raise EngineSettingsError(f"gravity = {self.gravity!r}; it must be 3 finite numbers (m/s^2)")
+        object.__setattr__(self, "gravity", tuple(float(g) for g in gravity))
+        for name in ("max_abs_q", "max_abs_qd"):
+            value = getattr(self, name)
+            if not _is_number(value) or not value > 0:
+                raise EngineSettingsError(f"{name} = {value!r}; the divergence threshold must be a positive number")
+        options = self.options
+        if isinstance(options, Mapping):
+            options = tuple(sorted(options.items()))
+        if not isinstance(options, tuple) or not all(isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) for p in options):
+            raise EngineSettingsError(f"options = {self.options!r}; give a mapping of option names to values")
+        object.__setattr__(self, "options", options)
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -76,12 +131,93 @@ class EngineSettings:
         return out
 
 
+#: The EngineSettings fields, in declaration order (valid keyword settings besides engine options).
+SETTINGS_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(EngineSettings) if f.name != "options")
+
+
+def settings_from(base: EngineSettings | None = None, **settings: Any) -> EngineSettings:
+    """``EngineSettings`` with fields and engine options taken from keyword arguments: a keyword that is
+    an ``EngineSettings`` field sets it, any other keyword becomes an engine option (checked by the engine)."""
+    from dataclasses import replace
+
+    base = base or EngineSettings()
+    direct = {k: v for k, v in settings.items() if k in SETTINGS_FIELDS}
+    extra = dict(base.options)
+    extra.update({k: v for k, v in settings.items() if k not in SETTINGS_FIELDS and k != "options"})
+    if "options" in settings:
+        extra.update(dict(settings["options"]))
+    return replace(base, **direct, options=tuple(sorted(extra.items())))
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+@dataclass(frozen=True)
+class EngineOption:
+    """One option an engine accepts (``EngineBase.options`` maps its name, ``"<engine>_<what>"``, to this).
+
+    Attributes:
+        default: the value used when the option is not given, or a function ``default(settings) -> value``
+            of the engine's :class:`EngineSettings` (e.g. MuJoCo's solref time constant 2 dt).
+        check: ``check(value) -> value`` returns the value in its canonical form (float, tuple...) or raises
+            ValueError / TypeError with what would be valid (see :func:`number`, :func:`numbers`).
+        doc: one line: what the option does, its unit, and when it acts.
+    """
+
+    default: Any
+    check: Callable[[Any], Any]
+    doc: str
+
+    def default_for(self, settings: EngineSettings) -> Any:
+        return self.default(settings) if callable(self.default) else self.default
+
+
+def number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False, high_open: bool = False,
+           integer: bool = False, allow_none: bool = False) -> Callable[[Any], Any]:
+    """An option check: a (finite unless a bound is infinite) number in the interval, as float (or int)."""
+    left, right = "(" if low_open else "[", ")" if high_open else "]"
+    kind = "an integer" if integer else "a number"
+    interval = f" in {left}{low:g}, {high:g}{right}" if (math.isfinite(low) or math.isfinite(high)) else ""
+    valid = f"{kind}{interval}" + (" or none" if allow_none else "")
+
+    def check(value: Any) -> Any:
+        if value is None and allow_none:
+            return None
+        if not _is_number(value) or (integer and float(value) != int(value)) or math.isnan(value):
+            raise ValueError(f"must be {valid}")
+        value = int(value) if integer else float(value)
+        if value < low or value > high or (low_open and value == low) or (high_open and value == high):
+            raise ValueError(f"must be {valid}")
+        return value
+
+    return check
+
+
+def numbers(*lengths: int) -> Callable[[Any], tuple[float, ...]]:
+    """An option check: a sequence of finite numbers whose length is one of ``lengths``, as a tuple of floats."""
+    valid = " or ".join(str(n) for n in lengths)
+
+    def check(value: Any) -> tuple[float, ...]:
+        if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+            raise ValueError(f"must be a list of {valid} numbers")
+        if len(value) not in lengths or not all(_is_number(v) and math.isfinite(v) for v in value):
+            raise ValueError(f"must be a list of {valid} finite numbers")
+        return tuple(float(v) for v in value)
+
+    return check
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the protocol (what the harness relies on) and the template (how built-in engines implement it)
+
+
 @runtime_checkable
 class Engine(Protocol):
     """One simulator instance holding one plant.
 
     Class attributes: ``name`` (registry name), ``capabilities`` (frozenset of ``CAP_*``), ``integrators``
-    (tuple of accepted ``EngineSettings.integrator`` values).
+    (tuple of accepted ``EngineSettings.integrator`` values), ``options`` (name -> :class:`EngineOption`).
 
     Construction: ``Engine(plant, settings)`` loads the plant, applies ``plant.constraints`` (raising
     :class:`UnsupportedFeatureError` for any it cannot do) and sets the state to ``plant.q0, plant.qd0``.
@@ -114,33 +250,263 @@ class Engine(Protocol):
         """The engine's own q'' for torque tau, without damping, (n,) rad/s^2 (capability ``audit``)."""
 
     def settings_record(self) -> dict[str, Any]:
-        """Everything that defines how this engine runs: version, settings, neutralised defaults."""
+        """Everything that defines how this engine runs: version, settings, options, neutralised defaults."""
 
     def close(self) -> None:
         """Release the simulator (idempotent)."""
 
 
-class EngineBase:
-    """Shared plumbing for engine implementations: settings checks, capability checks, state guards."""
+class _EngineMeta(abc.ABCMeta):
+    """Runs :meth:`EngineBase._finish_construction` after the outermost ``__init__`` of an engine."""
+
+    def __call__(cls, *args: Any, **kwargs: Any) -> Any:
+        engine = super().__call__(*args, **kwargs)
+        try:
+            engine._finish_construction()
+        except BaseException:
+            engine.close()
+            raise
+        return engine
+
+
+class EngineBase(metaclass=_EngineMeta):
+    """The engine template. Subclasses declare the class attributes, load the plant in ``__init__`` (after
+    ``super().__init__``) and implement the hooks listed in the module docstring; docs/howto-engine.md walks
+    through one.
+
+    Construction (the base's part): the settings and options are checked (:class:`EngineSettingsError`),
+    the integrator and every plant constraint must be declared (:class:`UnsupportedFeatureError`, before the
+    simulator loads anything); after the engine's ``__init__`` the base translates the plant's constraints
+    through the capability hooks (unless the engine called :meth:`_translate_constraints` itself, at the
+    moment its simulator needs) and sets the state to ``plant.q0, plant.qd0``.
+    """
 
     name: ClassVar[str] = ""
     capabilities: ClassVar[frozenset[str]] = frozenset()
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
+    #: the options this engine accepts: name ("<engine>_<what>") -> EngineOption
+    options: ClassVar[Mapping[str, EngineOption]] = MappingProxyType({})
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        where = f"engine class {cls.__qualname__}"
+        for method in _TEMPLATE_METHODS:
+            if method in cls.__dict__:
+                raise TypeError(f"{where} overrides {method}(), which EngineBase owns (torque, damping and state checks); "
+                                "implement the hooks instead (_write_state, _read_state, _apply_torque, _physics_step)")
+        if not isinstance(cls.capabilities, frozenset) or not cls.capabilities <= CAPABILITIES:
+            raise TypeError(f"{where}: capabilities = {cls.capabilities!r} must be a frozenset of {sorted(CAPABILITIES)}")
+        if not isinstance(cls.integrators, tuple) or not cls.integrators or not all(isinstance(i, str) for i in cls.integrators):
+            raise TypeError(f"{where}: integrators = {cls.integrators!r} must be a non-empty tuple of names")
+        if (CAP_INTEGRATORS in cls.capabilities) != (len(cls.integrators) > 1):
+            raise TypeError(f"{where}: declare capability {CAP_INTEGRATORS!r} exactly when it offers more than one "
+                            f"integrator (integrators = {cls.integrators})")
+        for capability, (constraint, hook) in CONSTRAINT_HOOKS.items():
+            if capability in cls.capabilities and getattr(cls, hook) is getattr(EngineBase, hook):
+                raise TypeError(f"{where} declares capability {capability!r} but does not implement {hook}(constraint), "
+                                f"which translates a plants.{constraint}")
+        if CAP_AUDIT in cls.capabilities:
+            missing = [m for m in _AUDIT_METHODS if getattr(cls, m) is getattr(EngineBase, m)]
+            if missing:
+                raise TypeError(f"{where} declares capability {CAP_AUDIT!r} but does not implement {', '.join(missing)}")
+        if "options" in cls.__dict__:
+            if not isinstance(cls.options, Mapping) or not all(isinstance(o, EngineOption) for o in cls.options.values()):
+                raise TypeError(f"{where}: options must map option names to EngineOption")
+            wrong = [o for o in cls.options if not (cls.name and o.startswith(f"{cls.name}_"))]
+            if wrong:
+                raise TypeError(f"{where}: option(s) {', '.join(wrong)} must be named '{cls.name or '<name>'}_<what>'")
+            cls.options = MappingProxyType(dict(cls.options))
 
     def __init__(self, plant: "Plant", settings: EngineSettings | None = None):
         self.plant = plant
-        self.settings = settings or EngineSettings()
-        if self.settings.integrator not in self.integrators:
+        settings = EngineSettings() if settings is None else settings
+        if not isinstance(settings, EngineSettings):
+            raise EngineSettingsError(f"engine {self.name!r}: settings must be an EngineSettings, got {type(settings).__name__}")
+        self.settings = settings
+        if settings.integrator not in self.integrators:
             raise UnsupportedFeatureError(
-                f"engine {self.name!r} has no integrator {self.settings.integrator!r}; "
-                f"it offers {', '.join(self.integrators)}"
+                f"engine {self.name!r} has no integrator {settings.integrator!r}; it offers {', '.join(self.integrators)}"
             )
+        #: every option this engine declares, with the value in use (defaults included)
+        self.option_values: Mapping[str, Any] = MappingProxyType(self.resolve_options(settings))
+        self._constraint_hooks = self._hooks_for(plant.constraints)
+        self._constraints_translated = not plant.constraints
         self.n = plant.n
         self._damping = plant.damping.copy()
         self._has_damping = bool(np.any(self._damping))
+        #: the state read after the last step, handed out once by get_state (None: read the simulator)
+        self._state_after_step: tuple[np.ndarray, np.ndarray] | None = None
         #: human-readable list of every engine default switched off or changed
         self.neutralised: list[str] = []
 
+    # -- options
+    @classmethod
+    def resolve_options(cls, settings: EngineSettings) -> dict[str, Any]:
+        """This engine's options from ``settings.options``, checked, with defaults for those not given.
+
+        An option named after another registered engine (its name and ``_``) is left to that engine; any
+        other unknown name, or a value the option's check refuses, raises :class:`EngineSettingsError`
+        naming the engine, the key and the valid keys.
+        """
+        given = dict(settings.options)
+        resolved: dict[str, Any] = {}
+        for key, option in cls.options.items():
+            value = given.pop(key) if key in given else option.default_for(settings)
+            try:
+                resolved[key] = option.check(value)
+            except (TypeError, ValueError) as exc:
+                raise EngineSettingsError(f"engine {cls.name!r}: {key} = {value!r} {exc} ({option.doc})") from None
+        unknown = [key for key in given if not _belongs_to_another_engine(key, cls.name)]
+        if unknown:
+            valid = [*SETTINGS_FIELDS, *cls.options]
+            close = difflib.get_close_matches(unknown[0], valid, n=1, cutoff=0.6)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise EngineSettingsError(
+                f"engine {cls.name!r}: unknown setting {unknown[0]!r}{hint}; valid settings: {', '.join(valid)} "
+                "(options of other engines, named '<engine>_<what>', are ignored)"
+            )
+        return resolved
+
+    # -- constraints
+    def _hooks_for(self, constraints: Sequence[Any]) -> list[tuple[Any, Callable[[Any], None]]]:
+        """(constraint, hook) for each of the plant's constraints; UnsupportedFeatureError naming the engine and
+        the constraint for one whose capability this engine does not declare."""
+        if not constraints:
+            return []
+        import plants.constraints as spec
+
+        out = []
+        for constraint in constraints:
+            for capability, (kind, hook) in CONSTRAINT_HOOKS.items():
+                if isinstance(constraint, getattr(spec, kind)):
+                    if capability not in self.capabilities:
+                        raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r} "
+                                                      f"(it lacks capability {capability!r})")
+                    out.append((constraint, getattr(self, hook)))
+                    break
+            else:
+                raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r} (no capability covers it)")
+        return out
+
+    def _translate_constraints(self) -> None:
+        """Hand each of the plant's constraints to its capability's hook. Called by the base after
+        ``__init__``, or earlier by an engine whose simulator needs its constraints at a set moment (MuJoCo:
+        before compiling the model); only once."""
+        if self._constraints_translated and self.plant.constraints:
+            raise EngineError(f"engine {self.name!r}: constraints translated twice")
+        self._constraints_translated = True
+        for constraint, hook in self._constraint_hooks:
+            hook(constraint)
+
+    def _add_pin_point(self, constraint) -> None:
+        """Enforce a ``plants.PinPoint`` (required with CAP_PIN_POINT)."""
+        raise UnsupportedFeatureError(f"engine {self.name!r} cannot pin a point ({constraint!r})")
+
+    def _add_couple_joints(self, constraint) -> None:
+        """Enforce a ``plants.CoupleJoints`` (required with CAP_COUPLE_JOINTS)."""
+        raise UnsupportedFeatureError(f"engine {self.name!r} cannot couple joints ({constraint!r})")
+
+    def _finish_construction(self) -> None:
+        if not self._constraints_translated:
+            self._translate_constraints()
+        self.set_state(self.plant.q0, self.plant.qd0)
+
+    # -- the template
+    def step(self, tau, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` physics steps holding joint torques tau (n,) N m, plus the plant's joint
+        damping -damping * q' recomputed before every physics step.
+
+        Raises ValueError for a wrong shape or n_steps < 1, PhysicsError for a non-finite torque (MuJoCo
+        would reset, PyBullet poison its state and DART drop the torque, each silently) and for a non-finite
+        or runaway state, or one the simulator flags, after the call.
+        """
+        tau = self._torque(tau)
+        if not n_steps >= 1:
+            raise ValueError(f"engine {self.name!r}: n_steps = {n_steps!r}; it must be a whole number >= 1")
+        self._state_after_step = None
+        self._advance_interval(tau, n_steps)
+        flagged = self._simulator_instability()
+        if flagged:
+            raise PhysicsError(f"engine {self.name!r} {flagged}")
+        state = self._state_after_step = self._read_state()
+        self._check_state(*state)
+
+    def set_state(self, q, qd) -> None:
+        """Set joint positions (n,) rad and velocities (n,) rad/s (finite)."""
+        q = self._vector(q, self.n, "q")
+        qd = self._vector(qd, self.n, "qd")
+        if not math.isfinite(sum(q.tolist()) + sum(qd.tolist())) and not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            raise ValueError(f"engine {self.name!r}: set_state needs finite values, got q = {q.tolist()}, qd = {qd.tolist()}")
+        self._state_after_step = None
+        self._write_state(q, qd)
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions (n,) rad and velocities (n,) rad/s, fresh arrays."""
+        state = self._state_after_step
+        if state is None:
+            return self._read_state()
+        # step() already read the state to check it: hand those arrays out once instead of reading again
+        self._state_after_step = None
+        return state
+
+    def _advance_interval(self, tau: np.ndarray, n_steps: int) -> None:
+        """Hold ``tau`` (checked, (n,) N m) for ``n_steps`` physics steps, the damping torque recomputed
+        before each. Override only to integrate the whole zero-order-hold interval at once; the base still
+        checks the torque before and the state after."""
+        apply, physics_step = self._apply_torque, self._physics_step
+        if self._has_damping:
+            damping, velocities = self._damping, self._joint_velocities
+            for _ in range(n_steps):
+                apply(tau - damping * velocities())
+                physics_step()
+        else:
+            for _ in range(n_steps):
+                apply(tau)
+                physics_step()
+
+    # -- hooks
+    @abc.abstractmethod
+    def _write_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Put q (n,) rad and q' (n,) rad/s (checked float arrays; copy them to keep them) into the simulator."""
+
+    @abc.abstractmethod
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """q (n,) rad and q' (n,) rad/s from the simulator, as fresh arrays the caller may keep."""
+
+    @abc.abstractmethod
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        """Make joint torque tau (n,) N m (plant joint order, damping included) act during the next physics step."""
+
+    @abc.abstractmethod
+    def _physics_step(self) -> None:
+        """Advance the simulation by one physics step of ``settings.dt`` seconds."""
+
+    def _joint_velocities(self) -> np.ndarray:
+        """q' (n,) rad/s for the damping torque (read before every physics step of a damped plant)."""
+        return self._read_state()[1]
+
+    def _simulator_instability(self) -> str | None:
+        """The simulator's own divergence warning raised during the last interval, as a message completing
+        "engine 'name' ...", or None (checked after every step call, before the state)."""
+        return None
+
+    # -- audit (required with CAP_AUDIT)
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """The engine's own M(q), (n, n) kg m^2."""
+        self.require(CAP_AUDIT, "mass_matrix")
+        raise NotImplementedError
+
+    def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The engine's own C(q, q') q' + g(q), (n,) N m, without damping."""
+        self.require(CAP_AUDIT, "bias")
+        raise NotImplementedError
+
+    def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The engine's own q'' (n,) rad/s^2 for torque tau, without damping."""
+        self.require(CAP_AUDIT, "forward_dynamics")
+        raise NotImplementedError
+
+    # -- helpers for engines
     def require(self, capability: str, what: str = "") -> None:
         """Raise UnsupportedFeatureError unless this engine declares ``capability``."""
         if capability not in self.capabilities:
@@ -152,57 +518,39 @@ class EngineBase:
         # the common case in ~0.5 us for small n (numpy reductions cost ~1 us each on tiny arrays);
         # the sum catches NaN and inf, which max/min comparisons can miss
         ql, qdl = q.tolist(), qd.tolist()
+        max_q, max_qd = self.settings.max_abs_q, self.settings.max_abs_qd
         if (
             math.isfinite(sum(ql) + sum(qdl))
-            and max(ql) <= self.settings.max_abs_q and -min(ql) <= self.settings.max_abs_q
-            and max(qdl) <= self.settings.max_abs_qd and -min(qdl) <= self.settings.max_abs_qd
+            and max(ql) <= max_q and -min(ql) <= max_q
+            and max(qdl) <= max_qd and -min(qdl) <= max_qd
         ):
             return
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             raise PhysicsError(f"engine {self.name!r}: non-finite state q={q}, qd={qd}")
-        if np.max(np.abs(q)) > self.settings.max_abs_q or np.max(np.abs(qd)) > self.settings.max_abs_qd:
+        if np.max(np.abs(q)) > max_q or np.max(np.abs(qd)) > max_qd:
             raise PhysicsError(
                 f"engine {self.name!r}: runaway state (|q| max {np.max(np.abs(q)):.3g} rad, "
                 f"|qd| max {np.max(np.abs(qd)):.3g} rad/s)"
             )
 
-    def _translate_constraints(self) -> None:
-        """Hand each of the plant's constraints to the engine's ``_add_<ConstraintType>`` method;
-        UnsupportedFeatureError naming the engine and the constraint if there is none."""
-        for constraint in self.plant.constraints:
-            translate = getattr(self, f"_add_{type(constraint).__name__}", None)
-            if translate is None:
-                raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r}")
-            translate(constraint)
-
     def _torque(self, tau) -> np.ndarray:
-        """tau as a float (n,) array; ValueError for a wrong shape, PhysicsError for a non-finite value
-        (MuJoCo would reset, PyBullet poison its state and DART drop the torque, each silently)."""
+        """tau as a float (n,) array; ValueError for a wrong shape, PhysicsError for a non-finite value."""
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.n,):
             raise ValueError(f"engine {self.name!r}: tau has shape {tau.shape}; expected ({self.n},)")
-        if not math.isfinite(sum(tau.tolist())):  # any NaN or inf makes the sum non-finite
+        # any NaN or inf makes the sum non-finite (and so may an overflow of huge finite values: look closer)
+        if not math.isfinite(sum(tau.tolist())) and not np.all(np.isfinite(tau)):
             raise PhysicsError(f"engine {self.name!r}: non-finite torque {tau.tolist()}")
         return tau
 
     @contextmanager
     def _state_kept(self):
         """Restore (q, q') afterwards: the audit queries must not move a running simulation."""
-        q, qd = self.get_state()
+        q, qd = self._read_state()
         try:
             yield
         finally:
-            self.set_state(q, qd)
-
-    def raw_loop(self, steps: int) -> float:
-        """Seconds for ``steps`` iterations of: apply a torque, step, read (q, q') through the simulator's
-        native API with nothing else (the benchmark baseline). Engines override it."""
-        zero = np.zeros(self.n)
-        start = time.perf_counter()
-        for _ in range(steps):
-            self.step(zero)
-            self.get_state()
-        return time.perf_counter() - start
+            self._write_state(q, qd)
 
     @staticmethod
     def _vector(values, n: int, what: str) -> np.ndarray:
@@ -211,17 +559,42 @@ class EngineBase:
             raise ValueError(f"{what} must have shape ({n},), got {arr.shape}")
         return arr
 
+    def raw_loop(self, steps: int) -> float:
+        """Seconds for ``steps`` iterations of: apply a torque, step, read (q, q') through the simulator's
+        native API with nothing else (the benchmark baseline). Engines override it."""
+        zero = np.zeros(self.n)
+        start = time.perf_counter()
+        for _ in range(steps):
+            self._apply_torque(zero)
+            self._physics_step()
+            self._read_state()
+        return time.perf_counter() - start
+
+    # -- records
     def settings_record(self) -> dict[str, Any]:
+        """engine, version, settings (with ``options``: every option this engine declares, defaults included,
+        and ``ignored_options``: those given for other engines), neutralised_defaults."""
+        settings = self.settings.to_dict()
+        given = settings.pop("options")
+        settings["options"] = {key: (list(v) if isinstance(v, tuple) else v) for key, v in self.option_values.items()}
+        ignored = {key: v for key, v in given.items() if key not in self.option_values}
+        if ignored:
+            settings["ignored_options"] = ignored
         return {
             "engine": self.name,
             "version": self.version(),
-            "settings": self.settings.to_dict(),
+            "settings": settings,
             "neutralised_defaults": list(self.neutralised),
         }
 
     @classmethod
+    @abc.abstractmethod
     def version(cls) -> str:
-        raise NotImplementedError
+        """The simulator's version string."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Release the simulator (idempotent)."""
 
     def __enter__(self):
         return self
@@ -229,5 +602,11 @@ class EngineBase:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def close(self) -> None:  # pragma: no cover - overridden
-        pass
+
+def _belongs_to_another_engine(key: str, own: str) -> bool:
+    """Whether option ``key`` is named after a registered engine other than ``own`` (the longest registered
+    name that prefixes it wins, so 'dart_x_gain' belongs to an engine 'dart_x', not to 'dart')."""
+    from harness.engines import ENGINES
+
+    owners = [name for name in ENGINES.names() if key.startswith(f"{name}_")]
+    return bool(owners) and max(owners, key=len) != own

@@ -1,6 +1,6 @@
 """DART backend (``dartpy``, camelCase API). The only module that imports ``dartpy``.
 
-Traps handled here (each measured, see shared/notes/engines.md):
+Traps handled here (each measured, see docs/engines.md):
 - ``DartLoader.parseSkeleton`` gives a FLOATING root unless told FIXED, and returns ``None`` (instead of
   raising) for a bad file, a relative path or a missing mesh package: turned into EngineError.
 - A link without ``<inertial>`` gets 1 kg: the engine URDF always writes one (``plants.urdf``).
@@ -25,8 +25,10 @@ from harness.engines.base import (
     CAP_PIN_POINT,
     EngineBase,
     EngineError,
+    EngineOption,
     EngineSettings,
     UnsupportedFeatureError,
+    number,
 )
 
 
@@ -50,6 +52,18 @@ class DartEngine(EngineBase):
     name: ClassVar[str] = "dart"
     capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
+    # The pin is a BallJointConstraint, a DynamicJointConstraint: its ERP is a process-wide static of that class
+    # (default 0.01, which left the pin 0.24 rad off after 3 s, docs/engines.md), NOT of JointConstraint (joint
+    # limits), whose statics have no effect on it. Every constrained DART engine sets the same value.
+    options = {
+        "dart_erp": EngineOption(
+            0.8, number(0.0, 1.0, low_open=True),
+            "DynamicJointConstraint (the pin) error reduction per step, fraction (DART default 0.01); constrained plants only"),
+        "dart_max_error_reduction_velocity": EngineOption(
+            10.0, number(0.0, low_open=True), "the pin's error reduction velocity cap, m/s (DART default 10); constrained plants only"),
+        "dart_cfm": EngineOption(
+            1e-9, number(1e-9), "the pin's constraint force mixing (DART default and minimum 1e-9); constrained plants only"),
+    }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
         super().__init__(plant, settings)
@@ -76,7 +90,6 @@ class DartEngine(EngineBase):
             joint.setForceUpperLimit(0, np.inf)
             index.append(joint.getIndexInSkeleton(0))
         self._index = np.array(index)
-        self._after_step: tuple[np.ndarray, np.ndarray] | None = None
         self._identity = bool(np.all(self._index == np.arange(self.n)))
         self.neutralised += [
             f"time step {self.settings.dt} s (DART default 0.001 s)",
@@ -90,21 +103,15 @@ class DartEngine(EngineBase):
         self._pending_constraints: list = []
         self._constraint_record: list[dict[str, Any]] = []
         self._mimic: list[tuple] = []  # (plant index, child body, parent body, axis in child body frame)
-        self.set_state(np.array(plant.q0), np.array(plant.qd0))
-        self._add_constraints()
+        if plant.constraints:
+            # the pin is built at a feasible state projected from q0 (see _add_pin_point): set q0 first
+            self.set_state(plant.q0, plant.qd0)
+            self._add_constraints()
 
     def _add_constraints(self) -> None:
-        if not self.plant.constraints:
-            return
-        # The pin is a BallJointConstraint, a DynamicJointConstraint: its ERP is a process-wide static of
-        # that class (default 0.01, which left the pin 0.24 rad off after 3 s, engines.md), NOT of
-        # JointConstraint (joint limits), whose statics have no effect on it. Every constrained DART engine
-        # sets the same value.
-        erp = float(self.settings.option("dart_erp", 0.8))
-        max_erv = float(self.settings.option("dart_max_error_reduction_velocity", 10.0))
-        cfm = float(self.settings.option("dart_cfm", 1e-9))
-        if not (0.0 < erp <= 1.0) or not max_erv > 0 or not cfm >= 1e-9:
-            raise EngineError(f"engine 'dart': dart_erp = {erp} must be in (0, 1], dart_max_error_reduction_velocity = {max_erv} > 0, dart_cfm = {cfm} >= 1e-9")
+        erp = self.option_values["dart_erp"]
+        max_erv = self.option_values["dart_max_error_reduction_velocity"]
+        cfm = self.option_values["dart_cfm"]
         joint_constraint = dart.constraint.DynamicJointConstraint
         joint_constraint.setErrorReductionParameter(erp)
         joint_constraint.setMaxErrorReductionVelocity(max_erv)
@@ -120,7 +127,7 @@ class DartEngine(EngineBase):
             *(f"constraint {r['type']}: {r['dart']}" for r in self._constraint_record),
         ]
 
-    def _add_PinPoint(self, constraint) -> None:
+    def _add_pin_point(self, constraint) -> None:
         # BallJointConstraint(body, p) stores p in the body frame at the CURRENT state and p in the world:
         # build it at a feasible configuration so both equal the spec, then put the state back. Its two
         # offsets stay fixed afterwards, so a later set_state does not re-anchor it.
@@ -144,7 +151,7 @@ class DartEngine(EngineBase):
              f"(point-anchor gap {gap:.2g} m there)", "body": host, "feasible_q": feasible.tolist()}
         )
 
-    def _add_CoupleJoints(self, constraint) -> None:
+    def _add_couple_joints(self, constraint) -> None:
         # joint_b becomes a MIMIC joint of joint_a with a bilateral CouplerConstraint (the default Motor type
         # acts on joint_b only, with no reaction on joint_a). Traps measured here, dartpy 6.20:
         # - mMimicDofProps must have exactly getNumDofs() entries: the 6 default entries of JointProperties
@@ -173,7 +180,6 @@ class DartEngine(EngineBase):
         child, parent = joint_b.getChildBodyNode(), joint_b.getParentBodyNode()
         axis = np.asarray(joint_b.getTransformFromChildBodyNode().rotation()) @ np.asarray(joint_b.getAxis(), dtype=float)
         self._mimic.append((self.plant.joints.index(constraint.joint_b), child, parent, axis))
-        self.step = self._step_mimic  # instance attribute: the unconstrained step stays untouched
         self._constraint_record.append(
             {**constraint.describe(), "dart": f"{constraint.joint_b!r} MIMIC of {constraint.joint_a!r}, MimicConstraintType.Coupler, "
              "its torque applied as a moment pair on its child/parent bodies"}
@@ -193,19 +199,6 @@ class DartEngine(EngineBase):
             if parent is not None:
                 parent.addExtTorque(-moment, False)
 
-    def _step_mimic(self, tau, n_steps: int = 1) -> None:
-        """``step`` for plants with coupled joints: as ``step`` plus the MIMIC joints' torques as moment pairs."""
-        skel, world = self.skeleton, self.world
-        tau = self._torque(tau)
-        for _ in range(n_steps):
-            total = tau - self._damping * self._read_state()[1] if self._has_damping else tau
-            skel.setForces(self._full(total))
-            self._apply_mimic_torques(total)
-            world.step()
-        q, qd = self._read_state()
-        self._check_state(q, qd)
-        self._after_step = (q, qd)
-
     def _full(self, x: np.ndarray) -> np.ndarray:
         if self._identity:
             return x
@@ -213,17 +206,10 @@ class DartEngine(EngineBase):
         out[self._index] = x
         return out
 
-    def set_state(self, q, qd) -> None:
-        q = self._vector(q, self.n, "q")
-        qd = self._vector(qd, self.n, "qd")
-        self._after_step = None
+    # -- state and stepping (the hooks of EngineBase)
+    def _write_state(self, q, qd) -> None:
         self.skeleton.setPositions(self._full(q))
         self.skeleton.setVelocities(self._full(qd))
-
-    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        # step() already read the state to check it: hand those arrays out once instead of reading again
-        state, self._after_step = self._after_step, None
-        return state if state is not None else self._read_state()
 
     def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
         q = np.asarray(self.skeleton.getPositions(), dtype=float)
@@ -232,18 +218,14 @@ class DartEngine(EngineBase):
             return q, qd
         return q[self._index], qd[self._index]
 
-    def step(self, tau, n_steps: int = 1) -> None:
-        skel, world = self.skeleton, self.world
-        tau = self._torque(tau)
-        full = self._full(tau)
-        for _ in range(n_steps):
-            if self._has_damping:
-                full = self._full(tau - self._damping * self._read_state()[1])
-            skel.setForces(full)
-            world.step()
-        q, qd = self._read_state()
-        self._check_state(q, qd)
-        self._after_step = (q, qd)
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        # world.step() clears the forces: the base sets them before every step
+        self.skeleton.setForces(self._full(tau))
+        if self._mimic:  # a MIMIC joint ignores its force: its torque acts as a moment pair on its bodies
+            self._apply_mimic_torques(tau)
+
+    def _physics_step(self) -> None:
+        self.world.step()
 
     # -- audit
     def _at(self, q, qd) -> None:

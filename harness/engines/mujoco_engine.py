@@ -1,6 +1,6 @@
 """MuJoCo backend. The only module that imports ``mujoco``.
 
-Traps handled here (each measured, see shared/notes/engines.md):
+Traps handled here (each measured, see docs/engines.md):
 - URDF import fuses static bodies and balances inertia unless told not to: a ``<mujoco><compiler>``
   element is inserted into the engine URDF.
 - A non-finite or huge state triggers a SILENT reset to the default pose: ``mjDSBL_AUTORESET`` is set and
@@ -29,8 +29,10 @@ from harness.engines.base import (
     CAP_PIN_POINT,
     EngineBase,
     EngineError,
+    EngineOption,
     EngineSettings,
-    PhysicsError,
+    number,
+    numbers,
 )
 
 _INTEGRATORS = {
@@ -43,6 +45,12 @@ _WARNINGS = tuple(int(w) for w in mujoco.mjtWarning.__members__.values() if w.na
 # the warnings that mean a diverging state (the others, e.g. a full contact buffer, cannot occur here)
 _BADQPOS, _BADQVEL, _BADQACC = (int(getattr(mujoco.mjtWarning, n)) for n in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC"))
 
+def _solimp(value) -> tuple[float, ...]:
+    """(d0, dwidth[, width[, mid, power]]) -> all five, completed with MuJoCo's defaults (0.001, 0.5, 2)."""
+    solimp = numbers(2, 3, 5)(value)
+    return solimp + (0.001, 0.5, 2.0)[len(solimp) - 2 :]
+
+
 _COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" balanceinertia="false" angle="radian"/></mujoco>'
 
 
@@ -52,6 +60,20 @@ class MujocoEngine(EngineBase):
     name: ClassVar[str] = "mujoco"
     capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
     integrators: ClassVar[tuple[str, ...]] = tuple(_INTEGRATORS)
+    # MuJoCo clamps a time constant below 2 dt up to 2 dt, so the tightest usable one is 2 dt (docs/engines.md:
+    # the default (0.02, 1) left the connect 0.57 rad off after 3 s)
+    options = {
+        "mujoco_solref": EngineOption(
+            lambda settings: (2.0 * settings.dt, 1.0), numbers(2),
+            "equality constraints' solref (time constant s, damping ratio); default (2 dt, 1); constrained plants only"),
+        "mujoco_solimp": EngineOption(
+            (0.99, 0.999, 0.001, 0.5, 2.0), _solimp,
+            "equality constraints' solimp (d0, dwidth, width, mid, power), 2, 3 or 5 values; constrained plants only"),
+        "mujoco_iterations": EngineOption(
+            100, number(1, integer=True), "constraint solver iterations (MuJoCo default 100); constrained plants only"),
+        "mujoco_tolerance": EngineOption(
+            1e-12, number(0.0), "constraint solver tolerance (MuJoCo default 1e-8); constrained plants only"),
+    }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
         super().__init__(plant, settings)
@@ -62,7 +84,7 @@ class MujocoEngine(EngineBase):
         try:
             self.spec = mujoco.MjSpec.from_string(head + sep + _COMPILER + tail)
             self._constraint_record: list[dict[str, Any]] = []
-            self._add_constraints()
+            self._translate_constraints()  # into the spec: equalities must exist before compiling
             self.model = self.spec.compile()
         except ValueError as exc:
             raise EngineError(f"MuJoCo could not load {plant.urdf}: {exc}") from None
@@ -100,26 +122,14 @@ class MujocoEngine(EngineBase):
         self._warnings = 0
         self._bad_state_warnings = tuple(self.data.warning[i] for i in (_BADQPOS, _BADQVEL, _BADQACC))
         self._full_m = np.zeros((self.n, self.n))
-        self.set_state(np.array(plant.q0), np.array(plant.qd0))
+        self._applied = self.data.qfrc_applied
 
     # -- constraints
-    def _add_constraints(self) -> None:
-        self._translate_constraints()
-
     def _solref_solimp(self) -> tuple[list[float], list[float]]:
-        """Constraint stiffness: solref (time constant s, damping ratio), solimp (d0, dwidth, width, mid, power).
+        """Constraint stiffness: solref (time constant s, damping ratio), solimp (d0, dwidth, width, mid, power)."""
+        return list(self.option_values["mujoco_solref"]), list(self.option_values["mujoco_solimp"])
 
-        MuJoCo clamps a time constant below 2 dt up to 2 dt, so the tightest usable one is 2 dt
-        (engines.md: default (0.02, 1) left the connect 0.57 rad off after 3 s)."""
-        dt = self.settings.dt
-        solref = [float(v) for v in self.settings.option("mujoco_solref", (2.0 * dt, 1.0))]
-        solimp = [float(v) for v in self.settings.option("mujoco_solimp", (0.99, 0.999, 0.001, 0.5, 2.0))]
-        if len(solref) != 2 or len(solimp) not in (2, 3, 5):
-            raise EngineError(f"engine 'mujoco': mujoco_solref = {solref} needs 2 values, mujoco_solimp = {solimp} 2, 3 or 5")
-        solimp = solimp + [0.001, 0.5, 2.0][len(solimp) - 2 :]
-        return solref, solimp
-
-    def _add_PinPoint(self, constraint) -> None:
+    def _add_pin_point(self, constraint) -> None:
         # A body-based connect stores its anchor from qpos0; two sites pin the point and the world anchor
         # independently of any state.
         host, pose = self.plant.prepared.frame_in_engine[constraint.link]
@@ -143,7 +153,7 @@ class MujocoEngine(EngineBase):
              "site_pos_in_body": point.tolist(), "solref": solref, "solimp": solimp}
         )
 
-    def _add_CoupleJoints(self, constraint) -> None:
+    def _add_couple_joints(self, constraint) -> None:
         # mjEQ_JOINT: joint1 - qpos0_1 = poly(joint2 - qpos0_2), poly = data[0] + data[1] x + ... + data[4] x^4.
         # Here joint1 = joint_b, joint2 = joint_a; URDF hinges and slides have qpos0 = 0 (checked after compile).
         solref, solimp = self._solref_solimp()
@@ -168,53 +178,49 @@ class MujocoEngine(EngineBase):
                 for joint in (constraint.joint_a, constraint.joint_b):
                     if m.qpos0[int(m.joint(joint).qposadr[0])] != 0:
                         raise EngineError(f"MuJoCo joint {joint!r} has qpos0 != 0; the coupling polynomial assumes 0")
-        m.opt.iterations = int(self.settings.option("mujoco_iterations", 100))
-        m.opt.tolerance = float(self.settings.option("mujoco_tolerance", 1e-12))
+        m.opt.iterations = self.option_values["mujoco_iterations"]
+        m.opt.tolerance = self.option_values["mujoco_tolerance"]
         self.neutralised += [
             f"constraint solver: iterations {m.opt.iterations}, tolerance {m.opt.tolerance:g} (MuJoCo default 100, 1e-8)",
             *(f"constraint {c['type']}: {c['mujoco']}, solref {c['solref']}, solimp {c['solimp']} "
               "(MuJoCo default solref (0.02, 1), solimp (0.9, 0.95, 0.001, 0.5, 2))" for c in self._constraint_record),
         ]
 
-    # -- state
-    def set_state(self, q, qd) -> None:
-        q = self._vector(q, self.n, "q")
-        qd = self._vector(qd, self.n, "qd")
+    # -- state and stepping (the hooks of EngineBase)
+    def _write_state(self, q, qd) -> None:
         d = self.data
         d.qpos[self._qadr] = q
         d.qvel[self._vadr] = qd
         d.qacc_warmstart[:] = 0
         mujoco.mj_forward(self.model, d)
 
-    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
         d = self.data
         if self._identity:
             return d.qpos.copy(), d.qvel.copy()
         return d.qpos[self._qadr], d.qvel[self._vadr]
 
-    def step(self, tau, n_steps: int = 1) -> None:
-        m, d = self.model, self.data
-        applied = d.qfrc_applied
-        tau = self._torque(tau)
-        for _ in range(n_steps):
-            if self._has_damping:
-                qd = d.qvel if self._identity else d.qvel[self._vadr]
-                total = tau - self._damping * qd
-            else:
-                total = tau
-            if self._identity:
-                applied[:] = total
-            else:
-                applied[self._vadr] = total
-            mujoco.mj_step(m, d)
+    def _joint_velocities(self) -> np.ndarray:
+        return self.data.qvel if self._identity else self.data.qvel[self._vadr]  # a view: only read
+
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        if self._identity:
+            self._applied[:] = tau
+        else:
+            self._applied[self._vadr] = tau
+
+    def _physics_step(self) -> None:
+        mujoco.mj_step(self.model, self.data)
+
+    def _simulator_instability(self) -> str | None:
         bad_qpos, bad_qvel, bad_qacc = self._bad_state_warnings  # live views into d.warning
         count = bad_qpos.number + bad_qvel.number + bad_qacc.number
-        if count != self._warnings:
-            self._warnings = count
-            warning = d.warning
-            names = [mujoco.mjtWarning(i).name for i in _WARNINGS if warning[i].number]
-            raise PhysicsError(f"engine 'mujoco' flagged instability ({', '.join(names)}) at t = {d.time:.6g} s")
-        self._check_state(d.qpos, d.qvel)  # views: _check_state only reads
+        if count == self._warnings:
+            return None
+        self._warnings = count
+        warning = self.data.warning
+        names = [mujoco.mjtWarning(i).name for i in _WARNINGS if warning[i].number]
+        return f"flagged instability ({', '.join(names)}) at t = {self.data.time:.6g} s"
 
     # -- audit
     def _at(self, q, qd, tau=None) -> None:
@@ -288,4 +294,4 @@ class MujocoEngine(EngineBase):
         return record
 
     def close(self) -> None:
-        self.data = None
+        self.data = self._applied = None

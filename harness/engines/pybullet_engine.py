@@ -1,6 +1,6 @@
 """PyBullet backend. The only module that imports ``pybullet``.
 
-Traps handled here (each measured, see shared/notes/engines.md):
+Traps handled here (each measured, see docs/engines.md):
 - Every joint has a velocity motor by default: switched off with VELOCITY_CONTROL and forces = 0.
 - Inertia is recomputed from collision shapes unless ``URDF_USE_INERTIA_FROM_FILE``.
 - Links have linear/angular damping 0.04 and joints a speed clamp of 100 rad/s: both set to 0 / off.
@@ -26,8 +26,10 @@ from harness.engines.base import (
     CAP_PIN_POINT,
     EngineBase,
     EngineError,
+    EngineOption,
     EngineSettings,
     UnsupportedFeatureError,
+    number,
 )
 
 
@@ -63,6 +65,21 @@ class PybulletEngine(EngineBase):
     name: ClassVar[str] = "pybullet"
     capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
+    # docs/engines.md: erp 0.8, maxForce 1e6 held the pin to 8.3e-6 m; a constraint's own erp acts on JOINT_GEAR
+    # only (changeConstraint(erp=...) has no effect on a multibody point-to-point constraint: measured on PyBullet
+    # 3.2.7, identical trajectories for 0.2 and 0.8), the global erp on the pin
+    options = {
+        "pybullet_erp": EngineOption(
+            0.8, number(0.0, 1.0), "JOINT_GEAR (joint coupling) error reduction per step, fraction; constrained plants only"),
+        "pybullet_max_force": EngineOption(
+            1e8, number(0.0, low_open=True), "force cap of every constraint, N or N m; constrained plants only"),
+        "pybullet_global_erp": EngineOption(
+            0.8, number(0.0, 1.0), "global error reduction (acts on the pin), fraction (default 0.2); constrained plants only"),
+        "pybullet_solver_iterations": EngineOption(
+            200, number(1, integer=True), "numSolverIterations (PyBullet default 50); constrained plants only"),
+        "pybullet_solver_residual": EngineOption(
+            1e-12, number(0.0), "solverResidualThreshold (PyBullet default 1e-7); constrained plants only"),
+    }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
         super().__init__(plant, settings)
@@ -92,7 +109,6 @@ class PybulletEngine(EngineBase):
             if missing or len(names) != self.n:
                 raise EngineError(f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected {list(plant.joints)}")
             self.joint_index = [names[j][0] for j in plant.joints]
-            self._after_step: tuple[np.ndarray, np.ndarray] | None = None
             self._link_index = {pybullet.getJointInfo(self.body, i, physicsClientId=c)[12].decode(): i for i in range(self.n)}
             self._link_index[plant.prepared.root] = -1
             pybullet.setJointMotorControlArray(
@@ -116,28 +132,14 @@ class PybulletEngine(EngineBase):
             ]
             self._constraint_ids: list[int] = []
             self._constraint_record: list[dict[str, Any]] = []
-            self._add_constraints()
-            self.set_state(np.array(plant.q0), np.array(plant.qd0))
+            if plant.constraints:
+                self._translate_constraints()
+                self._configure_constraint_solver()
         except BaseException:
             self.close()
             raise
 
-    def _add_constraints(self) -> None:
-        self._translate_constraints()
-        if self.plant.constraints:
-            self._configure_constraint_solver()
-
-    def _constraint_options(self) -> tuple[float, float]:
-        """(erp, maxForce): per-constraint error reduction (fraction of the position error removed per step;
-        it acts on JOINT_GEAR only) and force cap (N or N m). engines.md: erp 0.8, maxForce 1e6 held the pin
-        to 8.3e-6 m."""
-        erp = float(self.settings.option("pybullet_erp", 0.8))
-        max_force = float(self.settings.option("pybullet_max_force", 1e8))
-        if not (0.0 <= erp <= 1.0) or not max_force > 0:
-            raise EngineError(f"engine 'pybullet': pybullet_erp = {erp} must be in [0, 1], pybullet_max_force = {max_force} > 0")
-        return erp, max_force
-
-    def _add_PinPoint(self, constraint) -> None:
+    def _add_pin_point(self, constraint) -> None:
         c = self.client
         host, pose = self.plant.prepared.frame_in_engine[constraint.link]
         link = self._link_index[host]
@@ -149,23 +151,21 @@ class PybulletEngine(EngineBase):
         com_pos, com_orn = np.asarray(info[3]), info[4]
         rot = np.asarray(pybullet.getMatrixFromQuaternion(com_orn)).reshape(3, 3)
         pivot = rot.T @ (point - com_pos)
-        _, max_force = self._constraint_options()
+        max_force = self.option_values["pybullet_max_force"]
         uid = pybullet.createConstraint(
             self.body, link, -1, -1, pybullet.JOINT_POINT2POINT, [0.0, 0.0, 0.0],
             parentFramePosition=pivot.tolist(), childFramePosition=list(constraint.anchor_in_world), physicsClientId=c,
         )
-        # changeConstraint(erp=...) has no effect on a multibody point-to-point constraint (measured on
-        # PyBullet 3.2.7: identical trajectories for 0.2 and 0.8); the global erp of setPhysicsEngineParameter
-        # governs it, so that is what is recorded (see _configure_constraint_solver)
+        # the global erp of setPhysicsEngineParameter governs the pin, so that is what is recorded
         pybullet.changeConstraint(uid, maxForce=max_force, physicsClientId=c)
         self._constraint_ids.append(uid)
-        global_erp = float(self.settings.option("pybullet_global_erp", 0.8))
+        global_erp = self.option_values["pybullet_global_erp"]
         self._constraint_record.append(
             {**constraint.describe(), "pybullet": "JOINT_POINT2POINT to the world (-1), stabilised by the global erp",
              "link_index": link, "pivot_in_com_frame": pivot.tolist(), "erp": global_erp, "maxForce": max_force}
         )
 
-    def _add_CoupleJoints(self, constraint) -> None:
+    def _add_couple_joints(self, constraint) -> None:
         # btMultiBodyGearConstraint holds q_parent + gearRatio * q_child = relativePositionTarget; with
         # parent = joint_a, child = joint_b: q_b = ratio q_a + offset <=> q_a - q_b / ratio = -offset / ratio.
         c = self.client
@@ -173,7 +173,7 @@ class PybulletEngine(EngineBase):
         a, b = index[constraint.joint_a], index[constraint.joint_b]
         gear_ratio = -1.0 / float(constraint.ratio)
         target = -float(constraint.offset) / float(constraint.ratio)
-        erp, max_force = self._constraint_options()
+        erp, max_force = self.option_values["pybullet_erp"], self.option_values["pybullet_max_force"]
         uid = pybullet.createConstraint(
             self.body, a, self.body, b, pybullet.JOINT_GEAR, [0.0, 1.0, 0.0],
             parentFramePosition=[0.0, 0.0, 0.0], childFramePosition=[0.0, 0.0, 0.0], physicsClientId=c,
@@ -190,9 +190,9 @@ class PybulletEngine(EngineBase):
     def _configure_constraint_solver(self) -> None:
         """Global solver settings, changed only for constrained plants (unconstrained runs keep the defaults)."""
         params = {
-            "erp": float(self.settings.option("pybullet_global_erp", 0.8)),
-            "numSolverIterations": int(self.settings.option("pybullet_solver_iterations", 200)),
-            "solverResidualThreshold": float(self.settings.option("pybullet_solver_residual", 1e-12)),
+            "erp": self.option_values["pybullet_global_erp"],
+            "numSolverIterations": self.option_values["pybullet_solver_iterations"],
+            "solverResidualThreshold": self.option_values["pybullet_solver_residual"],
         }
         pybullet.setPhysicsEngineParameter(**params, physicsClientId=self.client)
         self._solver_params = params
@@ -202,37 +202,27 @@ class PybulletEngine(EngineBase):
             *(f"constraint {r['type']}: {r['pybullet']}, erp {r['erp']}, maxForce {r['maxForce']:g}" for r in self._constraint_record),
         ]
 
-    def set_state(self, q, qd) -> None:
-        q = self._vector(q, self.n, "q")
-        qd = self._vector(qd, self.n, "qd")
-        self._after_step = None
+    # -- state and stepping (the hooks of EngineBase)
+    def _write_state(self, q, qd) -> None:
         pybullet.resetJointStatesMultiDof(
             self.body, self.joint_index, [[v] for v in q], targetVelocities=[[v] for v in qd], physicsClientId=self.client
         )
-
-    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        # step() already read the state to check it: hand those arrays out once instead of asking again
-        # (getJointStates is ~2.5 us, a third of a closed-loop tick)
-        state, self._after_step = self._after_step, None
-        return state if state is not None else self._read_state()
 
     def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
         q, qd = list(zip(*pybullet.getJointStates(self.body, self.joint_index, physicsClientId=self.client)))[:2]
         return np.array(q), np.array(qd)
 
-    def step(self, tau, n_steps: int = 1) -> None:
-        c, body, joints = self.client, self.body, self.joint_index
-        tau = self._torque(tau)
-        forces = tau.tolist()
-        for _ in range(n_steps):
-            if self._has_damping:
-                qd = np.array([s[1] for s in pybullet.getJointStates(body, joints, physicsClientId=c)])
-                forces = (tau - self._damping * qd).tolist()
-            pybullet.setJointMotorControlArray(body, joints, pybullet.TORQUE_CONTROL, forces=forces, physicsClientId=c)
-            pybullet.stepSimulation(physicsClientId=c)
-        q, qd = self._read_state()
-        self._check_state(q, qd)
-        self._after_step = (q, qd)
+    def _joint_velocities(self) -> np.ndarray:
+        return np.array([s[1] for s in pybullet.getJointStates(self.body, self.joint_index, physicsClientId=self.client)])
+
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        # TORQUE_CONTROL forces are cleared by every stepSimulation: the base sends them before each step
+        pybullet.setJointMotorControlArray(
+            self.body, self.joint_index, pybullet.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client
+        )
+
+    def _physics_step(self) -> None:
+        pybullet.stepSimulation(physicsClientId=self.client)
 
     def raw_loop(self, steps: int) -> float:
         c, body, joints = self.client, self.body, self.joint_index
@@ -268,10 +258,10 @@ class PybulletEngine(EngineBase):
         for uid in self._constraint_ids:
             pybullet.changeConstraint(uid, maxForce=0.0, physicsClientId=c)
         try:
-            self.set_state(q, qd)
-            pybullet.setJointMotorControlArray(self.body, self.joint_index, pybullet.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=c)
-            pybullet.stepSimulation(physicsClientId=c)
-            _, qd_next = self.get_state()
+            self._write_state(q, qd)
+            self._apply_torque(tau)
+            self._physics_step()
+            _, qd_next = self._read_state()
         finally:
             pybullet.restoreState(saved, physicsClientId=c)
             pybullet.removeState(saved, physicsClientId=c)

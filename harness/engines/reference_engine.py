@@ -6,14 +6,15 @@ plant, the same zero-order-hold torques and the same time grid? Two integrators:
 ``"euler"`` (the ``EngineSettings`` default)
     The discrete reference: one semi-implicit Euler step per physics step, exactly
     ``plant.reference().step_euler`` (``ConstraintModel.step_euler`` for constrained plants), the rule all
-    three simulators use. Joint damping is evaluated at the start of each step and held over it, as the
-    harness does on every engine.
+    three simulators use. Joint damping is evaluated at the start of each step and held over it by
+    ``EngineBase.step``, as on every engine.
 
 ``"dop853"``
     The continuous reference: the ODE q' = v, v' = q''(q, v, tau) integrated by
-    ``scipy.integrate.solve_ivp(method="DOP853")`` to ``rtol`` / ``atol`` (default 1e-12 each; engine
-    options ``"rtol"`` / ``"atol"``, and ``"max_step"`` in s, default unlimited). The torque is held constant over each ``step`` call (zero-order hold,
-    exactly as engines see it), but joint damping -damping * v is *inside* the ODE, i.e. continuous: that is
+    ``scipy.integrate.solve_ivp(method="DOP853")`` to ``reference_rtol`` / ``reference_atol`` (engine options,
+    default 1e-12 each; ``reference_max_step`` in s, default unlimited). The torque is held constant over each
+    ``step`` call (zero-order hold, exactly as engines see it; the ``_advance_interval`` hook of
+    ``EngineBase``), but joint damping -damping * v is *inside* the ODE, i.e. continuous: that is
     the continuous truth, whereas every engine holds the damping torque of the step's start over the step
     (an O(dt) difference that vanishes with dt). Because the torque is constant over a whole ``step(tau,
     n_steps)`` call, the call is integrated as one interval [t, t + n_steps dt]: the result does not depend
@@ -22,7 +23,7 @@ plant, the same zero-order-hold torques and the same time grid? Two integrators:
 Constrained plants (``pin_point``, ``couple_joints``): q'' and the multipliers come from the exact KKT system
 of ``plants.constraints.ConstraintModel.forward_dynamics`` (eq. 28, 31): J q'' = -psi. Without stabilisation
 phi drifts only as fast as the integration error, so with DOP853 phi stays at the integrator tolerance and
-Baumgarte stabilisation is OFF by default. Engine option ``"baumgarte"`` = omega (1/s) replaces the
+Baumgarte stabilisation is OFF by default. Engine option ``reference_baumgarte`` = omega (1/s) replaces the
 acceleration constraint by J q'' = -psi - 2 omega J q' - omega^2 phi (critically damped drift decay); it is
 mostly useful with ``"euler"``, whose drift grows like dt.
 
@@ -32,6 +33,7 @@ the record lists what the model assumes.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import numpy as np
@@ -43,9 +45,10 @@ from harness.engines.base import (
     CAP_PIN_POINT,
     EngineBase,
     EngineError,
+    EngineOption,
     EngineSettings,
     PhysicsError,
-    UnsupportedFeatureError,
+    number,
 )
 
 #: Default solve_ivp tolerances of the "dop853" integrator (relative, absolute in rad and rad/s).
@@ -61,6 +64,17 @@ class ReferenceEngine(EngineBase):
     name: ClassVar[str] = "reference"
     capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
     integrators: ClassVar[tuple[str, ...]] = ("euler", "dop853")
+    options = {
+        "reference_rtol": EngineOption(
+            DEFAULT_RTOL, number(_MIN_RTOL, 1.0, high_open=True), "DOP853 relative tolerance (dop853 only)"),
+        "reference_atol": EngineOption(
+            DEFAULT_ATOL, number(0.0, 1.0, low_open=True, high_open=True), "DOP853 absolute tolerance, rad and rad/s (dop853 only)"),
+        "reference_max_step": EngineOption(
+            None, number(0.0, low_open=True, allow_none=True), "DOP853 largest step in s, none = unlimited (dop853 only)"),
+        "reference_baumgarte": EngineOption(
+            0.0, number(0.0, math.inf, high_open=True),
+            "Baumgarte drift correction omega, 1/s, 0 = off (constrained plants only; mostly useful with euler)"),
+    }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
         super().__init__(plant, settings)
@@ -76,21 +90,19 @@ class ReferenceEngine(EngineBase):
             )
         except ValueError as exc:
             raise EngineError(f"Pinocchio could not load {plant.urdf}: {exc}") from None
-        self.rtol = float(s.option("rtol", DEFAULT_RTOL))
-        self.atol = float(s.option("atol", DEFAULT_ATOL))
-        if not (_MIN_RTOL <= self.rtol < 1) or not (0 < self.atol < 1):
-            raise EngineError(
-                f"engine 'reference': rtol = {self.rtol:g}, atol = {self.atol:g}; need {_MIN_RTOL:.2g} <= rtol < 1 and 0 < atol < 1"
-            )
-        self.max_step = float(s.option("max_step", np.inf))
-        if not self.max_step > 0:
-            raise EngineError(f"engine 'reference': max_step = {self.max_step!r} s must be > 0")
-        self.baumgarte = float(s.option("baumgarte", 0.0))
-        if not (np.isfinite(self.baumgarte) and self.baumgarte >= 0):
-            raise EngineError(f"engine 'reference': baumgarte = {self.baumgarte!r} 1/s must be >= 0")
-        self._cm = self._constraint_model() if plant.constraints else None
+        self.rtol = self.option_values["reference_rtol"]
+        self.atol = self.option_values["reference_atol"]
+        max_step = self.option_values["reference_max_step"]
+        self.max_step = math.inf if max_step is None else max_step
+        self.baumgarte = self.option_values["reference_baumgarte"]
         self._euler = s.integrator == "euler"
+        # euler: EngineBase.step adds the damping torque held over each physics step, so q'' is the tree's
+        # (undamped); dop853: damping is continuous, inside the ODE
+        self._model = self._tree if self._euler else self._dyn
+        self._cm = self._constraint_model() if plant.constraints else None
+        self._enforced: list = []  # the constraints handed to the hooks (by EngineBase, after __init__)
         self._first_step: float | None = None
+        self._tau = np.zeros(self.n)
         self._closed = False
         self.time = 0.0
         if self._euler:
@@ -107,27 +119,32 @@ class ReferenceEngine(EngineBase):
                 "constraints exact (KKT of ConstraintModel.forward_dynamics), "
                 + (f"Baumgarte omega {self.baumgarte:g} 1/s" if self.baumgarte else "no Baumgarte stabilisation")
             )
-        self.set_state(np.array(plant.q0), np.array(plant.qd0))
 
     def _constraint_model(self):
-        from plants.constraints import ConstraintError, ConstraintModel, CoupleJoints, PinPoint
+        from plants.constraints import ConstraintError, ConstraintModel
 
-        for constraint in self.plant.constraints:
-            if not isinstance(constraint, (PinPoint, CoupleJoints)):
-                raise UnsupportedFeatureError(f"engine 'reference' cannot enforce constraint {constraint!r}")
         try:
             model = ConstraintModel(self.plant)  # a fresh instance (plant.constraint_model() is shared)
         except ConstraintError as exc:
             raise EngineError(f"engine 'reference': {exc}") from None
-        model.ref = self._dyn  # same model, this engine's gravity and scratch data
+        model.ref = self._model  # same model, this engine's gravity, damping convention and scratch data
         return model
+
+    # -- constraints: ConstraintModel(plant) already holds a row block for each of the plant's constraints;
+    # the hooks record which ones its exact KKT system enforces
+    def _add_pin_point(self, constraint) -> None:
+        self._enforced.append(constraint)
+
+    def _add_couple_joints(self, constraint) -> None:
+        self._enforced.append(constraint)
 
     # -- dynamics
     def _qdd(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """q'' (n,) rad/s^2 with joint damping, constrained if the plant is."""
+        """q'' (n,) rad/s^2 for torque tau, constrained if the plant is; joint damping included only for
+        dop853 (see ``_model``)."""
         cm = self._cm
         if cm is None:
-            return self._dyn.forward_dynamics(q, qd, tau)
+            return self._model.forward_dynamics(q, qd, tau)
         if not self.baumgarte:
             return cm.forward_dynamics(q, qd, tau)[0]
         w = self.baumgarte
@@ -140,32 +157,32 @@ class ReferenceEngine(EngineBase):
         rhs = np.concatenate([tau - h, -cm.psi(q, qd) - 2.0 * w * (jac @ qd) - w * w * cm.phi(q)])
         return np.linalg.solve(kkt, rhs)[: self.n]
 
-    # -- state
-    def set_state(self, q, qd) -> None:
-        self._q = self._vector(q, self.n, "q").copy()
-        self._qd = self._vector(qd, self.n, "qd").copy()
+    # -- state and stepping (the hooks of EngineBase)
+    def _write_state(self, q, qd) -> None:
+        self._q = q.copy()
+        self._qd = qd.copy()
         self._first_step = None  # so a re-run from the same state repeats bit for bit
 
-    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self._q.copy(), self._qd.copy()
 
-    def step(self, tau, n_steps: int = 1) -> None:
-        tau = self._vector(tau, self.n, "tau")
-        if not np.all(np.isfinite(tau)):
-            raise PhysicsError(f"engine 'reference': non-finite torque {tau} at t = {self.time:.6g} s")
-        if n_steps < 1:
-            return
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        self._tau = tau
+
+    def _physics_step(self) -> None:
+        """One semi-implicit Euler step (the "euler" integrator)."""
         dt = self.settings.dt
+        qd = self._qd + dt * self._qdd(self._q, self._qd, self._tau)
+        self._q = self._q + dt * qd
+        self._qd = qd
+        self.time += dt
+
+    def _advance_interval(self, tau: np.ndarray, n_steps: int) -> None:
         if self._euler:
-            q, qd = self._q, self._qd
-            for _ in range(n_steps):
-                qd = qd + dt * self._qdd(q, qd, tau)
-                q = q + dt * qd
-                self._check_state(q, qd)
-            self._q, self._qd = q, qd
+            super()._advance_interval(tau, n_steps)
         else:
-            self._integrate(tau, n_steps * dt)
-        self.time += n_steps * dt
+            self._integrate(tau, n_steps * self.settings.dt)
+            self.time += n_steps * self.settings.dt
 
     def _integrate(self, tau: np.ndarray, span: float) -> None:
         from scipy.integrate import solve_ivp
@@ -183,11 +200,9 @@ class ReferenceEngine(EngineBase):
         if sol.status != 0:
             raise PhysicsError(f"engine 'reference': DOP853 failed at t = {self.time:.6g} s: {sol.message}")
         y = sol.y[:, -1]
-        q, qd = y[:n].copy(), y[n:].copy()
-        self._check_state(q, qd)
         if sol.t.size > 2:  # the last step is cut to hit the end; the one before is the solver's own choice
             self._first_step = float(sol.t[-2] - sol.t[-3])
-        self._q, self._qd = q, qd
+        self._q, self._qd = y[:n].copy(), y[n:].copy()  # EngineBase.step checks them
 
     # -- audit: the tree model straight from Pinocchio (no damping, constraints switched off)
     def mass_matrix(self, q) -> np.ndarray:
@@ -222,7 +237,7 @@ class ReferenceEngine(EngineBase):
             native["constraints"] = {
                 "method": "exact KKT (ConstraintModel.forward_dynamics)",
                 "baumgarte_omega": self.baumgarte,
-                "constraints": [c.describe() for c in self.plant.constraints],
+                "constraints": [c.describe() for c in self._enforced],
             }
         record["native"] = native
         return record

@@ -15,7 +15,7 @@ import pytest
 import controllers
 import harness
 import plants
-from harness.engines import EngineBase, EngineSettings, PhysicsError, register_engine, unregister_engine
+from harness.engines import EngineBase, EngineSettings, register_engine, unregister_engine
 from harness.experiments import parse
 from harness.runner import run_experiment
 from harness.testing import check_engine
@@ -66,40 +66,42 @@ def test_a_plant_with_a_missing_mesh_package_is_refused(tmp_path):
 
 
 class PinocchioEulerEngine(EngineBase):
-    """A third-party engine written against the protocol: Pinocchio's ABA stepped by semi-implicit Euler."""
+    """A third-party engine written against the template: Pinocchio's ABA stepped by semi-implicit Euler.
+    EngineBase.step checks the torque, adds the joint damping before every step and checks the state."""
 
     name = "api_test_pinocchio"
     capabilities = frozenset({harness.engines.CAP_AUDIT})
     integrators = ("euler",)
 
     def __init__(self, plant, settings: EngineSettings | None = None):
-        super().__init__(plant, settings)
-        if plant.constraints:
-            raise harness.UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraints")
-        self._ref = plant.reference()
+        super().__init__(plant, settings)  # refuses a constrained plant: no constraint capability is declared
+        from plants.reference import ReferenceDynamics
+
+        # the tree model without damping: EngineBase.step adds -damping * q' to the torque before every step
+        self._tree = ReferenceDynamics(plant.prepared.reference_path, plant.joints, np.zeros(plant.n), gravity=self.settings.gravity)
+        self._tau = np.zeros(self.n)
         self.neutralised.append("none: Pinocchio has no hidden defaults")
-        self.set_state(np.array(plant.q0), np.array(plant.qd0))
 
-    def set_state(self, q, qd):
-        self._q, self._qd = self._vector(q, self.n, "q").copy(), self._vector(qd, self.n, "qd").copy()
+    def _write_state(self, q, qd):
+        self._q, self._qd = q.copy(), qd.copy()
 
-    def get_state(self):
+    def _read_state(self):
         return self._q.copy(), self._qd.copy()
 
-    def step(self, tau, n_steps=1):
-        tau = self._torque(tau)
-        for _ in range(n_steps):
-            self._q, self._qd = self._ref.step_euler(self._q, self._qd, tau, self.settings.dt)
-        self._check_state(self._q, self._qd)
+    def _apply_torque(self, tau):
+        self._tau = tau
+
+    def _physics_step(self):
+        self._q, self._qd = self._tree.step_euler(self._q, self._qd, self._tau, self.settings.dt)
 
     def mass_matrix(self, q):
-        return self._ref.mass_matrix(q)
+        return self._tree.mass_matrix(q)
 
     def bias(self, q, qd):
-        return self._ref.bias(q, qd)
+        return self._tree.bias(q, qd)
 
     def forward_dynamics(self, q, qd, tau):
-        return self._ref.forward_dynamics(q, qd, np.asarray(tau) - self._ref.damping_torque(qd))
+        return self._tree.forward_dynamics(q, qd, tau)
 
     @classmethod
     def version(cls):

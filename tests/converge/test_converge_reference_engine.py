@@ -161,11 +161,11 @@ def test_unsupported_integrator(make):
 
 def test_bad_tolerance(make):
     with pytest.raises(EngineError, match="rtol"):
-        make("pendulum1", integrator="dop853", rtol=0.0)
+        make("pendulum1", integrator="dop853", reference_rtol=0.0)
 
 
 def test_settings_record(make):
-    record = make("pendulum1", integrator="dop853", dt=5e-4, rtol=1e-11, atol=1e-13).settings_record()
+    record = make("pendulum1", integrator="dop853", dt=5e-4, reference_rtol=1e-11, reference_atol=1e-13).settings_record()
     assert record["engine"] == "reference" and "pin" in record["version"] and "scipy" in record["version"]
     assert record["settings"]["integrator"] == "dop853" and record["settings"]["dt"] == 5e-4
     assert record["native"]["rtol"] == 1e-11 and record["native"]["atol"] == 1e-13
@@ -221,7 +221,7 @@ def test_baumgarte_pulls_euler_drift_back(make):
     qd0 = model.projector_beta(np.array(plant.q0)) @ np.array([3.0, 0.0, 0.0])
     drift = {}
     for omega in (0.0, 50.0):
-        engine = make(plant, dt=1e-3, baumgarte=omega)
+        engine = make(plant, dt=1e-3, reference_baumgarte=omega)
         engine.set_state(np.array(plant.q0), qd0)
         engine.step(np.zeros(3), n_steps=1000)
         drift[omega] = model.violation(engine.get_state()[0])
