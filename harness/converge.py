@@ -34,9 +34,14 @@ well above 1e-12 rad (for RK4, use coarser dt).
 Engines are given as ``"name"`` (its default integrator, ``"euler"``) or ``"name:integrator"``
 (``"mujoco:rk4"``): each is a row of its own.
 
-Cases (see :func:`resolve_case`): a free swing (zero torque from q0, q'0) or a closed loop with a registered
-controller, from a simple dict, a stored case (``OUT/cases/<id>`` or its ``case.json``), or a built-in
-experiment with a scenario and controller label (``"paper:fig1:model_free"``, also ``"paper/fig1"``).
+Cases (see :func:`resolve_case`): a free swing (the ``zero_torque`` controller from q0, q'0) or a closed loop
+with a registered controller, from a simple dict, a stored case (``OUT/cases/<id>`` or its ``case.json``), or
+one case of an experiment (``"paper:fig1:computed_torque:0"``). Every case is a :class:`harness.cases.CaseSpec`,
+run by :meth:`CaseSpec.run` like any case of a sweep.
+
+A row whose observed order is far from its integrator's (sensor noise or estimator lag that does not shrink with
+dt) gets status ``"not applicable"``: its residual would say nothing about modelling. Tables and figures are in
+:mod:`harness.converge_report`; the command is ``simxval converge`` (``harness.cli``).
 """
 
 from __future__ import annotations
@@ -53,6 +58,7 @@ import numpy as np
 if TYPE_CHECKING:
     import pandas as pd
 
+    from harness.cases import CaseSpec
     from plants import Plant
 
 #: The continuous reference: engine and integrator.
@@ -77,36 +83,52 @@ class ConvergeError(ValueError):
 
 @dataclass(frozen=True)
 class ConvergeCase:
-    """One scenario to study: a plant, an initial state and either zero torque or a controller.
+    """One scenario to study: a case spec (a free swing is the ``zero_torque`` controller) on its plant.
 
-    Attributes:
-        plant: the plant.
-        q0, qd0: initial state (n,) rad, rad/s (projected onto the constraints for a constrained plant).
-        duration: simulated time in s.
-        controller: None for a free swing (zero torque), else ``{"type": name, "params": {...}}`` for
-            ``controllers.make_controller`` (``gamma_fraction`` is resolved against the control period).
-        target: (n,) rad, the constant reference of a closed loop (ignored by a free swing).
-        torque_limits: None, ``"plant"`` or (n,) N m (applied by the harness).
-        noise_std, quantization, seed: sensor settings of ``harness.simulate``.
-        control_dt: the case's own control period in s, or None (see :func:`converge`).
-        engine_settings: extra ``EngineSettings`` fields / engine options (the integrator is set per row).
-        label: a short name for tables and figure titles.
+    ``spec`` is the same :class:`harness.cases.CaseSpec` an experiment runs (its engine is set per row), so a
+    study reruns exactly what a sweep ran; ``label`` names it in tables and figure titles; ``custom`` marks a
+    user-supplied runner, for which only ``plant`` (may be None), ``duration`` and ``label`` mean anything.
     """
 
-    plant: "Plant"
-    q0: tuple[float, ...]
-    qd0: tuple[float, ...]
-    duration: float
-    controller: Mapping[str, Any] | None = None
-    target: tuple[float, ...] | None = None
-    torque_limits: Any = None
-    noise_std: float = 0.0
-    quantization: float = 0.0
-    seed: int = 0
-    control_dt: float | None = None
-    engine_settings: Mapping[str, Any] = field(default_factory=dict)
+    plant: "Plant | None"
+    spec: "CaseSpec | None"
     label: str = ""
-    custom: bool = False  # set for a user runner: then only plant (may be None), duration and label mean anything
+    custom: bool = False
+    custom_duration: float = math.nan
+
+    # -- the spec's fields, for tables and tests
+    @property
+    def controller(self) -> dict[str, Any] | None:
+        """None for a free swing, else ``{"type": ..., "params": {...}}`` (gamma resolved)."""
+        if self.spec is None or self.spec.controller.type == FREE_SWING_CONTROLLER:
+            return None
+        return {"type": self.spec.controller.type, "params": dict(self.spec.controller.params)}
+
+    @property
+    def q0(self) -> tuple[float, ...]:
+        return () if self.spec is None else self.spec.scenario.q0
+
+    @property
+    def qd0(self) -> tuple[float, ...]:
+        if self.spec is None:
+            return ()
+        return self.spec.scenario.qd0 or (0.0,) * len(self.spec.scenario.q0)
+
+    @property
+    def target(self) -> tuple[float, ...] | None:
+        return None if self.controller is None else self.spec.scenario.target
+
+    @property
+    def duration(self) -> float:
+        return self.custom_duration if self.spec is None else self.spec.scenario.duration
+
+    @property
+    def control_dt(self) -> float | None:
+        return None if self.spec is None else self.spec.scenario.control_dt
+
+    @property
+    def sensor_noise(self) -> bool:
+        return self.spec is not None and (self.spec.scenario.noise_std > 0 or self.spec.scenario.quantization > 0)
 
     @property
     def kind(self) -> str:
@@ -115,62 +137,46 @@ class ConvergeCase:
         return "free swing" if self.controller is None else f"closed loop ({self.controller['type']})"
 
     def describe(self) -> dict[str, Any]:
-        return {
-            "label": self.label, "plant": getattr(self.plant, "name", None), "kind": self.kind, "q0": list(self.q0), "qd0": list(self.qd0),
-            "duration": self.duration, "controller": None if self.controller is None else dict(self.controller),
-            "target": None if self.target is None else list(self.target), "torque_limits": self.torque_limits,
-            "noise_std": self.noise_std, "quantization": self.quantization, "seed": self.seed,
-            "engine_settings": dict(self.engine_settings),
-        }
+        return {"label": self.label, "plant": getattr(self.plant, "name", None), "kind": self.kind,
+                "duration": self.duration, "spec": None if self.spec is None else self.spec.to_dict()}
 
 
-class _ZeroTorque:
-    """The free-swing "controller": zero torque at every tick."""
-
-    name = "zero_torque"
-
-    def reset(self, plant, control_dt: float) -> None:
-        self._zeros = np.zeros(plant.n)
-
-    def compute(self, measurement) -> np.ndarray:
-        return self._zeros
-
-    def describe(self) -> dict[str, Any]:
-        return {"name": self.name}
+#: The controller of a free swing.
+FREE_SWING_CONTROLLER = "zero_torque"
+_SIMPLE_KEYS = ("plant", "q0", "qd0", "duration", "controller", "target", "torque_limits", "noise_std", "quantization",
+                "seed", "control_dt", "engine_settings", "label")
 
 
 def case_from_dict(spec: Mapping[str, Any], label: str = "") -> ConvergeCase:
     """A case from a simple dict, a stored experiment spec or a stored ``case.json`` record.
 
     Simple dict keys: ``plant`` (registered name, required), ``q0``, ``qd0`` (default the plant's),
-    ``duration`` (s, default 1), ``controller`` (None / absent = free swing, or ``{"type", "params"}``),
-    ``target`` (required with a controller), ``torque_limits`` (None, ``"none"``, ``"plant"`` or N m),
-    ``noise_std``, ``quantization``, ``seed``, ``control_dt``, ``engine_settings``, ``label``.
+    ``duration`` (s, default 1), ``controller`` (None / absent = free swing, or ``{"type", "params"}``, where
+    ``gamma_fraction`` is resolved against the control period), ``target`` (required with a controller),
+    ``torque_limits`` (None, ``"none"``, ``"plant"`` or N m), ``noise_std``, ``quantization``, ``seed``,
+    ``control_dt`` (default 1 ms), ``engine_settings``, ``label``.
     """
-    import plants
+    from harness.cases import CaseSpec
 
     spec = dict(spec)
     if "spec" in spec and isinstance(spec["spec"], Mapping):  # a stored case.json record
         label = label or str(spec.get("case_id", ""))
         spec = dict(spec["spec"])
     if "scenario" in spec and isinstance(spec["scenario"], Mapping):  # an experiment case spec
-        scenario, controller = dict(spec["scenario"]), spec.get("controller")
-        label = label or "/".join(x for x in (str(spec.get("experiment", "")), scenario.get("name", ""), (controller or {}).get("label", "")) if x)
-        flat = {
-            "plant": scenario["plant"], "q0": scenario.get("q0"), "duration": scenario.get("duration", 5.0),
-            "controller": None if controller is None else {"type": controller["type"], "params": dict(controller.get("params", {}))},
-            "target": scenario.get("target"), "torque_limits": scenario.get("torque_limits"),
-            "noise_std": scenario.get("noise_std", 0.0), "quantization": scenario.get("quantization", 0.0),
-            "seed": spec.get("seed", 0), "control_dt": scenario.get("control_dt"), "engine_settings": scenario.get("engine_settings", {}),
-        }
-        spec = flat
-    known = {"plant", "q0", "qd0", "duration", "controller", "target", "torque_limits", "noise_std", "quantization", "seed",
-             "control_dt", "engine_settings", "label"}
-    unknown = sorted(set(spec) - known)
+        return case_from_spec(CaseSpec.from_dict({**spec, "engine": spec.get("engine", "")}), label)
+    unknown = sorted(set(spec) - set(_SIMPLE_KEYS))
     if unknown:
-        raise ConvergeError(f"case spec: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(sorted(known))}")
+        raise ConvergeError(f"case spec: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(sorted(_SIMPLE_KEYS))}")
     if "plant" not in spec:
         raise ConvergeError("case spec needs a 'plant' (a registered plant name)")
+    return case_from_spec(_simple_spec(spec), label or spec.get("label") or "")
+
+
+def _simple_spec(spec: Mapping[str, Any]) -> "CaseSpec":
+    import plants
+    from harness.cases import CaseSpec, ControllerSpec, ScenarioSpec
+    from harness.experiments import plant_digest, resolve_controller_params
+
     plant = spec["plant"] if not isinstance(spec["plant"], str) else plants.get(spec["plant"])
     n = plant.n
 
@@ -187,64 +193,124 @@ def case_from_dict(spec: Mapping[str, Any], label: str = "") -> ConvergeCase:
         q0 = model.project(q0)
         qd0 = model.projector_beta(q0) @ qd0
     controller = spec.get("controller")
-    target = None
-    if controller is not None:
+    target = q0
+    control_dt = float(spec.get("control_dt") or 1e-3)
+    if controller is None:
+        controller_spec = ControllerSpec(label="free swing", type=FREE_SWING_CONTROLLER)
+    else:
         if isinstance(controller, str):
             controller = {"type": controller, "params": {}}
         if "type" not in controller:
             raise ConvergeError(f"case spec: controller = {controller!r} needs a 'type'")
-        controller = {"type": controller["type"], "params": dict(controller.get("params", {}))}
         if spec.get("target") is None:
             raise ConvergeError("case spec: a closed loop needs a 'target' (rad)")
         target = vector("target", None)
         if plant.constraints:
             target = plant.constraint_model().project(target)
+        params = resolve_controller_params(plant, control_dt, controller.get("params", {}))
+        controller_spec = ControllerSpec(label=controller["type"], type=controller["type"], params=params)
     limits = spec.get("torque_limits")
-    limits = None if limits in (None, "none") else limits
+    limits = "none" if limits in (None, "none") else (limits if isinstance(limits, str) else tuple(map(float, limits)))
     duration = float(spec.get("duration") or DEFAULT_DURATION)
     if not (duration > 0 and math.isfinite(duration)):
         raise ConvergeError(f"case spec: duration = {duration!r} s must be > 0")
-    control_dt = spec.get("control_dt")
-    kind = "free" if controller is None else controller["type"]
-    return ConvergeCase(
-        plant=plant, q0=tuple(q0.tolist()), qd0=tuple(qd0.tolist()), duration=duration, controller=controller,
-        target=None if target is None else tuple(target.tolist()), torque_limits=limits,
-        noise_std=float(spec.get("noise_std") or 0.0), quantization=float(spec.get("quantization") or 0.0),
-        seed=int(spec.get("seed") or 0), control_dt=None if control_dt is None else float(control_dt),
-        engine_settings=dict(spec.get("engine_settings") or {}), label=label or spec.get("label") or f"{plant.name} {kind}",
+    scenario = ScenarioSpec(
+        name="converge", plant=plant.name, urdf=None, plant_digest=plant_digest(plant), q0=tuple(q0.tolist()),
+        target=tuple(np.asarray(target, dtype=float).tolist()), duration=duration, dt=control_dt,
+        control_dt=control_dt, torque_limits=limits, noise_std=float(spec.get("noise_std") or 0.0),
+        quantization=float(spec.get("quantization") or 0.0), engine_settings=dict(spec.get("engine_settings") or {}),
+        qd0=tuple(qd0.tolist()),
     )
+    return CaseSpec(experiment="converge", scenario=scenario, controller=controller_spec,
+                    seed=int(spec.get("seed") or 0), engine="")
 
 
-def case_from_experiment(experiment: str | Path, scenario: str | None = None, controller: str | None = None) -> ConvergeCase:
-    """The first case of ``experiment`` (a built-in name or a .toml path) for a scenario and controller
-    label (default: the first of each). Grid points, torque-limit and noise grids and seeds: the first."""
+def case_from_spec(spec: "CaseSpec", label: str = "") -> ConvergeCase:
+    """A case from an experiment's CaseSpec (its plant from the registry, or its URDF)."""
+    import plants
+
+    scenario = spec.scenario
+    try:
+        plant = (plants.Plant.from_urdf(scenario.urdf, name=scenario.plant) if scenario.urdf
+                 else plants.get(scenario.plant))
+    except (plants.PlantError, plants.URDFError) as exc:
+        raise ConvergeError(f"case {label or spec.label}: {exc}") from None
+    kind = "free" if spec.controller.type == FREE_SWING_CONTROLLER else spec.controller.type
+    return ConvergeCase(plant=plant, spec=spec, label=label or f"{plant.name} {kind}")
+
+
+def experiment_targets(experiment: str | Path) -> list[tuple[str, "CaseSpec"]]:
+    """``(selector, case)`` for every case group of an experiment, in its order: the selector is
+    ``EXPERIMENT:SCENARIO:CONTROLLER`` when that names one group, else with ``:N`` (0, 1, ...) appended."""
     from harness.experiments import load
 
     exp = load(experiment)
-    cases = exp.cases()
-    scenarios = list(dict.fromkeys(c.spec["scenario"]["name"] for c in cases))
-    scenario = scenario or scenarios[0]
-    chosen = [c for c in cases if c.spec["scenario"]["name"] == scenario]
-    if not chosen:
-        raise ConvergeError(f"experiment {exp.name!r} has no scenario {scenario!r}; scenarios: {', '.join(scenarios)}")
-    labels = list(dict.fromkeys(c.spec["controller"]["label"] for c in chosen))
-    controller = controller or labels[0]
-    chosen = [c for c in chosen if c.spec["controller"]["label"] == controller]
-    if not chosen:
-        raise ConvergeError(f"experiment {exp.name!r} scenario {scenario!r} has no controller {controller!r}; controllers: {', '.join(labels)}")
-    first = chosen[0]
-    return case_from_dict(first.spec, label=f"{exp.name}/{first.label}")
+    head = str(experiment)
+    groups: dict[tuple[str, str], list] = {}
+    for case in exp.cases(exp.engines[:1]):
+        groups.setdefault((case.scenario.name, case.controller.label), []).append(case)
+    out = []
+    for (scenario, label), members in groups.items():
+        for i, case in enumerate(members):
+            suffix = "" if len(members) == 1 else f":{i}"
+            out.append((f"{head}:{scenario}:{label}{suffix}", case))
+    return out
+
+
+def _describe_target(selector: str, case: "CaseSpec") -> str:
+    s = case.scenario
+    extras = [f"{k}={v}" for k, v in sorted(case.controller.grid_point.items())]
+    extras += [f"torque_limits={s.torque_limits if isinstance(s.torque_limits, str) else list(s.torque_limits)}"]
+    if s.noise_std:
+        extras.append(f"noise_std={s.noise_std:g}")
+    extras.append(f"seed={case.seed}")
+    return f"{selector} ({', '.join(extras)})"
+
+
+def case_from_experiment(experiment: str | Path, scenario: str | None = None, controller: str | None = None,
+                         index: int | None = None) -> ConvergeCase:
+    """The case of ``experiment`` (a built-in name or a .toml path) named by scenario, controller label and,
+    when that names several cases (grid points, torque-limit or noise settings, seeds), their index.
+    Anything short of one case raises ConvergeError listing the selectors to choose from."""
+    targets = experiment_targets(experiment)
+    scenarios = list(dict.fromkeys(case.scenario.name for _, case in targets))
+    if scenario is not None and scenario not in scenarios:
+        raise ConvergeError(f"experiment {str(experiment)!r} has no scenario {scenario!r}; scenarios: {', '.join(scenarios)}")
+    chosen = [(sel, case) for sel, case in targets if scenario is None or case.scenario.name == scenario]
+    labels = list(dict.fromkeys(case.controller.label for _, case in chosen))
+    if controller is not None and controller not in labels:
+        raise ConvergeError(f"experiment {str(experiment)!r} scenario {scenario!r} has no controller {controller!r}; "
+                            f"controllers: {', '.join(labels)}")
+    chosen = [(sel, case) for sel, case in chosen if controller is None or case.controller.label == controller]
+    if index is not None:
+        if scenario is None or controller is None or not 0 <= index < len(chosen):
+            raise ConvergeError(f"{experiment}:{scenario}:{controller}:{index}: no such case; choose one of: "
+                                + "; ".join(_describe_target(sel, case) for sel, case in chosen))
+        chosen = chosen[index:index + 1]
+    if len(chosen) != 1:
+        listing = "; ".join(_describe_target(sel, case) for sel, case in chosen[:24])
+        more = f"; ... and {len(chosen) - 24} more" if len(chosen) > 24 else ""
+        raise ConvergeError(f"{experiment!s} names {len(chosen)} cases; a convergence study takes one, choose it with "
+                            f"EXPERIMENT:SCENARIO:CONTROLLER[:N]: {listing}{more}")
+    selector, case = chosen[0]
+    return case_from_spec(case, label=selector)
+
+
+#: The target forms ``simxval converge`` takes (for --help and error messages).
+TARGET_FORMS = (
+    "EXPERIMENT:SCENARIO:CONTROLLER[:N]  a case of a built-in experiment (e.g. paper:fig1:computed_torque:0)",
+    "path/exp.toml:SCENARIO:CONTROLLER[:N]  a case of an experiment file",
+    "OUT/cases/<case_id>  a case stored by `simxval run` (the folder or its case.json)",
+    "case.json  a JSON file: a stored case record or a simple spec "
+    "({\"plant\": ..., \"q0\": ..., \"duration\": ..., \"controller\": {...}, \"target\": ...}; no controller = free swing)",
+)
 
 
 def resolve_case(target: Union[str, Path, Mapping[str, Any], ConvergeCase]) -> ConvergeCase:
-    """Turn what the user named into a :class:`ConvergeCase`.
-
-    - a ConvergeCase, or a dict (see :func:`case_from_dict`);
-    - a stored case: ``OUT/cases/<id>`` (folder), ``OUT/cases/<id>/case.json``, or ``OUT/<id>``;
-    - a JSON file with a simple dict spec or a case record;
-    - an experiment: ``"NAME[:SCENARIO[:CONTROLLER_LABEL]]"`` (``/`` works too for built-in names), or
-      ``"path/exp.toml[:SCENARIO[:CONTROLLER_LABEL]]"``.
-    """
+    """Turn what the user named into a :class:`ConvergeCase` (see :data:`TARGET_FORMS`): a ConvergeCase, a dict
+    (see :func:`case_from_dict`), a stored case (``OUT/cases/<id>`` folder, its ``case.json``, or ``OUT/<id>``), a
+    JSON file with a simple spec or a case record, or an experiment case ``"NAME:SCENARIO:CONTROLLER[:N]"``
+    (``/`` works too for built-in names) or ``"path/exp.toml:SCENARIO:CONTROLLER[:N]"``."""
     if isinstance(target, ConvergeCase):
         return target
     if isinstance(target, Mapping):
@@ -268,19 +334,23 @@ def resolve_case(target: Union[str, Path, Mapping[str, Any], ConvergeCase]) -> C
         return case_from_dict(data, label="" if "spec" in data else path.stem)
     if ".toml" in text:
         head, _, rest = text.partition(".toml")
-        parts = [p for p in re.split(r"[:/]", rest) if p]
-        return case_from_experiment(head + ".toml", *parts[:2])
+        return _experiment_case(head + ".toml", [p for p in re.split(r"[:/]", rest) if p], text)
     parts = [p for p in re.split(r"[:/]", text) if p]
     if not parts:
-        raise ConvergeError(f"{text!r}: name a stored case folder, a JSON spec or an experiment (NAME[:SCENARIO[:CONTROLLER]])")
-    if len(parts) > 3:
-        raise ConvergeError(f"{text!r}: expected EXPERIMENT[:SCENARIO[:CONTROLLER]]")
+        raise ConvergeError(f"{text!r}: name a case; forms: " + "; ".join(TARGET_FORMS))
     from harness.experiments import ExperimentError
 
     try:
-        return case_from_experiment(*parts)
+        return _experiment_case(parts[0], parts[1:], text)
     except ExperimentError as exc:
         raise ConvergeError(f"{text!r} is neither a stored case (folder with case.json) nor an experiment: {exc}") from None
+
+
+def _experiment_case(experiment: str, parts: list[str], text: str) -> ConvergeCase:
+    if len(parts) > 3 or (len(parts) == 3 and not parts[2].isdigit()):
+        raise ConvergeError(f"{text!r}: expected EXPERIMENT:SCENARIO:CONTROLLER[:N]")
+    index = int(parts[2]) if len(parts) == 3 else None
+    return case_from_experiment(experiment, *(parts[:2] + [None] * (2 - len(parts[:2]))), index=index)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -320,6 +390,13 @@ def _row_label(name: str, integrator: str) -> str:
 
 # ---------------------------------------------------------------------------------------------------------
 # results
+
+#: The order each built-in integrator converges with; an ok row far from it is "not applicable".
+NOMINAL_ORDER = {"euler": 1.0, "implicitfast": 1.0, "rk4": 4.0}
+#: Largest distance of the observed order from the nominal one before a row is "not applicable"
+#: (measured: semi-implicit Euler 0.9989 .. 1.0001, MuJoCo RK4 3.98 .. 3.99 on pendulum3).
+APPLICABLE_ORDER_TOL = 0.3
+STATUS_NOT_APPLICABLE = "not applicable"
 
 
 @dataclass
@@ -447,26 +524,10 @@ Runner = Callable[..., Any]
 
 
 def _case_runner(case: ConvergeCase) -> Runner:
-    """A runner that simulates ``case`` with ``harness.simulate``."""
-    import controllers
-    from harness.loop import simulate
+    """A runner that simulates ``case`` (its CaseSpec, with the row's engine, time steps and integrator)."""
 
     def run(engine: str, *, dt: float, control_dt: float, integrator: str, **options):
-        if case.controller is None:
-            controller = _ZeroTorque()
-            q_ref = np.zeros(case.plant.n)
-        else:
-            params = dict(case.controller["params"])
-            if "gamma_fraction" in params:
-                params["gamma"] = float(params.pop("gamma_fraction")) * controllers.gamma_bound(case.plant, control_dt)
-            controller = controllers.make_controller(case.controller["type"], **params)
-            q_ref = np.array(case.target)
-        settings = {**dict(case.engine_settings), **options, "integrator": integrator}
-        return simulate(
-            case.plant, engine, controller, q_ref=q_ref, duration=case.duration, dt=dt, control_dt=control_dt,
-            q0=case.q0, qd0=case.qd0, torque_limits=case.torque_limits, noise_std=case.noise_std,
-            quantization=case.quantization, seed=case.seed, **settings,
-        )
+        return case.spec.run(case.plant, engine=engine, dt=dt, control_dt=control_dt, integrator=integrator, **options)
 
     return run
 
@@ -481,6 +542,28 @@ def observed_orders(dts: Sequence[float], errors: Sequence[float]) -> tuple[list
     good = np.isfinite(e) & (e > 0)
     fit = float(np.polyfit(np.log(h[good]), np.log(e[good]), 1)[0]) if good.sum() >= 2 else math.nan
     return [float(p) if math.isfinite(p) else math.nan for p in pairs], fit
+
+
+def _check_applicable(row: "EngineConvergence", case: ConvergeCase) -> None:
+    """Mark an ok row "not applicable" when its error is not dominated by the time step: its observed order is
+    far from its integrator's (sensor noise and estimator lag, for example, do not shrink with dt)."""
+    nominal = NOMINAL_ORDER.get(row.integrator)
+    if nominal is None or row.message:  # an integrator without a fixed order, or at round-off already
+        return
+    finest = row.orders[-1] if row.orders else math.nan
+    if all(math.isfinite(p) and abs(p - nominal) <= APPLICABLE_ORDER_TOL for p in (row.order, finest)):
+        return
+    why = []
+    if case.sensor_noise:
+        s = case.spec.scenario
+        why.append(f"the case has sensor noise (noise_std {s.noise_std:g} rad, quantization {s.quantization:g} rad)")
+    estimator = (case.controller or {}).get("params", {}).get("estimator")
+    if estimator not in (None, "ideal", "finite_difference"):
+        why.append(f"its estimator {estimator!r} adds lag of its own")
+    row.status = STATUS_NOT_APPLICABLE
+    row.message = (f"the error is not dominated by the time step: observed order {row.order:.2f} (finest pair {finest:.2f}), "
+                   f"{row.integrator} converges with order {nominal:g}" + (f"; {', '.join(why)}" if why else "")
+                   + "; the residual says nothing about modelling")
 
 
 def order_for_extrapolation(order_finest: float, order_fit: float) -> float:
@@ -552,12 +635,13 @@ def converge(
         import plants as plants_pkg
 
         the_plant = plants_pkg.get(plant) if isinstance(plant, str) else plant
-        case = ConvergeCase(plant=the_plant, q0=(), qd0=(), duration=duration or math.nan,
-                            label=getattr(run, "__name__", "custom"), custom=True)
+        case = ConvergeCase(plant=the_plant, spec=None, label=getattr(run, "__name__", "custom"), custom=True,
+                            custom_duration=duration or math.nan)
     else:
         case = resolve_case(case_spec_or_callable)
         if duration is not None:
-            case = replace(case, duration=float(duration))
+            spec = case.spec
+            case = replace(case, spec=replace(spec, scenario=replace(spec.scenario, duration=float(duration))))
         run = _case_runner(case)
     if control_dt is None:
         control_dt = dt
@@ -615,6 +699,7 @@ def converge(
         if min(row.errors) < ROUNDOFF_FLOOR:
             row.message = (f"errors reach {min(row.errors):.1e} rad, near the round-off floor (< {ROUNDOFF_FLOOR:g} rad): order and "
                            "extrapolation may be unreliable; use a coarser dt")
+        _check_applicable(row, case)
         row.order_used = order_for_extrapolation(row.orders[-1], row.order)
         if math.isfinite(row.order_used) and row.order_used > 0:
             row.q_extrap = richardson(row.q[-2], row.q[-1], dts[-2] / dts[-1], row.order_used)
@@ -634,134 +719,3 @@ def converge(
     )
 
 
-# ---------------------------------------------------------------------------------------------------------
-# presentation
-
-
-def converge_table(result: ConvergenceResult) -> "pd.DataFrame":
-    """One row per engine: engine, integrator, status, one ``error@dt`` column per level (rad), order
-    (least-squares), order_finest, order_used, residual, residual_coarse and residual_romberg (rad),
-    numerical (rad)."""
-    import pandas as pd
-
-    columns = ["engine", "integrator", "status", *[f"error@{h:g}" for h in result.dts], "order", "order_finest",
-               "order_used", "residual", "residual_coarse", "residual_romberg", "numerical"]
-    rows = [{k: v for k, v in s.items() if k in columns} for s in result.summary()]
-    return pd.DataFrame(rows, columns=columns)
-
-
-def converge_figure(result: ConvergenceResult, path: str | Path) -> Path:
-    """A log-log figure of error vs dt per engine row, with slope-1 and slope-4 guides and each row's
-    extrapolated modelling residual as a dotted line. ``path`` is a file, or a folder (then
-    ``converge.png`` inside it). Returns the file written."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
-    if path.suffix == "" or path.is_dir():
-        path.mkdir(parents=True, exist_ok=True)
-        path = path / "converge.png"
-    else:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    h = np.asarray(result.dts)
-    fig, ax = plt.subplots(figsize=(7.0, 5.0), constrained_layout=True)
-    finite = []
-    markers = ("o", "s", "^", "D", "v", "P", "X")
-    for i, row in enumerate(result.rows):
-        e = np.asarray(row.errors, dtype=float)
-        good = np.isfinite(e) & (e > 0)
-        if not good.any():
-            continue
-        color = f"C{i % 10}"
-        order = f", p = {row.order:.2f}" if math.isfinite(row.order) else ""
-        # rows often coincide (every Euler engine): shrinking open markers keep each one visible
-        ax.loglog(h[good], e[good], linestyle="-", marker=markers[i % len(markers)], markersize=11 - 1.2 * (i % 6),
-                  markerfacecolor="none", linewidth=2.2 - 0.3 * (i % 6), color=color, label=f"{row.label}{order}")
-        finite.extend(e[good])
-        if math.isfinite(row.residual) and row.residual > 0:
-            ax.axhline(row.residual, color=color, linestyle=":", linewidth=1)
-            finite.append(row.residual)
-    if finite:
-        lo, hi = min(finite), max(finite)
-        h0 = h[0]
-        for slope, style in ((1, "--"), (4, "-.")):
-            guide = hi / 5 * (h / h0) ** slope  # below the largest error, so data do not hide it
-            ax.loglog(h, guide, color="0.5", linestyle=style, linewidth=1, label=f"slope {slope}")
-        ax.set_ylim(max(lo / 10, 1e-17), hi * 10)
-    if math.isfinite(result.reference_accuracy) and result.reference_accuracy > 0:
-        ax.axhline(result.reference_accuracy, color="k", linestyle=":", linewidth=1, label="reference accuracy")
-    ax.set_xlabel("physics time step dt (s)")
-    ax.set_ylabel("max |q - q_reference| over control ticks and joints (rad)")
-    ax.set_title(f"Convergence to the continuous reference: {result.case.label}\n"
-                 f"{result.case.kind}, control period {result.control_dt:g} s; dotted: extrapolated residual", fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def converge_cli(
-    target: str,
-    dt: float = 1e-3,
-    levels: int = 4,
-    engines: list[str] | None = None,
-    fmt: str = "table",
-    out: str | None = None,
-    duration: float | None = None,
-) -> int:
-    """``simxval converge CASE_OR_EXPERIMENT``: print the table (rich) or JSON (``fmt="json"``: a list of
-    objects with engine, integrator, order, residual, errors...); with ``out`` (a folder) also write
-    ``converge.png``, ``converge.json`` (the full result) and ``converge.csv`` (the long frame). Returns 0."""
-    if fmt not in ("table", "json"):
-        raise ConvergeError(f"format {fmt!r}; use 'table' or 'json'")
-    result = converge(target, engines=engines or None, dt=dt, levels=levels, duration=duration)
-    if out is not None:
-        folder = Path(out)
-        folder.mkdir(parents=True, exist_ok=True)
-        converge_figure(result, folder / "converge.png")
-        (folder / "converge.json").write_text(json.dumps(result.to_dict(), indent=2, default=str))
-        result.to_frame().to_csv(folder / "converge.csv", index=False)
-    if fmt == "json":
-        print(json.dumps(result.summary(), indent=2))
-        return 0
-    from rich.console import Console
-    from rich.table import Table
-
-    def fmt_num(x, spec=".2e"):
-        return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
-
-    table = Table(title=f"{result.case.label}: {result.case.kind}, {result.case.duration:g} s, control period {result.control_dt:g} s "
-                        f"(error = max |q - q_reference| at control ticks, rad)")
-    table.add_column("engine")
-    for h in result.dts:
-        table.add_column(f"dt={h:g}", justify="right")
-    for name in ("order", "p finest", "residual (rad)", "romberg (rad)", "numerical (rad)", "status"):
-        table.add_column(name, justify="right")
-    for s in result.summary():
-        table.add_row(
-            s["engine"], *[fmt_num(e) for e in s["errors"]], fmt_num(s["order"], ".2f"), fmt_num(s["order_finest"], ".2f"),
-            fmt_num(s["residual"]), fmt_num(s["residual_romberg"]), fmt_num(s["numerical"]), s["status"] + (" *" if s.get("message") else ""),
-        )
-    console = Console()
-    if not console.is_terminal:  # piped: do not squeeze the table into 80 columns
-        console = Console(width=200)
-    console.print(table)
-    for s in result.summary():
-        if s.get("message"):
-            console.print(f"* {s['engine']}: {s['message']}")
-    pairs = [p for p in result.pairs() if p["extrapolated_gap"] is not None]
-    if pairs:
-        gaps = Table(title="cross-engine gap (rad): at the coarsest dt and extrapolated to dt -> 0", title_justify="left")
-        for name in ("a", "b", "at dt", "dt -> 0", "dt -> 0 (romberg)"):
-            gaps.add_column(name, justify="left" if name in ("a", "b") else "right")
-        for p in pairs:
-            gaps.add_row(p["a"], p["b"], fmt_num(p["gap_at_dt"]), fmt_num(p["extrapolated_gap"]), fmt_num(p["romberg_gap"]))
-        console.print(gaps)
-    console.print(f"reference: Pinocchio + DOP853; accuracy (vs a 100x tighter run) {fmt_num(result.reference_accuracy)} rad; "
-                  f"wall time {result.wall_time_s:.1f} s")
-    if out is not None:
-        console.print(f"wrote {Path(out) / 'converge.png'}, converge.json, converge.csv")
-    return 0
