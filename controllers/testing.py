@@ -45,9 +45,11 @@ class LoopResult:
     tau: np.ndarray
 
     def iae(self) -> float:
-        """Integrated absolute position error, sum over joints, rad s (rectangle rule)."""
-        dt = self.t[1] - self.t[0]
-        return float(np.sum(np.abs(self.q - self.q_ref)) * dt)
+        """Integrated absolute position error, sum over joints, rad s (``harness.metrics.integrated_absolute_error``,
+        the definition every report uses)."""
+        from harness.metrics import integrated_absolute_error
+
+        return float(integrated_absolute_error(self.t, self.q - self.q_ref).sum())
 
     def final_error(self) -> float:
         """max |q - q_ref| at the last tick, rad."""

@@ -40,11 +40,22 @@ def step_metrics(t: np.ndarray, y: np.ndarray, y0: float, target: float) -> dict
     }
 
 
+def integrated_absolute_error(t: np.ndarray, error: np.ndarray) -> np.ndarray:
+    """IAE per joint, (n,) in rad s: the integral of |error| over the run by the rectangle rule on the uniform
+    sample grid t, each sample standing for the interval that follows it (so the last sample, which starts no
+    interval, does not count). t (K,) s, error (K, n) rad; zeros for fewer than two samples. The one definition
+    in simxval."""
+    error = np.abs(np.asarray(error, dtype=float))
+    if len(t) < 2:
+        return np.zeros(error.shape[1] if error.ndim == 2 else 1)
+    return error[:-1].sum(axis=0) * float(t[1] - t[0])
+
+
 def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None = None) -> dict[str, float]:
     """The metrics of one run.
 
-    - ``iae``: integrated absolute error, sum over joints of the integral of |q - q_ref| (rad s),
-      rectangle rule on the control grid; ``iae_joint<i>`` per joint.
+    - ``iae``: integrated absolute error, sum over joints of :func:`integrated_absolute_error` (rad s);
+      ``iae_joint<i>`` per joint.
     - ``final_error``: max over joints of |q - q_ref| at the last tick (rad).
     - ``overshoot_pct``, ``rise_time``, ``settling_time``: of the joint with the largest step.
     - ``peak_torque`` (max |tau| over joints and time, N m) and ``rms_torque`` (RMS over time of ||tau||_2).
@@ -58,7 +69,7 @@ def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None
         return {"iae": math.nan, "final_error": math.nan, "duration_run": 0.0}
     dt = float(t[1] - t[0])
     err = np.abs(q - ref)
-    per_joint = err[:-1].sum(axis=0) * dt
+    per_joint = integrated_absolute_error(t, err)
     out["iae"] = float(per_joint.sum())
     for i, value in enumerate(per_joint):
         out[f"iae_joint{i + 1}"] = float(value)
