@@ -9,6 +9,7 @@
 
 from plants.builtin import register_builtins as _register_builtins
 from plants.registry import PLANTS, Registry, UnknownNameError, UnknownPlantError, get, names, register, registry, unregister
+from plants.constraints import ConstraintError, CoupleJoints, PinPoint
 from plants.spec import Plant, PlantError
 from plants.urdf import URDFError
 
@@ -16,6 +17,6 @@ _register_builtins()
 PLANTS.mark_builtin()
 
 __all__ = [
-    "PLANTS", "Plant", "PlantError", "Registry", "URDFError", "UnknownNameError", "UnknownPlantError", "get", "names",
+    "ConstraintError", "CoupleJoints", "PLANTS", "PinPoint", "Plant", "PlantError", "Registry", "URDFError", "UnknownNameError", "UnknownPlantError", "get", "names",
     "register", "registry", "unregister",
 ]

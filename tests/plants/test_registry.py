@@ -204,3 +204,12 @@ def test_describe_is_json_friendly():
     assert json.loads(json.dumps(record)) == record
     assert record["damping"] == [0.0, 0.05, 0.0, 0.0]
     assert record["normalisation"]
+
+
+def test_constraint_specs_are_exported_where_the_how_to_says():
+    """docs/howto-plant.md names plants.PinPoint and plants.CoupleJoints (before: they did not exist there)."""
+    import plants.constraints
+
+    assert plants.PinPoint is plants.constraints.PinPoint and plants.CoupleJoints is plants.constraints.CoupleJoints
+    doc = (Path(plants.__file__).parent.parent / "docs" / "howto-plant.md").read_text()
+    assert "plants.PinPoint(" in doc and "plants.CoupleJoints(" in doc
