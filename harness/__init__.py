@@ -10,7 +10,13 @@ Heavy parts (simulators, pandas, matplotlib) load on first use:
 from __future__ import annotations
 
 import importlib
+from importlib.metadata import PackageNotFoundError, version as _version
 from typing import Any
+
+try:
+    __version__ = _version("simxval")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0+unknown"
 
 from harness.engines import (
     Engine,
@@ -43,6 +49,6 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "AuditResult", "audit", "Engine", "EngineError", "EngineSettings", "PhysicsError", "UnsupportedFeatureError", "engine_names",
+    "__version__", "AuditResult", "audit", "Engine", "EngineError", "EngineSettings", "PhysicsError", "UnsupportedFeatureError", "engine_names",
     "make_engine", "register_engine", *_LAZY,
 ]
