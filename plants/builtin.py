@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import sysconfig
+from dataclasses import dataclass
 from pathlib import Path
 
 from plants.registry import register
@@ -34,6 +36,7 @@ def arm4() -> Plant:
     )
 
 
+@functools.lru_cache(maxsize=1)
 def example_robot_data_dir() -> Path:
     """The ``share`` folder of the offline ``example-robot-data`` package (holds ``example-robot-data/robots``)."""
     for key in ("purelib", "platlib"):
@@ -54,6 +57,127 @@ def panda() -> Plant:
         torque_limits="urdf",
         q0=(0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785),
         description="Franka Panda, 7 arm joints (example-robot-data), fingers locked shut",
+    )
+
+
+@dataclass(frozen=True)
+class ExampleRobot:
+    """A fixed-base, contact-free robot of the example-robot-data package, as a simxval plant.
+
+    ``urdf`` and ``srdf`` are paths under ``example-robot-data/robots``; ``joints`` the actuated joints, base
+    to tip; ``q0`` (rad) a pose inside the URDF's position limits, away from singularities and self-collision
+    (checked with the package's collision meshes in tests/plants/test_robots.py); ``locked`` grippers and
+    fingers welded at a position (rad or m); ``tip`` the end-effector frame those checks use.
+    """
+
+    urdf: str
+    joints: tuple[str, ...]
+    q0: tuple[float, ...]
+    tip: str
+    description: str
+    locked: tuple[tuple[str, float], ...] = ()
+    friction: str = "refuse"
+    srdf: str | None = None
+
+
+_UR_JOINTS = (
+    "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"
+)
+#: Elbow up, wrist_2 away from its singular 0 and pi.
+_UR_Q0 = (0.0, -1.2, 1.4, -1.8, -1.57, 0.0)
+_SO_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wrist_roll")
+
+#: The example-robot-data robots registered as plants (when the installed package has their URDF). Left out:
+#: floating-base robots (legged, humanoid, flying), mobile bases (their wheels need ground contact), and
+#: xarm7 (its URDF damping, 2 N m s/rad on a 1.4e-4 kg m^2 wrist, makes the harness's explicit -c q'
+#: diverge at dt = 1 ms on every engine), baxter (PyBullet's M is off by 1.7e-8, beyond the audit's 1e-9),
+#: allegro hands (link_3.0 breaks the triangle inequality), so100 (a link and a joint are both named 'gripper',
+#: and ReferenceDynamics.frame_id cannot tell the two Pinocchio frames apart).
+EXAMPLE_ROBOTS: dict[str, ExampleRobot] = {
+    "ur3": ExampleRobot(
+        "ur_description/urdf/ur3_robot.urdf", _UR_JOINTS, _UR_Q0, "tool0",
+        "Universal Robots UR3, 6 joints (example-robot-data)",
+    ),
+    "ur5": ExampleRobot(
+        "ur_description/urdf/ur5_robot.urdf", _UR_JOINTS, _UR_Q0, "tool0",
+        "Universal Robots UR5, 6 joints (example-robot-data)", srdf="ur_description/srdf/ur5.srdf",
+    ),
+    "ur10": ExampleRobot(
+        "ur_description/urdf/ur10_robot.urdf", _UR_JOINTS, _UR_Q0, "tool0",
+        "Universal Robots UR10, 6 joints (example-robot-data)",
+    ),
+    "kinova": ExampleRobot(
+        "kinova_description/robots/kinova.urdf",
+        tuple(f"j2s6s200_joint_{i}" for i in range(1, 7)),
+        (0.0, 2.9, 1.3, -2.07, 1.4, 0.0),
+        "j2s6s200_end_effector",
+        "Kinova Jaco2 j2s6s200, 6 joints, spherical wrist (the 6-joint Kinova of example-robot-data), fingers fixed",
+        srdf="kinova_description/srdf/kinova.srdf",
+    ),
+    "z1": ExampleRobot(
+        "z1_description/urdf/z1.urdf",
+        tuple(f"joint{i}" for i in range(1, 7)),
+        (0.0, 1.4, -1.0, 0.0, 0.3, 0.0),
+        "gripperMover",
+        "Unitree Z1, 6 arm joints, gripper locked shut, URDF Coulomb friction dropped, URDF damping applied",
+        locked=(("jointGripper", 0.0),),
+        friction="drop",
+        srdf="z1_description/srdf/z1.srdf",
+    ),
+    "so101": ExampleRobot(
+        "so_arm_description/urdf/so101.urdf", _SO_JOINTS, (0.0, -0.8, 0.8, 0.0, 0.3), "gripper_frame_link",
+        "SO-101 arm, 5 joints, gripper locked shut", locked=(("gripper", 0.0),),
+    ),
+    "talos_left_arm": ExampleRobot(
+        "talos_data/robots/talos_left_arm.urdf",
+        tuple(f"arm_left_{i}_joint" for i in range(2, 8)),
+        (0.1, 0.8, -1.8, 0.0, -0.1, 0.4),
+        "gripper_left_base_link",
+        "PAL Talos left arm, joints 2-7 (the URDF starts at arm_left_1_link), gripper locked, URDF Coulomb friction "
+        "dropped, URDF damping applied",
+        locked=(("gripper_left_joint", 0.0),),
+        friction="drop",
+        srdf="talos_data/srdf/talos.srdf",
+    ),
+    "finger_edu": ExampleRobot(
+        "finger_edu_description/robots/finger_edu.urdf",
+        ("finger_base_to_upper_joint", "finger_upper_to_middle_joint", "finger_middle_to_lower_joint"),
+        (0.0, 0.5, -1.5),
+        "finger_tip_link",
+        "TriFinger-edu finger, 3 joints, fixed base",
+        srdf="finger_edu_description/srdf/finger_edu.srdf",
+    ),
+}
+
+
+def _example_robot_urdf(robot: ExampleRobot) -> Path | None:
+    """The robot's URDF in the installed example-robot-data package, or None if it is not there."""
+    try:
+        path = example_robot_data_dir() / "example-robot-data" / "robots" / robot.urdf
+    except PlantError:
+        return None
+    return path if path.is_file() else None
+
+
+def example_robot(name: str) -> Plant:
+    """The plant of ``EXAMPLE_ROBOTS[name]``: torque limits from the URDF's efforts, meshes resolved and dropped."""
+    robot = EXAMPLE_ROBOTS[name]
+    urdf = _example_robot_urdf(robot)
+    if urdf is None:
+        raise PlantError(
+            f"plant {name!r}: {robot.urdf} is not in the installed example-robot-data package; run `make install` "
+            "(pip install example-robot-data)"
+        )
+    return Plant.from_urdf(
+        urdf,
+        name=name,
+        joints=robot.joints,
+        package_dirs=[example_robot_data_dir()],
+        locked_joints=dict(robot.locked),
+        friction=robot.friction,
+        torque_limits="urdf",
+        q0=robot.q0,
+        description=robot.description,
     )
 
 
@@ -91,3 +215,6 @@ def register_builtins() -> None:
     register(panda, name="panda")
     register(fourbar, name="fourbar")
     register(pendulum3_coupled, name="pendulum3_coupled")
+    for name, robot in EXAMPLE_ROBOTS.items():
+        if _example_robot_urdf(robot) is not None:
+            register(lambda name=name: example_robot(name), name=name)

@@ -31,7 +31,8 @@ def link(name: str, mass: float | None = 1.0, inertia: str = FULL, com: str = "0
     )
 
 
-def joint(name: str, parent: str, child: str, jtype: str = "revolute", xyz: str = "0 0 -0.5", axis: str = "0 1 0") -> str:
+def joint(name: str, parent: str, child: str, jtype: str = "revolute", xyz: str = "0 0 -0.5",
+          axis: str = "0 1 0") -> str:
     limit = '<limit lower="-3" upper="3" effort="50" velocity="20"/>' if jtype != "fixed" else ""
     return (
         f'<joint name="{name}" type="{jtype}"><origin xyz="{xyz}" rpy="0 0 0"/><parent link="{parent}"/>'
@@ -143,8 +144,8 @@ def test_bodies_at_the_floors(tmp_path, engine_name, tol):
     # a moving body of exactly MIN_BODY_MASS and MIN_PRINCIPAL_INERTIA (with a heavy child, so M(q) stays
     # well conditioned) loads in every engine, MuJoCo included, and matches Pinocchio
     path = write(tmp_path, link("base", None), joint("j1", "base", "upper"),
-                 link("upper", MIN_BODY_MASS, isotropic(MIN_PRINCIPAL_INERTIA)), joint("j2", "upper", "lower", axis="1 0 0"),
-                 link("lower"))
+                 link("upper", MIN_BODY_MASS, isotropic(MIN_PRINCIPAL_INERTIA)),
+                 joint("j2", "upper", "lower", axis="1 0 0"), link("lower"))
     audit_everywhere(Plant.from_urdf(path), engine_name, tol)
 
 
