@@ -3,10 +3,14 @@
 A URDF goes through three steps before anything simulates it:
 
 1. ``read_urdf`` parses it and checks what could make engines disagree or fail silently: negative mass,
-   inertia tensors that are not positive semi-definite or break the triangle inequality, zero joint axes,
-   unsupported joint types, ``<mimic>`` (ignored by PyBullet), Coulomb friction (modelled differently by
-   every engine), meshes that cannot be found. Each problem raises :class:`URDFError` naming the file.
-2. ``prepare`` writes two normalised copies into a content-addressed cache folder:
+   inertia tensors that are not positive semi-definite or break the triangle inequality, a massless link
+   with an inertia tensor, zero joint axes, unsupported joint types, joints that do not form one tree
+   (loops, several roots), meshes that cannot be found. Each problem raises :class:`URDFError` naming the file.
+2. ``prepare`` refuses ``<mimic>`` (ignored by PyBullet) and Coulomb friction (modelled differently by every
+   engine; ``friction="drop"`` removes it instead), and moving bodies below ``MIN_BODY_MASS`` or
+   ``MIN_PRINCIPAL_INERTIA`` (MuJoCo alone would refuse them). It writes two normalised copies, one element
+   per line (``PYBULLET_MAX_LINE``), into a content-addressed cache folder whose files are checked before
+   every use (``PreparedURDF.verified``):
 
    - the *reference* URDF, for Pinocchio: geometry stripped, axes normalised, ``continuous`` written as
      ``revolute`` (so that q is an angle, nq == nv), locked joints made fixed, damping removed (the harness
