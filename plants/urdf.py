@@ -29,6 +29,7 @@ A URDF goes through three steps before anything simulates it:
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import numbers
 import os
@@ -454,8 +455,12 @@ def _urdf_text(robot: ET.Element) -> str:
 
 
 def _cache_dir() -> Path:
-    """The simxval cache folder: ``$SIMXVAL_CACHE``, else ``~/.cache/simxval``."""
-    base = os.environ.get("SIMXVAL_CACHE")
+    """The simxval cache folder: ``$SIMXVAL_CACHE``, else ``~/.cache/simxval`` (read on every call, cheaply)."""
+    return _cache_dir_from(os.environ.get("SIMXVAL_CACHE"), os.environ.get("HOME"))
+
+
+@functools.lru_cache(maxsize=8)
+def _cache_dir_from(base: str | None, home: str | None) -> Path:
     if base:
         return Path(base).expanduser()
     try:
@@ -476,14 +481,14 @@ def _signature(stat: os.stat_result) -> tuple[int, int, int, int]:
 
 def _ensure_file(path: Path, text: str) -> None:
     """Make ``path`` hold ``text`` (UTF-8): trust an unchanged signature, else compare, else rewrite."""
-    data = text.encode()
     try:
         stat = os.stat(path)
     except OSError:  # missing, or a path through a file (NotADirectoryError): written below
         stat = None
+    if stat is not None and _verified_files.get(path) == _signature(stat):
+        return
+    data = text.encode()
     if stat is not None:
-        if _verified_files.get(path) == _signature(stat):
-            return
         try:
             intact = stat.st_size == len(data) and path.read_bytes() == data
         except OSError:
