@@ -53,32 +53,26 @@ def small(engines, name="trust", scenario="step", label="ct"):
 # ---- no verdict without a model check
 
 
-class HeavierLink:
-    """MuJoCo simulating pendulum2 with its second link 20 % heavier than the plant it was handed: an engine
-    that silently loaded a different model (as PyBullet did with long one-line URDFs)."""
+def _heavier_pendulum(plant):
+    """pendulum2 with its second link 20 % heavier, under the plant's own name."""
+    text = Path(plant.urdf).read_text()
+    head, tail = text.split('<link name="link2">', 1)
+    start = tail.index('<mass value="') + len('<mass value="')
+    end = tail.index('"', start)
+    path = Path(tempfile.mkdtemp()) / f"heavier-{plant.name}.urdf"
+    path.write_text(head + '<link name="link2">' + tail[:start] + repr(float(tail[start:end]) * 1.2) + tail[end:])
+    return plants.Plant.from_urdf(path, name=plant.name)
+
+
+class HeavierLink(get_engine_class("mujoco")):
+    """The real MuJoCo engine, loading pendulum2 with its second link 20 % heavier than the plant it is handed:
+    an engine that silently loaded a different model (as PyBullet did with long one-line URDFs)."""
 
     name = "test_heavier_link"
-    integrators = ("euler",)
 
     def __init__(self, plant, settings=None):
-        inner = get_engine_class("mujoco")
-        text = Path(plant.urdf).read_text()
-        heavy = Path(tempfile.mkdtemp()) / f"heavier-{plant.name}.urdf"
-        links = text.split('<link name="link2">', 1)
-        assert len(links) == 2, "pendulum2 has a link2"
-        head, tail = links
-        mass_at = tail.index('<mass value="')
-        start = mass_at + len('<mass value="')
-        end = tail.index('"', start)
-        tail = tail[:start] + repr(float(tail[start:end]) * 1.2) + tail[end:]
-        heavy.write_text(head + '<link name="link2">' + tail)
-        self._inner = inner(plants.Plant.from_urdf(heavy, name=plant.name), settings)
+        super().__init__(_heavier_pendulum(plant), settings)
         self.plant = plant
-
-    capabilities = get_engine_class("mujoco").capabilities
-
-    def __getattr__(self, attribute):
-        return getattr(self._inner, attribute)
 
 
 @pytest.fixture
@@ -284,3 +278,26 @@ def test_simulate_refuses_a_duration_shorter_than_one_control_period():
         harness.simulate(plants.get("pendulum1"), "mujoco", harness_controller(), q_ref=[0.1], duration=5e-4)
     assert np.isfinite(harness.simulate(plants.get("pendulum1"), "mujoco", harness_controller(), q_ref=[0.1],
                                         duration=1e-3).q).all()
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_temporary(tmp_path, monkeypatch):
+    """Before: a full disk ended in a traceback and left .tmp files in the case folders."""
+    import errno
+
+    experiment = small(["dart", "mujoco"])
+    original = pd.DataFrame.to_parquet
+
+    def disk_full(self, path, *args, **kwargs):
+        Path(path).write_bytes(b"PAR1 half a file")  # what a write cut short leaves
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pd.DataFrame, "to_parquet", disk_full)
+    with pytest.raises(StoreError, match=r"^cannot write .*cases.parquet: No space left on device$"):
+        run_experiment(experiment, tmp_path, executor="serial", progress=False)
+    monkeypatch.setattr(pd.DataFrame, "to_parquet", original)
+    leftovers = [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")]
+    assert leftovers == []
+    records = [json.loads(p.read_text()) for p in tmp_path.glob("cases/*/case.json")]
+    assert records == []  # the records could not be written either: nothing half-done claims to be a case
+    summary = run_experiment(experiment, tmp_path, executor="serial", resume=True, progress=False, report=False)
+    assert summary.statuses == {"ok": 4} and summary.ran == 4
