@@ -1,8 +1,8 @@
 """Plants: URDF-described mechanisms, their registry and their Pinocchio reference dynamics.
 
 >>> import plants
->>> plants.names()[:3]
-['arm4', 'fourbar', 'panda']
+>>> "pendulum3" in plants.names()
+True
 >>> p = plants.get("pendulum3"); p.n
 3
 """

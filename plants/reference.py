@@ -109,11 +109,16 @@ class ReferenceDynamics:
 
     # -- kinematics
     def frame_id(self, frame: str) -> int:
+        """The Pinocchio frame of a URDF link (a BODY frame; a joint of the same name does not shadow it)."""
         if frame not in self._frame_ids:
-            if not self.model.existFrame(frame):
+            body = self._pin.FrameType.BODY
+            if self.model.existFrame(frame, body):
+                self._frame_ids[frame] = self.model.getFrameId(frame, body)
+            elif self.model.existFrame(frame):
+                self._frame_ids[frame] = self.model.getFrameId(frame)
+            else:
                 known = sorted({f.name for f in self.model.frames})
                 raise KeyError(f"unknown frame {frame!r}; known frames: {', '.join(known)}")
-            self._frame_ids[frame] = self.model.getFrameId(frame)
         return self._frame_ids[frame]
 
     def frame_placement(self, frame: str, q) -> np.ndarray:

@@ -4,8 +4,12 @@ All identities are exact up to floating point; the bounds are round-off (measure
 the built-in plants) with finite-difference steps where a derivative is involved.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+import pinocchio as pin
 
 import plants
 
@@ -80,3 +84,14 @@ def test_point_jacobian_and_drift_match_finite_differences(name):
     drift = ref.point_acceleration_drift(frame, q, qd, point)
     jdot_qd = (ref.point_jacobian(frame, q + FD_STEP * qd, point) - ref.point_jacobian(frame, q - FD_STEP * qd, point)) @ qd / (2 * FD_STEP)
     assert np.allclose(drift, jdot_qd, atol=FD_RTOL * max(np.abs(jdot_qd).max(), 1.0))
+
+
+def test_a_link_named_like_a_joint_is_the_link(tmp_path):
+    """so100 names a link and a joint "gripper"; Pinocchio's getFrameId(name) refused ("Several frames match")."""
+    text = (Path(plants.__file__).parent / "models" / "pendulum2.urdf").read_text().replace('"link2"', '"joint2"')
+    path = tmp_path / "same_names.urdf"
+    path.write_text(text)
+    plant = plants.Plant.from_urdf(path, name="same_names")
+    reference = plant.reference()
+    frame = reference.model.frames[reference.frame_id("joint2")]
+    assert frame.type == pin.FrameType.BODY
