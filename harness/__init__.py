@@ -36,6 +36,10 @@ from harness.audit import AuditResult, audit  # noqa: E402
 _LAZY = {
     "simulate": "harness.loop:simulate",
     "Trajectory": "harness.loop:Trajectory",
+    "cross_validate": "harness.crossval:cross_validate",
+    "CrossValidation": "harness.crossval:CrossValidation",
+    "compare_trajectories": "harness.crossval:compare_trajectories",
+    "TrajectoryDeviation": "harness.crossval:TrajectoryDeviation",
 }
 
 

@@ -31,6 +31,11 @@ TABLE_METRICS = {
 
 _LINESTYLES = ["-", ":", "--", "-.", (0, (1, 1)), (0, (5, 1)), (0, (3, 1, 1, 1))]
 
+#: Okabe & Ito's colour-blind-safe palette (Color Universal Design), black last.
+OKABE_ITO = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442", "#000000")
+#: Line styles told apart in print and by colour-blind readers: one per engine or engine pair.
+ENGINE_LINESTYLES = ("-", "--", ":", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 3)), (0, (8, 2)))
+
 
 def _variant(row) -> str:
     point = json.loads(row["grid_point"]) if isinstance(row["grid_point"], str) else {}

@@ -1,0 +1,535 @@
+"""Cross-validation of one closed-loop case on several engines, from Python: a test, a script or a notebook.
+
+::
+
+    import controllers, harness
+
+    result = harness.cross_validate("pendulum3", controllers.ComputedTorque(kp=100.0, kd=20.0),
+                                    q_ref=[0.5, 0.0, 0.0], duration=2.0)
+    result.engine_independent        # True / False / None ("could not compare")
+    result.reasons                   # which rule decided, also when it passed
+    result.worst_pair, result.worst_q_dev      # ("dart", "pybullet"), 1e-12 (rad)
+    result.assert_engine_independent()         # AssertionError with a readable message otherwise
+
+The verdict is :func:`harness.metrics.compare_group`'s: the rules the runner applies to every group of an
+experiment (pairwise max |q_a - q_b| within ``Tolerances.q_max_dev``, the verdict metrics within their spread,
+statuses and divergence times equal).
+
+Comparing two trajectories by hand trips over two things, which :func:`compare_trajectories` handles:
+
+- the last row of ``tau`` and ``tau_cmd`` is NaN (no torque is applied after the last state), so
+  ``max |tau_a - tau_b|`` is NaN: rows where either value is not finite are skipped (and counted);
+- a run that diverged stops early (2999 rows against 3000): only the rows both have are compared (and the
+  lengths are kept), so numpy never has to broadcast unequal shapes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
+
+import numpy as np
+
+from harness.metrics import COMPARABLE_STATUSES, Comparison, Tolerances, case_metrics, compare_group
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from controllers.base import Controller
+    from harness.loop import Trajectory
+    from plants import Plant
+
+#: Statuses of an engine that produced no trajectory (besides the loop's "ok" and "diverged").
+STATUS_UNSUPPORTED = "unsupported"  # the engine lacks a capability the plant or the settings need
+STATUS_MODEL_MISMATCH = "model_mismatch"  # the engine does not hold the plant's reference model
+STATUS_ERROR = "error"  # the engine could not be built or run (a missing simulator, a load failure)
+
+#: Quantities of a Trajectory that compare_trajectories accepts (all (K, n) arrays; the constraint records (K,)).
+QUANTITIES = ("q", "qd", "q_ref", "error", "tau_cmd", "tau", "constraint_violation", "constraint_velocity")
+
+
+class CrossValidationError(ValueError):
+    """Arguments of cross_validate or compare_trajectories that cannot be used (one line)."""
+
+
+# ---------------------------------------------------------------------------------------------------------
+# two trajectories
+
+
+@dataclass(frozen=True)
+class TrajectoryDeviation:
+    """``quantity`` of trajectory a minus that of trajectory b, over the rows both have where both are finite.
+
+    Attributes:
+        quantity: the compared attribute of :class:`harness.Trajectory` (``"q"``, ``"tau"``, ...).
+        labels: (a, b) names of the two trajectories (their engines, unless given).
+        joints: (n,) joint names (``("value",)`` for the 1-D constraint records).
+        t: (K,) s, the compared ticks.
+        difference: (K, n) a - b, in the quantity's unit (rad, rad/s, N m).
+        rows_a, rows_b: rows each trajectory has (unequal when one run diverged and stopped early).
+        skipped_rows: rows within the common length left out because a value was NaN or infinite (the last
+            tick's torque row, which is NaN in every trajectory; a diverged run's last row).
+    """
+
+    quantity: str
+    labels: tuple[str, str]
+    joints: tuple[str, ...]
+    t: np.ndarray
+    difference: np.ndarray
+    rows_a: int
+    rows_b: int
+    skipped_rows: int
+
+    @property
+    def rows_compared(self) -> int:
+        return int(len(self.t))
+
+    @property
+    def abs(self) -> np.ndarray:
+        """(K, n) |a - b|."""
+        return np.abs(self.difference)
+
+    @property
+    def over_time(self) -> np.ndarray:
+        """(K,) max over joints of |a - b| at each compared tick."""
+        return self.abs.max(axis=1) if self.rows_compared else np.zeros(0)
+
+    @property
+    def per_joint_max(self) -> np.ndarray:
+        """(n,) max over time of |a - b| per joint (NaN when no row could be compared)."""
+        return self.abs.max(axis=0) if self.rows_compared else np.full(len(self.joints), math.nan)
+
+    @property
+    def max_abs(self) -> float:
+        """max over time and joints of |a - b| (NaN when no row could be compared)."""
+        return float(self.abs.max()) if self.rows_compared else math.nan
+
+    @property
+    def rms(self) -> float:
+        """RMS over the compared ticks and joints of a - b."""
+        return float(np.sqrt(np.mean(self.difference**2))) if self.rows_compared else math.nan
+
+    @property
+    def worst_joint(self) -> str | None:
+        """The joint where |a - b| is largest, or None when nothing was compared."""
+        return self.joints[int(np.argmax(self.per_joint_max))] if self.rows_compared else None
+
+    @property
+    def worst_time(self) -> float | None:
+        """When |a - b| is largest (s), or None when nothing was compared."""
+        return float(self.t[int(np.argmax(self.over_time))]) if self.rows_compared else None
+
+    def describe(self) -> str:
+        """One line: the largest deviation, where and when, and what was left out."""
+        a, b = self.labels
+        if not self.rows_compared:
+            return f"{a} vs {b}: no row of {self.quantity} to compare ({self.rows_a} and {self.rows_b} rows)"
+        text = (f"{a} vs {b}: max |{self.quantity}_a - {self.quantity}_b| = {self.max_abs:.3g} on joint "
+                f"{self.worst_joint!r} at t = {self.worst_time:.6g} s")
+        notes = []
+        if self.rows_a != self.rows_b:
+            notes.append(f"compared the first {min(self.rows_a, self.rows_b)} of {self.rows_a} and {self.rows_b} rows")
+        if self.skipped_rows:
+            notes.append(f"{self.skipped_rows} row(s) with NaN skipped")
+        return text + (f" ({'; '.join(notes)})" if notes else "")
+
+
+def compare_trajectories(a: "Trajectory", b: "Trajectory", quantity: str = "q", *,
+                         labels: tuple[str, str] | None = None) -> TrajectoryDeviation:
+    """The deviation ``a.<quantity> - b.<quantity>`` over the ticks both trajectories have.
+
+    Only the first ``min(len(a.t), len(b.t))`` rows are compared (a diverged run stops early), and of those
+    only the rows where both values are finite (the last row of ``tau``/``tau_cmd`` is NaN by design). Raises
+    :class:`CrossValidationError` when the two cannot be compared: different joints, or different time grids
+    (another control period).
+
+    Args:
+        a, b: :class:`harness.Trajectory` (or anything with ``t``, ``joints`` and the quantity).
+        quantity: one of :data:`QUANTITIES`.
+        labels: names for the two in messages (default: their engines).
+    """
+    if quantity not in QUANTITIES:
+        raise CrossValidationError(f"quantity = {quantity!r}; compare one of {', '.join(QUANTITIES)}")
+    labels = labels or (str(getattr(a, "engine", "a")), str(getattr(b, "engine", "b")))
+    if tuple(a.joints) != tuple(b.joints):
+        raise CrossValidationError(f"{labels[0]} and {labels[1]} have different joints: {list(a.joints)} and {list(b.joints)}")
+    values = []
+    for name, trajectory in zip(labels, (a, b)):
+        value = getattr(trajectory, quantity)
+        if value is None:
+            raise CrossValidationError(f"{name} has no {quantity} (it is recorded for constrained plants only)")
+        value = np.asarray(value, dtype=float)
+        values.append(value.reshape(-1, 1) if value.ndim == 1 else value)
+    joints = tuple(a.joints) if values[0].shape[1] == len(a.joints) else ("value",)
+    rows = min(len(a.t), len(b.t))
+    ta, tb = np.asarray(a.t[:rows], dtype=float), np.asarray(b.t[:rows], dtype=float)
+    if not np.allclose(ta, tb, rtol=1e-12, atol=1e-12):
+        step_a = a.t[1] - a.t[0] if len(a.t) > 1 else math.nan
+        step_b = b.t[1] - b.t[0] if len(b.t) > 1 else math.nan
+        raise CrossValidationError(f"{labels[0]} and {labels[1]} are sampled on different time grids "
+                                   f"(control periods {step_a:g} s and {step_b:g} s); compare runs of one control_dt")
+    va, vb = values[0][:rows], values[1][:rows]
+    finite = np.all(np.isfinite(va), axis=1) & np.all(np.isfinite(vb), axis=1)
+    return TrajectoryDeviation(
+        quantity=quantity, labels=(labels[0], labels[1]), joints=joints, t=ta[finite], difference=va[finite] - vb[finite],
+        rows_a=len(a.t), rows_b=len(b.t), skipped_rows=int(rows - finite.sum()),
+    )
+
+
+# ---------------------------------------------------------------------------------------------------------
+# one case on several engines
+
+
+@dataclass
+class CrossValidation:
+    """One closed-loop case run on several engines, and the verdict on whether they agree.
+
+    Attributes:
+        plant: the plant's name.
+        controller: the controller's ``describe()``.
+        engines: the engines asked for, in order.
+        statuses: engine -> ``"ok"``, ``"diverged"`` (these have a trajectory), ``"unsupported"``,
+            ``"model_mismatch"`` or ``"error"`` (with the reason in ``messages``).
+        messages: engine -> why it has no trajectory, or the divergence message ("" otherwise).
+        trajectories: engine -> :class:`harness.Trajectory`, for the engines that ran.
+        metrics: engine -> :func:`harness.metrics.case_metrics` of its run.
+        tolerances: the :class:`harness.metrics.Tolerances` the verdict used.
+        comparison: the :class:`harness.metrics.Comparison` (pairs, metric spreads, reasons).
+    """
+
+    plant: str
+    controller: dict[str, Any]
+    engines: tuple[str, ...]
+    statuses: dict[str, str]
+    messages: dict[str, str]
+    trajectories: dict[str, "Trajectory"]
+    metrics: dict[str, dict[str, float]]
+    tolerances: Tolerances
+    comparison: Comparison
+    _deviations: dict[tuple[str, str, str], TrajectoryDeviation] = field(default_factory=dict, repr=False)
+
+    # -- the verdict
+    @property
+    def engine_independent(self) -> bool | None:
+        """True (every engine that ran agrees within the tolerances), False (evidence of a disagreement) or None
+        (could not compare: fewer than two engines ran, or one engine has no result and the others agree)."""
+        return self.comparison.engine_independent
+
+    @property
+    def verdict(self) -> str:
+        """``"engine-independent"``, ``"engine-dependent"`` or ``"unknown"``."""
+        return self.comparison.verdict
+
+    @property
+    def reasons(self) -> list[str]:
+        """The rules that decided, in order (also when the engines agree)."""
+        return list(self.comparison.reasons)
+
+    @property
+    def pairs(self) -> list[dict[str, Any]]:
+        """One row per engine pair that ran: engine_a, engine_b, q_max_dev (rad), q_rms_dev (rad),
+        q_max_rel_dev (over max(1 rad, |q|)), samples."""
+        return [dict(p) for p in self.comparison.pairs]
+
+    @property
+    def worst_pair(self) -> tuple[str, str] | None:
+        """The engine pair with the largest max |q_a - q_b| (None with fewer than two trajectories)."""
+        worst, best = None, -math.inf
+        for pair in self.comparison.pairs:
+            if math.isfinite(pair["q_max_dev"]) and pair["q_max_dev"] >= best:
+                worst, best = (pair["engine_a"], pair["engine_b"]), pair["q_max_dev"]
+        return worst
+
+    @property
+    def worst_q_dev(self) -> float:
+        """max over engine pairs, time and joints of |q_a - q_b| (rad); 0.0 with fewer than two trajectories."""
+        return float(self.comparison.worst_q_dev)
+
+    # -- deviations over time
+    def deviation(self, engine_a: str, engine_b: str, quantity: str = "q") -> TrajectoryDeviation:
+        """``engine_a``'s ``quantity`` minus ``engine_b``'s over time (see :func:`compare_trajectories`)."""
+        for engine in (engine_a, engine_b):
+            if engine not in self.trajectories:
+                ran = ", ".join(self.trajectories) or "none"
+                raise CrossValidationError(f"engine {engine!r} has no trajectory here "
+                                           f"({self.statuses.get(engine, 'not asked for')}); engines that ran: {ran}")
+        key = (engine_a, engine_b, quantity)
+        if key not in self._deviations:
+            self._deviations[key] = compare_trajectories(self.trajectories[engine_a], self.trajectories[engine_b], quantity)
+        return self._deviations[key]
+
+    def deviations(self, quantity: str = "q") -> dict[tuple[str, str], TrajectoryDeviation]:
+        """(engine_a, engine_b) -> deviation over time, for every pair of engines that ran."""
+        return {(a, b): self.deviation(a, b, quantity) for a, b in itertools.combinations(self.trajectories, 2)}
+
+    # -- tables
+    def to_frame(self) -> "pd.DataFrame":
+        """Every engine's trajectory in long format: one row per (engine, tick, joint) with the columns of
+        :meth:`harness.Trajectory.to_frame` (plant, engine, t, joint, q, qd, q_ref, error, tau_cmd, tau, ...)."""
+        import pandas as pd
+
+        frames = [trajectory.to_frame() for trajectory in self.trajectories.values()]
+        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["plant", "engine", "t", "joint"])
+
+    def deviation_frame(self, quantity: str = "q") -> "pd.DataFrame":
+        """Pairwise deviations in long format: engine_a, engine_b, t (s), joint, deviation (a - b)."""
+        import pandas as pd
+
+        frames = []
+        for (a, b), dev in self.deviations(quantity).items():
+            k, n = dev.difference.shape
+            frames.append(pd.DataFrame({"engine_a": a, "engine_b": b, "t": np.repeat(dev.t, n),
+                                        "joint": np.tile(np.array(dev.joints, dtype=object), k),
+                                        "deviation": dev.difference.ravel()}))
+        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
+            columns=["engine_a", "engine_b", "t", "joint", "deviation"])
+
+    def metrics_frame(self) -> "pd.DataFrame":
+        """Per-engine metrics in long format: engine, status, metric, value."""
+        import pandas as pd
+
+        rows = [{"engine": e, "status": self.statuses[e], "metric": name, "value": value}
+                for e in self.engines for name, value in self.metrics.get(e, {}).items()]
+        return pd.DataFrame(rows, columns=["engine", "status", "metric", "value"])
+
+    # -- reading it
+    def summary(self) -> str:
+        """A few lines: the verdict, the reasons, every pair's deviation and every engine's status."""
+        head = (f"controller {self.controller.get('name', '?')!r} on plant {self.plant!r}: {self.verdict} "
+                f"(engines {', '.join(self.engines)}; q_max_dev {self.tolerances.q_max_dev:.3g} rad)")
+        lines = [head, *(f"  - {reason}" for reason in self.reasons)]
+        worst = self.worst_pair
+        if worst is not None:
+            lines.append(f"worst pair: {self.deviation(*worst).describe()}")
+        if self.comparison.pairs:
+            width = max(len(f"{p['engine_a']}-{p['engine_b']}") for p in self.comparison.pairs)
+            lines.append("pairwise max |q_a - q_b| (rad):")
+            lines += [f"  {p['engine_a'] + '-' + p['engine_b']:<{width}}  {p['q_max_dev']:.3g}" for p in self.comparison.pairs]
+        lines.append("statuses: " + ", ".join(
+            f"{e}={s}" + (f" ({self.messages[e]})" if self.messages.get(e) else "") for e, s in self.statuses.items()))
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def assert_engine_independent(self) -> None:
+        """Raise AssertionError, with :meth:`summary` as the message, unless the engines agree (a verdict of
+        "unknown" fails too: independence was not shown)."""
+        if self.engine_independent is not True:
+            raise AssertionError(self.summary())
+
+    def plot(self, joints: Sequence[str] | None = None) -> "Figure":
+        """A matplotlib Figure: top row, each joint's error q - q_ref (rad) on every engine; bottom, max over
+        joints of |q_a - q_b| (rad) for every engine pair, on a log scale with the ``q_max_dev`` line.
+
+        ``joints`` chooses which joints get a panel (default every joint, up to 6; beyond that the 6 with the
+        largest error). Uses no pyplot state (safe in tests; notebooks show the returned figure).
+        """
+        from matplotlib.figure import Figure
+
+        from harness.report import ENGINE_LINESTYLES, OKABE_ITO
+
+        shown = self._joints_to_plot(joints)
+        columns = max(len(shown), 1)
+        fig = Figure(figsize=(3.6 * columns + 0.8, 5.6), layout="constrained")
+        grid = fig.add_gridspec(2, columns)
+        engines = list(self.trajectories)
+        colours = {e: OKABE_ITO[i % len(OKABE_ITO)] for i, e in enumerate(self.engines)}
+        for c, joint in enumerate(shown):
+            ax = fig.add_subplot(grid[0, c])
+            for i, engine in enumerate(engines):
+                trajectory = self.trajectories[engine]
+                j = trajectory.joints.index(joint)
+                ax.plot(trajectory.t, trajectory.error[:, j], color=colours[engine],
+                        linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)], linewidth=1.4,
+                        label=f"{engine} ({self.statuses[engine]})" if self.statuses[engine] != "ok" else engine)
+            ax.set_title(f"joint {joint!r}", fontsize=9)
+            ax.set_xlabel("time (s)")
+            ax.set_ylabel("q - q_ref (rad)" if c == 0 else "")
+            ax.grid(True, alpha=0.3)
+            if c == 0 and engines:
+                ax.legend(fontsize=8, loc="best")
+        ax = fig.add_subplot(grid[1, :])
+        for i, ((a, b), dev) in enumerate(self.deviations().items()):
+            ax.semilogy(dev.t, np.maximum(dev.over_time, 1e-17), color=OKABE_ITO[(i + 1) % len(OKABE_ITO)],
+                        linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)], linewidth=1.2,
+                        label=f"{a} vs {b} (worst joint {dev.worst_joint})")
+        ax.axhline(self.tolerances.q_max_dev, color="black", linewidth=0.8, linestyle="--",
+                   label=f"q_max_dev {self.tolerances.q_max_dev:.3g} rad")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("max over joints |q_a - q_b| (rad)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+        fig.suptitle(f"{self.plant}, controller {self.controller.get('name', '?')}: {self.verdict}", fontsize=10)
+        return fig
+
+    def _joints_to_plot(self, joints: Sequence[str] | None) -> list[str]:
+        if not self.trajectories:
+            return []
+        names = list(next(iter(self.trajectories.values())).joints)
+        if joints is not None:
+            unknown = [j for j in joints if j not in names]
+            if unknown:
+                raise CrossValidationError(f"unknown joint(s) {unknown}; the plant's joints: {names}")
+            return list(joints)
+        if len(names) <= 6:
+            return names
+        worst = np.zeros(len(names))
+        for trajectory in self.trajectories.values():
+            worst = np.maximum(worst, np.nanmax(np.abs(trajectory.error), axis=0))
+        keep = sorted(np.argsort(-worst)[:6])
+        return [names[i] for i in keep]
+
+
+def cross_validate(
+    plant: "Plant | str",
+    controller: "Controller",
+    *,
+    q_ref: Any,
+    duration: float,
+    engines: Sequence[str] | None = None,
+    tolerances: Tolerances | Mapping[str, float] | None = None,
+    executor: str | None = None,
+    workers: int | None = None,
+    **loop: Any,
+) -> CrossValidation:
+    """Run the same closed-loop case on each engine and judge whether they agree.
+
+    Args:
+        plant: a :class:`plants.Plant` or a registered plant name.
+        controller: any controller (``reset`` is called before each engine's run, so one instance serves all).
+        q_ref: the reference (rad), as for :func:`harness.simulate`.
+        duration: simulated time (s).
+        engines: engine names (default ``harness.engine_names()``: every registered simulator).
+        tolerances: :class:`harness.metrics.Tolerances`, or a mapping of its fields (default ``Tolerances()``:
+            1e-8 rad, the agreement of engines set up alike on a contact-free plant).
+        executor: None runs the engines one after another in this process; ``"serial"``, ``"process"`` or
+            ``"dask"`` runs them through :func:`harness.executors.make_executor` (``workers`` processes). With
+            an executor the controller and ``q_ref`` must be picklable (no lambdas).
+        **loop: every other keyword of :func:`harness.simulate` (``dt``, ``control_dt``, ``q0``, ``torque_limits``,
+            ``noise_std``, ``seed``, engine settings, ...), the same on every engine.
+
+    An engine that cannot run the case is recorded, not raised: ``"unsupported"`` (a capability it lacks),
+    ``"model_mismatch"`` (it does not hold the plant's reference model) or ``"error"`` (it cannot be built);
+    the verdict is then "unknown" unless the others already disagree. Settings that are wrong on any engine
+    (``harness.loop.LoopError``) and exceptions of the controller itself are raised.
+    """
+    import plants as plants_pkg
+    from harness.engines import engine_names, engines as engine_registry
+
+    if isinstance(plant, str):
+        plant = plants_pkg.get(plant)
+    names = _engine_list(engines, engine_names, engine_registry)
+    tol = _tolerances(tolerances)
+    tasks = [_EngineRun(plant, name, controller, q_ref, float(duration), dict(loop)) for name in names]
+    if executor is None:
+        outcomes = {task.engine: _run_engine(task) for task in tasks}
+    else:
+        from harness.executors import make_executor
+
+        runner = make_executor(executor, workers)
+        outcomes = {task.engine: outcome for task, outcome in runner.run(_run_engine_caught, tasks, _crashed)}
+        failed = {e: o for e, o in outcomes.items() if o.raised}
+        if failed:
+            detail = "; ".join(f"{e}: {o.message}" for e, o in failed.items())
+            raise RuntimeError(f"cross_validate: the case raised on {', '.join(failed)}: {detail}")
+    return _judge(plant, controller, names, outcomes, tol)
+
+
+@dataclass(frozen=True)
+class _EngineRun:
+    plant: Any
+    engine: str
+    controller: Any
+    q_ref: Any
+    duration: float
+    loop: dict[str, Any]
+
+
+@dataclass
+class _Outcome:
+    status: str
+    trajectory: Any = None
+    message: str = ""
+    raised: bool = False  # an exception that is not the engine's (the controller's, the settings'): re-raised
+
+
+def _run_engine(task: _EngineRun) -> _Outcome:
+    """One engine's run; engine failures become statuses, anything else propagates."""
+    from harness.engines import EngineError, UnsupportedFeatureError
+    from harness.loop import simulate
+    from harness.model_check import ModelMismatchError
+
+    try:
+        trajectory = simulate(task.plant, task.engine, task.controller, q_ref=task.q_ref, duration=task.duration, **task.loop)
+    except UnsupportedFeatureError as exc:
+        return _Outcome(STATUS_UNSUPPORTED, message=str(exc))
+    except ModelMismatchError as exc:
+        return _Outcome(STATUS_MODEL_MISMATCH, message=str(exc))
+    except EngineError as exc:
+        return _Outcome(STATUS_ERROR, message=f"{type(exc).__name__}: {exc}")
+    except Exception as exc:
+        exc.add_note(f"(cross_validate: while running engine {task.engine!r})")
+        raise
+    return _Outcome(trajectory.status, trajectory, trajectory.message)
+
+
+def _run_engine_caught(task: _EngineRun) -> _Outcome:
+    """_run_engine for an executor: an exception comes back as an outcome, re-raised in the caller."""
+    try:
+        return _run_engine(task)
+    except Exception as exc:
+        return _Outcome(STATUS_ERROR, message=f"{type(exc).__name__}: {exc}", raised=True)
+
+
+def _crashed(task: _EngineRun, message: str) -> _Outcome:
+    return _Outcome(STATUS_ERROR, message=f"the worker running it died: {message}")
+
+
+def _engine_list(engines, engine_names, registry) -> list[str]:
+    names = list(engine_names() if engines is None else ([engines] if isinstance(engines, str) else engines))
+    known = set(registry())
+    for name in names:
+        if name not in known:
+            raise CrossValidationError(f"unknown engine {name!r}; registered engines: {', '.join(sorted(known))}")
+    if len(set(names)) != len(names):
+        raise CrossValidationError(f"engines = {names} lists an engine twice")
+    if not names:
+        raise CrossValidationError("engines is empty; give at least two engine names to compare")
+    return names
+
+
+def _tolerances(tolerances) -> Tolerances:
+    if tolerances is None:
+        return Tolerances()
+    if isinstance(tolerances, Tolerances):
+        return tolerances
+    if isinstance(tolerances, Mapping):
+        valid = set(Tolerances.__dataclass_fields__)
+        unknown = sorted(set(tolerances) - valid)
+        if unknown:
+            raise CrossValidationError(f"unknown tolerance {unknown[0]!r}; valid: {', '.join(sorted(valid))}")
+        return Tolerances(**tolerances)
+    raise CrossValidationError(f"tolerances = {tolerances!r}; give a harness.metrics.Tolerances or a mapping of its fields")
+
+
+def _judge(plant, controller, names: list[str], outcomes: Mapping[str, _Outcome], tol: Tolerances) -> CrossValidation:
+    trajectories = {e: outcomes[e].trajectory for e in names if outcomes[e].status in COMPARABLE_STATUSES}
+    metrics = {e: case_metrics(t, t.settings["loop"]["torque_limits"]) for e, t in trajectories.items()}
+    stand_ins = {e: trajectories.get(e) or SimpleNamespace(status=outcomes[e].status, q=np.zeros((0, plant.n)),
+                                                           status_time=None) for e in names}
+    describe = controller.describe() if hasattr(controller, "describe") else {"name": type(controller).__name__}
+    comparison = compare_group(f"{plant.name}/{describe.get('name', '?')}", stand_ins, metrics, tol)
+    return CrossValidation(
+        plant=plant.name, controller=describe, engines=tuple(names), statuses={e: outcomes[e].status for e in names},
+        messages={e: outcomes[e].message for e in names}, trajectories=trajectories, metrics=metrics, tolerances=tol,
+        comparison=comparison,
+    )
+
+
+__all__ = ["CrossValidation", "CrossValidationError", "QUANTITIES", "TrajectoryDeviation", "compare_trajectories",
+           "cross_validate"]
