@@ -1,8 +1,11 @@
 """Shared fixtures: the engine and plant registries as parametrised fixtures, the tolerance table and an
 engine factory that closes what it builds.
 
-Parametrisation comes from the registries (``harness.engine_names()``, ``plants.names()``), so a newly
-registered engine or plant is picked up by every test that asks for ``engine_name`` / ``plant_name``.
+The engines come from simxval's own pytest plugin (``harness/pytest_plugin.py``, the ``pytest11`` entry point):
+``engine_name`` is its ``simxval_engine`` fixture under the name this suite has always used, so every test
+asking for it runs once per registered engine (``harness.engine_names()``, or ``--simxval-engines``), is skipped
+with the reason when the engine lacks a capability named in ``@pytest.mark.simxval(requires=[...])``, and a newly
+registered engine is picked up. ``plant_name`` is parametrised over ``plants.names()`` the same way.
 """
 
 from __future__ import annotations
@@ -30,10 +33,16 @@ def _load_tolerances():
 TOLERANCES = _load_tolerances()
 
 
-@pytest.fixture(params=harness.engine_names(), ids=str)
-def engine_name(request) -> str:
-    """Every registered engine name."""
-    return request.param
+def pytest_configure(config) -> None:
+    if not config.pluginmanager.has_plugin("simxval"):
+        raise pytest.UsageError("the simxval pytest plugin is not loaded: install the project (`make install`, or "
+                                "`pip install -e .`) and do not pass -p no:simxval")
+
+
+@pytest.fixture
+def engine_name(simxval_engine) -> str:
+    """Every registered engine name (the plugin's ``simxval_engine``)."""
+    return simxval_engine
 
 
 @pytest.fixture(params=plants.names(), ids=str)
