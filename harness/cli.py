@@ -11,6 +11,7 @@ from typing import List, Optional
 import typer
 
 from harness.converge import TARGET_FORMS
+from harness.executors import DEFAULT_CASE_TIMEOUT_S
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Cross-validate controllers on MuJoCo, PyBullet and DART.")
 
@@ -142,6 +143,10 @@ def run_cmd(
     resume: bool = typer.Option(False, "--resume", help="Keep cases already finished and whole in the output folder; run the rest."),
     force: bool = typer.Option(False, "--force", help="Replace the results of a different experiment held in --out."),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+    case_timeout: Optional[float] = typer.Option(
+        None, "--case-timeout", metavar="SECONDS",
+        help=f"Stop a case that runs longer and record it as an error (default {DEFAULT_CASE_TIMEOUT_S:g}; inf for none).",
+    ),
 ) -> None:
     """Run an experiment on every engine, store the results and write the report."""
     from harness.engines import engine_names
@@ -152,6 +157,8 @@ def run_cmd(
     engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
     if workers is not None and workers < 1:
         raise UserError(f"--workers {workers}; give a number of worker processes >= 1")
+    if case_timeout is not None and not case_timeout > 0:
+        raise UserError(f"--case-timeout {case_timeout:g}; give a number of seconds > 0 (inf for none)")
     out_dir = out or f"reports/{spec.folder_name}"
     from harness.runner import gamma_warnings
 
@@ -159,7 +166,7 @@ def run_cmd(
         typer.echo(f"simxval: warning: {warning}", err=True)
     summary = run_experiment(
         spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume,
-        force=force, progress=not no_progress,
+        force=force, progress=not no_progress, case_timeout=case_timeout,
     )
     statuses = ", ".join(f"{k} {v}" for k, v in sorted(summary.statuses.items()))
     typer.echo(
@@ -277,10 +284,35 @@ def _console():
 
 
 _INTERRUPTED = "simxval: interrupted; finished cases are kept (use --resume)"
+_TERMINATED = "simxval: terminated (SIGTERM); finished cases are kept (use --resume)"
+_NO_HANDLER = object()
+
+
+def _sigterm_as_interrupt(received: list[int]) -> object:
+    """Make SIGTERM unwind like Ctrl-C: it raises KeyboardInterrupt in the main thread, so the workers are
+    stopped and the finished cases stored (further SIGTERMs are ignored meanwhile; SIGKILL still works).
+    Returns the previous handler, or _NO_HANDLER off the main thread (where none can be installed)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return _NO_HANDLER
+
+    def on_sigterm(signum, frame):
+        received.append(signum)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, on_sigterm)
 
 
 def main(argv: Optional[List[str]] = None) -> None:
-    """Console-script entry point: runs the app, turning user mistakes into one line and exit code 2."""
+    """Console-script entry point: runs the app, turning user mistakes into one line and exit code 2, and
+    Ctrl-C (SIGINT) or SIGTERM into one line and exit code 130 or 143 once the finished cases are stored."""
+    import signal
+
+    terminated: list[int] = []
+    previous = _sigterm_as_interrupt(terminated)
     try:
         # standalone_mode=False: typer returns the exit code (typer.Exit, Ctrl-C as 130) instead of
         # exiting, and raises usage errors for us to print as one line
@@ -301,7 +333,13 @@ def main(argv: Optional[List[str]] = None) -> None:
             typer.echo(f"simxval: error: {message} (see simxval --help)", err=True)
             sys.exit(2)
         raise
-    if code == 130:
+    finally:
+        if previous is not _NO_HANDLER:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+    if code == 130 and terminated:
+        typer.echo(_TERMINATED, err=True)
+        code = 128 + signal.SIGTERM
+    elif code == 130:
         typer.echo(_INTERRUPTED, err=True)
     sys.exit(code if isinstance(code, int) else 0)
 

@@ -1,5 +1,7 @@
-"""Fixtures of the experiment-runner suite: tiny experiment files, the CLI as a function, and controllers
-registered for one test that raise or kill their worker on cue.
+"""Fixtures of the experiment-runner suite: tiny experiment files, the CLI as a function, controllers
+registered for one test that raise or kill their worker on cue, and the gate (gate_plugin.py): a controller
+that stops a sweep at a known point, registered in this process and, through an entry point, in CLI
+subprocesses and Dask workers.
 
 Every experiment here is a TOML string on pendulum1/pendulum2 of at most a few simulated seconds, so a
 case costs 5-300 ms; the engines come from the registry (``harness.engine_names(builtin_only=True)``:
@@ -12,14 +14,16 @@ import faulthandler
 import json
 import os
 import signal
+import textwrap
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import pytest
 
 import controllers
 import harness
 from controllers.pd import PD
+from stopping import Gate
 
 #: The simulators under test, as a TOML array.
 ENGINES_TOML = json.dumps(harness.engine_names(builtin_only=True))
@@ -75,3 +79,35 @@ def faulty_controller() -> str:
     controllers.register_controller(FaultyPD.name, FaultyPD, overwrite=True)
     yield FaultyPD.name
     controllers.unregister_controller(FaultyPD.name)
+
+
+# ---- the gate: a sweep that stops at a known point (stopping.py)
+
+
+@pytest.fixture(scope="session")
+def gate_plugin_dir(tmp_path_factory) -> Path:
+    """A folder holding only the metadata of a plugin distribution that declares the entry point
+    ``simxval.controllers: test_gate = gate_plugin:GatedPD`` (the class stays in gate_plugin.py)."""
+    folder = tmp_path_factory.mktemp("gate_plugin")
+    info = folder / "simxval_test_gate-0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: simxval-test-gate\nVersion: 0\n")
+    (info / "entry_points.txt").write_text(textwrap.dedent("""
+        [simxval.controllers]
+        test_gate = gate_plugin:GatedPD
+    """))
+    return folder
+
+
+@pytest.fixture(scope="session")
+def make_gate(gate_plugin_dir) -> Callable[[Path], Gate]:
+    """``make_gate(folder) -> Gate`` (for module-scoped fixtures; tests use ``gate``)."""
+    return lambda folder: Gate(Path(folder), gate_plugin_dir)
+
+
+@pytest.fixture
+def gate(tmp_path, make_gate) -> Iterator[Gate]:
+    """A gate active in this process for one test; released at teardown (never leave a case waiting)."""
+    with make_gate(tmp_path / "gate").active() as active:
+        yield active
+        active.release()
