@@ -19,10 +19,12 @@ declared capabilities. An engine fills in small hooks only it knows::
     _apply_torque(tau)           joint torque (n,) N m for the next physics step only  (required)
     _physics_step()              advance one physics step of settings.dt                (required)
     version(), close()                                                                  (required)
+    _hold_torque(tau, n)         an undamped interval: apply tau before each of n physics steps (default: the
+                                 two hooks above; override with the simulator's own tight loop for speed)
     _joint_velocities()          q' for the damping torque (default: _read_state()[1])
     _simulator_instability()     the simulator's own divergence flag (default: none)
-    _advance_interval(tau, n)    hold tau for n physics steps (default: the loop above; override to integrate
-                                 the whole zero-order-hold interval at once, e.g. the reference's DOP853)
+    _integrate_interval(tau, n)  instead of n physics steps, integrate the whole zero-order-hold interval at once
+                                 (the reference's DOP853); the base keeps every check
     _add_pin_point(c)            required with CAP_PIN_POINT
     _add_couple_joints(c)        required with CAP_COUPLE_JOINTS
     mass_matrix, bias, forward_dynamics   required with CAP_AUDIT
@@ -286,6 +288,8 @@ class EngineBase(metaclass=_EngineMeta):
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
     #: the options this engine accepts: name ("<engine>_<what>") -> EngineOption
     options: ClassVar[Mapping[str, EngineOption]] = MappingProxyType({})
+    _reports_instability: ClassVar[bool] = False  # set by __init_subclass__: _simulator_instability overridden
+    _integrates_interval: bool = False  # set by __init_subclass__ (_integrate_interval overridden), or per instance
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -316,6 +320,8 @@ class EngineBase(metaclass=_EngineMeta):
             if wrong:
                 raise TypeError(f"{where}: option(s) {', '.join(wrong)} must be named '{cls.name or '<name>'}_<what>'")
             cls.options = MappingProxyType(dict(cls.options))
+        cls._reports_instability = cls._simulator_instability is not EngineBase._simulator_instability
+        cls._integrates_interval = cls._integrate_interval is not EngineBase._integrate_interval
 
     def __init__(self, plant: "Plant", settings: EngineSettings | None = None):
         self.plant = plant
@@ -332,6 +338,7 @@ class EngineBase(metaclass=_EngineMeta):
         self._constraint_hooks = self._hooks_for(plant.constraints)
         self._constraints_translated = not plant.constraints
         self.n = plant.n
+        self._shape = (plant.n,)
         self._damping = plant.damping.copy()
         self._has_damping = bool(np.any(self._damping))
         #: the state read after the last step, handed out once by get_state (None: read the simulator)
@@ -423,11 +430,25 @@ class EngineBase(metaclass=_EngineMeta):
         tau = self._torque(tau)
         if not n_steps >= 1:
             raise ValueError(f"engine {self.name!r}: n_steps = {n_steps!r}; it must be a whole number >= 1")
-        self._state_after_step = None
-        self._advance_interval(tau, n_steps)
-        flagged = self._simulator_instability()
-        if flagged:
-            raise PhysicsError(f"engine {self.name!r} {flagged}")
+        try:
+            if self._integrates_interval:  # the whole zero-order-hold interval at once (the reference's DOP853)
+                self._integrate_interval(tau, n_steps)
+            else:
+                apply, physics_step = self._apply_torque, self._physics_step
+                if self._has_damping:
+                    damping, velocities = self._damping, self._joint_velocities
+                    for _ in range(n_steps):
+                        apply(tau - damping * velocities())  # the damping torque, recomputed before every step
+                        physics_step()
+                else:
+                    self._hold_torque(tau, n_steps)
+            if self._reports_instability:
+                flagged = self._simulator_instability()
+                if flagged:
+                    raise PhysicsError(f"engine {self.name!r} {flagged}")
+        except BaseException:
+            self._state_after_step = None  # never hand out the state from before a failed step
+            raise
         state = self._state_after_step = self._read_state()
         self._check_state(*state)
 
@@ -449,21 +470,6 @@ class EngineBase(metaclass=_EngineMeta):
         self._state_after_step = None
         return state
 
-    def _advance_interval(self, tau: np.ndarray, n_steps: int) -> None:
-        """Hold ``tau`` (checked, (n,) N m) for ``n_steps`` physics steps, the damping torque recomputed
-        before each. Override only to integrate the whole zero-order-hold interval at once; the base still
-        checks the torque before and the state after."""
-        apply, physics_step = self._apply_torque, self._physics_step
-        if self._has_damping:
-            damping, velocities = self._damping, self._joint_velocities
-            for _ in range(n_steps):
-                apply(tau - damping * velocities())
-                physics_step()
-        else:
-            for _ in range(n_steps):
-                apply(tau)
-                physics_step()
-
     # -- hooks
     @abc.abstractmethod
     def _write_state(self, q: np.ndarray, qd: np.ndarray) -> None:
@@ -484,6 +490,25 @@ class EngineBase(metaclass=_EngineMeta):
     def _joint_velocities(self) -> np.ndarray:
         """q' (n,) rad/s for the damping torque (read before every physics step of a damped plant)."""
         return self._read_state()[1]
+
+    def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
+        """Apply tau (checked, (n,) N m; the plant is undamped) before each of ``n_steps`` physics steps.
+
+        The default calls the two hooks; an engine may override it with its simulator's own tight loop (it is
+        the inner loop of every closed-loop tick). It must not check or change anything: ``step`` does."""
+        apply, physics_step = self._apply_torque, self._physics_step
+        for _ in range(n_steps):
+            apply(tau)
+            physics_step()
+
+    def _integrate_interval(self, tau: np.ndarray, n_steps: int) -> None:
+        """Hold ``tau`` (checked, (n,) N m, damping NOT included) for ``n_steps * settings.dt`` seconds in one go.
+
+        Only for an engine that integrates the zero-order-hold interval as a whole (the reference's DOP853,
+        whose damping is continuous inside its ODE); ``step`` uses it instead of the physics-step loop when
+        ``self._integrates_interval`` is true (set by ``__init_subclass__`` when this is overridden; an engine
+        may set it per instance). The base still checks the torque before and the state after."""
+        raise NotImplementedError(f"engine {self.name!r} does not integrate whole intervals")
 
     def _simulator_instability(self) -> str | None:
         """The simulator's own divergence warning raised during the last interval, as a message completing
@@ -515,19 +540,15 @@ class EngineBase(metaclass=_EngineMeta):
             )
 
     def _check_state(self, q: np.ndarray, qd: np.ndarray) -> None:
-        # the common case in ~0.5 us for small n (numpy reductions cost ~1 us each on tiny arrays);
-        # the sum catches NaN and inf, which max/min comparisons can miss
-        ql, qdl = q.tolist(), qd.tolist()
+        # the common case: hypot (the Euclidean norm, in C, from Python floats) bounds every |x| and is NaN or inf
+        # for any NaN or inf (then the comparison fails); one call per vector costs less than numpy reductions
+        # (~1-2 us each on tiny arrays) or max/min/sum builtins; anything else gets the exact check below
         max_q, max_qd = self.settings.max_abs_q, self.settings.max_abs_qd
-        if (
-            math.isfinite(sum(ql) + sum(qdl))
-            and max(ql) <= max_q and -min(ql) <= max_q
-            and max(qdl) <= max_qd and -min(qdl) <= max_qd
-        ):
+        if math.hypot(*q.tolist()) <= max_q and math.hypot(*qd.tolist()) <= max_qd:
             return
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
             raise PhysicsError(f"engine {self.name!r}: non-finite state q={q}, qd={qd}")
-        if np.max(np.abs(q)) > max_q or np.max(np.abs(qd)) > max_qd:
+        if np.max(np.abs(q)) > max_q or np.max(np.abs(qd)) > max_qd:  # else: within the bounds, joint by joint
             raise PhysicsError(
                 f"engine {self.name!r}: runaway state (|q| max {np.max(np.abs(q)):.3g} rad, "
                 f"|qd| max {np.max(np.abs(qd)):.3g} rad/s)"
@@ -536,7 +557,7 @@ class EngineBase(metaclass=_EngineMeta):
     def _torque(self, tau) -> np.ndarray:
         """tau as a float (n,) array; ValueError for a wrong shape, PhysicsError for a non-finite value."""
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (self.n,):
+        if tau.shape != self._shape:
             raise ValueError(f"engine {self.name!r}: tau has shape {tau.shape}; expected ({self.n},)")
         # any NaN or inf makes the sum non-finite (and so may an overflow of huge finite values: look closer)
         if not math.isfinite(sum(tau.tolist())) and not np.all(np.isfinite(tau)):

@@ -91,6 +91,8 @@ class DartEngine(EngineBase):
             index.append(joint.getIndexInSkeleton(0))
         self._index = np.array(index)
         self._identity = bool(np.all(self._index == np.arange(self.n)))
+        self._set_forces = skel.setForces
+        self._physics_step = self.world.step  # the hook below, bound without a Python frame
         self.neutralised += [
             f"time step {self.settings.dt} s (DART default 0.001 s)",
             "root joint FIXED (DartLoader default FLOATING)",
@@ -220,7 +222,7 @@ class DartEngine(EngineBase):
 
     def _apply_torque(self, tau: np.ndarray) -> None:
         # world.step() clears the forces: the base sets them before every step
-        self.skeleton.setForces(self._full(tau))
+        self._set_forces(tau if self._identity else self._full(tau))
         if self._mimic:  # a MIMIC joint ignores its force: its torque acts as a moment pair on its bodies
             self._apply_mimic_torques(tau)
 
@@ -286,4 +288,4 @@ class DartEngine(EngineBase):
     def close(self) -> None:
         if getattr(self, "world", None) is not None:
             self.world.removeAllSkeletons()
-            self.world = None
+            self.world = self._physics_step = self._set_forces = None

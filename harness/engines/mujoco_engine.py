@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import functools
 import time
 
 import mujoco
@@ -123,6 +124,7 @@ class MujocoEngine(EngineBase):
         self._bad_state_warnings = tuple(self.data.warning[i] for i in (_BADQPOS, _BADQVEL, _BADQACC))
         self._full_m = np.zeros((self.n, self.n))
         self._applied = self.data.qfrc_applied
+        self._physics_step = functools.partial(mujoco.mj_step, m, self.data)  # the hook below, without a Python frame
 
     # -- constraints
     def _solref_solimp(self) -> tuple[list[float], list[float]]:
@@ -212,6 +214,13 @@ class MujocoEngine(EngineBase):
     def _physics_step(self) -> None:
         mujoco.mj_step(self.model, self.data)
 
+    def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
+        # qfrc_applied persists across mj_step: set once for the whole undamped interval
+        self._apply_torque(tau)
+        step, m, d = mujoco.mj_step, self.model, self.data
+        for _ in range(n_steps):
+            step(m, d)
+
     def _simulator_instability(self) -> str | None:
         bad_qpos, bad_qvel, bad_qacc = self._bad_state_warnings  # live views into d.warning
         count = bad_qpos.number + bad_qvel.number + bad_qacc.number
@@ -294,4 +303,4 @@ class MujocoEngine(EngineBase):
         return record
 
     def close(self) -> None:
-        self.data = self._applied = None
+        self.data = self._applied = self._physics_step = None

@@ -12,6 +12,7 @@ Traps handled here (each measured, see docs/engines.md):
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
@@ -57,6 +58,10 @@ def _quiet_stdout():
 
 with _quiet_stdout():
     import pybullet
+
+# bound once: the hooks below run before / at every physics step
+_set_joint_motors, _TORQUE_CONTROL = pybullet.setJointMotorControlArray, pybullet.TORQUE_CONTROL
+_step_simulation, _get_joint_states = pybullet.stepSimulation, pybullet.getJointStates
 
 
 class PybulletEngine(EngineBase):
@@ -109,6 +114,7 @@ class PybulletEngine(EngineBase):
             if missing or len(names) != self.n:
                 raise EngineError(f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected {list(plant.joints)}")
             self.joint_index = [names[j][0] for j in plant.joints]
+            self._physics_step = functools.partial(_step_simulation, physicsClientId=c)  # the hook, without a Python frame
             self._link_index = {pybullet.getJointInfo(self.body, i, physicsClientId=c)[12].decode(): i for i in range(self.n)}
             self._link_index[plant.prepared.root] = -1
             pybullet.setJointMotorControlArray(
@@ -209,20 +215,24 @@ class PybulletEngine(EngineBase):
         )
 
     def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
-        q, qd = list(zip(*pybullet.getJointStates(self.body, self.joint_index, physicsClientId=self.client)))[:2]
+        q, qd = list(zip(*_get_joint_states(self.body, self.joint_index, physicsClientId=self.client)))[:2]
         return np.array(q), np.array(qd)
 
     def _joint_velocities(self) -> np.ndarray:
-        return np.array([s[1] for s in pybullet.getJointStates(self.body, self.joint_index, physicsClientId=self.client)])
+        return np.array([s[1] for s in _get_joint_states(self.body, self.joint_index, physicsClientId=self.client)])
 
     def _apply_torque(self, tau: np.ndarray) -> None:
         # TORQUE_CONTROL forces are cleared by every stepSimulation: the base sends them before each step
-        pybullet.setJointMotorControlArray(
-            self.body, self.joint_index, pybullet.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client
-        )
+        _set_joint_motors(self.body, self.joint_index, _TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client)
 
     def _physics_step(self) -> None:
-        pybullet.stepSimulation(physicsClientId=self.client)
+        _step_simulation(physicsClientId=self.client)
+
+    def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
+        body, joints, client, forces = self.body, self.joint_index, self.client, tau.tolist()
+        for _ in range(n_steps):  # stepSimulation clears TORQUE_CONTROL forces: send them before every step
+            _set_joint_motors(body, joints, _TORQUE_CONTROL, forces=forces, physicsClientId=client)
+            _step_simulation(physicsClientId=client)
 
     def raw_loop(self, steps: int) -> float:
         c, body, joints = self.client, self.body, self.joint_index
@@ -289,4 +299,4 @@ class PybulletEngine(EngineBase):
                 pybullet.disconnect(physicsClientId=self.client)
             except pybullet.error:  # pragma: no cover - already gone
                 pass
-            self.client = None
+            self.client = self._physics_step = None

@@ -13,7 +13,7 @@ plant, the same zero-order-hold torques and the same time grid? Two integrators:
     The continuous reference: the ODE q' = v, v' = q''(q, v, tau) integrated by
     ``scipy.integrate.solve_ivp(method="DOP853")`` to ``reference_rtol`` / ``reference_atol`` (engine options,
     default 1e-12 each; ``reference_max_step`` in s, default unlimited). The torque is held constant over each
-    ``step`` call (zero-order hold, exactly as engines see it; the ``_advance_interval`` hook of
+    ``step`` call (zero-order hold, exactly as engines see it; the ``_integrate_interval`` hook of
     ``EngineBase``), but joint damping -damping * v is *inside* the ODE, i.e. continuous: that is
     the continuous truth, whereas every engine holds the damping torque of the step's start over the step
     (an O(dt) difference that vanishes with dt). Because the torque is constant over a whole ``step(tau,
@@ -96,6 +96,7 @@ class ReferenceEngine(EngineBase):
         self.max_step = math.inf if max_step is None else max_step
         self.baumgarte = self.option_values["reference_baumgarte"]
         self._euler = s.integrator == "euler"
+        self._integrates_interval = not self._euler  # dop853: EngineBase.step calls _integrate_interval
         # euler: EngineBase.step adds the damping torque held over each physics step, so q'' is the tree's
         # (undamped); dop853: damping is continuous, inside the ODE
         self._model = self._tree if self._euler else self._dyn
@@ -177,12 +178,10 @@ class ReferenceEngine(EngineBase):
         self._qd = qd
         self.time += dt
 
-    def _advance_interval(self, tau: np.ndarray, n_steps: int) -> None:
-        if self._euler:
-            super()._advance_interval(tau, n_steps)
-        else:
-            self._integrate(tau, n_steps * self.settings.dt)
-            self.time += n_steps * self.settings.dt
+    def _integrate_interval(self, tau: np.ndarray, n_steps: int) -> None:
+        """DOP853 over the whole call (only with integrator "dop853", see ``_integrates_interval``)."""
+        self._integrate(tau, n_steps * self.settings.dt)
+        self.time += n_steps * self.settings.dt
 
     def _integrate(self, tau: np.ndarray, span: float) -> None:
         from scipy.integrate import solve_ivp
