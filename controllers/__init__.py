@@ -7,6 +7,10 @@
 >>> c.describe()["estimator"]
 {'name': 'finite_difference'}
 
+The model-free gain's usable range is a window: :func:`gamma_window` (low, high) and :func:`gamma_best` predict it
+from the discrete closed loop linearised about a target (:mod:`controllers.stability`); :func:`gamma_bound` is the
+upper side of the simpler delay-only model.
+
 A controller sees only :class:`Measurement` objects (and, if model-based, ``plant.reference()``); it never
 sees an engine. Importing this package imports numpy only: scipy and Pinocchio load when a controller or
 estimator that needs them is reset.
@@ -36,6 +40,7 @@ from controllers.estimators import (
 )
 from controllers.model_free import GammaWarning, ModelFree, gamma_bound, gamma_bound_over
 from controllers.pd import PD
+from controllers.stability import LinearLoop, closed_loop, gamma_best, gamma_window, spectral_radius
 from plants.registry import Registry, UnknownNameError, accept_class
 
 __all__ = [
@@ -47,19 +52,24 @@ __all__ = [
     "Estimator",
     "EstimatorError",
     "GammaWarning",
+    "LinearLoop",
     "Measurement",
     "ModelFree",
     "PD",
     "UnknownControllerError",
     "UnknownEstimatorError",
+    "closed_loop",
     "controller_names",
     "estimator_names",
     "gamma_bound",
+    "gamma_best",
     "gamma_bound_over",
+    "gamma_window",
     "make_controller",
     "make_estimator",
     "register_controller",
     "register_estimator",
+    "spectral_radius",
     "unregister_controller",
     "unregister_estimator",
 ]

@@ -1,4 +1,5 @@
-"""Helpers shared by the controllers: gain validation and JSON-friendly values. Private to the package."""
+"""Helpers shared by the controllers: gain validation (scalar, per-joint, matrix) and JSON-friendly values. Private
+to the package."""
 
 from __future__ import annotations
 
@@ -25,18 +26,52 @@ def gain(value: Any, what: str, owner: str, *, allow_zero: bool = False) -> floa
     return float(a) if a.ndim == 0 else a
 
 
+def gain_matrix(value: Any, what: str, owner: str) -> float | np.ndarray:
+    """Validate a gain given as a scalar, a 1-D per-joint array or a symmetric positive-definite matrix.
+
+    Returns a float, a copied (n,) array or a copied (n, n) array. A scalar or vector must be finite and > 0; a
+    matrix must be square, finite, symmetric (to 1e-12 of its largest entry) and positive definite.
+    """
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ControllerError(
+            f"{owner}: {what} must be a number, a 1-D per-joint array or a square matrix of numbers, got {value!r}"
+        ) from None
+    if a.ndim < 2:
+        return gain(value, what, owner)
+    if a.ndim > 2 or a.shape[0] != a.shape[1] or a.size == 0:
+        raise ControllerError(f"{owner}: {what} must be a scalar, a 1-D per-joint array or a square (n, n) matrix, "
+                              f"got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ControllerError(f"{owner}: {what} matrix must be finite, got {a.tolist()!r}")
+    asymmetry = float(np.max(np.abs(a - a.T)))
+    if asymmetry > 1e-12 * float(np.max(np.abs(a))):
+        raise ControllerError(f"{owner}: {what} matrix must be symmetric; |{what} - {what}^T| reaches {asymmetry:.3g}")
+    smallest = float(np.linalg.eigvalsh(a)[0])
+    if not smallest > 0:
+        raise ControllerError(f"{owner}: {what} matrix must be positive definite; its smallest eigenvalue is "
+                              f"{smallest:.6g}")
+    return a
+
+
 def per_joint(value: float | np.ndarray, n: int, what: str, owner: str, plant: str) -> np.ndarray:
-    """Broadcast a validated gain to (n,), refusing an array of the wrong length."""
+    """Broadcast a validated gain to (n,) (a matrix stays (n, n)), refusing an array of the wrong size."""
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:
         return np.full(n, float(a))
+    if a.ndim == 2:
+        if a.shape != (n, n):
+            raise ControllerError(f"{owner}: {what} has shape {a.shape}, expected a scalar, ({n},) or ({n}, {n}) for "
+                                  f"plant {plant!r}")
+        return a.copy()
     if a.shape != (n,):
         raise ControllerError(f"{owner}: {what} has shape {a.shape}, expected a scalar or ({n},) for plant {plant!r}")
     return a.copy()
 
 
 def jsonable(value: Any) -> Any:
-    """float for scalars, list for arrays, None passes through."""
+    """float for scalars, (nested) lists for arrays, None passes through."""
     if value is None:
         return None
     a = np.asarray(value, dtype=float)

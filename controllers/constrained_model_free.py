@@ -33,8 +33,8 @@ class ConstrainedModelFree(ModelFree):
     """u[k+1] = u[k] - control_dt (gamma e_hat + rho J(q)^T J(q) u[k]), eq. 58 / 66.
 
     Parameters (as :class:`ModelFree`, plus rho):
-        gamma: adaptation gain in N m/s per rad/s^2, scalar or (n,), > 0 (stable below
-            :func:`controllers.gamma_bound` of the unconstrained plant).
+        gamma: adaptation gain in N m/s per rad/s^2, scalar, (n,) or an (n, n) symmetric positive-definite
+            matrix (stable below :func:`controllers.gamma_bound` of the unconstrained plant).
         rho: constraint-space decay gain, scalar >= 0, in 1/s per unit of Phi (Phi = J^T J has units
             m^2/rad^2 for PinPoint rows and 1 for CoupleJoints rows). rho = 0 gives ModelFree.
         kp, kd: target-dynamics gains in 1/s^2 and 1/s.
@@ -68,9 +68,10 @@ class ConstrainedModelFree(ModelFree):
         e, u = self._error_and_input(measurement)
         if self.rho:
             jac = self._constraints.jacobian(np.asarray(measurement.q, dtype=float))
-            self._u = u - self._dt * (self._gamma * e + self.rho * (jac.T @ (jac @ u)))  # eq. 66
+            gamma_e = self._gamma @ e if self._matrix else self._gamma * e
+            self._u = u - self._dt * (gamma_e + self.rho * (jac.T @ (jac @ u)))  # eq. 66
         else:
-            self._u = u - self._gamma_dt * e  # rho = 0: exactly ModelFree
+            self._u = u - (self._gamma_dt @ e if self._matrix else self._gamma_dt * e)  # rho = 0: exactly ModelFree
         return self._u.copy()
 
     def describe(self) -> dict[str, Any]:

@@ -11,10 +11,15 @@ input error obeys e_u[k+1] = (I - gamma dt M^-1) e_u[k] + ..., which is stable o
 
     gamma * control_dt * lambda_max(M(q)^-1) < 2            (see :func:`gamma_bound`)
 
-(per-joint gains Gamma = diag(gamma): control_dt * lambda_max(Gamma^1/2 M^-1 Gamma^1/2) < 2). A lagging
-estimator (savgol, kalman, levant) adds phase lag to this loop and lowers the usable gamma far below the
-bound: on pendulum3 at 1 ms (bound 14.6), kp = 25, kd = 10, no noise, savgol(15, 3) and kalman(1e4) no
-longer settle at gamma = 2 and levant(200) diverges at gamma = 2; kalman(jerk_psd=1e7) still works at 5. The controller uses no model; only :func:`gamma_bound` and :meth:`ModelFree.check` read M(q).
+(per-joint gains Gamma = diag(gamma), or a symmetric positive-definite matrix Gamma, for which the update is
+u[k+1] = u[k] - control_dt * Gamma @ e_hat[k]: control_dt * lambda_max(Gamma^1/2 M^-1 Gamma^1/2) < 2). This is
+the delay-only model: it ignores kp, kd, gravity, damping and the estimator. :mod:`controllers.stability`
+linearises the whole discrete loop instead and gives the window of usable gains, upper AND lower end
+(``gamma_window``) and the fastest one (``gamma_best``). A lagging estimator (savgol, kalman, levant) adds phase
+lag to this loop and lowers the usable gamma far below the bound: on pendulum3 at 1 ms (bound 14.6), kp = 25,
+kd = 10, no noise, savgol(15, 3) and kalman(1e4) no longer settle at gamma = 2 and levant(200) diverges at
+gamma = 2; kalman(jerk_psd=1e7) still works at 5. The controller uses no model; only :func:`gamma_bound` and
+:meth:`ModelFree.check` read M(q).
 """
 
 from __future__ import annotations
@@ -24,7 +29,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers._common import ControllerError, check_dt, check_measurement, gain, jsonable, not_reset, per_joint
+from controllers._common import (
+    ControllerError,
+    check_dt,
+    check_measurement,
+    gain,
+    gain_matrix,
+    jsonable,
+    not_reset,
+    per_joint,
+)
 from controllers.base import Measurement
 from controllers.estimators import make_estimator
 
@@ -42,7 +56,12 @@ def _lambda_max_minv(plant: "Plant", q) -> float:
 
 
 def gamma_bound(plant: "Plant", control_dt: float, q=None) -> float:
-    """The largest stable scalar gamma at one configuration: 2 / (control_dt * lambda_max(M(q)^-1)).
+    """The largest stable scalar gamma of the delay-only model at one configuration: 2 / (control_dt *
+    lambda_max(M(q)^-1)).
+
+    It is the upper side only: a small gamma is stable but slow, so the usable range is a window, and the whole
+    loop (kp, kd, gravity, damping, the estimator) moves its upper end; see :func:`controllers.gamma_window`
+    (with the ideal or finite-difference estimator its upper end is close to this bound).
 
     Args:
         plant: the plant (its Pinocchio reference model gives M(q)).
@@ -74,9 +93,11 @@ class ModelFree:
     q''_hat) from the estimator. ``compute`` returns the updated u (N m). No model is used.
 
     Parameters:
-        gamma: adaptation gain in N m/s per rad/s^2, scalar or (n,) per joint, > 0. Stable (with an
-            ideal or finite-difference estimator) below :func:`gamma_bound`; reset warns with
-            :class:`GammaWarning` above it at ``plant.q0``.
+        gamma: adaptation gain in N m/s per rad/s^2: a scalar, (n,) per joint or an (n, n) symmetric
+            positive-definite matrix Gamma (then u[k+1] = u[k] - control_dt Gamma e_hat). A scalar is stable
+            (with an ideal or finite-difference estimator) below :func:`gamma_bound`; reset warns with
+            :class:`GammaWarning` when control_dt lambda_max(Gamma^1/2 M^-1 Gamma^1/2) / 2 >= 1 at
+            ``plant.q0``. :func:`controllers.gamma_window` predicts the usable range of a gain's scale.
         kp: position gain of the target dynamics in 1/s^2, scalar or (n,), > 0.
         kd: velocity gain in 1/s, scalar or (n,), > 0.
         estimator: name, dict or instance (default ``"finite_difference"``: position-only).
@@ -90,7 +111,7 @@ class ModelFree:
     name = "model_free"
 
     def __init__(self, gamma, kp, kd, estimator="finite_difference", u0=None, anti_windup: bool = False) -> None:
-        self.gamma = gain(gamma, "gamma", self.name)
+        self.gamma = gain_matrix(gamma, "gamma", self.name)
         self.kp = gain(kp, "kp", self.name)
         self.kd = gain(kd, "kd", self.name)
         if u0 is not None:
@@ -109,9 +130,15 @@ class ModelFree:
         Below 1 the gamma loop is stable at q (for a scalar gamma this is gamma / gamma_bound).
         """
         dt = check_dt(control_dt, self.name)
-        g = np.sqrt(per_joint(self.gamma, plant.n, "gamma", self.name, plant.name))
+        gamma = per_joint(self.gamma, plant.n, "gamma", self.name, plant.name)
         m = plant.reference().mass_matrix(np.asarray(plant.q0 if q is None else q, dtype=float))
-        s = np.linalg.eigvalsh(np.linalg.inv(m) * np.outer(g, g))[-1]
+        if gamma.ndim == 2:  # the eigenvalues of Gamma M^-1: Gamma v = lambda M v
+            from scipy.linalg import eigh
+
+            s = eigh(gamma, m, eigvals_only=True)[-1]
+        else:
+            g = np.sqrt(gamma)
+            s = np.linalg.eigvalsh(np.linalg.inv(m) * np.outer(g, g))[-1]
         return float(dt * s / 2.0)
 
     def check(self, plant: "Plant", control_dt: float, q=None) -> float:
@@ -135,6 +162,7 @@ class ModelFree:
         self._dt = dt
         self._gamma = per_joint(self.gamma, n, "gamma", self.name, plant.name)
         self._gamma_dt = self._gamma * dt
+        self._matrix = self._gamma.ndim == 2
         self._kp = per_joint(self.kp, n, "kp", self.name, plant.name)
         self._kd = per_joint(self.kd, n, "kd", self.name, plant.name)
         self._u = np.zeros(n) if self.u0 is None else per_joint(self.u0, n, "u0", self.name, plant.name)
@@ -146,7 +174,7 @@ class ModelFree:
         if self._u is None:
             raise not_reset(self.name)
         e, u = self._error_and_input(measurement)
-        self._u = u - self._gamma_dt * e
+        self._u = u - (self._gamma_dt @ e if self._matrix else self._gamma_dt * e)
         return self._u.copy()
 
     def _error_and_input(self, m: Measurement) -> tuple[np.ndarray, np.ndarray]:
