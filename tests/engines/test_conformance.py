@@ -2,7 +2,7 @@
 
 import pytest
 
-from harness.testing import EngineConformance
+from harness.testing import ConformanceTolerances, EngineConformance, check_engine
 
 pytestmark = pytest.mark.engines
 
@@ -17,6 +17,11 @@ class TestPybullet(EngineConformance):
 
 class TestDart(EngineConformance):
     engine = "dart"
+    #: DART 6.20's CouplerConstraint builds its LCP from joint_b's velocity change alone (the reaction on joint_a
+    #: is applied but not modelled), so it leaves a velocity error every step and has no ERP to correct it:
+    #: measured 2.5e-3 rad in the kit's 0.5 s coupling run (1.2e-3 rad after 5 s in tests/constraints), against
+    #: <= 1.1e-6 on the other engines. An ignored coupling is 0.27 rad off in the same run.
+    tolerances = ConformanceTolerances(coupling_violation=5e-3)
 
 
 class TestReference(EngineConformance):
@@ -28,3 +33,8 @@ class TestMujocoOnArm4(EngineConformance):
 
     engine = "mujoco"
     plant = "arm4"
+
+
+def test_check_engine_reports_every_check():
+    outcome = check_engine("reference")
+    assert outcome == {name: "passed" for name in outcome} and len(outcome) == 9, outcome
