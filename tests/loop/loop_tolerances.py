@@ -32,7 +32,7 @@ NOISY_AGREEMENT = 1e-10
 # --- cross-engine agreement of the closed loop -------------------------------------------------------
 #: pendulum3, 5 s, 0.5 rad step of joint 1, no noise. Measured pairwise: computed torque 1.1e-12
 #: (PyBullet against the others; dart-mujoco 2.5e-16), model-free ideal 1.5e-13, model-free
-#: finite_difference 1.5e-13. engines.md: a difference above ~1e-8 rad is a set-up bug.
+#: finite_difference 1.5e-13. docs/engines.md: a difference above ~1e-8 rad is a set-up bug.
 AGREEMENT_PENDULUM3 = 1e-8
 #: Each engine against the engine-free loop (controllers.testing.reference_loop: Pinocchio ABA and
 #: semi-implicit Euler) on the same cases. Measured: DART/MuJoCo 1.8e-16 .. 2.3e-16 (computed torque,
