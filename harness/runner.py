@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 import traceback
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -228,12 +229,14 @@ def run_experiment(
         _write_cases_table(folder, [rows[c.case_id] for c in cases if c.case_id in rows])
     if experiment.audit:
         write_audit(out, experiment, chosen_engines)
-    verdicts = compare_results(out)
+    with _phase(progress, f"comparing {len({c.group_id for c in cases})} case groups"):
+        verdicts = compare_results(out)
     report_path = None
     if report:
         from harness.report import write_report
 
-        report_path = write_report(out)
+        with _phase(progress, "writing the report"):
+            report_path = write_report(out)
     statuses: dict[str, int] = {}
     for row in rows.values():
         statuses[row["status"]] = statuses.get(row["status"], 0) + 1
@@ -406,6 +409,21 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
     folder.write_table(COMPARISONS_TABLE, pd.DataFrame(pair_rows))
     folder.write_table(VERDICTS_TABLE, verdicts)
     return verdict_rows
+
+
+@contextmanager
+def _phase(enabled: bool, what: str):
+    """While the work after the cases runs: a spinner saying ``what`` (on a terminal), then one line with its
+    duration, so a long comparison or report is never silence after the progress bar."""
+    if not enabled:
+        yield
+        return
+    from rich.console import Console
+
+    console, started = Console(), time.perf_counter()
+    with console.status(f"{what}..."):
+        yield
+    console.print(f"{what}: done in {time.perf_counter() - started:.1f} s", highlight=False)
 
 
 class _progress:

@@ -217,9 +217,10 @@ class RunFolder:
     def load_positions(self, case_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """(t (K,) s, q (K, n) rad, joint names) of a stored trajectory; StoreError if unavailable."""
         frame = self.load_trajectory(case_id)
-        joints = list(dict.fromkeys(frame["joint"]))
-        n = len(joints)
-        return frame["t"].to_numpy()[::n], frame["q"].to_numpy().reshape(-1, n), joints
+        t = frame["t"].to_numpy()
+        n = int(np.count_nonzero(t == t[0])) if len(t) else 0  # rows of the first tick: one per joint
+        joints = frame["joint"].iloc[:n].tolist()  # (iterating the whole string column costs ~50 ms a case)
+        return t[::n] if n else t, frame["q"].to_numpy().reshape(-1, max(n, 1)), joints
 
     # -- tables
     def write_table(self, name: str, frame: "pd.DataFrame") -> None:
