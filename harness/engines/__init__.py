@@ -51,7 +51,8 @@ class EngineRegistry(Registry[type]):
         super().__init__(
             "engine", error=EngineError, unknown_error=UnknownEngineError, group="simxval.engines",
             accept=_accept_engine,
-            install_hints={"dart": "dartpy", "mujoco": "mujoco", "pybullet": "pybullet", "reference": "pin scipy"},
+            install_hints={"dart": "dartpy", "drake": "drake", "mujoco": "mujoco", "pybullet": "pybullet",
+                           "reference": "pin scipy"},
         )
         self.references: set[str] = set()
 
@@ -71,6 +72,7 @@ class EngineRegistry(Registry[type]):
 #: The engine registry (entries: an EngineBase subclass or a lazy "module:Class" string).
 ENGINES = EngineRegistry()
 ENGINES.register("dart", "harness.engines.dart_engine:DartEngine", builtin=True)
+ENGINES.register("drake", "harness.engines.drake_engine:DrakeEngine", builtin=True)
 ENGINES.register("mujoco", "harness.engines.mujoco_engine:MujocoEngine", builtin=True)
 ENGINES.register("pybullet", "harness.engines.pybullet_engine:PybulletEngine", builtin=True)
 ENGINES.register("reference", "harness.engines.reference_engine:ReferenceEngine", builtin=True, reference=True)
@@ -92,7 +94,7 @@ def unregister_engine(name: str) -> None:
 
 
 def engine_names(*, include_reference: bool = False, builtin_only: bool = False) -> list[str]:
-    """Sorted names of the registered simulators (``["dart", "mujoco", "pybullet"]`` out of the box).
+    """Sorted names of the registered simulators (``["dart", "drake", "mujoco", "pybullet"]`` out of the box).
 
     ``include_reference``: also reference engines such as ``"reference"`` (Pinocchio integrated by DOP853);
     ``builtin_only``: only the built-in simulators.

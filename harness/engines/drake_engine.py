@@ -1,0 +1,439 @@
+"""Drake backend (``pydrake``, ``MultibodyPlant``). The only module that imports ``pydrake``.
+
+Two modes, chosen by ``EngineSettings.integrator``:
+
+``"euler"`` (the default): the *discrete* plant, ``MultibodyPlant(time_step=dt)`` with the SAP solver. One
+    physics step is ``context.SetDiscreteState(plant.EvalUniquePeriodicDiscreteUpdate(context))``, which is
+    semi-implicit (symplectic) Euler, the rule every engine uses. Constraints (``PinPoint`` through
+    ``AddBallConstraint``, ``CoupleJoints`` through ``AddCouplerConstraint``) exist only in this mode.
+``"rk3"``, ``"implicit_euler"``: the *continuous* plant, ``MultibodyPlant(time_step=0)``, integrated by Drake's
+    own ``Simulator`` with its error-controlled ``runge_kutta3`` or ``implicit_euler`` integrator: each
+    physics step of dt is one ``Simulator.AdvanceTo`` (the torque, and the damping torque the harness adds,
+    held over it), the integrator's largest step is dt and its target accuracy the option ``drake_accuracy``
+    (``drake_error_control = false``: fixed steps of dt).
+
+Traps handled here (each measured, see docs/engines.md):
+- URDF joint damping is applied by Drake (a context parameter): set to 0, the harness applies damping.
+- The discrete plant enforces joint position limits (the continuous one does not): set to +-inf.
+- A root link not named ``world`` gets a floating joint at ``Finalize``: welded to the world.
+- ``<mimic>`` becomes a coupler constraint: removed (a plant's couplings are ``plants.CoupleJoints``).
+- No SceneGraph is attached: no geometry, no contact (with one, ``.stl`` meshes raise on load).
+- ``CalcForcedDiscreteVariableUpdate`` silently leaves the state unchanged: never used.
+- ``FixValue`` on an input port replaces its value and frees the previous one (a kept reference dangles and
+  segfaults): the torque port is fixed once, and updated through ``GetMutableData()`` (which also invalidates
+  Drake's caches; writing into a kept array would not).
+- The discrete plant's output ports are sampled by default: ``SetUseSampledOutputPorts(False)``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from contextlib import contextmanager
+from importlib.metadata import version as _distribution_version
+from typing import Any, ClassVar, Collection
+
+import numpy as np
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import DiscreteContactApproximation, MultibodyPlant
+from pydrake.multibody.tree import SpatialInertia
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+
+from harness.engines.base import (
+    CAP_AUDIT,
+    CAP_COUPLE_JOINTS,
+    CAP_INTEGRATORS,
+    CAP_PIN_POINT,
+    EngineBase,
+    EngineError,
+    EngineOption,
+    EngineSettings,
+    PhysicsError,
+    UnsupportedFeatureError,
+    number,
+)
+
+#: simxval integrator name -> Drake integration scheme of the continuous plant (SimulatorConfig)
+CONTINUOUS_SCHEMES = {"rk3": "runge_kutta3", "implicit_euler": "implicit_euler"}
+
+#: Drake's defaults that ``load_plant`` neutralises, by name (``restore`` puts them back, for the tests that
+#: measure what each one does)
+DEFAULT_DAMPING = "damping"  # URDF <dynamics damping> applied by Drake
+DEFAULT_LIMITS = "limits"  # URDF position limits, enforced by the discrete plant
+DEFAULT_FLOATING_ROOT = "floating_root"  # a root link not named 'world' floats
+DEFAULT_MIMIC = "mimic"  # <mimic> parsed into a coupler constraint
+DRAKE_DEFAULTS = (DEFAULT_DAMPING, DEFAULT_LIMITS, DEFAULT_FLOATING_ROOT, DEFAULT_MIMIC)
+#: the body that carries the pins' world anchors when the root link is Drake's world body
+_ANCHOR_BODY = "simxval_world_anchor"
+
+
+def _boolean(value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError("must be true or false")
+    return bool(value)
+
+
+@contextmanager
+def _drake_log_collected(messages: list[str]):
+    """Collect what Drake logs (through Python's ``drake`` logger) instead of printing it."""
+    logger = logging.getLogger("drake")
+
+    class _Collect(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            messages.append(record.getMessage())
+
+    handler, propagate = _Collect(), logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+
+
+def load_plant(path, *, time_step: float, gravity, root: str, restore: Collection[str] = ()
+               ) -> tuple[MultibodyPlant, list[str], list[str]]:
+    """An unfinalised ``MultibodyPlant`` of the URDF at ``path`` with Drake's hidden defaults neutralised.
+
+    Args:
+        time_step: 0 for the continuous plant, else the discrete plant's period in s (SAP solver, live output
+            ports).
+        gravity: (3,) m/s^2 in the world frame.
+        root: the root link, welded to the world (a link named ``world`` is Drake's world body already).
+        restore: names from :data:`DRAKE_DEFAULTS` to leave as Drake sets them (for tests only).
+
+    Returns ``(plant, neutralised, messages)``: what was changed from Drake's defaults, one line each, and what
+    Drake logged while parsing. No SceneGraph is attached, so no geometry is registered (no contact).
+    """
+    unknown = set(restore) - set(DRAKE_DEFAULTS)
+    if unknown:
+        raise ValueError(f"restore: unknown Drake default(s) {sorted(unknown)}; known: {', '.join(DRAKE_DEFAULTS)}")
+    plant = MultibodyPlant(time_step=float(time_step))
+    messages: list[str] = []
+    neutralised = ["no SceneGraph: no geometry registered, no contact (with one, .stl meshes raise on load)"]
+    try:
+        with _drake_log_collected(messages):
+            models = Parser(plant).AddModels(str(path))
+    except RuntimeError as exc:
+        raise EngineError(f"Drake could not load {path}: {exc}") from None
+    if time_step > 0:
+        plant.SetUseSampledOutputPorts(False)
+        plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
+        neutralised += [
+            f"discrete plant, time step {time_step} s (MultibodyPlantConfig default 0.001 s), one step = "
+            "SetDiscreteState(EvalUniquePeriodicDiscreteUpdate): semi-implicit Euler",
+            "discrete contact approximation kSap (Drake default kLagged: the same SAP solver, which differs only for "
+            "contact, of which there is none)",
+            "output ports live, not sampled (SetUseSampledOutputPorts(False))",
+        ]
+    plant.mutable_gravity_field().set_gravity_vector(np.asarray(gravity, dtype=float))
+    neutralised.append(f"gravity {list(map(float, gravity))} m/s^2 (Drake default [0, 0, -9.81])")
+    if DEFAULT_MIMIC not in restore:
+        parsed = list(plant.GetConstraintIds())
+        for constraint_id in parsed:
+            plant.RemoveConstraint(constraint_id)
+        neutralised.append(f"constraints the parser made from <mimic> removed ({len(parsed)}; couplings are plants.CoupleJoints)")
+    joints = [plant.get_joint(index) for model in models for index in plant.GetJointIndices(model)]
+    if DEFAULT_DAMPING not in restore:
+        for joint in joints:
+            if joint.num_velocities():
+                joint.set_default_damping_vector(np.zeros(joint.num_velocities()))
+        neutralised.append("joint damping 0 (Drake applies URDF <dynamics damping>; the harness applies the plant's)")
+    if DEFAULT_LIMITS not in restore:
+        for joint in joints:
+            if joint.num_positions():
+                joint.set_position_limits(np.full(joint.num_positions(), -np.inf), np.full(joint.num_positions(), np.inf))
+        neutralised.append("joint position limits +-inf (the discrete plant enforces URDF limits)")
+    if root == "world":
+        neutralised.append("root link 'world' is Drake's world body (its <inertial> is ignored: welded, no effect)")
+    elif DEFAULT_FLOATING_ROOT not in restore:
+        plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(root).body_frame())
+        neutralised.append(f"root link {root!r} welded to the world (Drake default: a floating joint at Finalize)")
+    return plant, neutralised, messages
+
+
+class DrakeEngine(EngineBase):
+    """A plant in Drake: the discrete SAP ``MultibodyPlant`` (``"euler"``) or the continuous one integrated by
+    Drake's ``Simulator`` (``"rk3"``, ``"implicit_euler"``)."""
+
+    name: ClassVar[str] = "drake"
+    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
+    integrators: ClassVar[tuple[str, ...]] = ("euler", *CONTINUOUS_SCHEMES)
+    options = {
+        "drake_near_rigid_threshold": EngineOption(
+            1.0, number(0.0),
+            "SAP near-rigid threshold beta (Drake default 1.0; 0 = off): the regularisation of the ball and coupler "
+            "constraints, dimensionless; discrete plant with constraints only"),
+        "drake_accuracy": EngineOption(
+            1e-4, number(0.0, 1.0, low_open=True),
+            "target accuracy of the error-controlled integrator (Drake default 1e-4); rk3 and implicit_euler only"),
+        "drake_error_control": EngineOption(
+            True, _boolean, "error control of the continuous integrators (false: fixed steps of dt); rk3 and implicit_euler only"),
+    }
+
+    def __init__(self, plant, settings: EngineSettings | None = None):
+        super().__init__(plant, settings)
+        s = self.settings
+        self.discrete = s.integrator == "euler"
+        self.mbp, neutralised, self.parser_messages = load_plant(
+            plant.prepared.engine_path, time_step=s.dt if self.discrete else 0.0, gravity=s.gravity, root=plant.prepared.root)
+        self.neutralised += neutralised
+        mbp = self.mbp
+        self._constraint_record: list[dict[str, Any]] = []
+        if self.discrete:
+            mbp.set_sap_near_rigid_threshold(self.option_values["drake_near_rigid_threshold"])
+        self._translate_constraints()  # constraints must exist before Finalize
+        mbp.Finalize()
+        if mbp.num_positions() != self.n or mbp.num_velocities() != self.n:
+            raise EngineError(f"Drake model of {plant.name!r} has nq = {mbp.num_positions()}, nv = {mbp.num_velocities()}; "
+                              f"expected {self.n}")
+        q_index, v_index = [], []
+        for joint_name in plant.joints:
+            if not mbp.HasJointNamed(joint_name) or mbp.GetJointByName(joint_name).num_velocities() != 1:
+                raise EngineError(f"Drake model of {plant.name!r} has no one-dof joint {joint_name!r}")
+            joint = mbp.GetJointByName(joint_name)
+            q_index.append(joint.position_start())
+            v_index.append(joint.velocity_start())
+        self._q_index, self._v_index = np.array(q_index), np.array(v_index)
+        self._identity = bool(np.all(self._q_index == np.arange(self.n)) and np.all(self._v_index == np.arange(self.n)))
+        self.context = mbp.CreateDefaultContext()
+        for joint in (mbp.get_joint(i) for i in mbp.GetJointIndices()):
+            if joint.num_velocities() and np.any(joint.GetDampingVector(self.context)):
+                raise EngineError(f"Drake joint {joint.name()!r} has damping {joint.GetDampingVector(self.context)}; expected 0")
+        # fixed once: FixValue again would free this value (see the module docstring)
+        self._applied = mbp.get_applied_generalized_force_input_port().FixValue(self.context, np.zeros(self.n))
+        self._applied_data = self._applied.GetMutableData  # each call invalidates what depends on the torque
+        self._scratch: Any = None  # audit contexts, made on first use
+        self._twin: tuple[MultibodyPlant, Any, Any] | None = None
+        self._steps = 0
+        self.simulator: Simulator | None = None
+        if self.discrete:
+            self._update, self._set_discrete_state = mbp.EvalUniquePeriodicDiscreteUpdate, self.context.SetDiscreteState
+            self.neutralised.append("torques through the applied generalized force input port (no actuators, no effort clamp)")
+        else:
+            self._configure_simulator()
+
+    # -- the continuous plant's simulator
+    def _configure_simulator(self) -> None:
+        dt = self.settings.dt
+        accuracy, error_control = self.option_values["drake_accuracy"], self.option_values["drake_error_control"]
+        self._simulator_config = SimulatorConfig(
+            integration_scheme=CONTINUOUS_SCHEMES[self.settings.integrator], max_step_size=dt, accuracy=accuracy,
+            use_error_control=error_control, publish_every_time_step=False)
+        self.simulator = Simulator(self.mbp, self.context)
+        ApplySimulatorConfig(self._simulator_config, self.simulator)
+        self.simulator.Initialize()
+        control = f"error-controlled, accuracy {accuracy:g} (Drake default 1e-4)" if error_control else "fixed steps of dt"
+        self.neutralised += [
+            f"continuous plant integrated by Drake's Simulator, {CONTINUOUS_SCHEMES[self.settings.integrator]}, {control}, "
+            f"largest step dt = {dt} s (Drake default 0.1 s); one AdvanceTo per physics step",
+            "torques through the applied generalized force input port (no actuators, no effort clamp)",
+            "set_state restarts the simulator at t = 0 (Initialize), so a re-run repeats bit for bit",
+        ]
+
+    # -- constraints (discrete SAP plant only)
+    def _discrete_plant_required(self, constraint) -> None:
+        if not self.discrete:
+            raise UnsupportedFeatureError(
+                f"engine 'drake' enforces constraints only on its discrete SAP plant (integrator 'euler'), not with "
+                f"integrator {self.settings.integrator!r} ({constraint!r})")
+
+    def _add_pin_point(self, constraint) -> None:
+        self._discrete_plant_required(constraint)
+        host, pose = self.plant.prepared.frame_in_engine[constraint.link]
+        if host == self.plant.prepared.root:
+            raise UnsupportedFeatureError(f"engine 'drake' cannot pin a point of the welded root link {host!r} ({constraint!r})")
+        point = pose[:3, :3] @ np.asarray(constraint.point_in_link, dtype=float) + pose[:3, 3]  # in the body frame
+        anchor = np.asarray(constraint.anchor_in_world, dtype=float)
+        # Drake 1.51.1 segfaults in the discrete update when body_B is the world body itself: the point is pinned
+        # to a body welded to the world at the identity instead (the root; for a root named 'world', which is
+        # Drake's world body, a massless anchor body), in whose frame the world anchor has the same coordinates
+        body = self.mbp.GetBodyByName(host)
+        constraint_id = self.mbp.AddBallConstraint(body, point, self._world_fixed_body(), anchor)
+        self._constraint_record.append(
+            {**constraint.describe(), "drake": f"AddBallConstraint(body, p_AP, {self._world_fixed_body().name()!r} "
+             "(welded to the world at the identity), p_BQ = anchor)", "body": host,
+             "p_AP": point.tolist(), "p_BQ": anchor.tolist(), "id": int(constraint_id.get_value())})
+
+    def _world_fixed_body(self):
+        """A body welded to the world at the identity, other than the world body (see _add_pin_point)."""
+        root = self.plant.prepared.root
+        if root != "world":
+            return self.mbp.GetBodyByName(root)
+        if not self.mbp.HasBodyNamed(_ANCHOR_BODY):
+            anchor = self.mbp.AddRigidBody(_ANCHOR_BODY, SpatialInertia.Zero())
+            self.mbp.WeldFrames(self.mbp.world_frame(), anchor.body_frame())
+            self.neutralised.append(f"a massless body {_ANCHOR_BODY!r} welded to the world carries the pins' anchors")
+        return self.mbp.GetBodyByName(_ANCHOR_BODY)
+
+    def _add_couple_joints(self, constraint) -> None:
+        self._discrete_plant_required(constraint)
+        # Drake: q0 = gear_ratio q1 + offset with joint0 = joint_b, joint1 = joint_a
+        joint_b, joint_a = self.mbp.GetJointByName(constraint.joint_b), self.mbp.GetJointByName(constraint.joint_a)
+        constraint_id = self.mbp.AddCouplerConstraint(joint_b, joint_a, float(constraint.ratio), float(constraint.offset))
+        self._constraint_record.append(
+            {**constraint.describe(), "drake": "AddCouplerConstraint(joint0 = joint_b, joint1 = joint_a, gear_ratio = ratio, "
+             "offset) (q0 = gear_ratio q1 + offset)", "id": int(constraint_id.get_value())})
+
+    def _translate_constraints(self) -> None:
+        super()._translate_constraints()
+        if self._constraint_record:
+            threshold = self.option_values["drake_near_rigid_threshold"]
+            self.neutralised += [
+                f"SAP near-rigid threshold {threshold:g} (Drake default 1.0): the constraints' regularisation",
+                *(f"constraint {c['type']}: {c['drake']}" for c in self._constraint_record),
+            ]
+
+    # -- state and stepping (the hooks of EngineBase)
+    def _write_state(self, q, qd) -> None:
+        if self._identity:
+            x = np.concatenate((q, qd))
+        else:
+            x = np.empty(2 * self.n)
+            x[self._q_index], x[self.n + self._v_index] = q, qd
+        if self.discrete:
+            self.mbp.SetPositionsAndVelocities(self.context, x)
+            return
+        self.context.SetTime(0.0)
+        self.mbp.SetPositionsAndVelocities(self.context, x)
+        self._steps = 0
+        # a new integrator: Initialize alone keeps the old one's step-size guess (a re-run then differs by ~5e-8 rad)
+        ApplySimulatorConfig(self._simulator_config, self.simulator)
+        self.simulator.Initialize()
+
+    def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
+        x = self.mbp.GetPositionsAndVelocities(self.context)  # a fresh array
+        n = self.n
+        if self._identity:
+            return x[:n], x[n:]
+        return x[self._q_index], x[n + self._v_index]
+
+    def _apply_torque(self, tau: np.ndarray) -> None:
+        self._applied_data().get_mutable_value().SetFromVector(tau if self._identity else self._full(tau))
+
+    def _full(self, tau: np.ndarray) -> np.ndarray:
+        out = np.empty(self.n)
+        out[self._v_index] = tau
+        return out
+
+    def _physics_step(self) -> None:
+        try:
+            if self.discrete:
+                self._set_discrete_state(self._update(self.context))
+            else:
+                self._steps += 1
+                self.simulator.AdvanceTo(self._steps * self.settings.dt)
+        except RuntimeError as exc:  # e.g. the integrator's step size fell below its minimum
+            raise PhysicsError(f"engine 'drake': {exc}") from None
+
+    def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
+        # the input port keeps its value: set once for the whole undamped interval
+        self._apply_torque(tau)
+        physics_step = self._physics_step
+        for _ in range(n_steps):
+            physics_step()
+
+    # -- audit: the engine's own model (scratch contexts: the simulation's context is never touched)
+    def _audit_context(self, q, qd):
+        if self._scratch is None:
+            self._scratch = self.mbp.CreateDefaultContext()
+        self._set(self.mbp, self._scratch, q, qd)
+        return self._scratch
+
+    def _set(self, mbp, context, q, qd) -> None:
+        x = np.empty(2 * self.n)
+        x[self._q_index] = self._vector(q, self.n, "q")
+        x[self.n + self._v_index] = self._vector(qd, self.n, "qd")
+        mbp.SetPositionsAndVelocities(context, x)
+
+    def _pick(self, x) -> np.ndarray:
+        return np.asarray(x, dtype=float)[self._v_index].copy()
+
+    def mass_matrix(self, q) -> np.ndarray:
+        m = self.mbp.CalcMassMatrix(self._audit_context(q, np.zeros(self.n)))
+        return np.asarray(m)[np.ix_(self._v_index, self._v_index)].copy()
+
+    def bias(self, q, qd) -> np.ndarray:
+        context = self._audit_context(q, qd)
+        # CalcBiasTerm is C(q, v) v; gravity is a generalized force on the right-hand side: g(q) = -tau_g(q)
+        return self._pick(self.mbp.CalcBiasTerm(context) - self.mbp.CalcGravityGeneralizedForces(context))
+
+    def forward_dynamics(self, q, qd, tau) -> np.ndarray:
+        """q'' from Drake's time derivatives of the continuous plant (the discrete plant has none: a continuous
+        twin, loaded and neutralised alike without constraints, answers for it)."""
+        mbp, context, port = self._continuous_twin()
+        self._set(mbp, context, q, qd)
+        port.GetMutableData().get_mutable_value().SetFromVector(self._full(self._vector(tau, self.n, "tau")))
+        derivatives = mbp.EvalTimeDerivatives(context)
+        return self._pick(derivatives.get_generalized_velocity().CopyToVector())
+
+    def _continuous_twin(self):
+        if self._twin is None:
+            if not self.discrete and not self._constraint_record:
+                mbp = self.mbp
+            else:
+                s = self.settings
+                mbp, _, _ = load_plant(self.plant.prepared.engine_path, time_step=0.0, gravity=s.gravity, root=self.plant.prepared.root)
+                mbp.Finalize()
+            context = mbp.CreateDefaultContext()
+            self._twin = (mbp, context, mbp.get_applied_generalized_force_input_port().FixValue(context, np.zeros(self.n)))
+        return self._twin
+
+    def raw_loop(self, steps: int) -> float:
+        tau = np.zeros(self.n)
+        data, context, mbp = self._applied_data, self.context, self.mbp
+        if self.discrete:
+            update, set_state = self._update, self._set_discrete_state
+            start = time.perf_counter()
+            for _ in range(steps):
+                data().get_mutable_value().SetFromVector(tau)
+                set_state(update(context))
+                mbp.GetPositionsAndVelocities(context)
+            return time.perf_counter() - start
+        advance, dt, k = self.simulator.AdvanceTo, self.settings.dt, self._steps
+        start = time.perf_counter()
+        for i in range(1, steps + 1):
+            data().get_mutable_value().SetFromVector(tau)
+            advance((k + i) * dt)
+            mbp.GetPositionsAndVelocities(context)
+        self._steps = k + steps
+        return time.perf_counter() - start
+
+    # -- records
+    @classmethod
+    def version(cls) -> str:
+        return _distribution_version("drake")
+
+    def settings_record(self) -> dict[str, Any]:
+        record = super().settings_record()
+        native: dict[str, Any] = {
+            "mode": "discrete" if self.discrete else "continuous",
+            "time_step": float(self.mbp.time_step()),
+            "gravity": np.asarray(self.mbp.gravity_field().gravity_vector()).tolist(),
+        }
+        if self.discrete:
+            native.update(
+                discrete_contact_approximation=self.mbp.get_discrete_contact_approximation().name,
+                sap_near_rigid_threshold=float(self.mbp.get_sap_near_rigid_threshold()),
+                use_sampled_output_ports=bool(self.mbp.has_sampled_output_ports()),
+            )
+        else:
+            c = self._simulator_config
+            native["simulator"] = {"integration_scheme": c.integration_scheme, "max_step_size": c.max_step_size,
+                                   "accuracy": c.accuracy, "use_error_control": c.use_error_control}
+        if self.parser_messages:
+            native["parser_messages"] = list(self.parser_messages)
+        record["native"] = native
+        if self._constraint_record:
+            record["constraints"] = {
+                "constraints": list(self._constraint_record),
+                "solver": {"discrete_contact_approximation": "kSap",
+                           "sap_near_rigid_threshold": float(self.mbp.get_sap_near_rigid_threshold())},
+            }
+        return record
+
+    def close(self) -> None:
+        self.simulator = self.context = self._scratch = self._twin = None
+        self._applied = self._applied_data = None
