@@ -4,14 +4,14 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test bench audit clean
+.PHONY: install run test docs bench audit clean
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test,docs]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -22,6 +22,12 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
+# the documentation site in site/ (open site/index.html; nothing is fetched from the network to build or view it)
+docs: $(STAMP)
+	$(BIN)/python -m harness.schema_doc --check
+	$(BIN)/mkdocs build --strict --quiet
+	$(BIN)/python tools/check_offline_site.py site
+
 bench: $(STAMP)
 	$(BIN)/simxval bench
 
@@ -29,4 +35,4 @@ audit: $(STAMP)
 	$(BIN)/simxval audit
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache site

@@ -148,7 +148,8 @@ def compare_trajectories(a: "Trajectory", b: "Trajectory", quantity: str = "q", 
     (another control period).
 
     Args:
-        a, b: :class:`harness.Trajectory` (or anything with ``t``, ``joints`` and the quantity).
+        a: a :class:`harness.Trajectory` (or anything with ``t``, ``joints`` and the quantity).
+        b: the trajectory to subtract, sampled on the same time grid.
         quantity: one of :data:`QUANTITIES`.
         labels: names for the two in messages (default: their engines).
     """

@@ -523,7 +523,7 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
         return out
     pairs = list(itertools.combinations(engines, 2))
     dev_fig = make_subplots(rows=len(pairs), cols=len(settings), shared_xaxes=True, shared_yaxes=True,
-                            subplot_titles=[text(f"{a} vs {b}" + (f" | {s}" if len(settings) > 1 else "")) for a, b in pairs for s in settings],
+                            subplot_titles=[text(s) for s in settings] + [""] * (len(pairs) - 1) * len(settings),
                             vertical_spacing=0.05, horizontal_spacing=0.04)
     seen, traces, rows, cols = set(), [], [], []
     for first, by_engine in _groups(sub, runs):
@@ -547,6 +547,8 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
     if traces:
         dev_fig.add_traces(traces, rows=rows, cols=cols)
     dev_fig.update_yaxes(type="log", exponentformat="e")
+    for r, (a, b) in enumerate(pairs):  # the pair names the row (titles per panel overlap once there are settings)
+        dev_fig.update_yaxes(title_text=text(f"{a} vs {b} (rad)"), title_font={"size": 11}, row=r + 1, col=1)
     dev_fig.update_xaxes(title_text="time (s)", row=len(pairs), col=None)
     dev_fig.update_layout(height=200 * len(pairs) + 160, template="plotly_white", legend={"font": {"size": 10}},
                           title={"text": text(f"{scenario.name}: max over joints |q_a - q_b| (rad), the max of each "
@@ -682,7 +684,7 @@ _SECTIONS = [
 
 _STYLE = ("<style>body{font-family:sans-serif;max-width:1300px;margin:2em auto;padding:0 1em;color:#222}"
           "table{border-collapse:collapse;font-size:12px;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 6px;"
-          "text-align:right;vertical-align:top}th{background:#f0f0f0}td:first-child,th:first-child{text-align:left}"
+          "text-align:left;vertical-align:top}th{background:#f0f0f0}"
           "img{max-width:100%;border:1px solid #ddd}figure{margin:1em 0}figcaption{font-size:13px;color:#444;"
           "max-width:70em}code{background:#f4f4f4;padding:1px 3px}</style>")
 
@@ -762,6 +764,9 @@ def write_report(out_dir: str | Path) -> Path:
         md += [f"## {title}", "", text, "", safe.to_markdown(index=False, floatfmt=".3g"), "", f"CSV: `tables/{key}.csv`", ""]
         # escape="html": scenario names, labels and messages are the user's text (fixed ids: a reproducible file)
         styler = frame.style.format(_fmt, escape="html").format_index(escape="html", axis=1).hide(axis="index").set_uuid(key)
+        numeric = list(frame.select_dtypes("number").columns)
+        if numeric:
+            styler = styler.set_properties(subset=numeric, **{"text-align": "right"})
         if key == "verdicts":
             colours = {"engine-independent": "background-color:#e6f4e6", "engine-dependent": "background-color:#fbe3e3",
                        "unknown": "background-color:#fff3cd"}
