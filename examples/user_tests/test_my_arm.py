@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import harness
+from harness.engines import get_engine_class
 from my_controllers import GravityPD
 
 URDF = Path(__file__).parent / "robots" / "two_link_arm.urdf"
@@ -47,6 +48,8 @@ def test_each_pair_of_engines_agrees(arm, simxval_engine_pair):
 
 
 @pytest.mark.simxval(requires=["integrators"])  # engines with one integrator only are skipped, with the reason
-def test_rk4_settles_too(arm, simxval_engine):
-    run = harness.simulate(arm, simxval_engine, controller(), q_ref=STEP, duration=2.0, integrator="rk4")
+def test_another_integrator_settles_too(arm, simxval_engine):
+    integrator = next(i for i in get_engine_class(simxval_engine).integrators if i != "euler")  # rk4, rk3, ...
+    run = harness.simulate(arm, simxval_engine, controller(), q_ref=STEP, duration=2.0, integrator=integrator)
+    assert run.ok, run.message
     assert np.max(np.abs(run.error[-1])) < SETTLED

@@ -147,11 +147,14 @@ def test_compare_trajectories_refuses_another_time_grid(agreeing):
 
 
 def test_frames_and_plot(agreeing):
+    engines = len(agreeing.engines)
     frame = agreeing.to_frame()
-    assert len(frame) == 3 * 1001 * 3 and set(frame["engine"]) == set(agreeing.engines)
+    assert len(frame) == engines * 1001 * 3 and set(frame["engine"]) == set(agreeing.engines)  # engines x ticks x joints
     assert {"t", "joint", "q", "tau", "error"} <= set(frame.columns)
     deviations = agreeing.deviation_frame()
-    assert len(deviations) == 3 * 1001 * 3 and list(deviations.columns) == ["engine_a", "engine_b", "t", "joint", "deviation"]
+    pairs = engines * (engines - 1) // 2
+    assert len(deviations) == pairs * 1001 * 3
+    assert list(deviations.columns) == ["engine_a", "engine_b", "t", "joint", "deviation"]
     assert deviations["deviation"].abs().max() == pytest.approx(agreeing.worst_q_dev)
     metrics = agreeing.metrics_frame()
     assert set(metrics["engine"]) == set(agreeing.engines) and "iae" in set(metrics["metric"])

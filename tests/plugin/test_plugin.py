@@ -47,11 +47,13 @@ def test_an_engine_lacking_a_required_capability_is_skipped_with_the_reason(pyte
     result = run(pytester, """
         import pytest
 
+        from harness.engines import get_engine_class
+
         @pytest.mark.simxval(requires=["integrators"])
         def test_rk4(simxval_engine):
-            assert simxval_engine == "mujoco"
+            assert "integrators" in get_engine_class(simxval_engine).capabilities
     """)
-    result.assert_outcomes(passed=1, skipped=len(SINGLE_INTEGRATOR))
+    result.assert_outcomes(passed=len(SIMULATORS) - len(SINGLE_INTEGRATOR), skipped=len(SINGLE_INTEGRATOR))
     result.stdout.fnmatch_lines([f"SKIPPED * engine '{engine}' lacks capability 'integrators' (the test requires integrators)"
                                  for engine in SINGLE_INTEGRATOR])
 
@@ -128,14 +130,14 @@ def test_engine_pairs_and_the_engine_list(pytester):
         def test_list(simxval_engines):
             assert simxval_engines == harness.engine_names()
 
-        @pytest.mark.simxval(requires=["integrators"])
+        @pytest.mark.simxval(engines=["mujoco", "dart"], requires=["integrators"])
         def test_list_needs_two(simxval_engines):
             pass
     """, "-v")
     pairs = [f"{a}-{b}" for a, b in itertools.combinations(SIMULATORS, 2)]
     result.assert_outcomes(passed=len(pairs) + 1, skipped=1)
     result.stdout.fnmatch_lines([f"*test_pair[[]{pair}[]] PASSED*" for pair in pairs])
-    result.stdout.fnmatch_lines([f"SKIPPED * fewer than two engines to compare (selected: mujoco; engine '{SINGLE_INTEGRATOR[0]}' "
+    result.stdout.fnmatch_lines(["SKIPPED * fewer than two engines to compare (selected: mujoco; engine 'dart' "
                                  "lacks capability 'integrators'*"])
 
 

@@ -46,7 +46,7 @@ def test_one_engine_made_to_disagree_fails_readably(user_folder):
     result = user_folder.runpytest_subprocess("-p", "no:cacheprovider", "-p", "damped_engine", "-rfs",
                                               "--simxval-engines", "dart,mujoco_damped,pybullet")
     # per engine: the step is reached on all three; across engines: the cross-validation and the two pairs
-    # with mujoco_damped fail, dart-pybullet passes; rk4: only mujoco_damped has it
+    # with mujoco_damped fail, dart-pybullet passes; another integrator: only mujoco_damped has one
     result.assert_outcomes(passed=3 + 1 + 1, failed=1 + 2, skipped=2)
     result.stdout.fnmatch_lines([
         "FAILED test_my_arm.py::test_behaves_the_same_on_every_engine - AssertionError*",
