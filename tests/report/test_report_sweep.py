@@ -238,3 +238,14 @@ params = { kp = 10.0, kd = 1.0 }
     out = capsys.readouterr().out
     assert "comparing 1 case groups: done in" in out and "writing the report: done in" in out
     assert out.index("comparing") < out.index("writing the report")
+
+
+def test_simxval_report_regenerates_a_sweep_with_per_joint_and_matrix_gains(sweep, tmp_path, cli):
+    """Before: `simxval report` raised TypeError formatting gamma = [6, 4] with '.3g'."""
+    folder = tmp_path / "copy"
+    shutil.copytree(sweep, folder)
+    for name in ("report.md", "report.html", report.INTERACTIVE_FILE):
+        (folder / name).unlink()
+    code, out, err = cli(["report", folder])
+    assert code == 0, err
+    assert (folder / "report.md").read_text() == (sweep / "report.md").read_text()
