@@ -64,6 +64,9 @@ DEFAULT_LIMITS = "limits"  # URDF position limits, enforced by the discrete plan
 DEFAULT_FLOATING_ROOT = "floating_root"  # a root link not named 'world' floats
 DEFAULT_MIMIC = "mimic"  # <mimic> parsed into a coupler constraint
 DRAKE_DEFAULTS = (DEFAULT_DAMPING, DEFAULT_LIMITS, DEFAULT_FLOATING_ROOT, DEFAULT_MIMIC)
+#: SAP's near-rigid parameter of ball, coupler and weld constraints, hard-coded in Drake (kBeta in
+#: multibody/contact_solvers/sap/sap_{ball,coupler}_constraint.cc); their relaxation time is the time step
+SAP_CONSTRAINT_BETA = 0.1
 #: the body that carries the pins' world anchors when the root link is Drake's world body
 _ANCHOR_BODY = "simxval_world_anchor"
 
@@ -161,11 +164,11 @@ class DrakeEngine(EngineBase):
     name: ClassVar[str] = "drake"
     capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
     integrators: ClassVar[tuple[str, ...]] = ("euler", *CONTINUOUS_SCHEMES)
+    # No constraint option: SAP models the ball and coupler constraints as near-rigid with a regularisation fixed
+    # inside Drake (beta = 0.1, relaxation time = the time step; sap_ball_constraint.cc, sap_coupler_constraint.cc).
+    # MultibodyPlant.set_sap_near_rigid_threshold acts on contact only: measured bit-identical constrained runs
+    # for 1, 0.1, 0.01 and 0 (tests/constraints/test_constraint_drake.py). The time step is the knob that acts.
     options = {
-        "drake_near_rigid_threshold": EngineOption(
-            1.0, number(0.0),
-            "SAP near-rigid threshold beta (Drake default 1.0; 0 = off): the regularisation of the ball and coupler "
-            "constraints, dimensionless; discrete plant with constraints only"),
         "drake_accuracy": EngineOption(
             1e-4, number(0.0, 1.0, low_open=True),
             "target accuracy of the error-controlled integrator (Drake default 1e-4); rk3 and implicit_euler only"),
@@ -182,8 +185,6 @@ class DrakeEngine(EngineBase):
         self.neutralised += neutralised
         mbp = self.mbp
         self._constraint_record: list[dict[str, Any]] = []
-        if self.discrete:
-            mbp.set_sap_near_rigid_threshold(self.option_values["drake_near_rigid_threshold"])
         self._translate_constraints()  # constraints must exist before Finalize
         mbp.Finalize()
         if mbp.num_positions() != self.n or mbp.num_velocities() != self.n:
@@ -263,7 +264,8 @@ class DrakeEngine(EngineBase):
         if root != "world":
             return self.mbp.GetBodyByName(root)
         if not self.mbp.HasBodyNamed(_ANCHOR_BODY):
-            anchor = self.mbp.AddRigidBody(_ANCHOR_BODY, SpatialInertia.Zero())
+            instance = self.mbp.GetBodyByName(self.plant.prepared.engine_links[-1]).model_instance()
+            anchor = self.mbp.AddRigidBody(_ANCHOR_BODY, instance, SpatialInertia.Zero())
             self.mbp.WeldFrames(self.mbp.world_frame(), anchor.body_frame())
             self.neutralised.append(f"a massless body {_ANCHOR_BODY!r} welded to the world carries the pins' anchors")
         return self.mbp.GetBodyByName(_ANCHOR_BODY)
@@ -280,9 +282,9 @@ class DrakeEngine(EngineBase):
     def _translate_constraints(self) -> None:
         super()._translate_constraints()
         if self._constraint_record:
-            threshold = self.option_values["drake_near_rigid_threshold"]
             self.neutralised += [
-                f"SAP near-rigid threshold {threshold:g} (Drake default 1.0): the constraints' regularisation",
+                f"constraints solved by SAP as near-rigid: beta {SAP_CONSTRAINT_BETA} and relaxation time dt = "
+                f"{self.settings.dt} s, both fixed by Drake (not settable)",
                 *(f"constraint {c['type']}: {c['drake']}" for c in self._constraint_record),
             ]
 
@@ -416,7 +418,6 @@ class DrakeEngine(EngineBase):
         if self.discrete:
             native.update(
                 discrete_contact_approximation=self.mbp.get_discrete_contact_approximation().name,
-                sap_near_rigid_threshold=float(self.mbp.get_sap_near_rigid_threshold()),
                 use_sampled_output_ports=bool(self.mbp.has_sampled_output_ports()),
             )
         else:
@@ -429,8 +430,11 @@ class DrakeEngine(EngineBase):
         if self._constraint_record:
             record["constraints"] = {
                 "constraints": list(self._constraint_record),
-                "solver": {"discrete_contact_approximation": "kSap",
-                           "sap_near_rigid_threshold": float(self.mbp.get_sap_near_rigid_threshold())},
+                "solver": {"solver": "SAP", "discrete_contact_approximation": self.mbp.get_discrete_contact_approximation().name,
+                           "near_rigid_beta": SAP_CONSTRAINT_BETA, "relaxation_time": float(self.mbp.time_step()),
+                           "plant_sap_near_rigid_threshold": float(self.mbp.get_sap_near_rigid_threshold()),
+                           "note": "beta and the relaxation time are fixed by Drake; the plant's near-rigid threshold "
+                                   "acts on contact only"},
             }
         return record
 
