@@ -128,8 +128,10 @@ class TrajectoryDeviation:
         a, b = self.labels
         if not self.rows_compared:
             return f"{a} vs {b}: no row of {self.quantity} to compare ({self.rows_a} and {self.rows_b} rows)"
-        text = (f"{a} vs {b}: max |{self.quantity}_a - {self.quantity}_b| = {self.max_abs:.3g} on joint "
-                f"{self.worst_joint!r} at t = {self.worst_time:.6g} s")
+        text = (
+            f"{a} vs {b}: max |{self.quantity}_a - {self.quantity}_b| = {self.max_abs:.3g} on joint "
+            f"{self.worst_joint!r} at t = {self.worst_time:.6g} s"
+        )
         notes = []
         if self.rows_a != self.rows_b:
             notes.append(f"compared the first {min(self.rows_a, self.rows_b)} of {self.rows_a} and {self.rows_b} rows")
@@ -138,8 +140,9 @@ class TrajectoryDeviation:
         return text + (f" ({'; '.join(notes)})" if notes else "")
 
 
-def compare_trajectories(a: "Trajectory", b: "Trajectory", quantity: str = "q", *,
-                         labels: tuple[str, str] | None = None) -> TrajectoryDeviation:
+def compare_trajectories(
+    a: "Trajectory", b: "Trajectory", quantity: str = "q", *, labels: tuple[str, str] | None = None
+) -> TrajectoryDeviation:
     """The deviation ``a.<quantity> - b.<quantity>`` over the ticks both trajectories have.
 
     Only the first ``min(len(a.t), len(b.t))`` rows are compared (a diverged run stops early), and of those
@@ -157,7 +160,9 @@ def compare_trajectories(a: "Trajectory", b: "Trajectory", quantity: str = "q", 
         raise CrossValidationError(f"quantity = {quantity!r}; compare one of {', '.join(QUANTITIES)}")
     labels = labels or (str(getattr(a, "engine", "a")), str(getattr(b, "engine", "b")))
     if tuple(a.joints) != tuple(b.joints):
-        raise CrossValidationError(f"{labels[0]} and {labels[1]} have different joints: {list(a.joints)} and {list(b.joints)}")
+        raise CrossValidationError(
+            f"{labels[0]} and {labels[1]} have different joints: {list(a.joints)} and {list(b.joints)}"
+        )
     values = []
     for name, trajectory in zip(labels, (a, b)):
         value = getattr(trajectory, quantity)
@@ -171,13 +176,21 @@ def compare_trajectories(a: "Trajectory", b: "Trajectory", quantity: str = "q", 
     if not np.allclose(ta, tb, rtol=1e-12, atol=1e-12):
         step_a = a.t[1] - a.t[0] if len(a.t) > 1 else math.nan
         step_b = b.t[1] - b.t[0] if len(b.t) > 1 else math.nan
-        raise CrossValidationError(f"{labels[0]} and {labels[1]} are sampled on different time grids "
-                                   f"(control periods {step_a:g} s and {step_b:g} s); compare runs of one control_dt")
+        raise CrossValidationError(
+            f"{labels[0]} and {labels[1]} are sampled on different time grids "
+            f"(control periods {step_a:g} s and {step_b:g} s); compare runs of one control_dt"
+        )
     va, vb = values[0][:rows], values[1][:rows]
     finite = np.all(np.isfinite(va), axis=1) & np.all(np.isfinite(vb), axis=1)
     return TrajectoryDeviation(
-        quantity=quantity, labels=(labels[0], labels[1]), joints=joints, t=ta[finite], difference=va[finite] - vb[finite],
-        rows_a=len(a.t), rows_b=len(b.t), skipped_rows=int(rows - finite.sum()),
+        quantity=quantity,
+        labels=(labels[0], labels[1]),
+        joints=joints,
+        t=ta[finite],
+        difference=va[finite] - vb[finite],
+        rows_a=len(a.t),
+        rows_b=len(b.t),
+        skipped_rows=int(rows - finite.sum()),
     )
 
 
@@ -256,11 +269,15 @@ class CrossValidation:
         for engine in (engine_a, engine_b):
             if engine not in self.trajectories:
                 ran = ", ".join(self.trajectories) or "none"
-                raise CrossValidationError(f"engine {engine!r} has no trajectory here "
-                                           f"({self.statuses.get(engine, 'not asked for')}); engines that ran: {ran}")
+                raise CrossValidationError(
+                    f"engine {engine!r} has no trajectory here "
+                    f"({self.statuses.get(engine, 'not asked for')}); engines that ran: {ran}"
+                )
         key = (engine_a, engine_b, quantity)
         if key not in self._deviations:
-            self._deviations[key] = compare_trajectories(self.trajectories[engine_a], self.trajectories[engine_b], quantity)
+            self._deviations[key] = compare_trajectories(
+                self.trajectories[engine_a], self.trajectories[engine_b], quantity
+            )
         return self._deviations[key]
 
     def deviations(self, quantity: str = "q") -> dict[tuple[str, str], TrajectoryDeviation]:
@@ -274,7 +291,9 @@ class CrossValidation:
         import pandas as pd
 
         frames = [trajectory.to_frame() for trajectory in self.trajectories.values()]
-        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["plant", "engine", "t", "joint"])
+        return (
+            pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["plant", "engine", "t", "joint"])
+        )
 
     def deviation_frame(self, quantity: str = "q") -> "pd.DataFrame":
         """Pairwise deviations in long format: engine_a, engine_b, t (s), joint, deviation (a - b)."""
@@ -283,25 +302,41 @@ class CrossValidation:
         frames = []
         for (a, b), dev in self.deviations(quantity).items():
             k, n = dev.difference.shape
-            frames.append(pd.DataFrame({"engine_a": a, "engine_b": b, "t": np.repeat(dev.t, n),
-                                        "joint": np.tile(np.array(dev.joints, dtype=object), k),
-                                        "deviation": dev.difference.ravel()}))
-        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
-            columns=["engine_a", "engine_b", "t", "joint", "deviation"])
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "engine_a": a,
+                        "engine_b": b,
+                        "t": np.repeat(dev.t, n),
+                        "joint": np.tile(np.array(dev.joints, dtype=object), k),
+                        "deviation": dev.difference.ravel(),
+                    }
+                )
+            )
+        return (
+            pd.concat(frames, ignore_index=True)
+            if frames
+            else pd.DataFrame(columns=["engine_a", "engine_b", "t", "joint", "deviation"])
+        )
 
     def metrics_frame(self) -> "pd.DataFrame":
         """Per-engine metrics in long format: engine, status, metric, value."""
         import pandas as pd
 
-        rows = [{"engine": e, "status": self.statuses[e], "metric": name, "value": value}
-                for e in self.engines for name, value in self.metrics.get(e, {}).items()]
+        rows = [
+            {"engine": e, "status": self.statuses[e], "metric": name, "value": value}
+            for e in self.engines
+            for name, value in self.metrics.get(e, {}).items()
+        ]
         return pd.DataFrame(rows, columns=["engine", "status", "metric", "value"])
 
     # -- reading it
     def summary(self) -> str:
         """A few lines: the verdict, the reasons, every pair's deviation and every engine's status."""
-        head = (f"controller {self.controller.get('name', '?')!r} on plant {self.plant!r}: {self.verdict} "
-                f"(engines {', '.join(self.engines)}; q_max_dev {self.tolerances.q_max_dev:.3g} rad)")
+        head = (
+            f"controller {self.controller.get('name', '?')!r} on plant {self.plant!r}: {self.verdict} "
+            f"(engines {', '.join(self.engines)}; q_max_dev {self.tolerances.q_max_dev:.3g} rad)"
+        )
         lines = [head, *(f"  - {reason}" for reason in self.reasons)]
         worst = self.worst_pair
         if worst is not None:
@@ -309,9 +344,16 @@ class CrossValidation:
         if self.comparison.pairs:
             width = max(len(f"{p['engine_a']}-{p['engine_b']}") for p in self.comparison.pairs)
             lines.append("pairwise max |q_a - q_b| (rad):")
-            lines += [f"  {p['engine_a'] + '-' + p['engine_b']:<{width}}  {p['q_max_dev']:.3g}" for p in self.comparison.pairs]
-        lines.append("statuses: " + ", ".join(
-            f"{e}={s}" + (f" ({self.messages[e]})" if self.messages.get(e) else "") for e, s in self.statuses.items()))
+            lines += [
+                f"  {p['engine_a'] + '-' + p['engine_b']:<{width}}  {p['q_max_dev']:.3g}" for p in self.comparison.pairs
+            ]
+        lines.append(
+            "statuses: "
+            + ", ".join(
+                f"{e}={s}" + (f" ({self.messages[e]})" if self.messages.get(e) else "")
+                for e, s in self.statuses.items()
+            )
+        )
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -345,9 +387,14 @@ class CrossValidation:
             for i, engine in enumerate(engines):
                 trajectory = self.trajectories[engine]
                 j = trajectory.joints.index(joint)
-                ax.plot(trajectory.t, trajectory.error[:, j], color=colours[engine],
-                        linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)], linewidth=1.4,
-                        label=f"{engine} ({self.statuses[engine]})" if self.statuses[engine] != "ok" else engine)
+                ax.plot(
+                    trajectory.t,
+                    trajectory.error[:, j],
+                    color=colours[engine],
+                    linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)],
+                    linewidth=1.4,
+                    label=f"{engine} ({self.statuses[engine]})" if self.statuses[engine] != "ok" else engine,
+                )
             ax.set_title(f"joint {joint!r}", fontsize=9)
             ax.set_xlabel("time (s)")
             ax.set_ylabel("q - q_ref (rad)" if c == 0 else "")
@@ -356,11 +403,21 @@ class CrossValidation:
                 ax.legend(fontsize=8, loc="best")
         ax = fig.add_subplot(grid[1, :])
         for i, ((a, b), dev) in enumerate(self.deviations().items()):
-            ax.semilogy(dev.t, np.maximum(dev.over_time, 1e-17), color=OKABE_ITO[(i + 1) % len(OKABE_ITO)],
-                        linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)], linewidth=1.2,
-                        label=f"{a} vs {b} (worst joint {dev.worst_joint})")
-        ax.axhline(self.tolerances.q_max_dev, color="black", linewidth=0.8, linestyle="--",
-                   label=f"q_max_dev {self.tolerances.q_max_dev:.3g} rad")
+            ax.semilogy(
+                dev.t,
+                np.maximum(dev.over_time, 1e-17),
+                color=OKABE_ITO[(i + 1) % len(OKABE_ITO)],
+                linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)],
+                linewidth=1.2,
+                label=f"{a} vs {b} (worst joint {dev.worst_joint})",
+            )
+        ax.axhline(
+            self.tolerances.q_max_dev,
+            color="black",
+            linewidth=0.8,
+            linestyle="--",
+            label=f"q_max_dev {self.tolerances.q_max_dev:.3g} rad",
+        )
         ax.set_xlabel("time (s)")
         ax.set_ylabel("max over joints |q_a - q_b| (rad)")
         ax.grid(True, which="both", alpha=0.3)
@@ -466,7 +523,9 @@ def _run_engine(task: _EngineRun) -> _Outcome:
     from harness.model_check import ModelMismatchError
 
     try:
-        trajectory = simulate(task.plant, task.engine, task.controller, q_ref=task.q_ref, duration=task.duration, **task.loop)
+        trajectory = simulate(
+            task.plant, task.engine, task.controller, q_ref=task.q_ref, duration=task.duration, **task.loop
+        )
     except UnsupportedFeatureError as exc:
         return _Outcome(STATUS_UNSUPPORTED, message=str(exc))
     except ModelMismatchError as exc:
@@ -515,22 +574,38 @@ def _tolerances(tolerances) -> Tolerances:
         if unknown:
             raise CrossValidationError(f"unknown tolerance {unknown[0]!r}; valid: {', '.join(sorted(valid))}")
         return Tolerances(**tolerances)
-    raise CrossValidationError(f"tolerances = {tolerances!r}; give a harness.metrics.Tolerances or a mapping of its fields")
+    raise CrossValidationError(
+        f"tolerances = {tolerances!r}; give a harness.metrics.Tolerances or a mapping of its fields"
+    )
 
 
 def _judge(plant, controller, names: list[str], outcomes: Mapping[str, _Outcome], tol: Tolerances) -> CrossValidation:
     trajectories = {e: outcomes[e].trajectory for e in names if outcomes[e].status in COMPARABLE_STATUSES}
     metrics = {e: case_metrics(t, t.settings["loop"]["torque_limits"]) for e, t in trajectories.items()}
-    stand_ins = {e: trajectories.get(e) or SimpleNamespace(status=outcomes[e].status, q=np.zeros((0, plant.n)),
-                                                           status_time=None) for e in names}
+    stand_ins = {
+        e: trajectories.get(e) or SimpleNamespace(status=outcomes[e].status, q=np.zeros((0, plant.n)), status_time=None)
+        for e in names
+    }
     describe = controller.describe() if hasattr(controller, "describe") else {"name": type(controller).__name__}
     comparison = compare_group(f"{plant.name}/{describe.get('name', '?')}", stand_ins, metrics, tol)
     return CrossValidation(
-        plant=plant.name, controller=describe, engines=tuple(names), statuses={e: outcomes[e].status for e in names},
-        messages={e: outcomes[e].message for e in names}, trajectories=trajectories, metrics=metrics, tolerances=tol,
+        plant=plant.name,
+        controller=describe,
+        engines=tuple(names),
+        statuses={e: outcomes[e].status for e in names},
+        messages={e: outcomes[e].message for e in names},
+        trajectories=trajectories,
+        metrics=metrics,
+        tolerances=tol,
         comparison=comparison,
     )
 
 
-__all__ = ["CrossValidation", "CrossValidationError", "QUANTITIES", "TrajectoryDeviation", "compare_trajectories",
-           "cross_validate"]
+__all__ = [
+    "CrossValidation",
+    "CrossValidationError",
+    "QUANTITIES",
+    "TrajectoryDeviation",
+    "compare_trajectories",
+    "cross_validate",
+]

@@ -48,10 +48,15 @@ _SELECTED = pytest.StashKey[list]()  # engine names chosen by the option or the 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     group = parser.getgroup("simxval", "simxval: run tests on every simulator")
-    group.addoption(OPTION, metavar="NAMES", default=None,
-                    help="comma-separated engines for the simxval_engine fixtures (default: every registered engine)")
-    parser.addini(INI, "comma-separated engines for the simxval_engine fixtures (the --simxval-engines default)",
-                  default="")
+    group.addoption(
+        OPTION,
+        metavar="NAMES",
+        default=None,
+        help="comma-separated engines for the simxval_engine fixtures (default: every registered engine)",
+    )
+    parser.addini(
+        INI, "comma-separated engines for the simxval_engine fixtures (the --simxval-engines default)", default=""
+    )
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -130,8 +135,10 @@ def _marker_settings(node) -> tuple[list[str] | None, list[str]]:
             if capability not in CAPABILITIES:
                 close = difflib.get_close_matches(capability, sorted(CAPABILITIES), n=1)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise ValueError(f"{where}: unknown capability {capability!r}{hint}; engine capabilities: "
-                                 f"{', '.join(sorted(CAPABILITIES))}")
+                raise ValueError(
+                    f"{where}: unknown capability {capability!r}{hint}; engine capabilities: "
+                    f"{', '.join(sorted(CAPABILITIES))}"
+                )
             if capability not in requires:
                 requires.append(capability)
     return engines, requires
@@ -168,7 +175,8 @@ def _missing(engine: str, requires: list[str]) -> str | None:
         return f"engine {engine!r} is not available: {exc}"
     lacking = [c for c in requires if c not in cls.capabilities]
     if lacking:
-        return f"engine {engine!r} lacks capability {', '.join(map(repr, lacking))} (the test requires {', '.join(requires)})"
+        lacks = ", ".join(map(repr, lacking))
+        return f"engine {engine!r} lacks capability {lacks} (the test requires {', '.join(requires)})"
     return None
 
 
@@ -184,13 +192,20 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
         raise pytest.UsageError(str(exc)) from None
     if wants_one:
         params = [pytest.param(name, id=name) for name in engines] or [
-            pytest.param(None, id="no-engine", marks=pytest.mark.skip(reason=f"no engine to run on: {why_none}"))]
+            pytest.param(None, id="no-engine", marks=pytest.mark.skip(reason=f"no engine to run on: {why_none}"))
+        ]
         metafunc.parametrize("simxval_engine", params, indirect=True)
     if wants_pair:
         pairs = list(itertools.combinations(engines, 2))
         params = [pytest.param(pair, id=f"{pair[0]}-{pair[1]}") for pair in pairs] or [
-            pytest.param(None, id="no-pair", marks=pytest.mark.skip(
-                reason=f"fewer than two engines to pair: {why_none if not engines else ', '.join(engines)}"))]
+            pytest.param(
+                None,
+                id="no-pair",
+                marks=pytest.mark.skip(
+                    reason=f"fewer than two engines to pair: {why_none if not engines else ', '.join(engines)}"
+                ),
+            )
+        ]
         metafunc.parametrize("simxval_engine_pair", params, indirect=True)
 
 
@@ -200,8 +215,11 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
 
 def _parametrised(request: pytest.FixtureRequest, name: str) -> Any:
     if not hasattr(request, "param"):
-        pytest.fail(f"{name} is parametrised when tests are collected: ask for it as an argument of the test or of a "
-                    f"fixture, not through request.getfixturevalue ({request.node.nodeid})", pytrace=False)
+        pytest.fail(
+            f"{name} is parametrised when tests are collected: ask for it as an argument of the test or of a "
+            f"fixture, not through request.getfixturevalue ({request.node.nodeid})",
+            pytrace=False,
+        )
     return request.param
 
 

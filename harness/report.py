@@ -173,10 +173,17 @@ def _scenario(cases, name: str, tolerances: dict[str, Any]) -> _Scenario:
     variants = list(dict.fromkeys(sub["variant"]))
     controllers = list(dict.fromkeys(sub["controller"]))
     tol = (tolerances.get(name) or {}).get("q_max_dev")
-    return _Scenario(name=name, cases=sub, settings=list(dict.fromkeys(sub["setting"])), variants=variants,
-                     colours=dict(zip(variants, _palette(len(variants)))), controllers=controllers,
-                     styles={c: i for i, c in enumerate(controllers)}, seeds=sorted(int(x) for x in sub["seed"].unique()),
-                     q_max_dev=tol)
+    return _Scenario(
+        name=name,
+        cases=sub,
+        settings=list(dict.fromkeys(sub["setting"])),
+        variants=variants,
+        colours=dict(zip(variants, _palette(len(variants)))),
+        controllers=controllers,
+        styles={c: i for i, c in enumerate(controllers)},
+        seeds=sorted(int(x) for x in sub["seed"].unique()),
+        q_max_dev=tol,
+    )
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -202,8 +209,10 @@ def labelled(cases):
     cases["variant"] = [_variant(row) for _, row in cases.iterrows()]
     cases["setting"] = [_setting(row) for _, row in cases.iterrows()]
     several_seeds = {s: g["seed"].nunique() > 1 for s, g in cases.groupby("scenario")}
-    cases["case_label"] = [row["variant"] + (f", seed {int(row['seed'])}" if several_seeds[row["scenario"]] else "")
-                           for _, row in cases.iterrows()]
+    cases["case_label"] = [
+        row["variant"] + (f", seed {int(row['seed'])}" if several_seeds[row["scenario"]] else "")
+        for _, row in cases.iterrows()
+    ]
     return cases
 
 
@@ -223,8 +232,14 @@ def _load(out: Path):
         if not n:
             continue
         joints = tuple(frame["joint"].iloc[:n].tolist())
-        runs[case_id] = _Run(t[::n], frame["q"].to_numpy().reshape(-1, n), frame["error"].to_numpy().reshape(-1, n),
-                             joints, status, engine)
+        runs[case_id] = _Run(
+            t[::n],
+            frame["q"].to_numpy().reshape(-1, n),
+            frame["error"].to_numpy().reshape(-1, n),
+            joints,
+            status,
+            engine,
+        )
     return cases, runs
 
 
@@ -238,8 +253,10 @@ def _joints_shown(runs: Sequence[_Run]) -> tuple[list[int], str]:
     for run in runs:
         worst = np.maximum(worst, np.nanmax(np.abs(run.error), axis=0))
     shown = sorted(int(i) for i in np.argsort(-worst)[:MAX_JOINT_PANELS])
-    return shown, (f"rows = the {MAX_JOINT_PANELS} of {len(joints)} joints with the largest error "
-                   f"({', '.join(joints[i] for i in shown)})")
+    return shown, (
+        f"rows = the {MAX_JOINT_PANELS} of {len(joints)} joints with the largest error "
+        f"({', '.join(joints[i] for i in shown)})"
+    )
 
 
 def _figure(width: float, height: float):
@@ -258,8 +275,16 @@ def _legend(fig, handles, labels, title: str) -> None:
     if not labels:
         return
     columns = max(1, min(len(labels), int(fig.get_figwidth() // 3.2) or 1))
-    fig.legend(handles, labels, loc="outside lower center", ncols=columns, fontsize=8, title=title, title_fontsize=8,
-               frameon=False)
+    fig.legend(
+        handles,
+        labels,
+        loc="outside lower center",
+        ncols=columns,
+        fontsize=8,
+        title=title,
+        title_fontsize=8,
+        frameon=False,
+    )
 
 
 def _decades(ax) -> None:
@@ -275,7 +300,10 @@ def _decades(ax) -> None:
 def _variant_handles(scenario: _Scenario):
     from matplotlib.lines import Line2D
 
-    return [Line2D([], [], color=scenario.colours[v], linestyle=scenario.style_of(v), linewidth=1.6) for v in scenario.variants]
+    return [
+        Line2D([], [], color=scenario.colours[v], linestyle=scenario.style_of(v), linewidth=1.6)
+        for v in scenario.variants
+    ]
 
 
 def _thinned(t: np.ndarray, values: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
@@ -334,11 +362,14 @@ def figure_step_responses(out: Path, scenario: _Scenario, runs: dict[str, _Run])
     engines = sorted(sub["engine"].unique())
     _legend(fig, _variant_handles(scenario), scenario.legend_labels, "controller and parameters")
     fig.suptitle(f"{scenario.name}: step response on every engine ({', '.join(engines)})", fontsize=10)
-    caption = (f"{scenario.name}: the error q - q_ref of each joint over time; {rows_caption}, columns = settings. "
-               f"Colour = controller and parameters (legend; {scenario.seeds_caption()}); {scenario.style_caption()}. Every engine "
-               f"({', '.join(engines)}) is drawn in the same colour and style, so the lines coincide where the engines "
-               "agree: the cross-engine deviation figure shows the differences."
-               + (" x marks where a run diverged." if diverged else ""))
+    caption = (
+        f"{scenario.name}: the error q - q_ref of each joint over time; {rows_caption}, columns = settings. "
+        f"Colour = controller and parameters (legend; {scenario.seeds_caption()}); {scenario.style_caption()}. "
+        "Every engine "
+        f"({', '.join(engines)}) is drawn in the same colour and style, so the lines coincide where the engines "
+        "agree: the cross-engine deviation figure shows the differences."
+        + (" x marks where a run diverged." if diverged else "")
+    )
     path = _save(fig, out / f"step_response_{safe_name(scenario.name)}.png")
     return FigureOut(f"Step responses: {scenario.name}", path, caption, fig)
 
@@ -391,7 +422,9 @@ def figure_deviation(out: Path, scenario: _Scenario, runs: dict[str, _Run]) -> F
             ax = axes[r][c]
             value, joint = worst[(pair, setting)]
             head = f"{setting}\n" if r == 0 else ""
-            ax.set_title(f"{head}{pair[0]} vs {pair[1]}: worst {value:.2g} rad" + (f" ({joint})" if joint else ""), fontsize=8)
+            ax.set_title(
+                f"{head}{pair[0]} vs {pair[1]}: worst {value:.2g} rad" + (f" ({joint})" if joint else ""), fontsize=8
+            )
             if scenario.q_max_dev is not None:
                 ax.axhline(scenario.q_max_dev, color="black", linewidth=0.8, linestyle=(0, (4, 2)))
             _decades(ax)
@@ -401,13 +434,18 @@ def figure_deviation(out: Path, scenario: _Scenario, runs: dict[str, _Run]) -> F
                 ax.set_xlabel("time (s)")
     _legend(fig, _variant_handles(scenario), scenario.legend_labels, "controller and parameters")
     fig.suptitle(f"{scenario.name}: cross-engine deviation, every pair of {', '.join(engines)}", fontsize=10)
-    tolerance = (f" The dashed black line is the scenario's q_max_dev = {scenario.q_max_dev:.3g} rad."
-                 if scenario.q_max_dev is not None else "")
-    caption = (f"{scenario.name}: the largest deviation over joints, max_j |q_a - q_b| (rad, log scale; drawn down to "
-               f"{DEVIATION_FLOOR:g} rad, which means identical), for every engine pair (rows; each panel's title names "
-               f"its worst deviation and joint) and setting (columns). Colour = controller and parameters (legend; "
-               f"{scenario.seeds_caption()}); {scenario.style_caption()}. Each line is drawn through the maximum of every "
-               f"short interval, so no peak is lost. Runs that diverged are compared up to the divergence.{tolerance}")
+    tolerance = (
+        f" The dashed black line is the scenario's q_max_dev = {scenario.q_max_dev:.3g} rad."
+        if scenario.q_max_dev is not None
+        else ""
+    )
+    caption = (
+        f"{scenario.name}: the largest deviation over joints, max_j |q_a - q_b| (rad, log scale; drawn down to "
+        f"{DEVIATION_FLOOR:g} rad, which means identical), for every engine pair (rows; each panel's title names "
+        f"its worst deviation and joint) and setting (columns). Colour = controller and parameters (legend; "
+        f"{scenario.seeds_caption()}); {scenario.style_caption()}. Each line is drawn through the maximum of every "
+        f"short interval, so no peak is lost. Runs that diverged are compared up to the divergence.{tolerance}"
+    )
     path = _save(fig, out / f"deviation_{safe_name(scenario.name)}.png")
     return FigureOut(f"Cross-engine deviation: {scenario.name}", path, caption, fig)
 
@@ -438,8 +476,13 @@ def figure_constraints(out: Path, scenario: _Scenario) -> FigureOut | None:
                 continue
             first = frame.drop_duplicates("t")
             i = engines.index(row["engine"])
-            ax.plot(first["t"], np.maximum(first["constraint_violation"], DEVIATION_FLOOR), color=colours[row["engine"]],
-                        linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)], linewidth=1.2)
+            ax.plot(
+                first["t"],
+                np.maximum(first["constraint_violation"], DEVIATION_FLOOR),
+                color=colours[row["engine"]],
+                linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)],
+                linewidth=1.2,
+            )
         ax.set_title(label + (f"\n{setting}" if several_settings else ""), fontsize=8)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("||phi(q)|| (m or rad)" if k % columns == 0 else "")
@@ -448,11 +491,16 @@ def figure_constraints(out: Path, scenario: _Scenario) -> FigureOut | None:
         axes[k // columns][k % columns].set_visible(False)
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], color=colours[e], linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)]) for i, e in enumerate(engines)]
+    handles = [
+        Line2D([], [], color=colours[e], linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)])
+        for i, e in enumerate(engines)
+    ]
     _legend(fig, handles, engines, "engine")
     fig.suptitle(f"{scenario.name}: constraint violation per engine", fontsize=10)
-    caption = (f"{scenario.name}: the constraint violation ||phi(q)|| over time (log scale), one panel per controller, "
-               "parameters and seed; colour and line style = engine (legend).")
+    caption = (
+        f"{scenario.name}: the constraint violation ||phi(q)|| over time (log scale), one panel per controller, "
+        "parameters and seed; colour and line style = engine (legend)."
+    )
     path = _save(fig, out / f"constraints_{safe_name(scenario.name)}.png")
     return FigureOut(f"Constraint violation: {scenario.name}", path, caption, fig)
 
@@ -492,8 +540,14 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
     settings = scenario.settings
     text = lambda value: escape(str(value))  # noqa: E731 - Plotly renders a few HTML tags in text: user names stay text
     titles = [text(s) for s in settings] + [""] * (len(shown) - 1) * len(settings)
-    fig = make_subplots(rows=len(shown), cols=len(settings), shared_xaxes=True, subplot_titles=titles,
-                        vertical_spacing=0.06, horizontal_spacing=0.05)
+    fig = make_subplots(
+        rows=len(shown),
+        cols=len(settings),
+        shared_xaxes=True,
+        subplot_titles=titles,
+        vertical_spacing=0.06,
+        horizontal_spacing=0.05,
+    )
     seen, traces, rows, cols = set(), [], [], []
     for _, row in sub.iterrows():
         run = runs[row["case_id"]]
@@ -502,12 +556,20 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
         dash = _PLOTLY_DASHES[engines.index(row["engine"]) % len(_PLOTLY_DASHES)]
         for r, j in enumerate(shown):
             values, stride = _strided(run.error[:, j])
-            traces.append(go.Scatter(
-                y=values.astype(np.float32), x0=float(run.t[0]), dx=float(run.t[stride] - run.t[0]) if len(run.t) > stride else 1.0,
-                mode="lines", line={"color": colour, "dash": dash, "width": 1.4}, name=text(group), legendgroup=text(group),
-                showlegend=group not in seen, hovertemplate=f"{text(group)}<br>{text(row['setting'])}<br>{text(joints[j])}"
-                                                            "<br>t = %{x:.4g} s<br>q - q_ref = %{y:.4g} rad<extra></extra>",
-            ))
+            traces.append(
+                go.Scatter(
+                    y=values.astype(np.float32),
+                    x0=float(run.t[0]),
+                    dx=float(run.t[stride] - run.t[0]) if len(run.t) > stride else 1.0,
+                    mode="lines",
+                    line={"color": colour, "dash": dash, "width": 1.4},
+                    name=text(group),
+                    legendgroup=text(group),
+                    showlegend=group not in seen,
+                    hovertemplate=f"{text(group)}<br>{text(row['setting'])}<br>{text(joints[j])}"
+                    "<br>t = %{x:.4g} s<br>q - q_ref = %{y:.4g} rad<extra></extra>",
+                )
+            )
             rows.append(r + 1)
             cols.append(settings.index(row["setting"]) + 1)
             seen.add(group)
@@ -515,16 +577,31 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
     for r, j in enumerate(shown):
         fig.update_yaxes(title_text=text(f"{joints[j]}: q - q_ref (rad)"), row=r + 1, col=1)
     fig.update_xaxes(title_text="time (s)", row=len(shown), col=None)
-    fig.update_layout(height=260 * len(shown) + 160, template="plotly_white", legend={"font": {"size": 10}},
-                      title={"text": text(f"{scenario.name}: error q - q_ref (colour = case, dash = engine: "
-                                          + ", ".join(f"{_PLOTLY_DASHES[i % len(_PLOTLY_DASHES)]} {e}" for i, e in enumerate(engines)) + ")")})
+    fig.update_layout(
+        height=260 * len(shown) + 160,
+        template="plotly_white",
+        legend={"font": {"size": 10}},
+        title={
+            "text": text(
+                f"{scenario.name}: error q - q_ref (colour = case, dash = engine: "
+                + ", ".join(f"{_PLOTLY_DASHES[i % len(_PLOTLY_DASHES)]} {e}" for i, e in enumerate(engines))
+                + ")"
+            )
+        },
+    )
     out = [(f"{scenario.name}: trajectories", fig)]
     if len(engines) < 2:
         return out
     pairs = list(itertools.combinations(engines, 2))
-    dev_fig = make_subplots(rows=len(pairs), cols=len(settings), shared_xaxes=True, shared_yaxes=True,
-                            subplot_titles=[text(s) for s in settings] + [""] * (len(pairs) - 1) * len(settings),
-                            vertical_spacing=0.05, horizontal_spacing=0.04)
+    dev_fig = make_subplots(
+        rows=len(pairs),
+        cols=len(settings),
+        shared_xaxes=True,
+        shared_yaxes=True,
+        subplot_titles=[text(s) for s in settings] + [""] * (len(pairs) - 1) * len(settings),
+        vertical_spacing=0.05,
+        horizontal_spacing=0.04,
+    )
     seen, traces, rows, cols = set(), [], [], []
     for first, by_engine in _groups(sub, runs):
         label = first["case_label"]
@@ -536,11 +613,19 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
             if not dev.rows_compared:
                 continue
             starts, peaks = _binned_max(dev.t, np.maximum(dev.over_time, DEVIATION_FLOOR))
-            traces.append(go.Scatter(
-                x=starts.astype(np.float32), y=peaks.astype(np.float32), mode="lines", line={"color": colour, "width": 1.2},
-                name=text(label), legendgroup=text(label), showlegend=label not in seen,
-                hovertemplate=f"{text(label)}<br>{text(a)} vs {text(b)}<br>t = %{{x:.4g}} s<br>max_j |q_a - q_b| = %{{y:.3g}} rad<extra></extra>",
-            ))
+            traces.append(
+                go.Scatter(
+                    x=starts.astype(np.float32),
+                    y=peaks.astype(np.float32),
+                    mode="lines",
+                    line={"color": colour, "width": 1.2},
+                    name=text(label),
+                    legendgroup=text(label),
+                    showlegend=label not in seen,
+                    hovertemplate=f"{text(label)}<br>{text(a)} vs {text(b)}<br>t = %{{x:.4g}} s"
+                    "<br>max_j |q_a - q_b| = %{y:.3g} rad<extra></extra>",
+                )
+            )
             rows.append(r + 1)
             cols.append(settings.index(first["setting"]) + 1)
             seen.add(label)
@@ -550,9 +635,12 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
     for r, (a, b) in enumerate(pairs):  # the pair names the row (titles per panel overlap once there are settings)
         dev_fig.update_yaxes(title_text=text(f"{a} vs {b} (rad)"), title_font={"size": 11}, row=r + 1, col=1)
     dev_fig.update_xaxes(title_text="time (s)", row=len(pairs), col=None)
-    dev_fig.update_layout(height=200 * len(pairs) + 160, template="plotly_white", legend={"font": {"size": 10}},
-                          title={"text": text(f"{scenario.name}: max over joints |q_a - q_b| (rad), the max of each "
-                                              "plotted interval")})
+    dev_fig.update_layout(
+        height=200 * len(pairs) + 160,
+        template="plotly_white",
+        legend={"font": {"size": 10}},
+        title={"text": text(f"{scenario.name}: max over joints |q_a - q_b| (rad), the max of each plotted interval")},
+    )
     out.append((f"{scenario.name}: cross-engine deviation", dev_fig))
     return out
 
@@ -561,7 +649,7 @@ def _script_json(fig) -> str:
     """The figure as JSON that is safe inside <script>: no '<', '>' or '&' left (JSON string escapes instead)."""
     import plotly.io as pio
 
-    return (pio.to_json(fig, validate=False).replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026"))
+    return pio.to_json(fig, validate=False).replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
 def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]]) -> Path | None:
@@ -571,17 +659,25 @@ def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]]) -> 
         return None
     from plotly.offline import get_plotlyjs
 
-    parts = ["<!doctype html><html><head><meta charset='utf-8'>", f"<title>{escape(title)}: interactive view</title>",
-             "<style>body{font-family:sans-serif;margin:1em 2em;color:#222}</style>",
-             "<script>", get_plotlyjs(), "</script></head><body>",
-             f"<h1>{escape(title)}: interactive view</h1>",
-             "<p>Zoom with the mouse, hover for values, click a legend entry to hide it, double-click to show it alone. "
-             "Lines are down-sampled to about {} points (deviations: the maximum of each interval). The static figures "
-             "and the tables are in <a href='report.html'>report.html</a>.</p>".format(INTERACTIVE_POINTS)]
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'>",
+        f"<title>{escape(title)}: interactive view</title>",
+        "<style>body{font-family:sans-serif;margin:1em 2em;color:#222}</style>",
+        "<script>",
+        get_plotlyjs(),
+        "</script></head><body>",
+        f"<h1>{escape(title)}: interactive view</h1>",
+        "<p>Zoom with the mouse, hover for values, click a legend entry to hide it, double-click to show it alone. "
+        "Lines are down-sampled to about {} points (deviations: the maximum of each interval). The static figures "
+        "and the tables are in <a href='report.html'>report.html</a>.</p>".format(INTERACTIVE_POINTS),
+    ]
     for i, (heading, fig) in enumerate(figures):
-        parts += [f"<h2>{escape(heading)}</h2>", f"<div id='figure-{i}'></div>",
-                  f"<script>(function(){{var f={_script_json(fig)};Plotly.newPlot('figure-{i}',f.data,f.layout,"
-                  "{responsive:true,displaylogo:false});})();</script>"]
+        parts += [
+            f"<h2>{escape(heading)}</h2>",
+            f"<div id='figure-{i}'></div>",
+            f"<script>(function(){{var f={_script_json(fig)};Plotly.newPlot('figure-{i}',f.data,f.layout,"
+            "{responsive:true,displaylogo:false});})();</script>",
+        ]
     parts.append("</body></html>")
     path = out / INTERACTIVE_FILE
     write_atomic(path, lambda tmp: tmp.write_text("\n".join(parts)))
@@ -600,20 +696,35 @@ def tables(out: Path, cases) -> dict[str, Any]:
     audit_path = out / "audit.json"
     if audit_path.exists():
         audit = pd.DataFrame(json.loads(audit_path.read_text()))
-        keep = [c for c in ("plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err", "constrained_qdd_rel_err",
-                            "constraint_formulation_rel_err", "error") if c in audit]
+        keep = [
+            c
+            for c in (
+                "plant",
+                "engine",
+                "mass_rel_err",
+                "bias_rel_err",
+                "qdd_rel_err",
+                "constrained_qdd_rel_err",
+                "constraint_formulation_rel_err",
+                "error",
+            )
+            if c in audit
+        ]
         result["audit"] = audit[keep]
     checks = read_json(out / "model_check.json")
     if checks:
-        result["model_check"] = pd.DataFrame(checks)[["plant", "engine", "ok", "mass_rel_err", "bias_rel_err", "qdd_rel_err"]]
+        result["model_check"] = pd.DataFrame(checks)[
+            ["plant", "engine", "ok", "mass_rel_err", "bias_rel_err", "qdd_rel_err"]
+        ]
     index = ["scenario", "variant", "setting", "seed"]
     metrics = [m for m in TABLE_METRICS if m in cases and not cases[m].isna().all()]
     if metrics:
         long = cases.melt(id_vars=[*index, "engine"], value_vars=metrics, var_name="metric")
         long["metric"] = [f"{m} ({TABLE_METRICS[m]})" if TABLE_METRICS[m] else m for m in long["metric"]]
         long["value"] = long["value"].astype(object)
-        wide = long.pivot_table(index=[*index, "metric"], columns="engine", values="value", aggfunc="first", sort=False,
-                                dropna=False)
+        wide = long.pivot_table(
+            index=[*index, "metric"], columns="engine", values="value", aggfunc="first", sort=False, dropna=False
+        )
         wide.columns.name = None
         result["metrics"] = wide.reset_index()
     verdict_path = out / VERDICTS_TABLE
@@ -624,8 +735,20 @@ def tables(out: Path, cases) -> dict[str, Any]:
             verdicts["variant"] = [labels["variant"].get(g, "") for g in verdicts["group_id"]]
             verdicts["setting"] = [labels["setting"].get(g, "") for g in verdicts["group_id"]]
             verdicts = verdicts.rename(columns={"reasons": "decided by"})
-            result["verdicts"] = verdicts[["scenario", "variant", "setting", "seed", "verdict", "decided by", "statuses",
-                                           "worst_pair", "worst_q_dev", "q_tolerance"]]
+            result["verdicts"] = verdicts[
+                [
+                    "scenario",
+                    "variant",
+                    "setting",
+                    "seed",
+                    "verdict",
+                    "decided by",
+                    "statuses",
+                    "worst_pair",
+                    "worst_q_dev",
+                    "q_tolerance",
+                ]
+            ]
     result["status"] = cases.groupby(["engine", "status"]).size().unstack(fill_value=0).reset_index()
     return result
 
@@ -656,37 +779,59 @@ def _fmt(value: Any) -> str:
 
 
 _SECTIONS = [
-    ("Verdicts", "Each row is a group of cases that differ only in the engine (its controller, parameters, setting and "
-     "seed). *verdict* is engine-independent when every engine that ran agrees within the tolerances, "
-     "engine-dependent when there is evidence of a disagreement (a status, a divergence time, a trajectory or a "
-     "metric), and unknown when the group could not be judged (a result missing, unreadable, or from an engine that "
-     "does not hold the reference model). *decided by* gives the rules that decided, in order: which deviation or "
-     "metric was compared with which tolerance, and whether a relative spread or an absolute floor let a metric "
-     "pass. *worst_q_dev* is the largest pairwise max |q_a - q_b| over the run (rad), *q_tolerance* the scenario's "
-     "q_max_dev.", "verdicts"),
-    ("Model check", "Before any case ran, each engine's own M(q), bias and q'' at 4 random states against Pinocchio "
-     "(relative errors). An engine that fails (ok = False) does not hold the reference model: its cases have status "
-     "model_mismatch and are not compared.", "model_check"),
+    (
+        "Verdicts",
+        "Each row is a group of cases that differ only in the engine (its controller, parameters, setting and "
+        "seed). *verdict* is engine-independent when every engine that ran agrees within the tolerances, "
+        "engine-dependent when there is evidence of a disagreement (a status, a divergence time, a trajectory or a "
+        "metric), and unknown when the group could not be judged (a result missing, unreadable, or from an engine that "
+        "does not hold the reference model). *decided by* gives the rules that decided, in order: which deviation or "
+        "metric was compared with which tolerance, and whether a relative spread or an absolute floor let a metric "
+        "pass. *worst_q_dev* is the largest pairwise max |q_a - q_b| over the run (rad), *q_tolerance* the scenario's "
+        "q_max_dev.",
+        "verdicts",
+    ),
+    (
+        "Model check",
+        "Before any case ran, each engine's own M(q), bias and q'' at 4 random states against Pinocchio "
+        "(relative errors). An engine that fails (ok = False) does not hold the reference model: its cases have status "
+        "model_mismatch and are not compared.",
+        "model_check",
+    ),
     ("Metrics per engine", "One row per case group and metric, engines as columns.", "metrics"),
-    ("Model audit", "Worst relative error over 20 random states of each engine's mass matrix, bias forces and forward "
-     "dynamics against Pinocchio. For constrained plants, *constrained_qdd_rel_err* compares the motion part (the "
-     "M-orthogonal projection onto Ker J) of one constrained step's acceleration with eq. 32; "
-     "*constraint_formulation_rel_err* the whole acceleration, which differs because DART and PyBullet enforce the "
-     "constraint at the velocity level, MuJoCo softly at the acceleration level (reported, not judged).", "audit"),
-    ("Time-step convergence", "Each engine's max |q - q_reference| (rad) against Pinocchio integrated by DOP853, at dt, "
-     "dt/2, ...: *order* is the observed order of convergence, *numerical* the gap at the coarsest dt, *residual* the "
-     "Richardson-extrapolated gap at dt -> 0 (two finest levels) and *residual_romberg* the extrapolation over all "
-     "levels: what is left there is a modelling difference, not a numerical one.", "convergence"),
-    ("Cross-engine gap, numerical vs modelling", "Gap between engine pairs at the coarsest dt and extrapolated to "
-     "dt -> 0 (rad).", "convergence_pairs"),
+    (
+        "Model audit",
+        "Worst relative error over 20 random states of each engine's mass matrix, bias forces and forward "
+        "dynamics against Pinocchio. For constrained plants, *constrained_qdd_rel_err* compares the motion part (the "
+        "M-orthogonal projection onto Ker J) of one constrained step's acceleration with eq. 32; "
+        "*constraint_formulation_rel_err* the whole acceleration, which differs because DART and PyBullet enforce the "
+        "constraint at the velocity level, MuJoCo softly at the acceleration level (reported, not judged).",
+        "audit",
+    ),
+    (
+        "Time-step convergence",
+        "Each engine's max |q - q_reference| (rad) against Pinocchio integrated by DOP853, at dt, "
+        "dt/2, ...: *order* is the observed order of convergence, *numerical* the gap at the coarsest dt, "
+        "*residual* the "
+        "Richardson-extrapolated gap at dt -> 0 (two finest levels) and *residual_romberg* the extrapolation over all "
+        "levels: what is left there is a modelling difference, not a numerical one.",
+        "convergence",
+    ),
+    (
+        "Cross-engine gap, numerical vs modelling",
+        "Gap between engine pairs at the coarsest dt and extrapolated to dt -> 0 (rad).",
+        "convergence_pairs",
+    ),
     ("Case status", "Cases per engine and status.", "status"),
 ]
 
-_STYLE = ("<style>body{font-family:sans-serif;max-width:1300px;margin:2em auto;padding:0 1em;color:#222}"
-          "table{border-collapse:collapse;font-size:12px;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 6px;"
-          "text-align:left;vertical-align:top}th{background:#f0f0f0}"
-          "img{max-width:100%;border:1px solid #ddd}figure{margin:1em 0}figcaption{font-size:13px;color:#444;"
-          "max-width:70em}code{background:#f4f4f4;padding:1px 3px}</style>")
+_STYLE = (
+    "<style>body{font-family:sans-serif;max-width:1300px;margin:2em auto;padding:0 1em;color:#222}"
+    "table{border-collapse:collapse;font-size:12px;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 6px;"
+    "text-align:left;vertical-align:top}th{background:#f0f0f0}"
+    "img{max-width:100%;border:1px solid #ddd}figure{margin:1em 0}figcaption{font-size:13px;color:#444;"
+    "max-width:70em}code{background:#f4f4f4;padding:1px 3px}</style>"
+)
 
 
 def write_report(out_dir: str | Path) -> Path:
@@ -702,8 +847,11 @@ def write_report(out_dir: str | Path) -> Path:
     interactive: list[tuple[str, Any]] = []
     for name in dict.fromkeys(cases["scenario"]):
         scenario = _scenario(cases, name, tolerances)
-        for made in (figure_step_responses(out, scenario, runs), figure_deviation(out, scenario, runs),
-                     figure_constraints(out, scenario)):
+        for made in (
+            figure_step_responses(out, scenario, runs),
+            figure_deviation(out, scenario, runs),
+            figure_constraints(out, scenario),
+        ):
             if made is not None:
                 figures.append(dataclasses.replace(made, figure=None))  # written: let matplotlib free it
         interactive += interactive_figures(scenario, runs)
@@ -718,8 +866,13 @@ def write_report(out_dir: str | Path) -> Path:
             tabs["convergence_pairs"] = pd.DataFrame(study["pairs"])
         if (converge_dir / "converge.png").exists():
             label = study.get("case", {}).get("label", "")
-            figures.append(FigureOut(f"Time-step convergence: {label}".rstrip(": "), converge_dir / "converge.png",
-                                     "Each engine's gap to the continuous reference against the time step (log-log)."))
+            figures.append(
+                FigureOut(
+                    f"Time-step convergence: {label}".rstrip(": "),
+                    converge_dir / "converge.png",
+                    "Each engine's gap to the continuous reference against the time step (log-log).",
+                )
+            )
     (out / "tables").mkdir(exist_ok=True)
     for key, frame in tabs.items():
         frame.to_csv(out / "tables" / f"{key}.csv", index=False)
@@ -734,45 +887,83 @@ def write_report(out_dir: str | Path) -> Path:
     summary = (
         f"{len(cases)} cases ({n_ok} ok, {len(cases) - n_ok} not ok) on {cases['engine'].nunique()} engines; "
         f"{counts.get('engine-independent', 0)} of {n_groups} case groups engine-independent within tolerance, "
-        f"{counts.get('engine-dependent', 0)} engine-dependent, {counts.get('unknown', 0)} unknown (could not be compared)."
+        f"{counts.get('engine-dependent', 0)} engine-dependent, {counts.get('unknown', 0)} unknown "
+        "(could not be compared)."
     )
     mismatched = cases[cases["status"] == "model_mismatch"]
     if not mismatched.empty:
         pairs = sorted(set(zip(mismatched["plant"], mismatched["engine"])))
-        summary += (" Not compared because the engine does not hold the reference model: "
-                    + ", ".join(f"{plant} on {engine}" for plant, engine in pairs) + " (see the model check).")
+        summary += (
+            " Not compared because the engine does not hold the reference model: "
+            + ", ".join(f"{plant} on {engine}" for plant, engine in pairs)
+            + " (see the model check)."
+        )
     link_text = "Interactive view of the trajectories and deviations (zoom, hover, toggle; works offline)"
 
-    md = [f"# simxval report: {_md(name)}", "", _md(experiment.get("description", "")), "",
-          f"**Summary.** {_md(summary)}", ""]
-    html = ["<!doctype html><html><head><meta charset='utf-8'>", f"<title>simxval report: {escape(name)}</title>",
-            _STYLE, "</head><body>", f"<h1>simxval report: {escape(name)}</h1>",
-            f"<p>{escape(experiment.get('description', ''))}</p><p><b>Summary.</b> {escape(summary)}</p>"]
+    md = [
+        f"# simxval report: {_md(name)}",
+        "",
+        _md(experiment.get("description", "")),
+        "",
+        f"**Summary.** {_md(summary)}",
+        "",
+    ]
+    html = [
+        "<!doctype html><html><head><meta charset='utf-8'>",
+        f"<title>simxval report: {escape(name)}</title>",
+        _STYLE,
+        "</head><body>",
+        f"<h1>simxval report: {escape(name)}</h1>",
+        f"<p>{escape(experiment.get('description', ''))}</p><p><b>Summary.</b> {escape(summary)}</p>",
+    ]
     if interactive_path is not None:
         md += [f"[{link_text}]({INTERACTIVE_FILE})", ""]
         html.append(f"<p><a href='{INTERACTIVE_FILE}'>{escape(link_text)}</a></p>")
     for figure in figures:
         rel = figure.path.relative_to(out).as_posix()
         md += [f"## {_md(figure.title)}", "", f"![{_md(figure.title)}]({rel})", "", f"*{_md(figure.caption)}*", ""]
-        html += [f"<h2>{escape(figure.title)}</h2>", "<figure>", f"<img src='{escape(rel)}' alt='{escape(figure.title)}'>",
-                 f"<figcaption>{escape(figure.caption)}</figcaption></figure>"]
+        html += [
+            f"<h2>{escape(figure.title)}</h2>",
+            "<figure>",
+            f"<img src='{escape(rel)}' alt='{escape(figure.title)}'>",
+            f"<figcaption>{escape(figure.caption)}</figcaption></figure>",
+        ]
     for title, text, key in _SECTIONS:
         if key not in tabs:
             continue
         frame = tabs[key]
         safe = frame.map(lambda v: _md(_fmt(v)) if isinstance(v, (str, list, tuple)) else v)
-        md += [f"## {title}", "", text, "", safe.to_markdown(index=False, floatfmt=".3g"), "", f"CSV: `tables/{key}.csv`", ""]
+        md += [
+            f"## {title}",
+            "",
+            text,
+            "",
+            safe.to_markdown(index=False, floatfmt=".3g"),
+            "",
+            f"CSV: `tables/{key}.csv`",
+            "",
+        ]
         # escape="html": scenario names, labels and messages are the user's text (fixed ids: a reproducible file)
-        styler = frame.style.format(_fmt, escape="html").format_index(escape="html", axis=1).hide(axis="index").set_uuid(key)
+        styler = (
+            frame.style.format(_fmt, escape="html").format_index(escape="html", axis=1).hide(axis="index").set_uuid(key)
+        )
         numeric = list(frame.select_dtypes("number").columns)
         if numeric:
             styler = styler.set_properties(subset=numeric, **{"text-align": "right"})
         if key == "verdicts":
-            colours = {"engine-independent": "background-color:#e6f4e6", "engine-dependent": "background-color:#fbe3e3",
-                       "unknown": "background-color:#fff3cd"}
+            colours = {
+                "engine-independent": "background-color:#e6f4e6",
+                "engine-dependent": "background-color:#fbe3e3",
+                "unknown": "background-color:#fff3cd",
+            }
             styler = styler.map(lambda v: colours.get(v, ""), subset=["verdict"])
             styler = styler.set_properties(subset=["decided by"], **{"text-align": "left", "min-width": "28em"})
-        html += [f"<h2>{escape(title)}</h2>", f"<p>{escape(text)}</p>", styler.to_html(), f"<p>CSV: <code>tables/{key}.csv</code></p>"]
+        html += [
+            f"<h2>{escape(title)}</h2>",
+            f"<p>{escape(text)}</p>",
+            styler.to_html(),
+            f"<p>CSV: <code>tables/{key}.csv</code></p>",
+        ]
     md += ["## Provenance", "", "```json", json.dumps(prov, indent=2, default=str), "```", ""]
     html += ["<h2>Provenance</h2>", f"<pre>{escape(json.dumps(prov, indent=2, default=str))}</pre>", "</body></html>"]
     report_md = out / "report.md"

@@ -57,12 +57,18 @@ def _schema_section() -> list[str]:
 
     lines = []
     for table, keys in SCHEMA.items():
-        lines += [f"## {_heading(table)}", "", "| key | type | unit | default | description | example |",
-                  "|---|---|---|---|---|---|"]
+        lines += [
+            f"## {_heading(table)}",
+            "",
+            "| key | type | unit | default | description | example |",
+            "|---|---|---|---|---|---|",
+        ]
         for key in keys:
             default = "**required**" if key.required else _cell(key.default) and f"`{_cell(key.default)}`"
             example = f"`{key.name} = {_cell(key.example)}`" if key.example else ""
-            lines.append(f"| `{key.name}` | {key.type_names} | {_text(key.unit)} | {default} | {_text(key.doc)} | {example} |")
+            lines.append(
+                f"| `{key.name}` | {key.type_names} | {_text(key.unit)} | {default} | {_text(key.doc)} | {example} |"
+            )
         lines.append("")
     return lines
 
@@ -93,13 +99,18 @@ def _engine_section() -> list[str]:
     from harness.engines import EngineSettings, engine_names, get_engine_class
 
     docs = _attribute_docs(EngineSettings)
-    lines = ["## `engine_settings` of a scenario", "",
-             "One table of physics settings for every engine of the experiment: the `EngineSettings` fields below, "
-             "and engine options named `<engine>_<option>` of the built-in engines (a plugin's engine documents its "
-             "own), "
-             "each acting on its engine only (an option of another engine of the experiment is ignored by the others; "
-             "any other key is an error). `dt` is the scenario's own key.", "",
-             "| setting | default | description |", "|---|---|---|"]
+    lines = [
+        "## `engine_settings` of a scenario",
+        "",
+        "One table of physics settings for every engine of the experiment: the `EngineSettings` fields below, "
+        "and engine options named `<engine>_<option>` of the built-in engines (a plugin's engine documents its "
+        "own), "
+        "each acting on its engine only (an option of another engine of the experiment is ignored by the others; "
+        "any other key is an error). `dt` is the scenario's own key.",
+        "",
+        "| setting | default | description |",
+        "|---|---|---|",
+    ]
     for spec in dataclasses.fields(EngineSettings):
         if spec.name in ("options", "dt"):
             continue
@@ -116,7 +127,9 @@ def _engine_section() -> list[str]:
         lines += ["| option | default | description |", "|---|---|---|"]
         for name, option in cls.options.items():
             default = option.default_for(settings)
-            shown = f"`{_cell(_value(default))}`" + (" (at dt = 1 ms; depends on the settings)" if callable(option.default) else "")
+            shown = f"`{_cell(_value(default))}`" + (
+                " (at dt = 1 ms; depends on the settings)" if callable(option.default) else ""
+            )
             lines.append(f"| `{name}` | {shown} | {_text(option.doc)} |")
         lines.append("")
     return lines
@@ -125,18 +138,28 @@ def _engine_section() -> list[str]:
 def _controller_section() -> list[str]:
     import controllers
 
-    lines = ["## Controller `type`s and their `params`", "",
-             "`params` (and `grid`) name the constructor parameters of the controller `type` (with the resolved keys "
-             "above); an unknown parameter is an error when the file is parsed. Units and shapes are in each class's "
-             "docstring (the API reference).", "",
-             "| type | class | parameters (default) | what it is |", "|---|---|---|---|"]
+    lines = [
+        "## Controller `type`s and their `params`",
+        "",
+        "`params` (and `grid`) name the constructor parameters of the controller `type` (with the resolved keys "
+        "above); an unknown parameter is an error when the file is parsed. Units and shapes are in each class's "
+        "docstring (the API reference).",
+        "",
+        "| type | class | parameters (default) | what it is |",
+        "|---|---|---|---|",
+    ]
     for name in controllers.controller_names():
         if not controllers._REGISTRY.is_builtin(name):  # a controller a test or a plugin registered
             continue
         cls = controllers.CONTROLLERS.get(name)
         parameters = [p for p in inspect.signature(cls.__init__).parameters.values() if p.name != "self"]
-        shown = ", ".join(f"`{p.name}`" + ("" if p.default is inspect.Parameter.empty else f" ({p.default!r})")
-                          for p in parameters) or "none"
+        shown = (
+            ", ".join(
+                f"`{p.name}`" + ("" if p.default is inspect.Parameter.empty else f" ({p.default!r})")
+                for p in parameters
+            )
+            or "none"
+        )
         summary = (inspect.getdoc(cls) or "").split("\n\n")[0].replace("\n", " ")
         lines.append(f"| `{name}` | `{cls.__module__}.{cls.__qualname__}` | {_cell(shown)} | {_text(summary)} |")
     lines.append("")
@@ -179,15 +202,20 @@ def experiment_reference() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m harness.schema_doc", description=__doc__.split("\n\n")[0])
-    parser.add_argument("path", nargs="?", type=Path, default=DEFAULT_PATH, help="the file (default docs/experiments.md)")
+    parser.add_argument(
+        "path", nargs="?", type=Path, default=DEFAULT_PATH, help="the file (default docs/experiments.md)"
+    )
     parser.add_argument("--check", action="store_true", help="exit 1 if the file differs instead of writing it")
     args = parser.parse_args(argv)
     text = experiment_reference()
     if args.check:
         current = args.path.read_text() if args.path.is_file() else None
         if current != text:
-            print(f"{args.path} is not what harness.experiments.SCHEMA gives; run `python -m harness.schema_doc` "
-                  "and commit the result", file=sys.stderr)
+            print(
+                f"{args.path} is not what harness.experiments.SCHEMA gives; run `python -m harness.schema_doc` "
+                "and commit the result",
+                file=sys.stderr,
+            )
             return 1
         print(f"{args.path}: up to date")
         return 0

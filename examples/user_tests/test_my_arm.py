@@ -36,8 +36,9 @@ def test_reaches_the_step(arm, simxval_engine):
 
 
 def test_behaves_the_same_on_every_engine(arm, simxval_engines):
-    result = harness.cross_validate(arm, controller(), q_ref=STEP, duration=2.0, engines=simxval_engines,
-                                    torque_limits="plant")
+    result = harness.cross_validate(
+        arm, controller(), q_ref=STEP, duration=2.0, engines=simxval_engines, torque_limits="plant"
+    )
     result.assert_engine_independent()
 
 

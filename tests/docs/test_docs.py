@@ -25,8 +25,12 @@ MINIMAL = {
     "scenario": 'name = "step"\nplant = "pendulum2"\ntarget = [0.3, 0.0]',
     "controller": 'label = "pd"\ntype = "pd"\nparams = { kp = 10.0, kd = 1.0 }',
 }
-HEADERS = {"experiment": "[experiment]", "tolerances": "[tolerances]", "scenario": "[[scenario]]",
-           "controller": "[[controller]]"}
+HEADERS = {
+    "experiment": "[experiment]",
+    "tolerances": "[tolerances]",
+    "scenario": "[[scenario]]",
+    "controller": "[[controller]]",
+}
 
 
 def experiment_text(table: str | None = None, line: str = "") -> str:
@@ -49,14 +53,17 @@ def test_the_minimal_file_parses():
 def test_the_committed_reference_is_the_generated_one():
     committed = schema_doc.DEFAULT_PATH.read_text()
     assert committed == schema_doc.experiment_reference(), (
-        "docs/experiments.md is out of date with harness.experiments.SCHEMA: run `python -m harness.schema_doc`")
+        "docs/experiments.md is out of date with harness.experiments.SCHEMA: run `python -m harness.schema_doc`"
+    )
 
 
 def test_the_reference_lists_every_key_with_its_type_unit_default_and_example():
     text = schema_doc.experiment_reference()
     for table, keys in SCHEMA.items():
         for key in keys:
-            row = next((line for line in text.splitlines() if line.startswith(f"| `{key.name}` | {key.type_names} |")), None)
+            row = next(
+                (line for line in text.splitlines() if line.startswith(f"| `{key.name}` | {key.type_names} |")), None
+            )
             assert row is not None, f"{table}.{key.name} is not in the reference"
             if key.example:
                 assert f"`{key.name} = " in row, (table, key.name)
@@ -75,8 +82,11 @@ def test_a_key_outside_schema_is_refused_in_a_scenarios_tolerances():
         parse(experiment_text("scenario", "tolerances = { q_max = 1.0 }"), source="docs-test")
 
 
-@pytest.mark.parametrize("table, key", [(t, k) for t in TABLES if t in MINIMAL for k in SCHEMA[t]],
-                         ids=lambda v: v if isinstance(v, str) else v.name)
+@pytest.mark.parametrize(
+    "table, key",
+    [(t, k) for t in TABLES if t in MINIMAL for k in SCHEMA[t]],
+    ids=lambda v: v if isinstance(v, str) else v.name,
+)
 def test_every_schema_key_is_accepted_and_its_example_has_the_declared_type(table, key):
     if not key.example:
         pytest.skip(f"{table}.{key.name} has no example")
@@ -84,12 +94,19 @@ def test_every_schema_key_is_accepted_and_its_example_has_the_declared_type(tabl
     assert isinstance(value, key.types) and (bool in key.types or not isinstance(value, bool)), (key.name, value)
     try:
         parse(experiment_text(table, f"{key.name} = {key.example}"), source="docs-test")
-    except ExperimentError as exc:  # the example may not fit the minimal file (a urdf that is not there): not a key error
+    except (
+        ExperimentError
+    ) as exc:  # the example may not fit the minimal file (a urdf that is not there): not a key error
         assert "unknown key" not in str(exc) and "should be" not in str(exc), str(exc)
 
 
 #: variable names of harness/experiments.py that hold a parsed table, and the SCHEMA table they hold
-TABLE_VARIABLES = {"head": "experiment", "scenario": "scenario", "controller": "controller", "params": "controller.params"}
+TABLE_VARIABLES = {
+    "head": "experiment",
+    "scenario": "scenario",
+    "controller": "controller",
+    "params": "controller.params",
+}
 
 
 def _keys_read() -> dict[str, set[str]]:
@@ -97,13 +114,21 @@ def _keys_read() -> dict[str, set[str]]:
     found: dict[str, set[str]] = {}
     for node in ast.walk(ast.parse(EXPERIMENTS_SOURCE.read_text())):
         base = key = None
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in ("get", "pop")
-                and node.args and isinstance(node.args[0], ast.Constant)):
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr in ("get", "pop")
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+        ):
             base, key = node.func.value, node.args[0].value
         elif isinstance(node, ast.Subscript) and isinstance(node.slice, ast.Constant):
             base, key = node.value, node.slice.value
-        elif (isinstance(node, ast.Compare) and isinstance(node.left, ast.Constant)
-              and isinstance(node.ops[0], (ast.In, ast.NotIn))):
+        elif (
+            isinstance(node, ast.Compare)
+            and isinstance(node.left, ast.Constant)
+            and isinstance(node.ops[0], (ast.In, ast.NotIn))
+        ):
             base, key = node.comparators[0], node.left.value
         if isinstance(base, ast.Name) and isinstance(key, str):
             found.setdefault(base.id, set()).add(key)
@@ -118,7 +143,9 @@ def test_every_key_the_parser_reads_from_a_table_is_in_schema():
         if table not in SCHEMA:
             continue
         undocumented = found.get(variable, set()) - {key.name for key in SCHEMA[table]}
-        assert not undocumented, f"harness/experiments.py reads {sorted(undocumented)} from {variable} ({table}), not in SCHEMA"
+        assert not undocumented, (
+            f"harness/experiments.py reads {sorted(undocumented)} from {variable} ({table}), not in SCHEMA"
+        )
 
 
 def test_check_mode_reports_a_stale_file(tmp_path, capsys):

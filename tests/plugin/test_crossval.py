@@ -82,8 +82,14 @@ def test_one_engine_made_to_disagree_fails_with_a_readable_message(damped):
 
 
 def test_tolerances_decide(damped):
-    loose = harness.cross_validate("pendulum3", computed_torque(), q_ref=STEP, duration=1.0, engines=["mujoco", damped],
-                                   tolerances={"q_max_dev": 1.0, "metric_rel_spread": 1.0})
+    loose = harness.cross_validate(
+        "pendulum3",
+        computed_torque(),
+        q_ref=STEP,
+        duration=1.0,
+        engines=["mujoco", damped],
+        tolerances={"q_max_dev": 1.0, "metric_rel_spread": 1.0},
+    )
     assert loose.engine_independent is True, loose.reasons
     with pytest.raises(CrossValidationError, match="unknown tolerance 'q_max'; valid: "):
         harness.cross_validate("pendulum3", computed_torque(), q_ref=STEP, duration=1.0, tolerances={"q_max": 1.0})
@@ -100,8 +106,13 @@ def test_an_engine_without_a_capability_is_unsupported_and_the_verdict_unknown()
     try:
         fourbar = plants.get("fourbar")
         controller = controllers.make_controller("constrained_model_free", gamma=5.0, rho=50.0, kp=25.0, kd=10.0)
-        result = harness.cross_validate(fourbar, controller, q_ref=fourbar.project(np.array(fourbar.q0) + [0.1, 0, 0]),
-                                        duration=0.2, engines=["mujoco", NoPin.name])
+        result = harness.cross_validate(
+            fourbar,
+            controller,
+            q_ref=fourbar.project(np.array(fourbar.q0) + [0.1, 0, 0]),
+            duration=0.2,
+            engines=["mujoco", NoPin.name],
+        )
     finally:
         unregister_engine(NoPin.name)
     assert result.statuses == {"mujoco": "ok", "mujoco_nopin": "unsupported"}
@@ -115,7 +126,9 @@ def test_every_engine_diverging_at_the_same_tick_is_compared_up_to_the_divergenc
     plant = plants.get("pendulum3")
     gamma = 3.0 * controllers.gamma_bound(plant, 1e-3)  # measured: diverges by 0.013 s on every engine
     with pytest.warns(controllers.GammaWarning, match="expect divergence"):
-        result = harness.cross_validate(plant, controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0), q_ref=STEP, duration=0.5)
+        result = harness.cross_validate(
+            plant, controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0), q_ref=STEP, duration=0.5
+        )
     assert set(result.statuses.values()) == {"diverged"}
     assert result.engine_independent is True, result.reasons
     assert any("every engine diverged" in reason for reason in result.reasons)
@@ -149,7 +162,9 @@ def test_compare_trajectories_refuses_another_time_grid(agreeing):
 def test_frames_and_plot(agreeing):
     engines = len(agreeing.engines)
     frame = agreeing.to_frame()
-    assert len(frame) == engines * 1001 * 3 and set(frame["engine"]) == set(agreeing.engines)  # engines x ticks x joints
+    assert len(frame) == engines * 1001 * 3 and set(frame["engine"]) == set(
+        agreeing.engines
+    )  # engines x ticks x joints
     assert {"t", "joint", "q", "tau", "error"} <= set(frame.columns)
     deviations = agreeing.deviation_frame()
     pairs = engines * (engines - 1) // 2
@@ -164,17 +179,22 @@ def test_frames_and_plot(agreeing):
 
 
 def test_through_the_process_executor_the_trajectories_are_identical(agreeing):
-    result = harness.cross_validate("pendulum3", computed_torque(), q_ref=STEP, duration=1.0, executor="process", workers=2)
+    result = harness.cross_validate(
+        "pendulum3", computed_torque(), q_ref=STEP, duration=1.0, executor="process", workers=2
+    )
     for engine, trajectory in agreeing.trajectories.items():
         np.testing.assert_array_equal(result.trajectories[engine].q, trajectory.q)
     assert result.reasons == agreeing.reasons
 
 
-@pytest.mark.parametrize("engines, message", [
-    (["mujoco", "mujoko"], "unknown engine 'mujoko'; registered engines: "),
-    (["mujoco", "mujoco"], "lists an engine twice"),
-    ([], "engines is empty"),
-])
+@pytest.mark.parametrize(
+    "engines, message",
+    [
+        (["mujoco", "mujoko"], "unknown engine 'mujoko'; registered engines: "),
+        (["mujoco", "mujoco"], "lists an engine twice"),
+        ([], "engines is empty"),
+    ],
+)
 def test_bad_engine_lists_are_one_line(engines, message):
     with pytest.raises(CrossValidationError, match=message) as info:
         harness.cross_validate("pendulum1", computed_torque(), q_ref=[0.1], duration=0.01, engines=engines)

@@ -130,7 +130,8 @@ def test_colours_per_variant_are_colour_blind_safe_and_legends_are_inside(sweep,
 
 
 def test_the_constraint_legend_of_the_fourbar_is_inside(tmp_path):
-    experiment = parse("""
+    experiment = parse(
+        """
 [experiment]
 name = "fourbar_legend"
 engines = ["dart", "mujoco", "pybullet"]
@@ -145,7 +146,9 @@ label = "cmf"
 type = "constrained_model_free"
 params = { kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }
 grid = { rho = [0.0, 50.0] }
-""", source="test")
+""",
+        source="test",
+    )
     run_experiment(experiment, tmp_path, executor="serial", progress=False, report=False)
     cases, runs = report._load(tmp_path)
     scenario = report._scenario(cases, "fourbar", {"fourbar": {"q_max_dev": 1e-3}})
@@ -179,8 +182,20 @@ def test_the_interactive_view_is_offline_escaped_and_reproducible(sweep, tmp_pat
     parser = Tags()
     parser.feed(text)
     assert all("src" not in attrs and "href" not in attrs for tag, attrs in parser.tags if tag in ("script", "link"))
-    assert {tag for tag, _ in parser.tags} <= {"html", "head", "meta", "title", "style", "script", "body", "h1", "h2", "p", "a",
-                                                "div"}, "a user-named tag got through"
+    assert {tag for tag, _ in parser.tags} <= {
+        "html",
+        "head",
+        "meta",
+        "title",
+        "style",
+        "script",
+        "body",
+        "h1",
+        "h2",
+        "p",
+        "a",
+        "div",
+    }, "a user-named tag got through"
     assert [a["id"] for t, a in parser.tags if t == "div"] == ["figure-0", "figure-1"]  # trajectories, deviations
     assert "plotly.js v" in text[:20000]  # the library itself, inlined
     assert "<img" not in text and "onerror=alert(1)\\u003e" not in text
@@ -220,7 +235,8 @@ def test_many_joints_show_the_worst_six_by_name():
 
 
 def test_the_run_shows_the_comparing_and_reporting_phases(tmp_path, capsys):
-    experiment = parse("""
+    experiment = parse(
+        """
 [experiment]
 name = "phases"
 engines = ["mujoco", "dart"]
@@ -233,7 +249,9 @@ duration = 0.05
 label = "pd"
 type = "pd"
 params = { kp = 10.0, kd = 1.0 }
-""", source="test")
+""",
+        source="test",
+    )
     run_experiment(experiment, tmp_path, executor="serial", progress=True)
     out = capsys.readouterr().out
     assert "comparing 1 case groups: done in" in out and "writing the report: done in" in out
