@@ -148,20 +148,30 @@ def check_protocol(engine: str, plant="pendulum3") -> None:
     sim = make_engine(engine, plant)
     try:
         q, qd = sim.get_state()
-        assert np.array_equal(q, plant.q0) and np.array_equal(qd, plant.qd0), f"engine {engine!r} does not start at the plant's q0, qd0"
+        assert np.array_equal(q, plant.q0) and np.array_equal(qd, plant.qd0), (
+            f"engine {engine!r} does not start at the plant's q0, qd0"
+        )
         q = np.linspace(-0.4, 0.6, plant.n)
         qd = np.linspace(0.3, -0.2, plant.n)
         sim.set_state(q, qd)
         got_q, got_qd = sim.get_state()
-        assert got_q.shape == (plant.n,) and got_qd.shape == (plant.n,), f"engine {engine!r}: get_state shapes {got_q.shape}, {got_qd.shape}"
-        assert np.allclose(got_q, q, atol=1e-12) and np.allclose(got_qd, qd, atol=1e-12), f"engine {engine!r}: set_state/get_state round trip failed"
+        assert got_q.shape == (plant.n,) and got_qd.shape == (plant.n,), (
+            f"engine {engine!r}: get_state shapes {got_q.shape}, {got_qd.shape}"
+        )
+        assert np.allclose(got_q, q, atol=1e-12) and np.allclose(got_qd, qd, atol=1e-12), (
+            f"engine {engine!r}: set_state/get_state round trip failed"
+        )
         got_q[:], got_qd[:] = 99.0, 99.0  # get_state must hand out fresh arrays
         again_q, again_qd = sim.get_state()
-        assert not (np.allclose(again_q, 99.0) or np.allclose(again_qd, 99.0)), f"engine {engine!r}: get_state returned a view of its internal state"
+        assert not (np.allclose(again_q, 99.0) or np.allclose(again_qd, 99.0)), (
+            f"engine {engine!r}: get_state returned a view of its internal state"
+        )
         sim.step(np.zeros(plant.n))
         stepped = sim.get_state()
         stepped[0][:] = 99.0
-        assert not np.allclose(sim.get_state()[0], 99.0), f"engine {engine!r}: get_state after step returned a view of its internal state"
+        assert not np.allclose(sim.get_state()[0], 99.0), (
+            f"engine {engine!r}: get_state after step returned a view of its internal state"
+        )
         record = sim.settings_record()
         for key in ("engine", "version", "settings", "neutralised_defaults"):
             assert key in record, f"engine {engine!r}: settings_record() lacks {key!r}"
@@ -180,9 +190,13 @@ def check_audit(engine: str, plant="pendulum3", tolerances: ConformanceTolerance
     if CAP_AUDIT not in get_engine_class(engine).capabilities:
         _skip(f"engine {engine!r} does not declare capability {CAP_AUDIT!r}: its own model cannot be audited")
     result = audit(_plant(plant), engine)
-    assert result.mass_rel_err <= tolerances.mass_rel, f"engine {engine!r}: mass matrix rel. error {result.mass_rel_err:.3g}"
+    assert result.mass_rel_err <= tolerances.mass_rel, (
+        f"engine {engine!r}: mass matrix rel. error {result.mass_rel_err:.3g}"
+    )
     assert result.bias_rel_err <= tolerances.bias_rel, f"engine {engine!r}: bias rel. error {result.bias_rel_err:.3g}"
-    assert result.qdd_rel_err <= tolerances.qdd_rel, f"engine {engine!r}: forward dynamics rel. error {result.qdd_rel_err:.3g}"
+    assert result.qdd_rel_err <= tolerances.qdd_rel, (
+        f"engine {engine!r}: forward dynamics rel. error {result.qdd_rel_err:.3g}"
+    )
 
 
 def check_free_swing(engine: str, plant="pendulum3", seconds: float = 2.0, dt: float = 1e-3,
@@ -195,11 +209,14 @@ def check_free_swing(engine: str, plant="pendulum3", seconds: float = 2.0, dt: f
     expected = _reference_run(plant, q0, qd0, torques, 1, dt)
     assert np.ptp(expected, axis=0).min() > 0.1, "the free swing does not move every joint: it would prove nothing"
     deviation = float(np.max(np.abs(got - expected)))
-    assert deviation <= tolerances.free_swing, f"engine {engine!r}: free swing deviates {deviation:.3g} rad from the discrete reference"
+    assert deviation <= tolerances.free_swing, (
+        f"engine {engine!r}: free swing deviates {deviation:.3g} rad from the discrete reference"
+    )
     return deviation
 
 
-def check_torque_response(engine: str, plant=DRIVEN_PLANT, tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> float:
+def check_torque_response(engine: str, plant=DRIVEN_PLANT,
+                          tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> float:
     """Torques held over several physics steps per call (a zero-order hold), on a plant with joint damping,
     match the discrete reference; returns the max deviation (rad)."""
     plant = _plant(plant)
@@ -213,7 +230,8 @@ def check_torque_response(engine: str, plant=DRIVEN_PLANT, tolerances: Conforman
     assert np.max(np.abs(expected - unforced)) > 0.05, "the driving torques barely act: the check would prove nothing"
     deviation = float(np.max(np.abs(got - expected)))
     assert deviation <= tolerances.driven, (
-        f"engine {engine!r}: torques held over {DRIVEN_HOLD_STEPS} steps give a run {deviation:.3g} rad off the discrete reference"
+        f"engine {engine!r}: torques held over {DRIVEN_HOLD_STEPS} steps give a run {deviation:.3g} rad off the "
+        f"discrete reference"
     )
     return deviation
 
@@ -229,14 +247,16 @@ def check_settings(engine: str, plant="pendulum3", tolerances: ConformanceTolera
     expected = _reference_run(plant, q0, qd0, torques, 1, OTHER_DT, gravity=OTHER_GRAVITY)
     deviation = float(np.max(np.abs(got - expected)))
     assert deviation <= tolerances.driven, (
-        f"engine {engine!r}: with dt = {OTHER_DT} s and gravity {OTHER_GRAVITY} the swing is {deviation:.3g} rad off the reference"
+        f"engine {engine!r}: with dt = {OTHER_DT} s and gravity {OTHER_GRAVITY} the swing is {deviation:.3g} rad off "
+        f"the reference"
     )
     try:
         make_engine(engine, plant, integrater="rk4").close()
     except EngineSettingsError as exc:
         message = str(exc)
         assert engine in message and "integrater" in message and "integrator" in message and "\n" not in message, (
-            f"engine {engine!r}: the unknown-setting error should name the engine, the key and the valid keys: {message}"
+            f"engine {engine!r}: the unknown-setting error should name the engine, the key and the valid keys: "
+            f"{message}"
         )
     else:
         raise AssertionError(f"engine {engine!r}: the unknown setting 'integrater' was accepted")
@@ -290,8 +310,11 @@ def check_divergence(engine: str, plant="pendulum3") -> None:
             raise AssertionError(f"engine {engine!r}: 1e9 N m for 200 steps did not raise PhysicsError")
         q, qd = sim.get_state()
         s = sim.settings
-        within = np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.max(np.abs(q)) <= s.max_abs_q and np.max(np.abs(qd)) <= s.max_abs_qd
-        assert not within, f"engine {engine!r}: after the PhysicsError the state is back within bounds (q = {q}): a silent reset"
+        finite = np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+        within = finite and np.max(np.abs(q)) <= s.max_abs_q and np.max(np.abs(qd)) <= s.max_abs_qd
+        assert not within, (
+            f"engine {engine!r}: after the PhysicsError the state is back within bounds (q = {q}): a silent reset"
+        )
     finally:
         sim.close()
     sim = make_engine(engine, plant)
@@ -326,14 +349,18 @@ def check_capabilities(engine: str, plant="pendulum3") -> None:
     try:
         make_engine(engine, plant, EngineSettings(integrator="no-such-integrator")).close()
     except UnsupportedFeatureError as exc:
-        assert engine in str(exc), f"engine {engine!r}: the unsupported-integrator error does not name the engine: {exc}"
+        assert engine in str(exc), (
+            f"engine {engine!r}: the unsupported-integrator error does not name the engine: {exc}"
+        )
     else:
         raise AssertionError(f"engine {engine!r}: an unknown integrator was accepted")
     constrained = plant.with_(name=f"{plant.name}_unknown_constraint", constraints=(_NoSuchConstraint(),))
     try:
         make_engine(engine, constrained).close()
     except UnsupportedFeatureError as exc:
-        assert engine in str(exc) and "NoSuchConstraint" in str(exc), f"engine {engine!r}: the error does not name engine and constraint: {exc}"
+        assert engine in str(exc) and "NoSuchConstraint" in str(exc), (
+            f"engine {engine!r}: the error does not name engine and constraint: {exc}"
+        )
     else:
         raise AssertionError(f"engine {engine!r}: a constraint of an unknown type was accepted (and so ignored)")
 
@@ -378,16 +405,23 @@ def check_constraints(engine: str, tolerances: ConformanceTolerances = DEFAULT_T
         fourbar = plants.get(PIN_PLANT)
         start = fourbar.project(np.array(fourbar.q0) + [-0.3, 0.0, 0.0])
         worst, moved = _constraint_run(engine, fourbar, start, fourbar.reference().gravity(start) + [0.4, 0.0, 0.0])
-        assert moved > 0.05, f"engine {engine!r}: the pinned fourbar moved only {moved:.3g} rad: the check would prove nothing"
-        assert worst <= tolerances.pin_violation, f"engine {engine!r}: the pin is {worst:.3g} m off (bound {tolerances.pin_violation:g} m)"
+        assert moved > 0.05, (
+            f"engine {engine!r}: the pinned fourbar moved only {moved:.3g} rad: the check would prove nothing"
+        )
+        assert worst <= tolerances.pin_violation, (
+            f"engine {engine!r}: the pin is {worst:.3g} m off (bound {tolerances.pin_violation:g} m)"
+        )
         measured["pin_violation"] = worst
     if CAP_COUPLE_JOINTS in capabilities:
         coupled = _coupled_plant()
         start = coupled.project([0.2, 0.1, 0.0])
         worst, moved = _constraint_run(engine, coupled, start, np.array([0.5, -0.3, 0.2]))
-        assert moved > 0.05, f"engine {engine!r}: the coupled pendulum moved only {moved:.3g} rad: the check would prove nothing"
+        assert moved > 0.05, (
+            f"engine {engine!r}: the coupled pendulum moved only {moved:.3g} rad: the check would prove nothing"
+        )
         assert worst <= tolerances.coupling_violation, (
-            f"engine {engine!r}: the coupling q3 = 2 q1 + 0.1 is {worst:.3g} rad off (bound {tolerances.coupling_violation:g} rad)"
+            f"engine {engine!r}: the coupling q3 = 2 q1 + 0.1 is {worst:.3g} rad off (bound "
+            f"{tolerances.coupling_violation:g} rad)"
         )
         measured["coupling_violation"] = worst
     return measured
@@ -417,7 +451,8 @@ def run_check(name: str, engine: str, plant="pendulum3", tolerances: Conformance
     return check(engine, plant)
 
 
-def check_engine(engine: str, plant="pendulum3", tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> dict[str, str]:
+def check_engine(engine: str, plant="pendulum3",
+                 tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> dict[str, str]:
     """Run every conformance check; raise AssertionError with the first failure. Returns check -> "passed"
     or "skipped: <reason>" (a check that does not apply never counts as passed)."""
     outcome = {}

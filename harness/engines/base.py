@@ -110,7 +110,8 @@ class EngineSettings:
         if not _is_number(self.dt) or not (math.isfinite(self.dt) and self.dt > 0):
             raise EngineSettingsError(f"dt = {self.dt!r} s; the physics time step must be a positive number of seconds")
         if not isinstance(self.integrator, str) or not self.integrator:
-            raise EngineSettingsError(f"integrator = {self.integrator!r}; it must be an integrator name such as 'euler'")
+            raise EngineSettingsError(f"integrator = {self.integrator!r}; it must be an integrator name such as "
+                                      "'euler'")
         gravity = tuple(self.gravity) if isinstance(self.gravity, (list, tuple, np.ndarray)) else None
         if gravity is None or len(gravity) != 3 or not all(_is_number(g) and math.isfinite(g) for g in gravity):
             raise EngineSettingsError(f"gravity = {self.gravity!r}; it must be 3 finite numbers (m/s^2)")
@@ -122,7 +123,9 @@ class EngineSettings:
         options = self.options
         if isinstance(options, Mapping):
             options = tuple(sorted(options.items()))
-        if not isinstance(options, tuple) or not all(isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) for p in options):
+        pairs = isinstance(options, tuple) and all(isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str)
+                                                   for p in options)
+        if not pairs:
             raise EngineSettingsError(f"options = {self.options!r}; give a mapping of option names to values")
         object.__setattr__(self, "options", options)
 
@@ -296,25 +299,31 @@ class EngineBase(metaclass=_EngineMeta):
         where = f"engine class {cls.__qualname__}"
         for method in _TEMPLATE_METHODS:
             if method in cls.__dict__:
-                raise TypeError(f"{where} overrides {method}(), which EngineBase owns (torque, damping and state checks); "
+                raise TypeError(f"{where} overrides {method}(), which EngineBase owns (torque, damping and state "
+                                f"checks); "
                                 "implement the hooks instead (_write_state, _read_state, _apply_torque, _physics_step)")
         if not isinstance(cls.capabilities, frozenset) or not cls.capabilities <= CAPABILITIES:
-            raise TypeError(f"{where}: capabilities = {cls.capabilities!r} must be a frozenset of {sorted(CAPABILITIES)}")
-        if not isinstance(cls.integrators, tuple) or not cls.integrators or not all(isinstance(i, str) for i in cls.integrators):
+            raise TypeError(f"{where}: capabilities = {cls.capabilities!r} must be a frozenset of "
+                            f"{sorted(CAPABILITIES)}")
+        integrators = cls.integrators
+        if not isinstance(integrators, tuple) or not integrators or not all(isinstance(i, str) for i in integrators):
             raise TypeError(f"{where}: integrators = {cls.integrators!r} must be a non-empty tuple of names")
         if (CAP_INTEGRATORS in cls.capabilities) != (len(cls.integrators) > 1):
             raise TypeError(f"{where}: declare capability {CAP_INTEGRATORS!r} exactly when it offers more than one "
                             f"integrator (integrators = {cls.integrators})")
         for capability, (constraint, hook) in CONSTRAINT_HOOKS.items():
             if capability in cls.capabilities and getattr(cls, hook) is getattr(EngineBase, hook):
-                raise TypeError(f"{where} declares capability {capability!r} but does not implement {hook}(constraint), "
+                raise TypeError(f"{where} declares capability {capability!r} but does not implement "
+                                f"{hook}(constraint), "
                                 f"which translates a plants.{constraint}")
         if CAP_AUDIT in cls.capabilities:
             missing = [m for m in _AUDIT_METHODS if getattr(cls, m) is getattr(EngineBase, m)]
             if missing:
-                raise TypeError(f"{where} declares capability {CAP_AUDIT!r} but does not implement {', '.join(missing)}")
+                raise TypeError(f"{where} declares capability {CAP_AUDIT!r} but does not implement "
+                                f"{', '.join(missing)}")
         if "options" in cls.__dict__:
-            if not isinstance(cls.options, Mapping) or not all(isinstance(o, EngineOption) for o in cls.options.values()):
+            options = cls.options
+            if not isinstance(options, Mapping) or not all(isinstance(o, EngineOption) for o in options.values()):
                 raise TypeError(f"{where}: options must map option names to EngineOption")
             wrong = [o for o in cls.options if not (cls.name and o.startswith(f"{cls.name}_"))]
             if wrong:
@@ -327,11 +336,13 @@ class EngineBase(metaclass=_EngineMeta):
         self.plant = plant
         settings = EngineSettings() if settings is None else settings
         if not isinstance(settings, EngineSettings):
-            raise EngineSettingsError(f"engine {self.name!r}: settings must be an EngineSettings, got {type(settings).__name__}")
+            raise EngineSettingsError(f"engine {self.name!r}: settings must be an EngineSettings, got "
+                                      f"{type(settings).__name__}")
         self.settings = settings
         if settings.integrator not in self.integrators:
             raise UnsupportedFeatureError(
-                f"engine {self.name!r} has no integrator {settings.integrator!r}; it offers {', '.join(self.integrators)}"
+                f"engine {self.name!r} has no integrator {settings.integrator!r}; "
+                f"it offers {', '.join(self.integrators)}"
             )
         #: every option this engine declares, with the value in use (defaults included)
         self.option_values: Mapping[str, Any] = MappingProxyType(self.resolve_options(settings))
@@ -392,7 +403,8 @@ class EngineBase(metaclass=_EngineMeta):
                     out.append((constraint, getattr(self, hook)))
                     break
             else:
-                raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r} (no capability covers it)")
+                raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r} (no "
+                                              f"capability covers it)")
         return out
 
     def _translate_constraints(self) -> None:
@@ -456,8 +468,11 @@ class EngineBase(metaclass=_EngineMeta):
         """Set joint positions (n,) rad and velocities (n,) rad/s (finite)."""
         q = self._vector(q, self.n, "q")
         qd = self._vector(qd, self.n, "qd")
-        if not math.isfinite(sum(q.tolist()) + sum(qd.tolist())) and not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            raise ValueError(f"engine {self.name!r}: set_state needs finite values, got q = {q.tolist()}, qd = {qd.tolist()}")
+        finite = math.isfinite(sum(q.tolist()) + sum(qd.tolist()))  # any NaN or inf makes the sum non-finite
+        finite = finite or bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))  # (or an overflow: look closer)
+        if not finite:
+            raise ValueError(f"engine {self.name!r}: set_state needs finite values, got q = {q.tolist()}, qd = "
+                             f"{qd.tolist()}")
         self._state_after_step = None
         self._write_state(q, qd)
 

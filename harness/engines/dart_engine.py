@@ -58,11 +58,14 @@ class DartEngine(EngineBase):
     options = {
         "dart_erp": EngineOption(
             0.8, number(0.0, 1.0, low_open=True),
-            "DynamicJointConstraint (the pin) error reduction per step, fraction (DART default 0.01); constrained plants only"),
+            "DynamicJointConstraint (the pin) error reduction per step, fraction (DART default 0.01); constrained "
+            "plants only"),
         "dart_max_error_reduction_velocity": EngineOption(
-            10.0, number(0.0, low_open=True), "the pin's error reduction velocity cap, m/s (DART default 10); constrained plants only"),
+            10.0, number(0.0, low_open=True), "the pin's error reduction velocity cap, m/s (DART default 10); "
+                                              "constrained plants only"),
         "dart_cfm": EngineOption(
-            1e-9, number(1e-9), "the pin's constraint force mixing (DART default and minimum 1e-9); constrained plants only"),
+            1e-9, number(1e-9), "the pin's constraint force mixing (DART default and minimum 1e-9); constrained plants "
+                                "only"),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
@@ -118,13 +121,17 @@ class DartEngine(EngineBase):
         joint_constraint.setErrorReductionParameter(erp)
         joint_constraint.setMaxErrorReductionVelocity(max_erv)
         joint_constraint.setConstraintForceMixing(cfm)
-        applied = (joint_constraint.getErrorReductionParameter(), joint_constraint.getMaxErrorReductionVelocity(), joint_constraint.getConstraintForceMixing())
+        applied = (joint_constraint.getErrorReductionParameter(), joint_constraint.getMaxErrorReductionVelocity(),
+                   joint_constraint.getConstraintForceMixing())
         if applied != (erp, max_erv, cfm):
-            raise EngineError(f"engine 'dart': constraint stabilisation did not take: asked {(erp, max_erv, cfm)}, got {applied}")
+            raise EngineError(
+                f"engine 'dart': constraint stabilisation did not take: asked {(erp, max_erv, cfm)}, got {applied}"
+            )
         self._constraint_solver = {"erp": erp, "max_error_reduction_velocity": max_erv, "cfm": cfm}
         self._translate_constraints()
         self.neutralised += [
-            f"DynamicJointConstraint (BallJointConstraint) ERP {erp} (DART default 0.01, process-wide static), max error "
+            f"DynamicJointConstraint (BallJointConstraint) ERP {erp} (DART default 0.01, process-wide static), max "
+            f"error "
             f"reduction velocity {max_erv} m/s (default 10), CFM {cfm:g} (default 1e-9)",
             *(f"constraint {r['type']}: {r['dart']}" for r in self._constraint_record),
         ]
@@ -149,7 +156,8 @@ class DartEngine(EngineBase):
         self._pending_constraints.append(ball)
         self.set_state(q, qd)
         self._constraint_record.append(
-            {**constraint.describe(), "dart": f"BallJointConstraint(body {host!r}, world anchor), built at a feasible q "
+            {**constraint.describe(), "dart": f"BallJointConstraint(body {host!r}, world anchor), built at a feasible "
+                                              f"q "
              f"(point-anchor gap {gap:.2g} m there)", "body": host, "feasible_q": feasible.tolist()}
         )
 
@@ -166,7 +174,8 @@ class DartEngine(EngineBase):
         joint_b = self.skeleton.getJoint(constraint.joint_b)
         if not isinstance(joint_b, dart.dynamics.RevoluteJoint):
             raise UnsupportedFeatureError(
-                f"engine 'dart' cannot couple {constraint.joint_b!r} ({type(joint_b).__name__}): only a revolute joint_b is supported ({constraint!r})"
+                f"engine 'dart' cannot couple {constraint.joint_b!r} ({type(joint_b).__name__}): only a revolute "
+                f"joint_b is supported ({constraint!r})"
             )
         props = joint_b.getRevoluteJointProperties()
         mimic = dart.dynamics.MimicDofProperties()
@@ -180,10 +189,12 @@ class DartEngine(EngineBase):
         joint_b.setProperties(props)
         joint_b.setUseCouplerConstraint(True)
         child, parent = joint_b.getChildBodyNode(), joint_b.getParentBodyNode()
-        axis = np.asarray(joint_b.getTransformFromChildBodyNode().rotation()) @ np.asarray(joint_b.getAxis(), dtype=float)
+        rotation = np.asarray(joint_b.getTransformFromChildBodyNode().rotation())
+        axis = rotation @ np.asarray(joint_b.getAxis(), dtype=float)
         self._mimic.append((self.plant.joints.index(constraint.joint_b), child, parent, axis))
         self._constraint_record.append(
-            {**constraint.describe(), "dart": f"{constraint.joint_b!r} MIMIC of {constraint.joint_a!r}, MimicConstraintType.Coupler, "
+            {**constraint.describe(), "dart": f"{constraint.joint_b!r} MIMIC of {constraint.joint_a!r}, "
+                                              f"MimicConstraintType.Coupler, "
              "its torque applied as a moment pair on its child/parent bodies"}
         )
 
@@ -280,9 +291,11 @@ class DartEngine(EngineBase):
 
     def settings_record(self) -> dict[str, Any]:
         record = super().settings_record()
-        record["native"] = {"time_step": float(self.world.getTimeStep()), "gravity": np.asarray(self.world.getGravity()).tolist()}
+        record["native"] = {"time_step": float(self.world.getTimeStep()),
+                            "gravity": np.asarray(self.world.getGravity()).tolist()}
         if self._constraint_record:
-            record["constraints"] = {"constraints": list(self._constraint_record), "solver": dict(self._constraint_solver)}
+            record["constraints"] = {"constraints": list(self._constraint_record),
+                                     "solver": dict(self._constraint_solver)}
         return record
 
     def close(self) -> None:

@@ -44,7 +44,9 @@ _INTEGRATORS = {
 
 _WARNINGS = tuple(int(w) for w in mujoco.mjtWarning.__members__.values() if w.name != "mjNWARNING")
 # the warnings that mean a diverging state (the others, e.g. a full contact buffer, cannot occur here)
-_BADQPOS, _BADQVEL, _BADQACC = (int(getattr(mujoco.mjtWarning, n)) for n in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC"))
+_BADQPOS, _BADQVEL, _BADQACC = (
+    int(getattr(mujoco.mjtWarning, n)) for n in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
+)
 
 def _solimp(value) -> tuple[float, ...]:
     """(d0, dwidth[, width[, mid, power]]) -> all five, completed with MuJoCo's defaults (0.001, 0.5, 2)."""
@@ -66,7 +68,8 @@ class MujocoEngine(EngineBase):
     options = {
         "mujoco_solref": EngineOption(
             lambda settings: (2.0 * settings.dt, 1.0), numbers(2),
-            "equality constraints' solref (time constant s, damping ratio); default (2 dt, 1); constrained plants only"),
+            "equality constraints' solref (time constant s, damping ratio); default (2 dt, 1); constrained plants "
+            "only"),
         "mujoco_solimp": EngineOption(
             (0.99, 0.999, 0.001, 0.5, 2.0), _solimp,
             "equality constraints' solimp (d0, dwidth, width, mid, power), 2, 3 or 5 values; constrained plants only"),
@@ -168,7 +171,8 @@ class MujocoEngine(EngineBase):
         data[:2] = float(constraint.offset), float(constraint.ratio)
         equality.data = data
         self._constraint_record.append(
-            {**constraint.describe(), "mujoco": "equality joint, polycoef [offset, ratio, 0, 0, 0] (joint_b = poly(joint_a))",
+            {**constraint.describe(), "mujoco": "equality joint, polycoef [offset, ratio, 0, 0, 0] (joint_b = "
+                                                "poly(joint_a))",
              "solref": solref, "solimp": solimp}
         )
 
@@ -183,7 +187,8 @@ class MujocoEngine(EngineBase):
         m.opt.iterations = self.option_values["mujoco_iterations"]
         m.opt.tolerance = self.option_values["mujoco_tolerance"]
         self.neutralised += [
-            f"constraint solver: iterations {m.opt.iterations}, tolerance {m.opt.tolerance:g} (MuJoCo default 100, 1e-8)",
+            f"constraint solver: iterations {m.opt.iterations}, tolerance {m.opt.tolerance:g} (MuJoCo default 100, "
+            f"1e-8)",
             *(f"constraint {c['type']}: {c['mujoco']}, solref {c['solref']}, solimp {c['solimp']} "
               "(MuJoCo default solref (0.02, 1), solimp (0.9, 0.95, 0.001, 0.5, 2))" for c in self._constraint_record),
         ]

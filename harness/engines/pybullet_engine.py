@@ -75,11 +75,13 @@ class PybulletEngine(EngineBase):
     # 3.2.7, identical trajectories for 0.2 and 0.8), the global erp on the pin
     options = {
         "pybullet_erp": EngineOption(
-            0.8, number(0.0, 1.0), "JOINT_GEAR (joint coupling) error reduction per step, fraction; constrained plants only"),
+            0.8, number(0.0, 1.0), "JOINT_GEAR (joint coupling) error reduction per step, fraction; constrained plants "
+                                   "only"),
         "pybullet_max_force": EngineOption(
             1e8, number(0.0, low_open=True), "force cap of every constraint, N or N m; constrained plants only"),
         "pybullet_global_erp": EngineOption(
-            0.8, number(0.0, 1.0), "global error reduction (acts on the pin), fraction (default 0.2); constrained plants only"),
+            0.8, number(0.0, 1.0), "global error reduction (acts on the pin), fraction (default 0.2); constrained "
+                                   "plants only"),
         "pybullet_solver_iterations": EngineOption(
             200, number(1, integer=True), "numSolverIterations (PyBullet default 50); constrained plants only"),
         "pybullet_solver_residual": EngineOption(
@@ -112,10 +114,14 @@ class PybulletEngine(EngineBase):
                 names[info[1].decode()] = (index, info[2])
             missing = [j for j in plant.joints if j not in names]
             if missing or len(names) != self.n:
-                raise EngineError(f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected {list(plant.joints)}")
+                raise EngineError(f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected "
+                                  f"{list(plant.joints)}")
             self.joint_index = [names[j][0] for j in plant.joints]
-            self._physics_step = functools.partial(_step_simulation, physicsClientId=c)  # the hook, without a Python frame
-            self._link_index = {pybullet.getJointInfo(self.body, i, physicsClientId=c)[12].decode(): i for i in range(self.n)}
+            # the _physics_step hook, bound without a Python frame
+            self._physics_step = functools.partial(_step_simulation, physicsClientId=c)
+            self._link_index = {
+                pybullet.getJointInfo(self.body, i, physicsClientId=c)[12].decode(): i for i in range(self.n)
+            }
             self._link_index[plant.prepared.root] = -1
             pybullet.setJointMotorControlArray(
                 self.body, self.joint_index, pybullet.VELOCITY_CONTROL, forces=[0.0] * self.n, physicsClientId=c
@@ -150,7 +156,9 @@ class PybulletEngine(EngineBase):
         host, pose = self.plant.prepared.frame_in_engine[constraint.link]
         link = self._link_index[host]
         if link < 0:
-            raise UnsupportedFeatureError(f"engine 'pybullet' cannot pin a point of the fixed root link {host!r} ({constraint!r})")
+            raise UnsupportedFeatureError(
+                f"engine 'pybullet' cannot pin a point of the fixed root link {host!r} ({constraint!r})"
+            )
         point = pose[:3, :3] @ np.asarray(constraint.point_in_link) + pose[:3, 3]  # in the engine link frame
         # constraint pivots are given in the link's inertial (COM) frame, not its URDF link frame
         info = pybullet.getDynamicsInfo(self.body, link, physicsClientId=c)
@@ -204,14 +212,17 @@ class PybulletEngine(EngineBase):
         self._solver_params = params
         self.neutralised += [
             f"constraint solver: global erp {params['erp']} (default 0.2), numSolverIterations "
-            f"{params['numSolverIterations']} (default 50), solverResidualThreshold {params['solverResidualThreshold']:g} (default 1e-7)",
-            *(f"constraint {r['type']}: {r['pybullet']}, erp {r['erp']}, maxForce {r['maxForce']:g}" for r in self._constraint_record),
+            f"{params['numSolverIterations']} (default 50), solverResidualThreshold "
+            f"{params['solverResidualThreshold']:g} (default 1e-7)",
+            *(f"constraint {r['type']}: {r['pybullet']}, erp {r['erp']}, maxForce {r['maxForce']:g}"
+              for r in self._constraint_record),
         ]
 
     # -- state and stepping (the hooks of EngineBase)
     def _write_state(self, q, qd) -> None:
         pybullet.resetJointStatesMultiDof(
-            self.body, self.joint_index, [[v] for v in q], targetVelocities=[[v] for v in qd], physicsClientId=self.client
+            self.body, self.joint_index, [[v] for v in q], targetVelocities=[[v] for v in qd],
+            physicsClientId=self.client,
         )
 
     def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -223,7 +234,8 @@ class PybulletEngine(EngineBase):
 
     def _apply_torque(self, tau: np.ndarray) -> None:
         # TORQUE_CONTROL forces are cleared by every stepSimulation: the base sends them before each step
-        _set_joint_motors(self.body, self.joint_index, _TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client)
+        _set_joint_motors(self.body, self.joint_index, _TORQUE_CONTROL, forces=tau.tolist(),
+                          physicsClientId=self.client)
 
     def _physics_step(self) -> None:
         _step_simulation(physicsClientId=self.client)
@@ -253,7 +265,8 @@ class PybulletEngine(EngineBase):
         q = self._vector(q, self.n, "q")
         qd = self._vector(qd, self.n, "qd")
         return np.array(
-            pybullet.calculateInverseDynamics(self.body, q.tolist(), qd.tolist(), [0.0] * self.n, physicsClientId=self.client)
+            pybullet.calculateInverseDynamics(self.body, q.tolist(), qd.tolist(), [0.0] * self.n,
+                                              physicsClientId=self.client)
         )
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:

@@ -68,9 +68,11 @@ class ReferenceEngine(EngineBase):
         "reference_rtol": EngineOption(
             DEFAULT_RTOL, number(_MIN_RTOL, 1.0, high_open=True), "DOP853 relative tolerance (dop853 only)"),
         "reference_atol": EngineOption(
-            DEFAULT_ATOL, number(0.0, 1.0, low_open=True, high_open=True), "DOP853 absolute tolerance, rad and rad/s (dop853 only)"),
+            DEFAULT_ATOL, number(0.0, 1.0, low_open=True, high_open=True), "DOP853 absolute tolerance, rad and rad/s "
+                                                                           "(dop853 only)"),
         "reference_max_step": EngineOption(
-            None, number(0.0, low_open=True, allow_none=True), "DOP853 largest step in s, none = unlimited (dop853 only)"),
+            None, number(0.0, low_open=True, allow_none=True), "DOP853 largest step in s, none = unlimited (dop853 "
+                                                               "only)"),
         "reference_baumgarte": EngineOption(
             0.0, number(0.0, math.inf, high_open=True),
             "Baumgarte drift correction omega, 1/s, 0 = off (constrained plants only; mostly useful with euler)"),
@@ -86,7 +88,8 @@ class ReferenceEngine(EngineBase):
             # own instances: own pinocchio.Data, and the settings' gravity (plant.reference() uses the default)
             self._dyn = ReferenceDynamics(path, plant.joints, plant.damping, gravity=s.gravity)
             self._tree = (
-                ReferenceDynamics(path, plant.joints, np.zeros(plant.n), gravity=s.gravity) if self._has_damping else self._dyn
+                ReferenceDynamics(path, plant.joints, np.zeros(plant.n), gravity=s.gravity)
+                if self._has_damping else self._dyn
             )
         except ValueError as exc:
             raise EngineError(f"Pinocchio could not load {plant.urdf}: {exc}") from None
@@ -107,7 +110,8 @@ class ReferenceEngine(EngineBase):
         self._closed = False
         self.time = 0.0
         if self._euler:
-            self.neutralised.append("semi-implicit Euler, q'' from Pinocchio; joint damping held over each step (as on every engine)")
+            self.neutralised.append("semi-implicit Euler, q'' from Pinocchio; joint damping held over each step (as on "
+                                    "every engine)")
         else:
             self.neutralised += [
                 f"scipy.integrate.solve_ivp DOP853, rtol {self.rtol:g}, atol {self.atol:g}, over each step call",
@@ -192,7 +196,9 @@ class ReferenceEngine(EngineBase):
             return np.concatenate((y[n:], self._qdd(y[:n], y[n:], tau)))
 
         y0 = np.concatenate((self._q, self._qd))
-        first = self._first_step if self._first_step is not None and self._first_step < min(span, self.max_step) else None
+        first = self._first_step
+        if first is not None and not first < min(span, self.max_step):
+            first = None
         with np.errstate(all="ignore"):  # a diverging state is reported below, not as a warning
             sol = solve_ivp(rhs, (0.0, span), y0, method="DOP853", rtol=self.rtol, atol=self.atol,
                             first_step=first, max_step=self.max_step)
@@ -211,7 +217,9 @@ class ReferenceEngine(EngineBase):
         return self._dyn.bias(self._vector(q, self.n, "q"), self._vector(qd, self.n, "qd"))
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
-        return self._tree.forward_dynamics(self._vector(q, self.n, "q"), self._vector(qd, self.n, "qd"), self._vector(tau, self.n, "tau"))
+        return self._tree.forward_dynamics(
+            self._vector(q, self.n, "q"), self._vector(qd, self.n, "qd"), self._vector(tau, self.n, "tau")
+        )
 
     # -- records
     @classmethod
@@ -225,12 +233,14 @@ class ReferenceEngine(EngineBase):
         record = super().settings_record()
         native: dict[str, Any] = {
             "integrator": self.settings.integrator,
-            "method": "semi-implicit Euler (ReferenceDynamics.step_euler)" if self._euler else "scipy.integrate.solve_ivp DOP853",
+            "method": ("semi-implicit Euler (ReferenceDynamics.step_euler)" if self._euler
+                       else "scipy.integrate.solve_ivp DOP853"),
             "damping": "held over each physics step" if self._euler else "continuous (inside the ODE)",
             "gravity": list(self.settings.gravity),
         }
         if not self._euler:
-            native.update(rtol=self.rtol, atol=self.atol, max_step=self.max_step if np.isfinite(self.max_step) else None,
+            max_step = self.max_step if np.isfinite(self.max_step) else None
+            native.update(rtol=self.rtol, atol=self.atol, max_step=max_step,
                           interval="one solve_ivp call per step() call")
         if self._cm is not None:
             native["constraints"] = {

@@ -78,7 +78,8 @@ class PinocchioEulerEngine(EngineBase):
         from plants.reference import ReferenceDynamics
 
         # the tree model without damping: EngineBase.step adds -damping * q' to the torque before every step
-        self._tree = ReferenceDynamics(plant.prepared.reference_path, plant.joints, np.zeros(plant.n), gravity=self.settings.gravity)
+        self._tree = ReferenceDynamics(plant.prepared.reference_path, plant.joints, np.zeros(plant.n),
+                                       gravity=self.settings.gravity)
         self._tau = np.zeros(self.n)
         self.neutralised.append("none: Pinocchio has no hidden defaults")
 

@@ -196,7 +196,8 @@ def matrix(tmp_path_factory):
     for cls in classes:
         register_engine(cls.name, cls)
     try:
-        return {engine: {check: _outcome(check, engine) for check in CHECKS} for engine in ["reference", *(c.name for c in classes)]}
+        engines = ["reference", *(c.name for c in classes)]
+        return {engine: {check: _outcome(check, engine) for check in CHECKS} for engine in engines}
     finally:
         for cls in classes:
             unregister_engine(cls.name)
@@ -213,7 +214,8 @@ def test_broken_engine_fails_its_check(matrix, broken):
 
 
 def test_every_check_fails_on_some_broken_engine(matrix):
-    failing = {check for engine, row in matrix.items() if engine != "reference" for check, result in row.items() if result == "fail"}
+    failing = {check for engine, row in matrix.items() if engine != "reference"
+               for check, result in row.items() if result == "fail"}
     assert failing == set(CHECKS), f"checks no broken engine fails: {set(CHECKS) - failing}"
 
 

@@ -78,11 +78,13 @@ class PointMasses(EngineBase):
 
 def _hooks(**extra):
     """The required hooks of PointMasses plus ``extra`` class attributes, for a new class body."""
-    body = {k: PointMasses.__dict__[k] for k in ("_write_state", "_read_state", "_apply_torque", "_physics_step", "version", "close")}
+    hooks = ("_write_state", "_read_state", "_apply_torque", "_physics_step", "version", "close")
+    body = {k: PointMasses.__dict__[k] for k in hooks}
     return {**body, **extra}
 
 
-@pytest.mark.parametrize("capability, hook", [(CAP_PIN_POINT, "_add_pin_point"), (CAP_COUPLE_JOINTS, "_add_couple_joints")])
+@pytest.mark.parametrize("capability, hook",
+                         [(CAP_PIN_POINT, "_add_pin_point"), (CAP_COUPLE_JOINTS, "_add_couple_joints")])
 def test_a_constraint_capability_without_its_hook_fails_at_class_creation(capability, hook):
     with pytest.raises(TypeError, match=f"declares capability '{capability}' but does not implement {hook}"):
         type("Claims", (EngineBase,), _hooks(name="claims", capabilities=frozenset({capability})))
@@ -226,9 +228,11 @@ def test_a_constraint_without_its_capability_is_refused_before_loading():
             super().__init__(plant, settings)
             loaded.append(plant.name)
 
-    with pytest.raises(UnsupportedFeatureError, match="engine 'template_loads' cannot enforce constraint PinPoint.*'pin_point'"):
+    with pytest.raises(UnsupportedFeatureError,
+                       match="engine 'template_loads' cannot enforce constraint PinPoint.*'pin_point'"):
         Loads(plants.get("fourbar"))
-    with pytest.raises(UnsupportedFeatureError, match="engine 'template_pinning' cannot enforce constraint CoupleJoints"):
+    with pytest.raises(UnsupportedFeatureError,
+                       match="engine 'template_pinning' cannot enforce constraint CoupleJoints"):
         PinningPointMasses(plants.get("pendulum3_coupled"))
     assert loaded == []
 
@@ -315,8 +319,8 @@ def test_the_longest_registered_prefix_owns_an_option():
         check_engine_settings(PointMasses.name, {"template_point_masses_v2_gain": 2.0})
         with pytest.raises(EngineSettingsError, match="unknown setting 'template_point_masses_gain'"):
             check_engine_settings(PointMasses.name, {"template_point_masses_gain": 2.0})
-        assert Variant(plants.get("pendulum1"), EngineSettings(options={"template_point_masses_v2_gain": 2.0})).option_values == {
-            "template_point_masses_v2_gain": 2.0}
+        variant = Variant(plants.get("pendulum1"), EngineSettings(options={"template_point_masses_v2_gain": 2.0}))
+        assert variant.option_values == {"template_point_masses_v2_gain": 2.0}
     finally:
         unregister_engine(Variant.name)
         unregister_engine(PointMasses.name)
@@ -351,13 +355,15 @@ def test_engine_settings_fields_are_checked(field, value, match):
 
 def test_the_registry_is_the_generic_one():
     assert isinstance(ENGINES, Registry)
-    assert engine_names() == ["dart", "mujoco", "pybullet"]
-    assert engine_names(builtin_only=True) == ["dart", "mujoco", "pybullet"]
-    assert engine_names(include_reference=True) == ["dart", "mujoco", "pybullet", "reference"]
+    simulators = engine_names()
+    assert {"dart", "mujoco", "pybullet"} <= set(simulators) and "reference" not in simulators
+    assert set(engine_names(builtin_only=True)) <= set(simulators)
+    assert engine_names(include_reference=True) == sorted([*simulators, "reference"])
 
 
 def test_an_unknown_engine_suggests_the_closest():
-    with pytest.raises(UnknownEngineError, match="unknown engine 'mujoko' \\(did you mean 'mujoco'\\?\\); known engines: dart, mujoco") as info:
+    expected = "unknown engine 'mujoko' \\(did you mean 'mujoco'\\?\\); known engines: dart, "
+    with pytest.raises(UnknownEngineError, match=expected) as info:
         get_engine_class("mujoko")
     assert isinstance(info.value, KeyError) and "\n" not in str(info.value)
 
@@ -400,6 +406,7 @@ def test_a_missing_simulator_names_the_package_to_install():
 
 
 def test_import_harness_imports_no_simulator():
-    code = "import sys, harness; harness.engine_names(); print(sorted(m for m in ('mujoco', 'pybullet', 'dartpy', 'pinocchio') if m in sys.modules))"
+    code = ("import sys, harness; harness.engine_names(); "
+            "print(sorted(m for m in ('mujoco', 'pybullet', 'dartpy', 'pydrake', 'pinocchio') if m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"

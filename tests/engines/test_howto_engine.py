@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 import plants
-from harness.engines import EngineSettingsError, UnsupportedFeatureError, make_engine, register_engine, unregister_engine
+from harness.engines import (
+    EngineSettingsError,
+    UnsupportedFeatureError,
+    make_engine,
+    register_engine,
+    unregister_engine,
+)
 from harness.testing import check_engine
 
 HOWTO = Path(__file__).resolve().parents[2] / "docs" / "howto-engine.md"
