@@ -37,10 +37,13 @@ class UnknownEngineError(EngineError, UnknownNameError):
 
 def _accept_engine(name: str, entry: Any) -> None:
     if not isinstance(entry, type):
-        raise EngineError(f"engine {name!r}: register a class or a 'module:Class' string, got {type(entry).__name__} {entry!r}")
-    missing = [a for a in ("name", "capabilities", "integrators", "step", "get_state", "set_state", "close") if not hasattr(entry, a)]
+        raise EngineError(f"engine {name!r}: register a class or a 'module:Class' string, "
+                          f"got {type(entry).__name__} {entry!r}")
+    required = ("name", "capabilities", "integrators", "step", "get_state", "set_state", "close")
+    missing = [attribute for attribute in required if not hasattr(entry, attribute)]
     if missing:
-        raise EngineError(f"engine {name!r}: {entry.__qualname__} lacks {', '.join(missing)}; subclass harness.engines.EngineBase")
+        raise EngineError(f"engine {name!r}: {entry.__qualname__} lacks {', '.join(missing)}; "
+                          "subclass harness.engines.EngineBase")
 
 
 class EngineRegistry(Registry[type]):
