@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Mapping
 if TYPE_CHECKING:
     from controllers import Controller
     from harness.loop import Trajectory
+    from harness.metrics import Tracking
     from plants import Plant
 
 
@@ -30,6 +31,10 @@ def digest(obj: Any) -> str:
 
 def _tuple(values) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
+
+
+def _optional_float(value) -> float | None:
+    return None if value is None else float(value)
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,9 @@ class ScenarioSpec:
         torque_limits: ``"none"``, ``"plant"`` or (n,) N m, applied by the harness.
         noise_std, quantization: sensor noise std and resolution, rad.
         engine_settings: ``EngineSettings`` fields and engine options, shared by every engine of the case.
+        tracking_error (rad), tracking_time (s): the tracking verdict's band and deadline
+            (``harness.metrics.Tracking``); None means the default (1e-3 rad; 80 % of the duration). Left out of
+            :meth:`to_dict` when None, so the ids of cases written before these keys existed do not change.
     """
 
     name: str
@@ -62,6 +70,8 @@ class ScenarioSpec:
     quantization: float = 0.0
     engine_settings: Mapping[str, Any] = field(default_factory=dict)
     qd0: tuple[float, ...] = ()
+    tracking_error: float | None = None
+    tracking_time: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         limits = self.torque_limits if isinstance(self.torque_limits, str) else list(self.torque_limits)
@@ -73,11 +83,15 @@ class ScenarioSpec:
         }
         if any(self.qd0):  # at rest it is left out, so the ids of cases from rest never change
             out["qd0"] = list(self.qd0)
+        tracking = {k: v for k, v in (("error", self.tracking_error), ("time", self.tracking_time)) if v is not None}
+        if tracking:  # at the defaults it is left out, for the same reason
+            out["tracking"] = tracking
         return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ScenarioSpec":
         limits = data.get("torque_limits", "none")
+        tracking = data.get("tracking") or {}
         return cls(
             name=data["name"], plant=data["plant"], urdf=data.get("urdf"), plant_digest=data.get("plant_digest", ""),
             q0=_tuple(data["q0"]), target=_tuple(data["target"]), duration=float(data["duration"]),
@@ -85,7 +99,16 @@ class ScenarioSpec:
             torque_limits="none" if limits is None else (limits if isinstance(limits, str) else _tuple(limits)),
             noise_std=float(data.get("noise_std", 0.0)), quantization=float(data.get("quantization", 0.0)),
             engine_settings=dict(data.get("engine_settings") or {}), qd0=_tuple(data.get("qd0") or ()),
+            tracking_error=_optional_float(tracking.get("error")), tracking_time=_optional_float(tracking.get("time")),
         )
+
+    @property
+    def tracking(self) -> "Tracking":
+        """The tracking verdict's tolerances (``harness.metrics.Tracking``)."""
+        from harness.metrics import TRACKING_ERROR, Tracking
+
+        return Tracking(error=TRACKING_ERROR if self.tracking_error is None else self.tracking_error,
+                        time=self.tracking_time)
 
     @property
     def simulate_limits(self) -> str | tuple[float, ...] | None:
@@ -97,22 +120,30 @@ class ScenarioSpec:
 class ControllerSpec:
     """A controller of a case: its label in the experiment, registry type and resolved parameters.
 
-    ``params`` are what ``controllers.make_controller(type, **params)`` receives (``gamma_fraction`` already
-    turned into ``gamma``); ``grid_point`` the experiment-grid values that picked this case (for labels).
+    ``params`` are what ``controllers.make_controller(type, **params)`` receives (``gamma_fraction``,
+    ``gamma_shape``, ``gamma = "best"`` and ``u0 = "gravity"`` already resolved); ``grid_point`` the experiment-grid
+    values that picked this case (for labels); ``model_knowledge`` parameter -> how the model gave it, for every
+    parameter the experiment computed from the plant's reference model (e.g. ``u0`` from g(q0)): what a model-free
+    controller was told. Empty (and then left out of :meth:`to_dict`, keeping older ids) when none was.
     """
 
     label: str
     type: str
     params: Mapping[str, Any] = field(default_factory=dict)
     grid_point: Mapping[str, Any] = field(default_factory=dict)
+    model_knowledge: Mapping[str, str] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"label": self.label, "type": self.type, "params": dict(self.params), "grid_point": dict(self.grid_point)}
+        out = {"label": self.label, "type": self.type, "params": dict(self.params), "grid_point": dict(self.grid_point)}
+        if self.model_knowledge:
+            out["model_knowledge"] = dict(self.model_knowledge)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ControllerSpec":
         return cls(label=data["label"], type=data["type"], params=dict(data.get("params") or {}),
-                   grid_point=dict(data.get("grid_point") or {}))
+                   grid_point=dict(data.get("grid_point") or {}),
+                   model_knowledge=dict(data.get("model_knowledge") or {}))
 
     def build(self) -> "Controller":
         import controllers
@@ -188,9 +219,17 @@ class CaseSpec:
 
     def run(self, plant: "Plant", **overrides: Any) -> "Trajectory":
         """Simulate this case on ``plant`` (the scenario's plant); ``overrides`` replace simulate() arguments
-        (a convergence study changes ``dt`` and the integrator)."""
+        (a convergence study changes ``dt`` and the integrator).
+
+        When the scenario starts away from ``plant.q0``, the plant is given the scenario's q0 first: a controller's
+        reset hands ``plant.q0`` to its estimator as the history before the first sample, and a finite-difference
+        estimator primed with the wrong position reads the gap as a huge velocity (a torque kick of
+        gamma |q0 - plant.q0| / control_dt)."""
         from harness.loop import simulate
 
         kwargs = {**self.simulate_kwargs(), **overrides}
         engine = kwargs.pop("engine", self.engine)
+        start = tuple(float(v) for v in kwargs["q0"]) if kwargs.get("q0") is not None else tuple(plant.q0)
+        if start != tuple(plant.q0):
+            plant = plant.with_(q0=start)
         return simulate(plant, engine, self.controller.build(), **kwargs)

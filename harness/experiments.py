@@ -21,8 +21,13 @@ values are one-line errors naming the file and the key. A short example::
     grid = { gamma_fraction = [0.25, 0.5] }     # each combination is a case
 
 ``gamma_fraction`` (in params or grid) sets ``gamma = gamma_fraction * controllers.gamma_bound(plant,
-control_dt)``, so an experiment can span the stable range of any plant; it is resolved in one place,
-:func:`resolve_controller_params`.
+control_dt)``, so an experiment can span the stable range of any plant. With ``gamma_shape = "inertia"`` (or a
+per-joint pattern) the gain is Gamma = s diag M(target) (or s diag(pattern)) and ``gamma_fraction`` is the fraction
+of the upper end of that shape's predicted window (``controllers.gamma_window``); ``gamma = "best"`` takes the
+shape's fastest predicted gain (``controllers.gamma_best``) and ``u0 = "gravity"`` the torque g(q0) from the
+reference model. These are resolved in one place, :func:`resolve_controller`, and each gain or torque computed from
+the model is recorded in the case's ``model_knowledge``. A robot with meshes loads from its URDF with
+``package_dirs`` (and ``locked_joints``, ``friction``), paths relative to the experiment file.
 """
 
 from __future__ import annotations
@@ -101,6 +106,15 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             example='"pendulum3"'),
         Key("urdf", (str,), "A URDF file, relative to the experiment file. Give plant or urdf, not both.",
             example='"robots/arm.urdf"'),
+        Key("package_dirs", (list,), "Folders searched for package:// meshes of the urdf (each holds the package "
+            "folders), relative to the experiment file. Only with urdf.", default="[]",
+            example='["robots/share"]'),
+        Key("locked_joints", (dict,), "Joints of the urdf welded at a position before anything simulates it "
+            "(grippers, fingers). Only with urdf.", default="{}", unit="rad (m for prismatic)",
+            example="{ finger_joint1 = 0.0 }"),
+        Key("friction", (str,), '"refuse" (a urdf with Coulomb friction is an error: engines model it differently) '
+            'or "drop" (removed on every engine and in the reference, and recorded). Only with urdf.',
+            default='"refuse"', example='"drop"'),
         Key("q0", (list,), "Initial joint positions (projected onto the constraints if any).", default="the plant's",
             unit="rad", example="[0.0, 0.0, 0.0]"),
         Key("target", (list,), "The step target (projected onto the constraints if any).", required=True, unit="rad",
@@ -120,6 +134,11 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             "(<engine>_<option>); unknown keys are errors.", default="{}", example='{ mujoco_solref = [0.002, 1.0] }'),
         Key("tolerances", (dict,), "Overrides of [tolerances] for this scenario's verdicts.", default="{}",
             example="{ q_max_dev = 1e-3 }"),
+        Key("tracking_error", _NUMBER, "Tracking verdict: the band max |q - q_ref| must stay within from "
+            "tracking_time to the end of the run (column `tracking`: tracked / not tracking).", default="1e-3",
+            unit="rad", example="1e-4"),
+        Key("tracking_time", _NUMBER, "Tracking verdict: the time from which the error must stay in the band.",
+            default="0.8 x duration", unit="s", example="4.0"),
     ),
     "controller": (
         Key("label", (str,), "Unique label of the controller in this experiment.", required=True,
@@ -127,15 +146,38 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key("type", (str,), "A registered controller (`simxval list`).", required=True, example='"model_free"'),
         Key("description", (str,), "One line for the report.", example='"the paper\'s eq. 5/20"'),
         Key("scenarios", (list,), "Scenarios this controller runs in.", default="all", example='["step"]'),
-        Key("params", (dict,), "Constructor parameters; gamma_fraction = f sets gamma = f x gamma_bound(plant, "
-            "control_dt).", default="{}", example="{ kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }"),
+        Key("params", (dict,), "Constructor parameters, and the keys of [controller.params] below that the "
+            "experiment resolves from the plant's model first.", default="{}",
+            example="{ kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }"),
         Key("grid", (dict,), "Parameters to sweep: each combination of the listed values is a case.", default="{}",
             example="{ gamma_fraction = [0.25, 0.5] }"),
+    ),
+    # not a table of its own: keys of a controller's params (or grid) that the experiment turns into constructor
+    # parameters from the plant's reference model, per scenario (resolve_controller)
+    "controller.params": (
+        Key("gamma_fraction", _NUMBER, "Sets gamma from the model, for a model-free controller. Scalar shape: "
+            "gamma = f x gamma_bound(plant, control_dt) at the plant's q0 (the delay-only bound, as in the paper). "
+            "Other shapes: Gamma = f x high x shape, high the upper end of the shape's predicted window at the "
+            "target (controllers.gamma_window).", unit="1", example="0.5"),
+        Key("gamma_shape", (str, list), '"scalar" (Gamma = gamma I), "inertia" (Gamma = s diag M(target): the same '
+            "window for every joint) or one positive number per joint (Gamma = s diag(pattern)); s comes from "
+            'gamma_fraction, gamma = "best" or a number gamma.', default='"scalar"', example='"inertia"'),
+        Key("gamma", _NUMBER + (str, list), 'A number (with gamma_shape: the scale s), one number per joint, a '
+            'symmetric positive-definite matrix (a list of rows), or "best": the fastest predicted decay of the '
+            "shape that stays stable at twice the gain (controllers.gamma_best).",
+            unit="N m/s per rad/s^2 (the scale of inertia: 1/s)", example='"best"'),
+        Key("u0", (str, list), 'The initial torque: one number per joint, or "gravity" for g(q0) from the reference '
+            "model (recorded as model knowledge the controller was given).", default="zeros", unit="N m",
+            example='"gravity"'),
     ),
 }
 
 #: The tables of the file (``[[...]]`` for scenario and controller).
 TABLES = ("experiment", "tolerances", "scenario", "controller")
+#: Scenario keys that only a urdf scenario may give (Plant.from_urdf options).
+URDF_KEYS = ("package_dirs", "locked_joints", "friction")
+#: Named gain shapes of ``gamma_shape``.
+GAMMA_SHAPES = ("scalar", "inertia")
 #: Largest seed (numpy accepts any integer; the cases table stores int64).
 MAX_SEED = 2**63 - 1
 _CONTROL_CHARACTERS = re.compile(r"[\x00-\x1f\x7f]")
@@ -196,16 +238,74 @@ def _grid(scenario: Mapping[str, Any], key: str, default: Any) -> list:
     return value if isinstance(value, list) else [value]
 
 
-def resolve_controller_params(plant, control_dt: float, params: Mapping[str, Any]) -> dict[str, Any]:
-    """Controller parameters with ``gamma_fraction`` turned into ``gamma = fraction * gamma_bound(plant,
-    control_dt, plant.q0)`` (the only place that does it)."""
-    resolved = dict(params)
-    if "gamma_fraction" in resolved:
-        import controllers
+def resolve_controller(plant, control_dt: float, params: Mapping[str, Any], *, dt: float | None = None, q0=None,
+                       target=None) -> tuple[dict[str, Any], dict[str, str]]:
+    """Controller parameters with the model-derived keys resolved, and what the model told the controller.
 
-        fraction = float(resolved.pop("gamma_fraction"))
-        resolved["gamma"] = fraction * controllers.gamma_bound(plant, control_dt)
-    return resolved
+    The only place that does it (see [controller.params] in :data:`SCHEMA`):
+
+    - ``gamma_fraction`` f with the scalar shape: gamma = f x gamma_bound(plant, control_dt, plant.q0) (unchanged
+      since the paper's experiment, so its case ids are too, and not listed as model knowledge, as before);
+    - ``gamma_shape`` "inertia" or a per-joint pattern: Gamma = s x shape at ``target`` with s = f x the upper end
+      of the shape's window (``gamma_fraction``), the shape's best gain (``gamma = "best"``) or a given number;
+    - ``gamma = "best"`` (any shape): ``controllers.gamma_best`` (gain margin 2);
+    - ``u0 = "gravity"``: g(q0) from the reference model.
+
+    The window uses the controller's own kp, kd and estimator (default finite_difference), the physics step ``dt``
+    (default control_dt) and the linearisation at ``target`` (default plant.q0); ``q0`` defaults to plant.q0.
+    Returns (params, model_knowledge: parameter -> how the model gave it). Raises ValueError (ControllerError) for a
+    window that cannot be predicted (a nonlinear estimator, a constrained plant, an unstable shape)."""
+    import numpy as np
+
+    import controllers
+
+    resolved = dict(params)
+    knowledge: dict[str, str] = {}
+    start = np.asarray(plant.q0 if q0 is None else q0, dtype=float)
+    goal = np.asarray(plant.q0 if target is None else target, dtype=float)
+    if isinstance(resolved.get("u0"), str):
+        if resolved["u0"] != "gravity":
+            raise ValueError(f"u0 = {resolved['u0']!r}; give one torque per joint (N m) or \"gravity\"")
+        resolved["u0"] = plant.reference().gravity(start).tolist()
+        knowledge["u0"] = "g(q0) from the reference model (Pinocchio)"
+    shape = resolved.pop("gamma_shape", "scalar")
+    fraction = resolved.pop("gamma_fraction", None)
+    gamma = resolved.get("gamma")
+    if fraction is not None and gamma is not None:
+        raise ValueError("give gamma or gamma_fraction, not both")
+    scalar = isinstance(shape, str) and shape == "scalar"
+    if scalar and fraction is not None:
+        resolved["gamma"] = float(fraction) * controllers.gamma_bound(plant, control_dt)
+        return resolved, knowledge
+    if scalar and gamma != "best":
+        return resolved, knowledge
+    loop = controllers.closed_loop(
+        plant, control_dt, kp=resolved.get("kp", 1.0), kd=resolved.get("kd", 1.0),
+        estimator=resolved.get("estimator", "finite_difference"), q=goal, shape=shape, dt=dt,
+    )
+    name = shape if isinstance(shape, str) else f"pattern {list(shape)}"
+    where = "diag M(target)" if shape == "inertia" else ("I" if scalar else "diag(pattern)")
+    if gamma == "best":
+        scale = loop.best()
+        how = f"the best {name} gain of the loop linearised at the target (controllers.gamma_best, margin 2)"
+    elif fraction is not None:
+        scale = float(fraction) * loop.upper()
+        how = f"{float(fraction):g} x the upper end of the {name} shape's window at the target"
+    elif isinstance(gamma, (int, float)) and not isinstance(gamma, bool):
+        scale = float(gamma)
+        how = f"{scale:g} x {where} at the target"
+    else:
+        raise ValueError(f"gamma_shape = {shape!r} needs gamma_fraction, gamma = \"best\" or a number gamma (the "
+                         f"scale), got gamma = {gamma!r}")
+    value = loop.gain(scale)
+    resolved["gamma"] = float(value) if np.ndim(value) == 0 else np.asarray(value).tolist()
+    knowledge["gamma"] = f"{how}: {scale:.6g} x {where}"
+    return resolved, knowledge
+
+
+def resolve_controller_params(plant, control_dt: float, params: Mapping[str, Any], **where: Any) -> dict[str, Any]:
+    """The parameters of :func:`resolve_controller` (``where``: dt, q0, target), without the model knowledge."""
+    return resolve_controller(plant, control_dt, params, **where)[0]
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -280,6 +380,7 @@ class Experiment:
             name=scenario["name"], plant=plant.name, urdf=scenario.get("urdf"), plant_digest=plant_digest(plant),
             q0=tuple(q0), target=tuple(target), duration=float(scenario.get("duration", 5.0)), dt=dt,
             control_dt=control_dt, engine_settings=dict(scenario.get("engine_settings", {})),
+            tracking_error=_optional(scenario, "tracking_error"), tracking_time=_optional(scenario, "tracking_time"),
         )
         out = []
         for controller in self.controllers:
@@ -289,9 +390,13 @@ class Experiment:
             keys = sorted(grid)
             for values in itertools.product(*(grid[k] for k in keys)):
                 point = dict(zip(keys, values))
-                params = resolve_controller_params(plant, control_dt, {**controller.get("params", {}), **point})
+                try:
+                    params, knowledge = resolve_controller(plant, control_dt, {**controller.get("params", {}), **point},
+                                                           dt=dt, q0=q0, target=target)
+                except ValueError as exc:
+                    raise ExperimentError(f"{where}: controller {controller['label']!r}: {exc}") from None
                 controller_spec = ControllerSpec(label=controller["label"], type=controller["type"], params=params,
-                                                 grid_point=point)
+                                                 grid_point=point, model_knowledge=knowledge)
                 for noise, quantization, limits in itertools.product(
                         _grid(scenario, "noise_std", 0.0), _grid(scenario, "quantization", 0.0), limit_grid):
                     spec = ScenarioSpec(**scenario_spec, noise_std=float(noise or 0.0),
@@ -323,10 +428,17 @@ def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
 
     where = f"{source}: scenario {scenario.get('name')!r}"
     if "urdf" in scenario:
-        path = Path(scenario["urdf"])
-        path = path if path.is_absolute() else (base_dir / path)
+        path = _relative(scenario["urdf"], base_dir)
+        options = {
+            "package_dirs": [_relative(folder, base_dir) for folder in scenario.get("package_dirs", [])],
+            "locked_joints": dict(scenario.get("locked_joints", {})),
+            "friction": scenario.get("friction", "refuse"),
+        }
+        for folder in options["package_dirs"]:
+            if not folder.is_dir():
+                raise ExperimentError(f"{where}: package_dirs: {folder} is not a folder")
         try:  # always the user's file, never a registered plant of the same name
-            return plants.Plant.from_urdf(path, name=f"{path.stem} (urdf)")
+            return plants.Plant.from_urdf(path, name=f"{path.stem} (urdf)", **options)
         except (plants.URDFError, plants.PlantError) as exc:
             raise ExperimentError(f"{where}: {exc}") from None
     if "plant" not in scenario:
@@ -335,6 +447,16 @@ def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
         return plants.get(scenario["plant"])
     except plants.PlantError as exc:
         raise ExperimentError(f"{where}: {exc}") from None
+
+
+def _relative(path: str, base_dir: Path) -> Path:
+    """A path of the experiment file: relative to the file's folder unless absolute; ``~`` expanded."""
+    candidate = Path(path).expanduser()
+    return candidate if candidate.is_absolute() else base_dir / candidate
+
+
+def _optional(table: Mapping[str, Any], key: str) -> float | None:
+    return None if key not in table else float(table[key])
 
 
 #: Plant fields added after case ids were first published: left out of the digest at their default, so a case
@@ -435,6 +557,25 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
             raise ExperimentError(f"{source}: {where}.{key} = {scenario[key]!r} must be > 0")
     if "plant" in scenario and "urdf" in scenario:
         raise ExperimentError(f"{source}: {where} names both plant = {scenario['plant']!r} and urdf = {scenario['urdf']!r}; give one")
+    for key in URDF_KEYS:
+        if key in scenario and "urdf" not in scenario:
+            raise ExperimentError(f"{source}: {where}.{key} is an option of urdf = \"PATH\" scenarios; a registered "
+                                  "plant brings its own")
+    folders = scenario.get("package_dirs", [])
+    if not all(isinstance(folder, str) and folder for folder in folders):
+        raise ExperimentError(f"{source}: {where}.package_dirs = {folders!r} must be a list of folder paths (strings)")
+    for joint, position in scenario.get("locked_joints", {}).items():
+        if isinstance(position, bool) or not isinstance(position, (int, float)) or not math.isfinite(position):
+            raise ExperimentError(f"{source}: {where}.locked_joints.{joint} = {position!r} must be a finite number "
+                                  "(rad, or m for a prismatic joint)")
+    if scenario.get("friction", "refuse") not in ("refuse", "drop"):
+        raise ExperimentError(f"{source}: {where}.friction = {scenario['friction']!r}; use \"refuse\" (the default) "
+                              "or \"drop\"")
+    for key in ("tracking_error", "tracking_time"):
+        value = scenario.get(key)
+        if value is not None and not (math.isfinite(value) and (value > 0 if key == "tracking_error" else value >= 0)):
+            raise ExperimentError(f"{source}: {where}.{key} = {value!r} must be a finite number "
+                                  f"{'> 0 (rad)' if key == 'tracking_error' else '>= 0 (s)'}")
     if "plant" in scenario and scenario["plant"] not in plants.names():
         try:
             plants.get(scenario["plant"])
@@ -491,13 +632,41 @@ def _check_controller(controller: Any, i: int, labels: set[str], scenario_names:
             raise ExperimentError(f"{source}: {where}.grid.{key} must be a non-empty list")
         if len(set(map(repr, values))) != len(values):
             raise ExperimentError(f"{source}: {where}.grid.{key} = {values!r} lists a value twice")
+    combined = {**controller.get("params", {}), **controller.get("grid", {})}
+    for shape in _as_grid(combined, "gamma_shape", controller.get("grid", {})):
+        if not (shape in GAMMA_SHAPES or (isinstance(shape, list) and shape and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in shape))):
+            raise ExperimentError(f"{source}: {where} ({controller['label']}): gamma_shape = {shape!r}; use "
+                                  f"{', '.join(map(repr, GAMMA_SHAPES))} or one positive number per joint")
+    for u0 in _as_grid(combined, "u0", controller.get("grid", {})):
+        if isinstance(u0, str) and u0 != "gravity":
+            raise ExperimentError(f"{source}: {where} ({controller['label']}): u0 = {u0!r}; give one torque per "
+                                  "joint (N m) or \"gravity\" (g(q0) from the reference model)")
+    for gamma in _as_grid(combined, "gamma", controller.get("grid", {})):
+        if isinstance(gamma, str) and gamma != "best":
+            raise ExperimentError(f"{source}: {where} ({controller['label']}): gamma = {gamma!r}; give a number, one "
+                                  "per joint, a matrix or \"best\"")
     try:  # build one instance now so a wrong parameter fails here, not in a worker
         params = {**controller.get("params", {}), **{k: v[0] for k, v in controller.get("grid", {}).items()}}
+        if "gamma_fraction" in params and "gamma" in params:
+            raise ValueError("give gamma or gamma_fraction, not both")
         if "gamma_fraction" in params:  # any positive gamma builds the instance; the bound comes with the plant
             params["gamma"] = params.pop("gamma_fraction")
+        shape = params.pop("gamma_shape", "scalar")
+        if params.get("gamma") == "best" or shape != "scalar":  # a scale; the shape comes with the plant
+            params["gamma"] = 1.0
+        if params.get("u0") == "gravity":
+            params["u0"] = None
         controllers.make_controller(controller["type"], **params)
     except (TypeError, ValueError) as exc:
         raise ExperimentError(f"{source}: {where} ({controller['label']}): {exc}") from None
+
+
+def _as_grid(params: Mapping[str, Any], key: str, grid: Mapping[str, Any]) -> list:
+    """The values ``key`` takes: its grid list, or its one value in params (none if absent)."""
+    if key in grid:
+        return list(grid[key])
+    return [params[key]] if key in params else []
 
 
 def experiment_names() -> list[str]:

@@ -51,7 +51,74 @@ def integrated_absolute_error(t: np.ndarray, error: np.ndarray) -> np.ndarray:
     return error[:-1].sum(axis=0) * float(t[1] - t[0])
 
 
-def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None = None) -> dict[str, float]:
+#: Defaults of the tracking verdict (experiment keys ``tracking_error`` and ``tracking_time`` of a scenario).
+TRACKING_ERROR = 1e-3  # rad
+TRACKING_TIME_FRACTION = 0.8  # of the planned duration
+TRACKED, NOT_TRACKING = "tracked", "not tracking"
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """What counts as tracking: max over joints of |q - q_ref| within ``error`` (rad) from ``time`` (s) to the end.
+
+    ``time`` None means 80 % of the run's planned duration (so the last fifth of a run must stay in the band).
+    """
+
+    error: float = TRACKING_ERROR
+    time: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.error, (int, float)) and not isinstance(self.error, bool) and self.error > 0
+                and math.isfinite(self.error)):
+            raise ValueError(f"tracking error = {self.error!r} rad must be a finite number > 0")
+        if self.time is not None and not (isinstance(self.time, (int, float)) and not isinstance(self.time, bool)
+                                          and self.time >= 0 and math.isfinite(self.time)):
+            raise ValueError(f"tracking time = {self.time!r} s must be a finite number >= 0")
+
+    def deadline(self, planned_duration: float) -> float:
+        """The time (s) from which the error must stay in the band, for a run planned to last ``planned_duration``."""
+        return TRACKING_TIME_FRACTION * planned_duration if self.time is None else float(self.time)
+
+
+def tracking_settling_time(t: np.ndarray, error: np.ndarray, band: float) -> float:
+    """The time (s, from t[0]) after which max over joints of |error| stays <= ``band`` (rad) to the end of the
+    record: 0 if it never leaves the band, NaN if the last sample is outside it (it has not settled). t (K,) s,
+    error (K, n) rad; a row with NaN counts as outside."""
+    worst = np.max(np.abs(np.asarray(error, dtype=float).reshape(len(t), -1)), axis=1)
+    outside = np.flatnonzero(~(worst <= band))
+    if not len(outside):
+        return 0.0
+    if outside[-1] == len(t) - 1:
+        return math.nan
+    return float(t[outside[-1] + 1] - t[0])
+
+
+def tracking_metrics(trajectory: "Trajectory", tracking: Tracking | None = None) -> dict[str, float]:
+    """The tracking verdict of one run, as numbers: ``tracking_settling_time`` (s, :func:`tracking_settling_time`
+    with the band ``tracking.error``) and ``tracked`` (1.0 when the run is ok and settled by the deadline
+    ``tracking.deadline(planned duration)``, else 0.0: a stable run that never got there is "not tracking"); also
+    the band and deadline used, ``tracking_band`` (rad) and ``tracking_deadline`` (s)."""
+    tracking = tracking or Tracking()
+    t = np.asarray(trajectory.t, dtype=float)
+    planned = (trajectory.settings or {}).get("loop", {}).get("duration")
+    planned = float(planned) if planned is not None else (float(t[-1] - t[0]) if len(t) else 0.0)
+    deadline = tracking.deadline(planned)
+    settled = tracking_settling_time(t, trajectory.q - trajectory.q_ref, tracking.error) if len(t) else math.nan
+    ran_to_the_end = len(t) > 0 and t[-1] - t[0] >= planned * (1 - 1e-9)
+    tracked = trajectory.status == "ok" and ran_to_the_end and settled <= deadline + 1e-12
+    return {"tracking_settling_time": settled, "tracked": 1.0 if tracked else 0.0, "tracking_band": tracking.error,
+            "tracking_deadline": deadline}
+
+
+def tracking_label(tracked: Any) -> str:
+    """``"tracked"``, ``"not tracking"``, or ``""`` when there is no verdict (a case that did not run)."""
+    if tracked is None or (isinstance(tracked, float) and math.isnan(tracked)):
+        return ""
+    return TRACKED if float(tracked) == 1.0 else NOT_TRACKING
+
+
+def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None = None,
+                 tracking: Tracking | None = None) -> dict[str, float]:
     """The metrics of one run.
 
     - ``iae``: integrated absolute error, sum over joints of :func:`integrated_absolute_error` (rad s);
@@ -62,11 +129,14 @@ def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None
     - ``time_saturated``: time (s) during which any joint's command exceeded its limit.
     - ``max_constraint_violation`` (m or rad) and ``max_constraint_velocity`` for constrained plants.
     - ``duration_run``: simulated time actually run (s), shorter than planned if the run diverged.
+    - ``tracking_settling_time``, ``tracked`` (1.0 / 0.0), ``tracking_band``, ``tracking_deadline``: the tracking
+      verdict against ``tracking`` (default :class:`Tracking`: 1e-3 rad from 80 % of the run on), see
+      :func:`tracking_metrics`. Every value is a float.
     """
     t, q, ref = trajectory.t, trajectory.q, trajectory.q_ref
     out: dict[str, float] = {}
     if len(t) < 2:
-        return {"iae": math.nan, "final_error": math.nan, "duration_run": 0.0}
+        return {"iae": math.nan, "final_error": math.nan, "duration_run": 0.0, **tracking_metrics(trajectory, tracking)}
     dt = float(t[1] - t[0])
     err = np.abs(q - ref)
     per_joint = integrated_absolute_error(t, err)
@@ -92,6 +162,7 @@ def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None
         out["max_constraint_violation"] = float(np.nanmax(trajectory.constraint_violation))
         out["max_constraint_velocity"] = float(np.nanmax(trajectory.constraint_velocity))
     out["duration_run"] = float(t[-1] - t[0])
+    out.update(tracking_metrics(trajectory, tracking))
     return out
 
 

@@ -13,6 +13,7 @@ The output folder's layout belongs to :mod:`harness.store`. A run:
 
 from __future__ import annotations
 
+import json
 import math
 import time
 import traceback
@@ -74,7 +75,7 @@ def run_case(task: CaseTask) -> dict[str, Any]:
         trajectory = case.run(plant, check_model=False)
         record.update(
             status=trajectory.status, status_time=trajectory.status_time, message=trajectory.message,
-            metrics=case_metrics(trajectory, trajectory.settings["loop"]["torque_limits"]),
+            metrics=case_metrics(trajectory, trajectory.settings["loop"]["torque_limits"], case.scenario.tracking),
             settings=trajectory.settings, provenance=trajectory.provenance,
         )
         frame = trajectory.to_frame()
@@ -108,6 +109,8 @@ def summary_row(record: dict[str, Any]) -> dict[str, Any]:
     """The ``cases.parquet`` row of a stored case record."""
     import json
 
+    from harness.metrics import tracking_label
+
     case = CaseSpec.from_dict(record["spec"])
     scenario, controller = case.scenario, case.controller
     limits = scenario.torque_limits
@@ -131,6 +134,10 @@ def summary_row(record: dict[str, Any]) -> dict[str, Any]:
         "status": record.get("status", STATUS_ERROR),
         "status_time": record.get("status_time"),
         "message": record.get("message", ""),
+        # "tracked" / "not tracking" (harness.metrics.tracking_metrics), "" for a case without a run
+        "tracking": tracking_label(record.get("metrics", {}).get("tracked")),
+        "model_knowledge": (json.dumps(dict(controller.model_knowledge), sort_keys=True)
+                            if controller.model_knowledge else ""),
     }  # wall time stays in case.json: cases.parquet is a pure function of the specs and seeds
     for key, value in record.get("metrics", {}).items():
         row[key] = value
@@ -281,25 +288,89 @@ def _store_mismatch(folder: RunFolder, case: CaseSpec, check) -> dict[str, Any]:
 
 
 def gamma_warnings(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> list[str]:
-    """One line per distinct controller whose gamma exceeds the discrete-time stability bound (the run
-    goes ahead: a diverging case is a finding, reported with status 'diverged')."""
+    """One line per distinct model-free controller whose gain the linearised closed loop predicts unstable (the run
+    goes ahead: a diverging case is a finding, reported with status 'diverged').
+
+    The prediction is ``controllers.spectral_radius`` of the whole discrete loop (the controller's own gain in any
+    form, kp, kd and estimator, the scenario's control_dt and dt), linearised at the scenario's target and at q0. A
+    gain above the upper end of its shape's window "exceeds the stability bound"; one below the stable range is
+    reported as drifting instead. Where the loop cannot be linearised (a nonlinear estimator, a constrained plant)
+    the delay-only check ``ModelFree.load`` at q0 decides, as before.
+    """
     import controllers
 
     seen, out = set(), []
     for case in cases:
         params = case.controller.params
-        if "gamma" not in params or case.group_id in seen:
+        if "gamma" not in params:
             continue
-        seen.add(case.group_id)
+        key = (case.scenario.name, case.controller.label, json.dumps(dict(params), sort_keys=True),
+               case.scenario.control_dt, case.scenario.dt, case.scenario.q0, case.scenario.target)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            cls = controllers.CONTROLLERS[case.controller.type]
+        except KeyError:
+            continue
+        if not (isinstance(cls, type) and issubclass(cls, controllers.ModelFree)):
+            continue  # the bound is about the model-free law; another controller's "gamma" means something else
         plant = plants_by_scenario[case.scenario.name]
-        bound = controllers.gamma_bound(plant, case.scenario.control_dt, case.scenario.q0)
-        gamma = np.max(np.atleast_1d(params["gamma"]))
-        if gamma > bound:
-            out.append(
-                f"{case.scenario.name}/{case.controller.label}: gamma = {gamma:.4g} exceeds the stability bound "
-                f"{bound:.4g} (2 / (control_dt lambda_max(M^-1)) at q0); expect divergence"
-            )
+        line = _gamma_warning(case, plant, params)
+        if line:
+            out.append(line)
     return sorted(set(out))
+
+
+def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | None:
+    import controllers
+    from controllers._common import jsonable
+
+    s = case.scenario
+    name = f"{s.name}/{case.controller.label}"
+    gamma = params["gamma"]
+    scalar = np.ndim(gamma) == 0
+    shown = f"{float(gamma):.4g}" if scalar else json.dumps(jsonable(np.asarray(gamma, dtype=float)))
+    bound = controllers.gamma_bound(plant, s.control_dt, s.q0)
+    bound_text = f"gamma_bound = {bound:.4g} = 2 / (control_dt lambda_max(M^-1)) at q0"
+    try:
+        worst = None
+        for where, q in (("the target", s.target), ("q0", s.q0)):
+            loop = controllers.closed_loop(
+                plant, s.control_dt, kp=params.get("kp", 1.0), kd=params.get("kd", 1.0),
+                estimator=params.get("estimator", "finite_difference"), q=q, dt=s.dt,
+                shape=None if scalar else gamma,
+            )
+            scale = float(gamma) if scalar else 1.0
+            rho = loop.spectral_radius(scale)
+            if rho >= 1.0 and (worst is None or rho > worst[1]):
+                worst = (where, rho, loop, scale)
+    except (ValueError, TypeError):  # no linear model: the delay-only check at q0
+        load = controllers.make_controller(case.controller.type, **params).load(plant, s.control_dt, s.q0)
+        if load < 1.0:
+            return None
+        return (f"{name}: gamma = {shown} exceeds the stability bound: {load:.3g} x the delay-only bound "
+                f"({bound_text}); expect divergence")
+    if worst is None:
+        return None
+    where, rho, loop, scale = worst
+    rate = -math.log(rho) / s.control_dt
+    try:
+        high = loop.upper()
+    except ValueError:
+        high = None
+    if high is None:
+        return (f"{name}: gamma = {shown} cannot be stable: the closed loop linearised at {where} has spectral radius "
+                f"{rho:.6g} >= 1 and no gain of this shape is stable there ({bound_text}); expect drift or "
+                "divergence (controllers.gamma_window; try gamma_shape = \"inertia\")")
+    if scale < high:
+        return (f"{name}: gamma = {shown} is below the stable range: the closed loop linearised at {where} grows "
+                f"by {-rate:.3g}/s (spectral radius {rho:.6g} per tick); expect drift, not tracking "
+                "(controllers.gamma_window gives the usable range)")
+    extra = f"; {bound_text}" if scalar else ""
+    upper = f"; the upper end for this gain's shape is {high / scale:.4g} x it"
+    return (f"{name}: gamma = {shown} exceeds the stability bound: the closed loop linearised at {where} has "
+            f"spectral radius {rho:.4g} >= 1{upper}{extra}; expect divergence")
 
 
 def preload(engines: list[str]) -> None:

@@ -83,7 +83,8 @@ def test_bad_matrices_are_one_line_errors(gamma, match):
 
 
 def test_a_matrix_of_the_wrong_size_is_refused_at_reset(pendulum3):
-    with pytest.raises(controllers.ControllerError, match=r"gamma has shape \(2, 2\), expected a scalar, \(3,\) or \(3, 3\)"):
+    expected = r"gamma has shape \(2, 2\), expected a scalar, \(3,\) or \(3, 3\)"
+    with pytest.raises(controllers.ControllerError, match=expected):
         ModelFree(np.eye(2), 25.0, 10.0).reset(pendulum3, DT)
 
 
