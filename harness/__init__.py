@@ -4,7 +4,7 @@ Heavy parts (simulators, pandas, matplotlib) load on first use:
 
 >>> import harness
 >>> harness.engine_names()
-['dart', 'mujoco', 'pybullet']
+['dart', 'drake', 'mujoco', 'pybullet']
 """
 
 from __future__ import annotations

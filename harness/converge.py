@@ -367,8 +367,9 @@ def parse_engine(text: str) -> tuple[str, str]:
 
 def default_engines() -> list[str]:
     """Every registered simulator (``harness.engine_names()``, which leaves out the reference engine) with
-    every integrator it offers: ``["dart", "mujoco", "mujoco:implicitfast", "mujoco:rk4", "pybullet"]`` out
-    of the box. Ask for ``"reference"`` (Pinocchio + semi-implicit Euler, the discrete rule) explicitly."""
+    every integrator it offers: ``["dart", "drake", "drake:rk3", "drake:implicit_euler", "mujoco",
+    "mujoco:implicitfast", "mujoco:rk4", "pybullet"]`` out of the box. Ask for ``"reference"`` (Pinocchio +
+    semi-implicit Euler, the discrete rule) explicitly."""
     from harness.engines import engine_names, get_engine_class
 
     out = []
@@ -392,7 +393,10 @@ def _row_label(name: str, integrator: str) -> str:
 # results
 
 #: The order each built-in integrator converges with; an ok row far from it is "not applicable".
-NOMINAL_ORDER = {"euler": 1.0, "implicitfast": 1.0, "rk4": 4.0}
+NOMINAL_ORDER = {"euler": 1.0, "implicitfast": 1.0, "rk4": 4.0,
+                 # Drake's continuous plant: error-controlled, so these hold while the step dt binds rather than the
+                 # accuracy (rk3 at Drake's default 1e-4 on pendulum3: 2.99 .. 3.00)
+                 "rk3": 3.0, "implicit_euler": 1.0}
 #: Largest distance of the observed order from the nominal one before a row is "not applicable"
 #: (measured: semi-implicit Euler 0.9989 .. 1.0001, MuJoCo RK4 3.98 .. 3.99 on pendulum3).
 APPLICABLE_ORDER_TOL = 0.3
