@@ -23,12 +23,16 @@ Traps handled here (each measured, see docs/engines.md):
   segfaults): the torque port is fixed once, and updated through ``GetMutableData()`` (which also invalidates
   Drake's caches; writing into a kept array would not).
 - The discrete plant's output ports are sampled by default: ``SetUseSampledOutputPorts(False)``.
+- ``AddBallConstraint`` with the world body as body B segfaults in the discrete update (1.51.1): the anchor
+  rides on a body welded to the world instead.
+- SAP fixes the ball and coupler constraints' regularisation (near-rigid beta 0.1, relaxation time dt):
+  ``set_sap_near_rigid_threshold`` acts on contact only, so the time step is the one knob that acts.
+- A continuous plant with constraints cannot compute: constraints need the discrete plant.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 import time
 from contextlib import contextmanager
 from importlib.metadata import version as _distribution_version
@@ -69,6 +73,7 @@ DRAKE_DEFAULTS = (DEFAULT_DAMPING, DEFAULT_LIMITS, DEFAULT_FLOATING_ROOT, DEFAUL
 SAP_CONSTRAINT_BETA = 0.1
 #: the body that carries the pins' world anchors when the root link is Drake's world body
 _ANCHOR_BODY = "simxval_world_anchor"
+_TORQUE_PORT = "torques through the applied generalized force input port (no actuators, so no effort clamp)"
 
 
 def _boolean(value: Any) -> bool:
@@ -137,7 +142,8 @@ def load_plant(path, *, time_step: float, gravity, root: str, restore: Collectio
         parsed = list(plant.GetConstraintIds())
         for constraint_id in parsed:
             plant.RemoveConstraint(constraint_id)
-        neutralised.append(f"constraints the parser made from <mimic> removed ({len(parsed)}; couplings are plants.CoupleJoints)")
+        neutralised.append(f"constraints the parser made from <mimic> removed ({len(parsed)}; couplings are "
+                           "plants.CoupleJoints)")
     joints = [plant.get_joint(index) for model in models for index in plant.GetJointIndices(model)]
     if DEFAULT_DAMPING not in restore:
         for joint in joints:
@@ -147,7 +153,8 @@ def load_plant(path, *, time_step: float, gravity, root: str, restore: Collectio
     if DEFAULT_LIMITS not in restore:
         for joint in joints:
             if joint.num_positions():
-                joint.set_position_limits(np.full(joint.num_positions(), -np.inf), np.full(joint.num_positions(), np.inf))
+                unbounded = np.full(joint.num_positions(), np.inf)
+                joint.set_position_limits(-unbounded, unbounded)
         neutralised.append("joint position limits +-inf (the discrete plant enforces URDF limits)")
     if root == "world":
         neutralised.append("root link 'world' is Drake's world body (its <inertial> is ignored: welded, no effect)")
@@ -173,7 +180,8 @@ class DrakeEngine(EngineBase):
             1e-4, number(0.0, 1.0, low_open=True),
             "target accuracy of the error-controlled integrator (Drake default 1e-4); rk3 and implicit_euler only"),
         "drake_error_control": EngineOption(
-            True, _boolean, "error control of the continuous integrators (false: fixed steps of dt); rk3 and implicit_euler only"),
+            True, _boolean,
+            "error control of the continuous integrators (false: fixed steps of dt); rk3 and implicit_euler only"),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
@@ -181,15 +189,16 @@ class DrakeEngine(EngineBase):
         s = self.settings
         self.discrete = s.integrator == "euler"
         self.mbp, neutralised, self.parser_messages = load_plant(
-            plant.prepared.engine_path, time_step=s.dt if self.discrete else 0.0, gravity=s.gravity, root=plant.prepared.root)
+            plant.prepared.engine_path, time_step=s.dt if self.discrete else 0.0, gravity=s.gravity,
+            root=plant.prepared.root)
         self.neutralised += neutralised
         mbp = self.mbp
         self._constraint_record: list[dict[str, Any]] = []
         self._translate_constraints()  # constraints must exist before Finalize
         mbp.Finalize()
         if mbp.num_positions() != self.n or mbp.num_velocities() != self.n:
-            raise EngineError(f"Drake model of {plant.name!r} has nq = {mbp.num_positions()}, nv = {mbp.num_velocities()}; "
-                              f"expected {self.n}")
+            raise EngineError(f"Drake model of {plant.name!r} has nq = {mbp.num_positions()}, "
+                              f"nv = {mbp.num_velocities()}; expected {self.n}")
         q_index, v_index = [], []
         for joint_name in plant.joints:
             if not mbp.HasJointNamed(joint_name) or mbp.GetJointByName(joint_name).num_velocities() != 1:
@@ -198,11 +207,13 @@ class DrakeEngine(EngineBase):
             q_index.append(joint.position_start())
             v_index.append(joint.velocity_start())
         self._q_index, self._v_index = np.array(q_index), np.array(v_index)
-        self._identity = bool(np.all(self._q_index == np.arange(self.n)) and np.all(self._v_index == np.arange(self.n)))
+        in_order = np.arange(self.n)
+        self._identity = bool(np.all(self._q_index == in_order) and np.all(self._v_index == in_order))
         self.context = mbp.CreateDefaultContext()
         for joint in (mbp.get_joint(i) for i in mbp.GetJointIndices()):
             if joint.num_velocities() and np.any(joint.GetDampingVector(self.context)):
-                raise EngineError(f"Drake joint {joint.name()!r} has damping {joint.GetDampingVector(self.context)}; expected 0")
+                raise EngineError(f"Drake joint {joint.name()!r} has damping {joint.GetDampingVector(self.context)}; "
+                                  "expected 0")
         # fixed once: FixValue again would free this value (see the module docstring)
         self._applied = mbp.get_applied_generalized_force_input_port().FixValue(self.context, np.zeros(self.n))
         self._applied_data = self._applied.GetMutableData  # each call invalidates what depends on the torque
@@ -212,7 +223,7 @@ class DrakeEngine(EngineBase):
         self.simulator: Simulator | None = None
         if self.discrete:
             self._update, self._set_discrete_state = mbp.EvalUniquePeriodicDiscreteUpdate, self.context.SetDiscreteState
-            self.neutralised.append("torques through the applied generalized force input port (no actuators, no effort clamp)")
+            self.neutralised.append(_TORQUE_PORT)
         else:
             self._configure_simulator()
 
@@ -226,12 +237,12 @@ class DrakeEngine(EngineBase):
         self.simulator = Simulator(self.mbp, self.context)
         ApplySimulatorConfig(self._simulator_config, self.simulator)
         self.simulator.Initialize()
-        control = f"error-controlled, accuracy {accuracy:g} (Drake default 1e-4)" if error_control else "fixed steps of dt"
+        control = f"error-controlled, accuracy {accuracy:g} (Drake default 1e-4)" if error_control else "fixed steps"
         self.neutralised += [
-            f"continuous plant integrated by Drake's Simulator, {CONTINUOUS_SCHEMES[self.settings.integrator]}, {control}, "
-            f"largest step dt = {dt} s (Drake default 0.1 s); one AdvanceTo per physics step",
-            "torques through the applied generalized force input port (no actuators, no effort clamp)",
-            "set_state restarts the simulator at t = 0 (Initialize), so a re-run repeats bit for bit",
+            f"continuous plant integrated by Drake's Simulator, {CONTINUOUS_SCHEMES[self.settings.integrator]}, "
+            f"{control}, largest step dt = {dt} s (Drake default 0.1 s); one AdvanceTo per physics step",
+            _TORQUE_PORT,
+            "set_state restarts the simulator at t = 0 with a new integrator, so a re-run repeats bit for bit",
         ]
 
     # -- constraints (discrete SAP plant only)
@@ -245,27 +256,28 @@ class DrakeEngine(EngineBase):
         self._discrete_plant_required(constraint)
         host, pose = self.plant.prepared.frame_in_engine[constraint.link]
         if host == self.plant.prepared.root:
-            raise UnsupportedFeatureError(f"engine 'drake' cannot pin a point of the welded root link {host!r} ({constraint!r})")
+            raise UnsupportedFeatureError(
+                f"engine 'drake' cannot pin a point of the welded root link {host!r} ({constraint!r})")
         point = pose[:3, :3] @ np.asarray(constraint.point_in_link, dtype=float) + pose[:3, 3]  # in the body frame
         anchor = np.asarray(constraint.anchor_in_world, dtype=float)
         # Drake 1.51.1 segfaults in the discrete update when body_B is the world body itself: the point is pinned
         # to a body welded to the world at the identity instead (the root; for a root named 'world', which is
         # Drake's world body, a massless anchor body), in whose frame the world anchor has the same coordinates
         body = self.mbp.GetBodyByName(host)
-        constraint_id = self.mbp.AddBallConstraint(body, point, self._world_fixed_body(), anchor)
+        fixed = self._world_fixed_body(body.model_instance())
+        constraint_id = self.mbp.AddBallConstraint(body, point, fixed, anchor)
         self._constraint_record.append(
-            {**constraint.describe(), "drake": f"AddBallConstraint(body, p_AP, {self._world_fixed_body().name()!r} "
-             "(welded to the world at the identity), p_BQ = anchor)", "body": host,
-             "p_AP": point.tolist(), "p_BQ": anchor.tolist(), "id": int(constraint_id.get_value())})
+            {**constraint.describe(), "drake": f"AddBallConstraint(body, p_AP, {fixed.name()!r} (welded to the world "
+             "at the identity), p_BQ = anchor)", "body": host, "p_AP": point.tolist(), "p_BQ": anchor.tolist(),
+             "id": int(constraint_id.get_value())})
 
-    def _world_fixed_body(self):
+    def _world_fixed_body(self, model_instance):
         """A body welded to the world at the identity, other than the world body (see _add_pin_point)."""
         root = self.plant.prepared.root
         if root != "world":
             return self.mbp.GetBodyByName(root)
         if not self.mbp.HasBodyNamed(_ANCHOR_BODY):
-            instance = self.mbp.GetBodyByName(self.plant.prepared.engine_links[-1]).model_instance()
-            anchor = self.mbp.AddRigidBody(_ANCHOR_BODY, instance, SpatialInertia.Zero())
+            anchor = self.mbp.AddRigidBody(_ANCHOR_BODY, model_instance, SpatialInertia.Zero())
             self.mbp.WeldFrames(self.mbp.world_frame(), anchor.body_frame())
             self.neutralised.append(f"a massless body {_ANCHOR_BODY!r} welded to the world carries the pins' anchors")
         return self.mbp.GetBodyByName(_ANCHOR_BODY)
@@ -274,10 +286,11 @@ class DrakeEngine(EngineBase):
         self._discrete_plant_required(constraint)
         # Drake: q0 = gear_ratio q1 + offset with joint0 = joint_b, joint1 = joint_a
         joint_b, joint_a = self.mbp.GetJointByName(constraint.joint_b), self.mbp.GetJointByName(constraint.joint_a)
-        constraint_id = self.mbp.AddCouplerConstraint(joint_b, joint_a, float(constraint.ratio), float(constraint.offset))
+        ratio, offset = float(constraint.ratio), float(constraint.offset)
+        constraint_id = self.mbp.AddCouplerConstraint(joint_b, joint_a, ratio, offset)
         self._constraint_record.append(
-            {**constraint.describe(), "drake": "AddCouplerConstraint(joint0 = joint_b, joint1 = joint_a, gear_ratio = ratio, "
-             "offset) (q0 = gear_ratio q1 + offset)", "id": int(constraint_id.get_value())})
+            {**constraint.describe(), "drake": "AddCouplerConstraint(joint0 = joint_b, joint1 = joint_a, gear_ratio = "
+             "ratio, offset) (q0 = gear_ratio q1 + offset)", "id": int(constraint_id.get_value())})
 
     def _translate_constraints(self) -> None:
         super()._translate_constraints()
@@ -301,7 +314,7 @@ class DrakeEngine(EngineBase):
         self.context.SetTime(0.0)
         self.mbp.SetPositionsAndVelocities(self.context, x)
         self._steps = 0
-        # a new integrator: Initialize alone keeps the old one's step-size guess (a re-run then differs by ~5e-8 rad)
+        # a new integrator: Initialize alone keeps the old one's step size (a re-run then differs by ~5e-8 rad)
         ApplySimulatorConfig(self._simulator_config, self.simulator)
         self.simulator.Initialize()
 
@@ -365,9 +378,9 @@ class DrakeEngine(EngineBase):
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
         """q'' from Drake's time derivatives of the continuous plant (the discrete plant has none: a continuous
         twin, loaded and neutralised alike without constraints, answers for it)."""
-        mbp, context, port = self._continuous_twin()
+        mbp, context, applied = self._continuous_twin()
         self._set(mbp, context, q, qd)
-        port.GetMutableData().get_mutable_value().SetFromVector(self._full(self._vector(tau, self.n, "tau")))
+        applied.GetMutableData().get_mutable_value().SetFromVector(self._full(self._vector(tau, self.n, "tau")))
         derivatives = mbp.EvalTimeDerivatives(context)
         return self._pick(derivatives.get_generalized_velocity().CopyToVector())
 
@@ -376,11 +389,13 @@ class DrakeEngine(EngineBase):
             if not self.discrete and not self._constraint_record:
                 mbp = self.mbp
             else:
-                s = self.settings
-                mbp, _, _ = load_plant(self.plant.prepared.engine_path, time_step=0.0, gravity=s.gravity, root=self.plant.prepared.root)
+                prepared = self.plant.prepared
+                mbp, _, _ = load_plant(prepared.engine_path, time_step=0.0, gravity=self.settings.gravity,
+                                       root=prepared.root)
                 mbp.Finalize()
             context = mbp.CreateDefaultContext()
-            self._twin = (mbp, context, mbp.get_applied_generalized_force_input_port().FixValue(context, np.zeros(self.n)))
+            applied = mbp.get_applied_generalized_force_input_port().FixValue(context, np.zeros(self.n))
+            self._twin = (mbp, context, applied)
         return self._twin
 
     def raw_loop(self, steps: int) -> float:
@@ -430,11 +445,14 @@ class DrakeEngine(EngineBase):
         if self._constraint_record:
             record["constraints"] = {
                 "constraints": list(self._constraint_record),
-                "solver": {"solver": "SAP", "discrete_contact_approximation": self.mbp.get_discrete_contact_approximation().name,
-                           "near_rigid_beta": SAP_CONSTRAINT_BETA, "relaxation_time": float(self.mbp.time_step()),
-                           "plant_sap_near_rigid_threshold": float(self.mbp.get_sap_near_rigid_threshold()),
-                           "note": "beta and the relaxation time are fixed by Drake; the plant's near-rigid threshold "
-                                   "acts on contact only"},
+                "solver": {
+                    "solver": "SAP",
+                    "discrete_contact_approximation": self.mbp.get_discrete_contact_approximation().name,
+                    "near_rigid_beta": SAP_CONSTRAINT_BETA, "relaxation_time": float(self.mbp.time_step()),
+                    "plant_sap_near_rigid_threshold": float(self.mbp.get_sap_near_rigid_threshold()),
+                    "note": "beta and the relaxation time are fixed by Drake; the plant's near-rigid threshold acts on "
+                            "contact only",
+                },
             }
         return record
 

@@ -88,7 +88,8 @@ def test_plant_near_rigid_threshold_does_not_act_on_constraints(monkeypatch, vio
 def test_contact_approximation_does_not_act_on_constraints(monkeypatch, violating_run):
     from pydrake.multibody.plant import DiscreteContactApproximation
 
-    _with_plant_setting(monkeypatch, lambda mbp: mbp.set_discrete_contact_approximation(DiscreteContactApproximation.kLagged))
+    lagged = DiscreteContactApproximation.kLagged
+    _with_plant_setting(monkeypatch, lambda mbp: mbp.set_discrete_contact_approximation(lagged))
     fourbar, q0, qd0, tau = _violating_start()
     assert np.array_equal(_run("drake", fourbar, q0, qd0, tau), violating_run)  # Drake's default kLagged
 
@@ -139,7 +140,8 @@ def test_dart_coupler_judged_against_two_exact_engines(coupled_runs):
     _, _, runs = coupled_runs
     if not {"dart", "pybullet"} <= set(runs):
         pytest.skip("needs DART and PyBullet")
-    exact_spread = max(np.max(np.abs(runs[a] - runs[b])) for a, b in (("drake", "pybullet"), ("drake", "exact"), ("pybullet", "exact")))
+    exact = ("drake", "pybullet", "exact")
+    exact_spread = max(np.max(np.abs(runs[a] - runs[b])) for i, a in enumerate(exact) for b in exact[i + 1:])
     dart_gap = min(np.max(np.abs(runs["dart"] - runs[e])) for e in ("drake", "pybullet", "exact"))
     assert exact_spread <= 1e-8, exact_spread  # measured 1.3e-9 rad
     assert dart_gap >= 1e4 * exact_spread, (dart_gap, exact_spread)  # measured 3.17e-4 rad

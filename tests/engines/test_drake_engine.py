@@ -142,8 +142,8 @@ def test_no_scene_graph_so_stl_meshes_load_and_nothing_collides(tmp_path):
     from pydrake.systems.framework import DiagramBuilder
 
     plant = plants.get("pendulum1")
-    (tmp_path / "tri.stl").write_bytes(  # a binary STL with one triangle
-        bytes(80) + (1).to_bytes(4, "little") + np.array([0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0], "<f4").tobytes() + bytes(2))
+    triangle = np.array([0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0], "<f4").tobytes()  # normal, three vertices
+    (tmp_path / "tri.stl").write_bytes(bytes(80) + (1).to_bytes(4, "little") + triangle + bytes(2))  # binary STL
     text = plant.urdf.read_text()
     collision = '<collision><geometry><mesh filename="tri.stl"/></geometry></collision>'
     head, sep, tail = text.partition('<link name="link1">')
@@ -272,9 +272,11 @@ def test_rk3_accuracy_acts(continuous_truth):
 
 
 def test_implicit_euler_fixed_steps_are_first_order(continuous_truth):
-    coarse = np.max(np.abs(_swing("drake", DT, integrator="implicit_euler", drake_error_control=False) - continuous_truth))
-    fine = np.max(np.abs(_swing("drake", DT / 2, integrator="implicit_euler", drake_error_control=False) - continuous_truth))
-    controlled = np.max(np.abs(_swing("drake", DT, integrator="implicit_euler") - continuous_truth))
+    def error(dt, **options):
+        return np.max(np.abs(_swing("drake", dt, integrator="implicit_euler", **options) - continuous_truth))
+
+    coarse, fine = error(DT, drake_error_control=False), error(DT / 2, drake_error_control=False)
+    controlled = error(DT)
     # measured 9.4e-3 and 4.7e-3 rad (ratio 1.99): implicit Euler damps the swing (semi-implicit Euler: 6.4e-3);
     # error control on (accuracy 1e-4) shortens the steps where it must: 7.1e-3 rad
     assert 1.8 <= coarse / fine <= 2.2
@@ -282,7 +284,8 @@ def test_implicit_euler_fixed_steps_are_first_order(continuous_truth):
 
 
 def test_continuous_mode_settings_recorded(make):
-    record = make("drake", "pendulum3", EngineSettings(integrator="rk3", dt=5e-4), drake_accuracy=1e-6).settings_record()
+    engine = make("drake", "pendulum3", EngineSettings(integrator="rk3", dt=5e-4), drake_accuracy=1e-6)
+    record = engine.settings_record()
     native = record["native"]
     assert native["mode"] == "continuous" and native["time_step"] == 0.0
     assert native["simulator"] == {"integration_scheme": "runge_kutta3", "max_step_size": 5e-4, "accuracy": 1e-6,
@@ -292,7 +295,7 @@ def test_continuous_mode_settings_recorded(make):
 
 @pytest.mark.parametrize("integrator", ["rk3", "implicit_euler"])
 def test_continuous_mode_refuses_constraints(integrator):
-    with pytest.raises(UnsupportedFeatureError, match="engine 'drake' enforces constraints only on its discrete SAP plant"):
+    with pytest.raises(UnsupportedFeatureError, match="engine 'drake' enforces constraints only on its discrete SAP"):
         harness.make_engine("drake", plants.get("fourbar"), EngineSettings(integrator=integrator))
 
 
@@ -323,5 +326,6 @@ def test_missing_pydrake_names_the_package_and_spares_the_other_engines():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     message, stepped = done.stdout.strip().splitlines()
-    assert message.startswith("engine 'drake' needs a package that is not installed") and message.endswith("; pip install drake")
+    assert message.startswith("engine 'drake' needs a package that is not installed")
+    assert message.endswith("; pip install drake")
     assert stepped == "mujoco stepped"
