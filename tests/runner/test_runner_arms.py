@@ -1,6 +1,6 @@
 """Real arms end to end on every engine: the predicted stability window of the model-free gain confirmed at both
 ends, the Kinova Jaco2 of example-robot-data tracking from an experiment file with package_dirs, and per-joint and
-matrix gains through a run without false warnings.
+matrix gains through `simxval run` and `simxval report` without false warnings.
 
 The window runs use a small step (0.02 rad on every joint, so the loop stays linear to 1e-3 of the step),
 control_dt = 2 ms over dt = 1 ms physics steps (so the zero-order hold spans two steps and the ideal and
@@ -206,22 +206,28 @@ params = {{ kp = 25.0, kd = 10.0, gamma = [[90.0, 10.0], [10.0, 12.0]] }}
 """
 
 
-def test_per_joint_and_matrix_gains_run_without_a_false_warning(tmp_path):
+def test_per_joint_and_matrix_gains_run_and_report_without_a_false_warning(tmp_path, cli):
     import pandas as pd
 
-    experiment = parse(GAINS.format(engines=json.dumps(ENGINES)), source="gains.toml")
+    path = tmp_path / "gains.toml"
+    path.write_text(GAINS.format(engines=json.dumps(ENGINES)))
+    experiment = load(path)
     plant = plants.get("pendulum2")
     bound = controllers.gamma_bound(plant, 1e-3)
     # about the best inertia-shaped gain (129.8 x diag M = [71.5, 8.7]): rho 0.9962 (per-joint) and 0.9961 (matrix),
     # while 90 is 3 x the scalar gamma_bound the old check compared max(gamma) with, warning for both
     assert 90.0 > 3 * bound
     assert gamma_warnings(experiment.cases(), experiment.plants()) == []
-    summary = run_experiment(experiment, tmp_path, executor="serial", progress=False, report=False)
-    assert summary.statuses == {"ok": 2 * len(ENGINES)} and summary.independent == 2
-    table = pd.read_parquet(tmp_path / "cases.parquet")
+    code, out, err = cli(["run", path, "--out", tmp_path / "out", "--executor", "serial", "--no-progress"])
+    assert code == 0 and "warning" not in err and "error" not in err, (out, err)
+    assert f"ok {2 * len(ENGINES)}" in out and "2/2 groups engine-independent" in out, out
+    table = pd.read_parquet(tmp_path / "out" / "cases.parquet")
     assert set(table["tracking"]) == {"tracked"}
     stored = {row["controller"]: json.loads(row["params"])["gamma"] for _, row in table.iterrows()}
     assert stored == {"per_joint": [90.0, 12.0], "matrix": [[90.0, 10.0], [10.0, 12.0]]}
+    (tmp_path / "out" / "report.md").unlink()
+    code, out, err = cli(["report", tmp_path / "out"])
+    assert code == 0 and (tmp_path / "out" / "report.md").is_file(), (out, err)
 
 
 def test_a_gain_above_its_window_still_warns():
