@@ -18,11 +18,12 @@ Traps handled here (each measured, see docs/engines.md):
 - A root link not named ``world`` gets a floating joint at ``Finalize``: welded to the world.
 - ``<mimic>`` becomes a coupler constraint: removed (a plant's couplings are ``plants.CoupleJoints``).
 - No SceneGraph is attached: no geometry, no contact (with one, ``.stl`` meshes raise on load).
-- ``CalcForcedDiscreteVariableUpdate`` silently leaves the state unchanged: never used.
 - ``FixValue`` on an input port replaces its value and frees the previous one (a kept reference dangles and
   segfaults): the torque port is fixed once, and updated through ``GetMutableData()`` (which also invalidates
   Drake's caches; writing into a kept array would not).
-- The discrete plant's output ports are sampled by default: ``SetUseSampledOutputPorts(False)``.
+- The discrete plant's output ports are sampled by default, which makes its step an unrestricted update:
+  ``EvalUniquePeriodicDiscreteUpdate`` then refuses and ``CalcForcedDiscreteVariableUpdate`` silently leaves
+  the state unchanged. ``SetUseSampledOutputPorts(False)`` makes the step a periodic discrete update.
 - ``AddBallConstraint`` with the world body as body B segfaults in the discrete update (1.51.1): the anchor
   rides on a body welded to the world instead.
 - SAP fixes the ball and coupler constraints' regularisation (near-rigid beta 0.1, relaxation time dt):
@@ -67,7 +68,8 @@ DEFAULT_DAMPING = "damping"  # URDF <dynamics damping> applied by Drake
 DEFAULT_LIMITS = "limits"  # URDF position limits, enforced by the discrete plant
 DEFAULT_FLOATING_ROOT = "floating_root"  # a root link not named 'world' floats
 DEFAULT_MIMIC = "mimic"  # <mimic> parsed into a coupler constraint
-DRAKE_DEFAULTS = (DEFAULT_DAMPING, DEFAULT_LIMITS, DEFAULT_FLOATING_ROOT, DEFAULT_MIMIC)
+DEFAULT_SAMPLED_PORTS = "sampled_ports"  # a discrete plant samples its output ports (an unrestricted update)
+DRAKE_DEFAULTS = (DEFAULT_DAMPING, DEFAULT_LIMITS, DEFAULT_FLOATING_ROOT, DEFAULT_MIMIC, DEFAULT_SAMPLED_PORTS)
 #: SAP's near-rigid parameter of ball, coupler and weld constraints, hard-coded in Drake (kBeta in
 #: multibody/contact_solvers/sap/sap_{ball,coupler}_constraint.cc); their relaxation time is the time step
 SAP_CONSTRAINT_BETA = 0.1
@@ -127,15 +129,18 @@ def load_plant(path, *, time_step: float, gravity, root: str, restore: Collectio
     except RuntimeError as exc:
         raise EngineError(f"Drake could not load {path}: {exc}") from None
     if time_step > 0:
-        plant.SetUseSampledOutputPorts(False)
         plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
         neutralised += [
             f"discrete plant, time step {time_step} s (MultibodyPlantConfig default 0.001 s), one step = "
             "SetDiscreteState(EvalUniquePeriodicDiscreteUpdate): semi-implicit Euler",
             "discrete contact approximation kSap (Drake default kLagged: the same SAP solver, which differs only for "
             "contact, of which there is none)",
-            "output ports live, not sampled (SetUseSampledOutputPorts(False))",
         ]
+        if DEFAULT_SAMPLED_PORTS not in restore:
+            plant.SetUseSampledOutputPorts(False)
+            neutralised.append("output ports live, not sampled (SetUseSampledOutputPorts(False); sampled ports make "
+                               "the step an unrestricted update: EvalUniquePeriodicDiscreteUpdate refuses it and "
+                               "CalcForcedDiscreteVariableUpdate silently does nothing)")
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(gravity, dtype=float))
     neutralised.append(f"gravity {list(map(float, gravity))} m/s^2 (Drake default [0, 0, -9.81])")
     if DEFAULT_MIMIC not in restore:

@@ -158,6 +158,35 @@ def test_no_scene_graph_so_stl_meshes_load_and_nothing_collides(tmp_path):
         Parser(with_scene_graph).AddModels(str(path))
 
 
+def _forced_update(mbp, stepper) -> tuple[np.ndarray, np.ndarray]:
+    """(state before, CalcForcedDiscreteVariableUpdate's output prefilled with that state) from a moving state."""
+    stepper.set([0.5, -0.3, 0.8], [0.2, -0.5, 1.0])
+    before = stepper.context.get_discrete_state_vector().CopyToVector()
+    forced = mbp.AllocateDiscreteVariables()
+    forced.get_mutable_vector().SetFromVector(before)
+    mbp.CalcForcedDiscreteVariableUpdate(stepper.context, forced)
+    return before, forced.get_vector().CopyToVector()
+
+
+def test_output_ports_live_so_the_step_is_a_periodic_update():
+    plant = plants.get("pendulum3")
+    mbp, neutralised = finalized(plant.prepared.engine_path, plant)
+    assert not mbp.has_sampled_output_ports() and any("not sampled" in line for line in neutralised)
+    live = Stepper(mbp, plant.joints)
+    before, forced = _forced_update(mbp, live)
+    periodic = mbp.EvalUniquePeriodicDiscreteUpdate(live.context).get_vector().CopyToVector()
+    assert np.max(np.abs(periodic - before)) > 1e-3 and np.array_equal(forced, periodic)
+    # Drake's default: sampled output ports make the step an unrestricted update; the periodic update then
+    # refuses, and the forced one silently leaves the state as it was
+    sampled, _ = finalized(plant.prepared.engine_path, plant, restore={drake_engine.DEFAULT_SAMPLED_PORTS})
+    assert sampled.has_sampled_output_ports()
+    stepper = Stepper(sampled, plant.joints)
+    before, forced = _forced_update(sampled, stepper)
+    assert np.array_equal(forced, before)
+    with pytest.raises(RuntimeError, match="no periodic discrete update events"):
+        stepper.step()
+
+
 def test_gravity_from_the_settings(make, tol):
     gravity = (0.8, -0.5, -4.0)
     engine = make("drake", "pendulum3", EngineSettings(gravity=gravity))
