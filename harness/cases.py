@@ -219,17 +219,9 @@ class CaseSpec:
 
     def run(self, plant: "Plant", **overrides: Any) -> "Trajectory":
         """Simulate this case on ``plant`` (the scenario's plant); ``overrides`` replace simulate() arguments
-        (a convergence study changes ``dt`` and the integrator).
-
-        When the scenario starts away from ``plant.q0``, the plant is given the scenario's q0 first: a controller's
-        reset hands ``plant.q0`` to its estimator as the history before the first sample, and a finite-difference
-        estimator primed with the wrong position reads the gap as a huge velocity (a torque kick of
-        gamma |q0 - plant.q0| / control_dt)."""
+        (a convergence study changes ``dt`` and the integrator)."""
         from harness.loop import simulate
 
         kwargs = {**self.simulate_kwargs(), **overrides}
         engine = kwargs.pop("engine", self.engine)
-        start = tuple(float(v) for v in kwargs["q0"]) if kwargs.get("q0") is not None else tuple(plant.q0)
-        if start != tuple(plant.q0):
-            plant = plant.with_(q0=start)
         return simulate(plant, engine, self.controller.build(), **kwargs)

@@ -267,7 +267,10 @@ def simulate(
                 raise ModelMismatchError(verdict.message)
             model_record = {"checked": True, **verdict.to_dict()}
         sim.set_state(q_start, qd_start)
-        controller.reset(plant, control_dt)
+        # a controller's reset hands plant.q0 to its estimator as the history before the first sample: give it the
+        # run's own start (a finite-difference estimator primed elsewhere reads the gap as a huge velocity)
+        start = tuple(q_start.tolist())
+        controller.reset(plant if start == tuple(plant.q0) else plant.with_(q0=start), control_dt)
         qd_prev = qd_start.copy()
         tau_prev = np.zeros(n)
         for k in range(ticks + 1):

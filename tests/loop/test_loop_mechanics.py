@@ -236,3 +236,16 @@ def test_wrong_shapes_raise_loop_error(engine, case):
     kwargs = {"q_ref": [0.1, 0.0, 0.0], "duration": 0.01, **changes}
     with pytest.raises(LoopError, match=named):
         harness.simulate("pendulum3", engine, PD(kp=10.0, kd=1.0), **kwargs)
+
+
+def test_a_start_away_from_the_plant_q0_primes_the_estimator():
+    """simulate(q0=...) gave the controller's estimator plant.q0 as the history before the first sample: a
+    finite-difference estimator read the gap as a velocity and the model-free law kicked (-2.2e3 N m measured)."""
+    import controllers
+
+    plant = plants.get("pendulum3")
+    gamma = 5.0
+    trajectory = harness.simulate(plant, "mujoco", controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0),
+                                  q_ref=[0.2, 0.1, 0.0], q0=[0.3, 0.0, 0.0], duration=2e-3)
+    expected = -1e-3 * gamma * 25.0 * (np.array([0.3, 0.0, 0.0]) - np.array([0.2, 0.1, 0.0]))  # at rest: no kick
+    assert np.allclose(trajectory.tau[0], expected, rtol=0, atol=1e-12)

@@ -271,7 +271,7 @@ def test_a_scenario_q0_primes_the_estimator():
     gamma = case.controller.params["gamma"]
     expected = -1e-3 * gamma * 25.0 * (np.array([0.3, 0.0, 0.0]) - np.array([0.2, 0.1, 0.0]))  # at rest, no kick
     assert np.allclose(trajectory.tau[0], expected, rtol=0, atol=1e-12)
-    assert trajectory.settings["plant"]["q0"] == [0.3, 0.0, 0.0]
+    assert trajectory.settings["loop"]["q0"] == [0.3, 0.0, 0.0]
 
 
 def test_the_paper_warns_only_for_its_smallest_gamma():
