@@ -47,9 +47,9 @@ DEFAULT_CASE_TIMEOUT_S = 1800.0
 #: Seconds to wait for a Dask scheduler given by address before giving up (a scheduler on the same
 #: network answers in milliseconds; distributed's own default is 30 s).
 DASK_CONNECT_TIMEOUT_S = 5.0
-#: Seconds a Dask cluster may have no worker while cases wait before they are reported lost. A local
-#: worker restarts in 2-5 s on a busy 2-core machine.
-DASK_NO_WORKERS_GRACE_S = 20.0
+#: Seconds a Dask cluster may have no worker while cases wait before they are reported lost. A killed
+#: local worker is back in about 3 s, 7 s on a 2-core machine loaded 3.5 times over.
+DASK_NO_WORKERS_GRACE_S = 30.0
 #: Seconds a local Dask worker gets to stop after an interruption before it is killed.
 DASK_STOP_TIMEOUT_S = 0.5
 #: Seconds between health checks of a Dask cluster while no case finishes.
@@ -304,18 +304,44 @@ class ProcessExecutor:
 
 def dask_setup(worker) -> None:  # pragma: no cover - runs inside Dask worker processes
     """Dask preload hook (``dask worker --preload harness.executors``; the local cluster uses it): Ctrl-C
-    is the main process's to handle, and the engines and heavy libraries are imported once here, before
-    each case's child is forked, instead of once per case."""
+    is the main process's to handle."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    import harness.loop  # noqa: F401
-    import harness.metrics  # noqa: F401
-    from harness.engines import engine_names
-    from harness.runner import preload
 
-    try:
-        preload(engine_names())
-    except Exception:  # an engine that cannot load fails its own cases, with its own message
-        pass
+
+def dask_teardown(worker) -> None:  # pragma: no cover - runs inside Dask worker processes
+    """Dask preload hook: a worker that closes (restarted, retired) takes the cases it runs with it at once,
+    so none of them finishes after the scheduler has given it up."""
+    for pid in list(_children):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+#: pids of the forked children running cases in this (Dask worker) process
+_children: set[int] = set()
+_warm = threading.Lock()
+_warmed = False
+
+
+def _warm_up() -> None:
+    """Import what every case needs into this Dask worker process once, before its first case's child is
+    forked, so that each child inherits it instead of importing it again (python-control alone takes ~2 s).
+    Not at worker start: that would block the worker's event loop and make restarts slow."""
+    global _warmed
+    with _warm:
+        if _warmed:
+            return
+        _warmed = True
+        try:
+            import harness.loop  # noqa: F401
+            import harness.metrics  # noqa: F401
+            from harness.engines import engine_names
+            from harness.runner import preload
+
+            preload(engine_names())
+        except Exception:  # an engine that cannot load fails its own cases, with its own message
+            pass
 
 
 def _run_in_child(fn: Callable[[Any], Any], task: Any, timeout: float) -> tuple[str, Any]:
@@ -327,6 +353,7 @@ def _run_in_child(fn: Callable[[Any], Any], task: Any, timeout: float) -> tuple[
     import warnings
     from multiprocessing.connection import Connection, wait
 
+    _warm_up()
     parent_pid = os.getpid()
     read_fd, write_fd = os.pipe()
     with warnings.catch_warnings():
@@ -345,6 +372,7 @@ def _run_in_child(fn: Callable[[Any], Any], task: Any, timeout: float) -> tuple[
                     conn.send((_FAILED, f"the result cannot be sent back: {type(exc).__name__}: {exc}"))
         finally:
             os._exit(0)
+    _children.add(pid)
     os.close(write_fd)
     # A pidfd becomes readable when the child exits, even while a sibling forked by another thread
     # holds a copy of the pipe's write end (which would keep an EOF from ever arriving).
@@ -377,6 +405,7 @@ def _run_in_child(fn: Callable[[Any], Any], task: Any, timeout: float) -> tuple[
                 except ProcessLookupError:  # pragma: no cover
                     pass
                 wait_status = os.waitpid(pid, 0)[1]
+            _children.discard(pid)
             if pidfd is not None:
                 os.close(pidfd)
     if reply is None:
@@ -451,7 +480,13 @@ class DaskExecutor:
         cancelled = (asyncio.CancelledError, concurrent.futures.CancelledError)
         # distributed logs each lost connection or worker with a traceback; here each is reported once,
         # through on_crash, instead
-        with silence_logging_cmgr(logging.CRITICAL):
+        import dask
+
+        # A SpecCluster drops a worker for good when it is not back 15 s after it was lost
+        # (distributed.deploy.lost-worker-timeout); a restart on a loaded machine may take that long, and
+        # a cluster without workers is this executor's to notice (DASK_NO_WORKERS_GRACE_S).
+        with (silence_logging_cmgr(logging.CRITICAL),
+              dask.config.set({"distributed.deploy.lost-worker-timeout": "1h"})):
             yield from self._run(distributed, cancelled, fn, queue, on_crash)
 
     def _run(self, distributed, cancelled, fn, queue, on_crash):
