@@ -7,6 +7,8 @@ The dask executor starts a local cluster of 2 worker processes (about 3 s).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -53,14 +55,14 @@ def runs(tmp_path_factory, engines_toml):
 
 @pytest.mark.parametrize("executor", EXECUTORS[1:])
 def test_cases_table_is_identical(runs, executor):
-    pd.testing.assert_frame_equal(pd.read_parquet(runs[executor] / "cases.parquet"), pd.read_parquet(runs["serial"] / "cases.parquet"))
-    pd.testing.assert_frame_equal(pd.read_parquet(runs[executor] / "verdicts.parquet"), pd.read_parquet(runs["serial"] / "verdicts.parquet"))
+    for table in ("cases.parquet", "verdicts.parquet"):
+        pd.testing.assert_frame_equal(pd.read_parquet(runs[executor] / table), pd.read_parquet(runs["serial"] / table))
 
 
 @pytest.mark.parametrize("executor", EXECUTORS[1:])
-def test_trajectories_are_bit_identical(runs, executor):
+def test_trajectories_are_bit_identical(runs, executor, engines_toml):
     case_ids = pd.read_parquet(runs["serial"] / "cases.parquet")["case_id"]
-    assert len(case_ids) == 6
+    assert len(case_ids) == 2 * len(json.loads(engines_toml))
     for case_id in case_ids:
         a = pd.read_parquet(runs["serial"] / "cases" / case_id / "trajectory.parquet")
         b = pd.read_parquet(runs[executor] / "cases" / case_id / "trajectory.parquet")

@@ -3,10 +3,10 @@ it), SIGTERM to the `simxval` process alone (as `kill PID` sends it) and SIGKILL
 with the process and the dask executors.
 
 Each run is a real subprocess of the console script, stopped at a known point, never at a time: the sweep
-ends with three gated cases (gate_plugin.py), which stop at t = 0.05 s and wait for a release that never
-comes. With 2 workers the test signals once two gated cases are waiting. By then every case before the gate
-is stored: cases are handed out in order, one per worker at a time, and each worker finished its previous
-case before taking a gated one. So exactly NORMAL_CASES are stored, and the sweep cannot finish first.
+ends with one gated case per engine (gate_plugin.py); each stops at t = 0.05 s and waits for a release that
+never comes. With 2 workers the test signals once two gated cases are waiting. By then every case before the
+gate is stored: cases are handed out in order, one per worker at a time, and each worker finished its
+previous case before taking a gated one. So exactly NORMAL_CASES are stored, and the sweep cannot finish first.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+import harness
 from harness.experiments import load
 from harness.runner import run_experiment
 from stopping import alive, console_script, descendants, wait_until_gone
@@ -49,7 +50,7 @@ label = "gate"
 type = "test_gate"
 params = {{ kp = 5.0, kd = 1.0, gate = 1.0 }}
 """
-ENGINES = 3
+ENGINES = len(harness.engine_names(builtin_only=True))  # the sweep's engines (conftest.ENGINES_TOML)
 NORMAL_CASES = 2 * ENGINES
 SWEEP_CASES = NORMAL_CASES + ENGINES
 WORKERS = 2
