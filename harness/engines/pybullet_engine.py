@@ -257,17 +257,24 @@ class PybulletEngine(EngineBase):
         return time.perf_counter() - start
 
     # -- audit
+    # calculateMassMatrix and calculateInverseDynamics take and give joint vectors in PyBullet's own joint
+    # order (the engine URDF's), which differs from the plant's when the plant lists its joints otherwise
+    def _to_bullet(self, x: np.ndarray) -> list[float]:
+        out = np.empty(self.n)
+        out[self.joint_index] = x
+        return out.tolist()
+
     def mass_matrix(self, q) -> np.ndarray:
         q = self._vector(q, self.n, "q")
-        return np.array(pybullet.calculateMassMatrix(self.body, q.tolist(), physicsClientId=self.client))
+        m = np.array(pybullet.calculateMassMatrix(self.body, self._to_bullet(q), physicsClientId=self.client))
+        return m[np.ix_(self.joint_index, self.joint_index)]
 
     def bias(self, q, qd) -> np.ndarray:
         q = self._vector(q, self.n, "q")
         qd = self._vector(qd, self.n, "qd")
-        return np.array(
-            pybullet.calculateInverseDynamics(self.body, q.tolist(), qd.tolist(), [0.0] * self.n,
-                                              physicsClientId=self.client)
-        )
+        bias = pybullet.calculateInverseDynamics(self.body, self._to_bullet(q), self._to_bullet(qd), [0.0] * self.n,
+                                                 physicsClientId=self.client)
+        return np.array(bias)[self.joint_index]
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
         """PyBullet exposes no forward dynamics call: take one step from (q, q') with tau and read the

@@ -34,3 +34,13 @@ def test_audit_is_seeded(engine_name, tol):
 def test_audit_needs_a_sample(engine_name):
     with pytest.raises(ValueError, match="at least 1 sample"):
         audit("pendulum1", engine_name, samples=0)
+
+
+def test_audit_in_a_plant_joint_order_that_is_not_the_files(engine_name, tol):
+    """The plant's joint order is everywhere's order: PyBullet's mass matrix and bias came back in its own joint
+    order (pendulum3 listed as joint3, joint1, joint2 audited M 2.5 and bias 3.9 on PyBullet)."""
+    base = plants.get("pendulum3")
+    permuted = plants.Plant.from_urdf(base.urdf, name="pendulum3_permuted", joints=("joint3", "joint1", "joint2"))
+    result = audit(permuted, engine_name, samples=5)
+    assert result.mass_rel_err <= tol.AUDIT_MASS_REL and result.bias_rel_err <= tol.AUDIT_BIAS_REL, result
+    assert result.qdd_rel_err <= tol.AUDIT_QDD_REL, result
