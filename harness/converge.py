@@ -181,11 +181,10 @@ def _simple_spec(spec: Mapping[str, Any]) -> "CaseSpec":
     n = plant.n
 
     def vector(key, default):
+        from plants.validate import joint_vector
+
         value = spec.get(key)
-        arr = np.asarray(default if value is None else value, dtype=float)
-        if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-            raise ConvergeError(f"case spec: {key} = {value!r} must be {n} finite numbers")
-        return arr
+        return joint_vector(default if value is None else value, n, key, error=ConvergeError, where="case spec")
 
     q0, qd0 = vector("q0", plant.q0), vector("qd0", plant.qd0)
     if plant.constraints:  # start on the constraint manifold, moving along it

@@ -222,11 +222,11 @@ def _check_tolerances(values: Mapping[str, Any], where: str, source: str) -> Non
 
 
 def _vector(values: Any, n: int, what: str, where: str) -> list[float]:
-    ok = isinstance(values, list) and len(values) == n and all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values)
-    if not ok:
-        raise ExperimentError(f"{where}: {what} = {values!r} must be {n} finite numbers (rad)")
-    return [float(v) for v in values]
+    from plants.validate import joint_vector
+
+    if not isinstance(values, list):
+        raise ExperimentError(f"{where}: {what} = {values!r} must be an array of {n} finite numbers (rad)")
+    return joint_vector(values, n, what, error=ExperimentError, where=where).tolist()
 
 
 def _grid(scenario: Mapping[str, Any], key: str, default: Any) -> list:

@@ -163,12 +163,9 @@ def _limits(torque_limits, plant: "Plant") -> np.ndarray | None:
 
 
 def _state_vector(values, n: int, what: str) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
-    if arr.shape != (n,):
-        raise LoopError(f"{what} has shape {arr.shape}; the plant has {n} joints")
-    if not np.all(np.isfinite(arr)):
-        raise LoopError(f"{what} = {arr.tolist()} contains NaN or infinite values")
-    return arr
+    from plants.validate import joint_vector
+
+    return joint_vector(values, n, what, error=LoopError)
 
 
 def simulate(

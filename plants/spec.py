@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
+from plants.validate import joint_vector
 from plants.urdf import FRICTION_POLICIES, PreparedURDF, URDFError, _cache_dir, prepare, read_urdf
 
 if TYPE_CHECKING:
@@ -25,13 +26,8 @@ class PlantError(ValueError):
 def _vector(values, n: int, what: str, plant: str, *, positive: bool = False) -> tuple[float, ...] | None:
     if values is None:
         return None
-    arr = np.broadcast_to(np.asarray(values, dtype=float), (n,)) if np.ndim(values) == 0 else np.asarray(values, dtype=float)
-    if arr.shape != (n,):
-        raise PlantError(f"plant {plant!r}: {what} has {arr.size} values, the plant has {n} joints")
-    if not np.all(np.isfinite(arr)) and not (positive and np.all(~np.isnan(arr))):
-        raise PlantError(f"plant {plant!r}: {what} = {arr.tolist()} contains NaN or infinite values")
-    if positive and np.any(arr <= 0):
-        raise PlantError(f"plant {plant!r}: {what} = {arr.tolist()} must be > 0")
+    arr = joint_vector(values, n, what, error=PlantError, where=f"plant {plant!r}", broadcast=True, positive=positive,
+                       allow_inf=positive)
     return tuple(float(v) for v in arr)
 
 
@@ -166,10 +162,7 @@ class Plant:
         if not self.name or not isinstance(self.name, str):
             raise PlantError("a plant needs a non-empty name")
         for what, values in (("q0", self.q0), ("qd0", self.qd0)):
-            if len(values) != self.n:
-                raise PlantError(f"plant {self.name!r}: {what} has {len(values)} values, the plant has {self.n} joints")
-            if not all(math.isfinite(v) for v in values):
-                raise PlantError(f"plant {self.name!r}: {what} = {list(values)} contains NaN or infinite values")
+            joint_vector(values, self.n, what, error=PlantError, where=f"plant {self.name!r}")
         _locked_joints(dict(self.locked_joints), self.name)
         _check_friction(self.friction, self.name)
         for constraint in self.constraints:

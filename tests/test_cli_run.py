@@ -80,7 +80,7 @@ BAD_FILES = {
     "wrong type": (experiment().replace("duration = 0.2", 'duration = "5"'), ["scenario[0].duration", "'5'", "integer/float"]),
     "unknown plant": (experiment(plant='plant = "pendulum7"'), ["'pendulum7'", "known plants", "pendulum1"]),
     "control_dt not a multiple of dt": (experiment(extra="control_dt = 2.5e-3"), ["control_dt = 0.0025", "whole multiple of dt = 0.001"]),
-    "nan in q0": (experiment(extra="q0 = [nan]"), ["scenario 's'", "q0 = [nan]", "1 finite numbers"]),
+    "nan in q0": (experiment(extra="q0 = [nan]"), ["scenario 's'", "q0 = [nan]", "NaN or infinite"]),
     "invalid TOML": (experiment().replace("target = [0.3]", "target = [0.3"), ["not valid TOML", "line"]),
 }
 

@@ -590,10 +590,9 @@ class EngineBase(metaclass=_EngineMeta):
 
     @staticmethod
     def _vector(values, n: int, what: str) -> np.ndarray:
-        arr = np.asarray(values, dtype=float)
-        if arr.shape != (n,):
-            raise ValueError(f"{what} must have shape ({n},), got {arr.shape}")
-        return arr
+        from plants.validate import joint_vector
+
+        return joint_vector(values, n, what)
 
     def raw_loop(self, steps: int) -> float:
         """Seconds for ``steps`` iterations of: apply a torque, step, read (q, q') through the simulator's

@@ -166,12 +166,12 @@ def test_wrong_joints_list(joints):
 @pytest.mark.parametrize(
     "kwargs, fragment",
     [
-        ({"torque_limits": (1.0, 2.0, 3.0)}, "torque_limits has 3 values"),
+        ({"torque_limits": (1.0, 2.0, 3.0)}, "torque_limits = (1.0, 2.0, 3.0) has 3 values"),
         ({"torque_limits": (1.0, 0.0)}, "must be > 0"),
         ({"torque_limits": (1.0, math.nan)}, "NaN"),
         ({"torque_limits": "max"}, "torque_limits='max'"),
         ({"q0": (math.nan, 0.0)}, "q0"),
-        ({"q0": (0.0, 0.0, 0.0)}, "q0 has 3 values"),
+        ({"q0": (0.0, 0.0, 0.0)}, "q0 = (0.0, 0.0, 0.0) has 3 values"),
         ({"qd0": (math.inf, 0.0)}, "qd0"),
     ],
     ids=["torque_limits_length", "torque_limit_zero", "torque_limit_nan", "torque_limits_word", "q0_nan", "q0_length", "qd0_inf"],
@@ -193,7 +193,7 @@ def test_with_validates():
     assert plant.with_(q0=(0.1, 0.2)).q0 == (0.1, 0.2)
     with pytest.raises(PlantError, match="NaN"):
         plant.with_(q0=(math.nan, 0.0))
-    with pytest.raises(PlantError, match="q0 has 1 values"):
+    with pytest.raises(PlantError, match=r"q0 = \(0.1,\) has 1 values"):
         plant.with_(q0=(0.1,))
 
 
