@@ -61,6 +61,11 @@ from harness.engines.base import (
 
 #: simxval integrator name -> Drake integration scheme of the continuous plant (SimulatorConfig)
 CONTINUOUS_SCHEMES = {"rk3": "runge_kutta3", "implicit_euler": "implicit_euler"}
+#: The error-controlled integrators' smallest step, as a fraction of dt. Drake's default (none) lets a diverging
+#: run crawl: pendulum3 under 1e9 N m took 228 s for its first 1 ms step with rk3 (implicit Euler: over 300 s);
+#: at 1e-6 dt Drake raises after 5169 rk3 steps (0.8 s). Normal runs stay far above it: rk3 at accuracy 1e-10
+#: averages dt / 25 on pendulum3.
+MIN_STEP_FRACTION = 1e-6
 
 #: Drake's defaults that ``load_plant`` neutralises, by name (``restore`` puts them back, for the tests that
 #: measure what each one does)
@@ -240,15 +245,25 @@ class DrakeEngine(EngineBase):
             integration_scheme=CONTINUOUS_SCHEMES[self.settings.integrator], max_step_size=dt, accuracy=accuracy,
             use_error_control=error_control, publish_every_time_step=False)
         self.simulator = Simulator(self.mbp, self.context)
-        ApplySimulatorConfig(self._simulator_config, self.simulator)
-        self.simulator.Initialize()
+        self._new_integrator()
         control = f"error-controlled, accuracy {accuracy:g} (Drake default 1e-4)" if error_control else "fixed steps"
         self.neutralised += [
             f"continuous plant integrated by Drake's Simulator, {CONTINUOUS_SCHEMES[self.settings.integrator]}, "
             f"{control}, largest step dt = {dt} s (Drake default 0.1 s); one AdvanceTo per physics step",
             _TORQUE_PORT,
             "set_state restarts the simulator at t = 0 with a new integrator, so a re-run repeats bit for bit",
+            f"smallest integrator step {MIN_STEP_FRACTION:g} dt, below which it raises (Drake default: none, so a "
+            "diverging run crawls for minutes)",
         ]
+
+    def _new_integrator(self) -> None:
+        """A fresh integrator from the config (ApplySimulatorConfig replaces it, so its own settings follow) and
+        the simulator initialised."""
+        ApplySimulatorConfig(self._simulator_config, self.simulator)
+        integrator = self.simulator.get_mutable_integrator()
+        integrator.set_requested_minimum_step_size(MIN_STEP_FRACTION * self.settings.dt)
+        integrator.set_throw_on_minimum_step_size_violation(True)
+        self.simulator.Initialize()
 
     # -- constraints (discrete SAP plant only)
     def _discrete_plant_required(self, constraint) -> None:
@@ -319,9 +334,7 @@ class DrakeEngine(EngineBase):
         self.context.SetTime(0.0)
         self.mbp.SetPositionsAndVelocities(self.context, x)
         self._steps = 0
-        # a new integrator: Initialize alone keeps the old one's step size (a re-run then differs by ~5e-8 rad)
-        ApplySimulatorConfig(self._simulator_config, self.simulator)
-        self.simulator.Initialize()
+        self._new_integrator()  # Initialize alone keeps the old one's step size (a re-run then differs by ~5e-8 rad)
 
     def _read_state(self) -> tuple[np.ndarray, np.ndarray]:
         x = self.mbp.GetPositionsAndVelocities(self.context)  # a fresh array
@@ -346,7 +359,8 @@ class DrakeEngine(EngineBase):
                 self._steps += 1
                 self.simulator.AdvanceTo(self._steps * self.settings.dt)
         except RuntimeError as exc:  # e.g. the integrator's step size fell below its minimum
-            raise PhysicsError(f"engine 'drake': {exc}") from None
+            first_sentence = str(exc).split(". ")[0].strip()
+            raise PhysicsError(f"engine 'drake' at t = {self.context.get_time():.6g} s: {first_sentence}") from None
 
     def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
         # the input port keeps its value: set once for the whole undamped interval

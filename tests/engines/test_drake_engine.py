@@ -19,7 +19,7 @@ import pytest
 
 import harness
 import plants
-from harness.engines import EngineError, EngineSettings, UnsupportedFeatureError
+from harness.engines import EngineError, EngineSettings, PhysicsError, UnsupportedFeatureError
 
 pytest.importorskip("pydrake")
 from harness.engines import drake_engine  # noqa: E402  (after the skip: the module imports pydrake)
@@ -320,6 +320,18 @@ def test_continuous_mode_settings_recorded(make):
     assert native["simulator"] == {"integration_scheme": "runge_kutta3", "max_step_size": 5e-4, "accuracy": 1e-6,
                                    "use_error_control": True}
     assert record["settings"]["options"]["drake_accuracy"] == 1e-6
+
+
+@pytest.mark.parametrize("integrator", ["rk3", "implicit_euler"])
+def test_continuous_runaway_raises_at_the_smallest_step(integrator):
+    engine = harness.make_engine("drake", plants.get("pendulum3"), EngineSettings(integrator=integrator))
+    try:
+        with pytest.raises(PhysicsError, match="smaller than minimum allowed"):
+            engine.step(np.full(3, 1e9))  # N m
+        # measured 5169 (rk3) and 123 (implicit Euler) steps; without the smallest step, rk3 crawled for 228 s
+        assert engine.simulator.get_integrator().get_num_steps_taken() < 20000
+    finally:
+        engine.close()
 
 
 @pytest.mark.parametrize("integrator", ["rk3", "implicit_euler"])
