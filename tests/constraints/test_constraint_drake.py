@@ -3,9 +3,12 @@
 Drake's SAP solver models ball and coupler constraints as near-rigid with a regularisation fixed inside Drake
 (beta = 0.1, relaxation time = the time step): the time step is the one setting that acts on them, and the
 plant-wide ``set_sap_near_rigid_threshold`` and the discrete contact approximation do not (they concern
-contact). The violations of the issue's 5 s runs (fourbar, pendulum3_coupled at 1 ms and 0.5 ms) are checked
-by the engine-parametrised tests in test_constraint_engines.py, Drake included; measured there: fourbar
-2.2e-8 m (1 ms) and 5.6e-9 m (0.5 ms), pendulum3_coupled 4.7e-9 and 1.2e-9 rad.
+contact). Near-rigid is not rigid: under a steady load the pin keeps an offset of ~1.5e-8 m on the fourbar
+(DART decays to 4e-14 m, PyBullet to 5e-10 m), which puts Drake 4.3e-8 rad from both in the paper's fourbar
+runs (they are 2.3e-9 rad apart), shrinking like dt^2. The violations of the issue's 5 s runs (fourbar,
+pendulum3_coupled at 1 ms and 0.5 ms) are checked by the engine-parametrised tests in test_constraint_engines.py,
+Drake included; measured there: fourbar 2.2e-8 m (1 ms) and 5.6e-9 m (0.5 ms), pendulum3_coupled 4.7e-9 and
+1.2e-9 rad.
 """
 
 from __future__ import annotations
@@ -124,7 +127,7 @@ def coupled_runs():
     return model, q0, runs
 
 
-def test_drake_coupler_is_exact(coupled_runs):
+def test_drake_coupler_is_exact_to_a_few_nanoradians(coupled_runs):
     model, q0, runs = coupled_runs
     assert np.max(np.abs(runs["drake"] - q0)) > 0.4  # the coupled mode moved (measured 0.494 rad)
     # measured max |q2 - q1| 1.07e-9 rad (PyBullet 9.2e-10, MuJoCo 1.5e-6, DART 4.6e-4)
@@ -135,8 +138,8 @@ def test_drake_coupler_is_exact(coupled_runs):
 
 def test_dart_coupler_judged_against_two_exact_engines(coupled_runs):
     """DART's coupling xfail (test_constraint_engines.py) is DART's error, not a loose bound: Drake and PyBullet,
-    two independent exact couplers, agree with each other and with the exact KKT run to ~1e-9 rad, and DART
-    sits 3.2e-4 rad from all three."""
+    two independent couplers exact to ~1e-9 rad, agree with each other and with the exact KKT run to 1.3e-9 rad,
+    and DART sits 3.2e-4 rad from all three."""
     _, _, runs = coupled_runs
     if not {"dart", "pybullet"} <= set(runs):
         pytest.skip("needs DART and PyBullet")
