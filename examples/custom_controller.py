@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import controllers
+import harness
 from harness.experiments import parse
 from harness.runner import run_experiment
 
@@ -64,4 +65,4 @@ with tempfile.TemporaryDirectory() as out:
     summary = run_experiment(experiment, out, executor="serial", progress=False)
     print(f"{summary.cases} cases, statuses {summary.statuses}, {summary.independent}/{summary.groups} engine-independent")
     print((Path(out) / "report.md").read_text().splitlines()[4])
-    assert summary.statuses == {"ok": 3} and summary.independent == 1
+    assert summary.statuses == {"ok": len(harness.engine_names())} and summary.independent == 1
