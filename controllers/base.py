@@ -3,6 +3,13 @@
 A controller never sees an engine. Each control tick (every ``control_dt`` seconds) the harness gives it a
 :class:`Measurement` and applies the torque it returns (after the harness's own torque limits) until the
 next tick. Model-based controllers may use the plant's Pinocchio reference model (``plant.reference()``).
+
+The batched closed loop (``harness.simulate_batch``) runs B cases in lock-step and hands a whole tick of them to
+one :class:`BatchController` as a :class:`BatchMeasurement` (the same fields with a leading batch axis). A
+controller class opts in with a classmethod ``batch(instances) -> BatchController`` that builds one batched
+controller from B instances already reset (their parameters may differ: a gain sweep is one batch); a class
+without it runs case by case, with the same results (``controllers.batch``). Estimators follow the same pattern
+(``batch(instances) -> BatchEstimator``).
 """
 
 from __future__ import annotations
@@ -43,6 +50,43 @@ class Measurement:
     tau_applied: np.ndarray
 
 
+@dataclass(frozen=True)
+class BatchMeasurement:
+    """One control tick of B cases in lock-step: the fields of :class:`Measurement` with a leading batch axis.
+
+    Attributes:
+        t: time of the tick in s (shared: the cases tick together).
+        q, q_ref, qd_ref, qdd_ref, qd_true, qdd_true, tau_applied: (B, n) arrays, row i being case i's
+            :class:`Measurement` field (same units and restrictions). The arrays are fresh every tick and never
+            written afterwards, so a controller may keep them.
+    """
+
+    t: float
+    q: np.ndarray
+    q_ref: np.ndarray
+    qd_ref: np.ndarray
+    qdd_ref: np.ndarray
+    qd_true: np.ndarray
+    qdd_true: np.ndarray
+    tau_applied: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """B, the number of cases."""
+        return len(self.q)
+
+    def row(self, i: int) -> Measurement:
+        """Case i's :class:`Measurement` (row views of the batch's arrays)."""
+        return Measurement(t=self.t, q=self.q[i], q_ref=self.q_ref[i], qd_ref=self.qd_ref[i], qdd_ref=self.qdd_ref[i],
+                           qd_true=self.qd_true[i], qdd_true=self.qdd_true[i], tau_applied=self.tau_applied[i])
+
+    def take(self, rows) -> "BatchMeasurement":
+        """The measurement of the cases ``rows`` (an index array into the batch), in that order."""
+        return BatchMeasurement(t=self.t, q=self.q[rows], q_ref=self.q_ref[rows], qd_ref=self.qd_ref[rows],
+                                qdd_ref=self.qdd_ref[rows], qd_true=self.qd_true[rows], qdd_true=self.qdd_true[rows],
+                                tau_applied=self.tau_applied[rows])
+
+
 @runtime_checkable
 class Controller(Protocol):
     """A discrete-time joint torque controller.
@@ -77,3 +121,35 @@ class Estimator(Protocol):
     def update(self, measurement: Measurement) -> tuple[np.ndarray, np.ndarray]: ...
 
     def describe(self) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class BatchController(Protocol):
+    """B controllers evaluated together, built by a controller class's ``batch(instances)`` classmethod from B
+    instances that were each ``reset`` for their own case (same plant and control_dt, any parameters).
+
+    ``compute(m)`` takes a :class:`BatchMeasurement` of the B cases still running and returns their torques
+    (B, n) in N m; row i must equal what instance i's own ``compute`` would return for ``m.row(i)``, bit for bit
+    where the arithmetic is elementwise. ``keep(rows)`` drops every case but ``rows`` (increasing indices into the
+    current batch), keeping their internal state: the loop calls it when cases stop (diverged, or at their end),
+    so later ticks carry fewer rows. ``size`` is the current B.
+    """
+
+    size: int
+
+    def compute(self, measurement: BatchMeasurement) -> np.ndarray: ...
+
+    def keep(self, rows: np.ndarray) -> None: ...
+
+
+@runtime_checkable
+class BatchEstimator(Protocol):
+    """B estimators updated together (an estimator class's ``batch(instances)`` classmethod, from reset
+    instances): ``update(m)`` returns ``(qd_hat, qdd_hat)``, each (B, n), row i equal to instance i's own update
+    for ``m.row(i)``; ``keep(rows)`` as for :class:`BatchController`."""
+
+    size: int
+
+    def update(self, measurement: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def keep(self, rows: np.ndarray) -> None: ...

@@ -7,7 +7,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controllers._common import check_dt, check_measurement, gain, jsonable, not_reset, per_joint
-from controllers.base import Measurement
+from controllers.base import BatchMeasurement, Measurement
+from controllers.batch import batch_estimators, check_batch_shape, shared, stacked
 from controllers.estimators import make_estimator
 
 if TYPE_CHECKING:
@@ -54,8 +55,44 @@ class ComputedTorque:
         qdd_cmd = np.asarray(m.qdd_ref) - self._kd * (qd - np.asarray(m.qd_ref)) - self._kp * (q - np.asarray(m.q_ref))
         return self._ref.inverse_dynamics(q, qd, qdd_cmd)
 
+    @classmethod
+    def batch(cls, instances: list["ComputedTorque"]) -> "ComputedTorqueBatch":
+        """One :class:`controllers.base.BatchController` for B reset instances (gains and estimators may differ)."""
+        return ComputedTorqueBatch(instances)
+
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "kp": jsonable(self.kp), "kd": jsonable(self.kd), "estimator": self.estimator.describe()}
 
     def __repr__(self) -> str:
         return f"ComputedTorque(kp={jsonable(self.kp)!r}, kd={jsonable(self.kd)!r}, estimator={self.estimator!r})"
+
+
+class ComputedTorqueBatch:
+    """B computed-torque controllers in one: the commanded acceleration on (B, n) arrays, then the reference
+    model's ``inverse_dynamics_batch`` (Pinocchio's RNEA per case, in one call where Pinocchio offers it), so each
+    row is bit-identical to the scalar form."""
+
+    def __init__(self, instances: list[ComputedTorque]) -> None:
+        for instance in instances:
+            if instance._ref is None:
+                raise not_reset(instance.name)
+        self.name = instances[0].name
+        self._n = shared(instances, "_n", self.name)
+        self._ref = instances[0]._ref
+        self._kp = stacked(instances, "_kp")
+        self._kd = stacked(instances, "_kd")
+        self.estimator = batch_estimators([instance.estimator for instance in instances])
+        self.size = len(instances)
+
+    def compute(self, measurement: BatchMeasurement) -> np.ndarray:
+        m = measurement
+        check_batch_shape(m, self.size, self._n, self.name)
+        qd, _ = self.estimator.update(m)
+        q = np.asarray(m.q, dtype=float)
+        qdd_cmd = np.asarray(m.qdd_ref) - self._kd * (qd - np.asarray(m.qd_ref)) - self._kp * (q - np.asarray(m.q_ref))
+        return self._ref.inverse_dynamics_batch(q, qd, qdd_cmd)
+
+    def keep(self, rows) -> None:
+        self._kp, self._kd = self._kp[rows], self._kd[rows]
+        self.estimator.keep(rows)
+        self.size = len(rows)

@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controllers._common import ControllerError, check_dt, check_measurement, gain, not_reset
-from controllers.base import Measurement
-from controllers.model_free import ModelFree
+from controllers.base import BatchMeasurement, Measurement
+from controllers.model_free import ModelFree, ModelFreeBatch
 
 if TYPE_CHECKING:
     from plants import Plant
@@ -74,6 +74,15 @@ class ConstrainedModelFree(ModelFree):
             self._u = u - (self._gamma_dt @ e if self._matrix else self._gamma_dt * e)  # rho = 0: exactly ModelFree
         return self._u.copy()
 
+    def batch_key(self) -> tuple:
+        """As ModelFree's, and whether rho is zero (rho = 0 runs ModelFree's update exactly)."""
+        return (*super().batch_key(), bool(self.rho))
+
+    @classmethod
+    def batch(cls, instances: list["ConstrainedModelFree"]) -> "ConstrainedModelFreeBatch":
+        """One batched controller for B reset instances; row i bit-identical to instance i's compute."""
+        return ConstrainedModelFreeBatch(instances)
+
     def describe(self) -> dict[str, Any]:
         out = super().describe()
         out["name"] = self.name
@@ -82,3 +91,35 @@ class ConstrainedModelFree(ModelFree):
 
     def __repr__(self) -> str:
         return super().__repr__().replace("ModelFree(", f"ConstrainedModelFree(rho={self.rho!r}, ", 1)
+
+
+class ConstrainedModelFreeBatch(ModelFreeBatch):
+    """B constrained model-free controllers in one: eq. 66 on (B, n) arrays. J(q) comes from the constraint
+    model case by case (Pinocchio has no batched Jacobian here), with the scalar form's own products."""
+
+    def __init__(self, instances: list[ConstrainedModelFree]) -> None:
+        for instance in instances:
+            if instance._constraints is None:
+                raise not_reset(instance.name)
+        super().__init__(instances)
+        self._constraints = instances[0]._constraints
+        self._has_rho = bool(instances[0].rho)
+        self._rho = np.array([[instance.rho] for instance in instances])  # (B, 1)
+
+    def compute(self, measurement: BatchMeasurement) -> np.ndarray:
+        e, u = self._error_and_input(measurement)
+        if self._has_rho:
+            jacobian = self._constraints.jacobian
+            phi_u = np.empty_like(u)
+            for i, q in enumerate(np.asarray(measurement.q, dtype=float)):
+                jac = jacobian(q)
+                phi_u[i] = jac.T @ (jac @ u[i])
+            gamma_e = self._times(self._gamma, e) if self._matrix else self._gamma * e
+            self._u = u - self._dt * (gamma_e + self._rho * phi_u)  # eq. 66
+        else:
+            self._u = u - (self._times(self._gamma_dt, e) if self._matrix else self._gamma_dt * e)
+        return self._u.copy()
+
+    def keep(self, rows) -> None:
+        super().keep(rows)
+        self._rho = self._rho[rows]

@@ -18,6 +18,12 @@ loop, though, a lagging estimator lowers the usable gamma far below ``gamma_boun
 
 Use :func:`make_estimator` to build one from a name (``ESTIMATORS`` lists them) and keyword parameters.
 scipy is imported only by the estimators that need it, when they are reset.
+
+Every built-in estimator also has a vectorised form for the batched loop: ``Cls.batch(instances)`` builds one
+:class:`controllers.base.BatchEstimator` from B reset instances (``batch_key()`` says which instances can share
+one: the same time step, savgol window and order, Levant substeps). Its rows are bit-identical to the instances'
+own updates: the arithmetic is elementwise, and the savgol and Kalman products run as stacked ``numpy.matmul``
+calls, which make the same BLAS call per case as the scalar form.
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import Estimator, Measurement
+from controllers.base import BatchMeasurement, Estimator, Measurement
+from controllers.batch import check_batch_shape, shared, stacked
 from plants.registry import Registry, UnknownNameError, accept_class
 
 __all__ = [
@@ -106,6 +113,11 @@ class Ideal(_Base):
         self._q(measurement)
         return (np.array(measurement.qd_true, dtype=float), np.array(measurement.qdd_true, dtype=float))
 
+    @classmethod
+    def batch(cls, instances: list["Ideal"]) -> "_IdealBatch":
+        """The vectorised form of B reset instances (see :class:`controllers.base.BatchEstimator`)."""
+        return _IdealBatch(instances)
+
 
 class FiniteDifference(_Base):
     """Backward differences of the measured positions.
@@ -135,6 +147,14 @@ class FiniteDifference(_Base):
         qdd = (q - 2.0 * self._q1 + self._q2) / self._dt**2
         self._q2, self._q1 = self._q1, q.copy()
         return qd, qdd
+
+    def batch_key(self) -> tuple:
+        return (self._dt,)
+
+    @classmethod
+    def batch(cls, instances: list["FiniteDifference"]) -> "_FiniteDifferenceBatch":
+        """The vectorised form of B reset instances with one time step."""
+        return _FiniteDifferenceBatch(instances)
 
 
 class SavitzkyGolay(_Base):
@@ -188,6 +208,14 @@ class SavitzkyGolay(_Base):
         order = (np.arange(w) + self._head) % w
         hist = self._buf[order]
         return self._c1 @ hist, self._c2 @ hist
+
+    def batch_key(self) -> tuple:
+        return (self.window, self.order, self._dt)
+
+    @classmethod
+    def batch(cls, instances: list["SavitzkyGolay"]) -> "_SavitzkyGolayBatch":
+        """The vectorised form of B reset instances with one window, order and time step."""
+        return _SavitzkyGolayBatch(instances)
 
 
 class Levant(_Base):
@@ -265,6 +293,21 @@ class Levant(_Base):
         self._f_prev = f
         return z1.copy(), z2.copy()
 
+    def _scaled_gains(self) -> tuple[float, float, float]:
+        """(l2 L^(1/3), l1 L^(1/2), l0 L), as update computes them."""
+        l2, l1, l0 = self.GAINS
+        L = self.L
+        return l2 * L ** (1.0 / 3.0), l1 * L**0.5, l0 * L
+
+    def batch_key(self) -> tuple:
+        return (self.substeps, self.interpolate, self._dt)
+
+    @classmethod
+    def batch(cls, instances: list["Levant"]) -> "_LevantBatch":
+        """The vectorised form of B reset instances with one substep count, input mode and time step (L may
+        differ)."""
+        return _LevantBatch(instances)
+
 
 class Kalman(_Base):
     """Per-joint constant-acceleration Kalman filter with its steady-state gain.
@@ -335,6 +378,141 @@ class Kalman(_Base):
         x = x + self._K * (q - x[:, 0])[:, None]
         self._x = x
         return x[:, 1].copy(), x[:, 2].copy()
+
+    def batch_key(self) -> tuple:
+        return (self._dt,)
+
+    @classmethod
+    def batch(cls, instances: list["Kalman"]) -> "_KalmanBatch":
+        """The vectorised form of B reset instances with one time step (the gains may differ)."""
+        return _KalmanBatch(instances)
+
+
+# -- vectorised forms (one object for B reset instances; row i behaves as instance i)
+
+
+class _EstimatorBatchBase:
+    def __init__(self, instances: list[_Base]) -> None:
+        for instance in instances:
+            if instance._n is None:
+                raise EstimatorError(f"{instance.name}: batch() called before reset(n, dt, q0)")
+        self.name = instances[0].name
+        self._n = shared(instances, "_n", self.name)
+        self._dt = shared(instances, "_dt", self.name)
+        self.size = len(instances)
+
+    def _q(self, measurement: BatchMeasurement) -> np.ndarray:
+        check_batch_shape(measurement, self.size, self._n, self.name)
+        return np.asarray(measurement.q, dtype=float)
+
+    def _take(self, rows, *attributes: str) -> None:
+        for attribute in attributes:
+            setattr(self, attribute, getattr(self, attribute)[rows])
+        self.size = len(rows)
+
+
+class _IdealBatch(_EstimatorBatchBase):
+    def update(self, measurement: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]:
+        self._q(measurement)
+        return (np.array(measurement.qd_true, dtype=float), np.array(measurement.qdd_true, dtype=float))
+
+    def keep(self, rows) -> None:
+        self.size = len(rows)
+
+
+class _FiniteDifferenceBatch(_EstimatorBatchBase):
+    def __init__(self, instances: list[FiniteDifference]) -> None:
+        super().__init__(instances)
+        self._q1 = stacked(instances, "_q1")
+        self._q2 = stacked(instances, "_q2")
+
+    def update(self, measurement: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]:
+        q = self._q(measurement)
+        qd = (q - self._q1) / self._dt
+        qdd = (q - 2.0 * self._q1 + self._q2) / self._dt**2
+        self._q2, self._q1 = self._q1, q.copy()
+        return qd, qdd
+
+    def keep(self, rows) -> None:
+        self._take(rows, "_q1", "_q2")
+
+
+class _SavitzkyGolayBatch(_EstimatorBatchBase):
+    def __init__(self, instances: list[SavitzkyGolay]) -> None:
+        super().__init__(instances)
+        self.window = shared(instances, "window", self.name)
+        self._head = shared(instances, "_head", self.name)
+        self._c1, self._c2 = instances[0]._c1, instances[0]._c2
+        self._buf = stacked(instances, "_buf")  # (B, window, n)
+
+    def update(self, measurement: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]:
+        q = self._q(measurement)
+        w = self.window
+        self._buf[:, self._head] = q
+        self._head = (self._head + 1) % w
+        order = (np.arange(w) + self._head) % w
+        hist = np.ascontiguousarray(self._buf[:, order])  # (B, window, n); C order, as the scalar form's hist
+        return self._c1 @ hist, self._c2 @ hist  # stacked: the scalar form's product, once per case
+
+    def keep(self, rows) -> None:
+        self._take(rows, "_buf")
+
+
+class _LevantBatch(_EstimatorBatchBase):
+    def __init__(self, instances: list[Levant]) -> None:
+        super().__init__(instances)
+        self.substeps = shared(instances, "substeps", self.name)
+        self.interpolate = shared(instances, "interpolate", self.name)
+        if len({instance._f_prev is None for instance in instances}) > 1:
+            raise EstimatorError("levant: instances of one batch must all have had the same number of samples")
+        self._started = instances[0]._f_prev is not None
+        self._f_prev = stacked(instances, "_f_prev") if self._started else None
+        gains = np.array([instance._scaled_gains() for instance in instances])  # (B, 3), each as update computes it
+        self._a2, self._a1, self._a0 = (gains[:, i : i + 1] for i in range(3))
+        self._z0, self._z1, self._z2 = (stacked(instances, name) for name in ("_z0", "_z1", "_z2"))
+
+    def update(self, measurement: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]:
+        f = self._q(measurement)
+        a2, a1, a0 = self._a2, self._a1, self._a0
+        h = self._dt / self.substeps
+        z0, z1, z2 = self._z0, self._z1, self._z2
+        f_prev = self._f_prev if self._f_prev is not None else f
+        for i in range(self.substeps):  # Levant.update, row by row in one expression
+            e0 = z0 - (f_prev + (i + 1) / self.substeps * (f - f_prev) if self.interpolate else f)
+            v0 = -a2 * np.abs(e0) ** (2.0 / 3.0) * np.sign(e0) + z1
+            e1 = z1 - v0
+            v1 = -a1 * np.sqrt(np.abs(e1)) * np.sign(e1) + z2
+            z0 = z0 + h * v0
+            z1 = z1 + h * v1
+            z2 = z2 - h * a0 * np.sign(z2 - v1)
+        self._z0, self._z1, self._z2 = z0, z1, z2
+        self._f_prev = f
+        return z1.copy(), z2.copy()
+
+    def keep(self, rows) -> None:
+        self._take(rows, "_a2", "_a1", "_a0", "_z0", "_z1", "_z2")
+        if self._f_prev is not None:
+            self._f_prev = self._f_prev[rows]
+
+
+class _KalmanBatch(_EstimatorBatchBase):
+    def __init__(self, instances: list[Kalman]) -> None:
+        super().__init__(instances)
+        self._first = shared(instances, "_first", self.name)
+        self._F = instances[0]._F
+        self._K = stacked(instances, "_K")  # (B, n, 3)
+        self._x = stacked(instances, "_x")  # (B, n, 3)
+
+    def update(self, measurement: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]:
+        q = self._q(measurement)
+        x = self._x if self._first else self._x @ self._F.T  # stacked: the scalar form's product, once per case
+        self._first = False
+        x = x + self._K * (q - x[:, :, 0])[:, :, None]
+        self._x = x
+        return x[:, :, 1].copy(), x[:, :, 2].copy()
+
+    def keep(self, rows) -> None:
+        self._take(rows, "_K", "_x")
 
 
 def _per_joint(value, n: int, what: str) -> np.ndarray:

@@ -39,7 +39,8 @@ from controllers._common import (
     not_reset,
     per_joint,
 )
-from controllers.base import Measurement
+from controllers.base import BatchMeasurement, Measurement
+from controllers.batch import batch_estimators, check_batch_shape, shared, stacked
 from controllers.estimators import make_estimator
 
 if TYPE_CHECKING:
@@ -190,6 +191,18 @@ class ModelFree:
         self._first = False
         return e, u
 
+    def batch_key(self) -> tuple:
+        """Instances share a vectorised batch when both have a matrix gain or neither, and the same anti_windup."""
+        if self._u is None:
+            raise not_reset(self.name)
+        return (self._matrix, self.anti_windup)
+
+    @classmethod
+    def batch(cls, instances: list["ModelFree"]) -> "ModelFreeBatch":
+        """One :class:`controllers.base.BatchController` for B reset instances (gains, u0 and estimators may
+        differ); row i is bit-identical to instance i's own compute."""
+        return ModelFreeBatch(instances)
+
     def describe(self) -> dict[str, Any]:
         return {
             "name": self.name,
@@ -206,3 +219,56 @@ class ModelFree:
             f"ModelFree(gamma={jsonable(self.gamma)!r}, kp={jsonable(self.kp)!r}, kd={jsonable(self.kd)!r}, "
             f"estimator={self.estimator!r}, u0={jsonable(self.u0)!r}, anti_windup={self.anti_windup!r})"
         )
+
+
+class ModelFreeBatch:
+    """B model-free controllers in one: the law of :meth:`ModelFree.compute` on (B, n) arrays.
+
+    Scalar and per-joint gains are (B, n) and the update is elementwise; matrix gains are (B, n, n) and
+    ``numpy.matmul`` of the stack makes, per case, the matrix-vector product the scalar form makes. The estimators
+    are batched with :func:`controllers.batch.batch_estimators` (attribute ``estimator``)."""
+
+    def __init__(self, instances: list[ModelFree]) -> None:
+        for instance in instances:
+            if instance._u is None:
+                raise not_reset(instance.name)
+        first = instances[0]
+        self.name = first.name
+        self._n = shared(instances, "_n", self.name)
+        self._dt = shared(instances, "_dt", self.name)
+        self._matrix = shared(instances, "_matrix", self.name)
+        self.anti_windup = shared(instances, "anti_windup", self.name)
+        self._first = shared(instances, "_first", self.name)
+        self._gamma = stacked(instances, "_gamma")  # (B, n) or (B, n, n)
+        self._gamma_dt = stacked(instances, "_gamma_dt")
+        self._kp = stacked(instances, "_kp")
+        self._kd = stacked(instances, "_kd")
+        self._u = stacked(instances, "_u")
+        self.estimator = batch_estimators([instance.estimator for instance in instances])
+        self.size = len(instances)
+
+    def compute(self, measurement: BatchMeasurement) -> np.ndarray:
+        e, u = self._error_and_input(measurement)
+        self._u = u - (self._times(self._gamma_dt, e) if self._matrix else self._gamma_dt * e)
+        return self._u.copy()
+
+    @staticmethod
+    def _times(matrices: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+        """(B, n, n) @ (B, n) row by row, as one stacked matrix-vector product."""
+        return np.matmul(matrices, vectors[:, :, None])[:, :, 0]
+
+    def _error_and_input(self, m: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]:
+        check_batch_shape(m, self.size, self._n, self.name)
+        qd, qdd = self.estimator.update(m)
+        e = qdd - m.qdd_ref + self._kp * (np.asarray(m.q) - m.q_ref) + self._kd * (qd - m.qd_ref)
+        u = self._u
+        if self.anti_windup and not self._first:
+            u = np.asarray(m.tau_applied, dtype=float)
+        self._first = False
+        return e, u
+
+    def keep(self, rows) -> None:
+        for attribute in ("_gamma", "_gamma_dt", "_kp", "_kd", "_u"):
+            setattr(self, attribute, getattr(self, attribute)[rows])
+        self.estimator.keep(rows)
+        self.size = len(rows)

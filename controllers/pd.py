@@ -7,7 +7,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controllers._common import check_dt, check_measurement, gain, jsonable, not_reset, per_joint
-from controllers.base import Measurement
+from controllers.base import BatchMeasurement, Measurement
+from controllers.batch import batch_estimators, check_batch_shape, shared, stacked
 from controllers.estimators import make_estimator
 
 if TYPE_CHECKING:
@@ -56,6 +57,12 @@ class PD:
             tau = tau + self._ref.gravity(q)
         return tau
 
+    @classmethod
+    def batch(cls, instances: list["PD"]) -> "PDBatch":
+        """One :class:`controllers.base.BatchController` for B reset instances (gains, gravity compensation and
+        estimators may differ)."""
+        return PDBatch(instances)
+
     def describe(self) -> dict[str, Any]:
         return {
             "name": self.name,
@@ -70,3 +77,37 @@ class PD:
             f"PD(kp={jsonable(self.kp)!r}, kd={jsonable(self.kd)!r}, "
             f"gravity_compensation={self.gravity_compensation!r}, estimator={self.estimator!r})"
         )
+
+
+class PDBatch:
+    """B PD controllers in one: the PD law on (B, n) arrays; g(q) from the reference model case by case for the
+    cases that compensate gravity (the scalar form's own call)."""
+
+    def __init__(self, instances: list[PD]) -> None:
+        for instance in instances:
+            if instance._n is None:
+                raise not_reset(instance.name)
+        self.name = instances[0].name
+        self._n = shared(instances, "_n", self.name)
+        self._kp = stacked(instances, "_kp")
+        self._kd = stacked(instances, "_kd")
+        self._refs = [instance._ref for instance in instances]
+        self.estimator = batch_estimators([instance.estimator for instance in instances])
+        self.size = len(instances)
+
+    def compute(self, measurement: BatchMeasurement) -> np.ndarray:
+        m = measurement
+        check_batch_shape(m, self.size, self._n, self.name)
+        qd, _ = self.estimator.update(m)
+        q = np.asarray(m.q, dtype=float)
+        tau = -self._kp * (q - np.asarray(m.q_ref)) - self._kd * (qd - np.asarray(m.qd_ref))
+        for i, ref in enumerate(self._refs):
+            if ref is not None:
+                tau[i] = tau[i] + ref.gravity(q[i])
+        return tau
+
+    def keep(self, rows) -> None:
+        self._kp, self._kd = self._kp[rows], self._kd[rows]
+        self._refs = [self._refs[i] for i in rows]
+        self.estimator.keep(rows)
+        self.size = len(rows)

@@ -6,6 +6,9 @@ Authors of a new controller or estimator call these from their own tests::
     def test_conforms():
         check_controller(MyController(...), plants.get("pendulum3"))
 
+    def test_batch_form():  # a controller with a vectorised ``batch`` form (controllers.batch)
+        check_batch(lambda: [MyController(gain=g) for g in (1.0, 2.0, 3.0)], plants.get("pendulum3"))
+
 :func:`reference_loop` simulates a plant with its Pinocchio reference model (semi-implicit Euler,
 ``ReferenceDynamics.step_euler``) and builds the :class:`Measurement` objects the harness would; it is
 for unit tests of controllers, not a substitute for the engines.
@@ -19,7 +22,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from controllers.base import Controller, Estimator, Measurement
+from controllers.base import BatchMeasurement, Controller, Estimator, Measurement
 
 if TYPE_CHECKING:
     from plants import Plant
@@ -155,3 +158,77 @@ def check_controller(controller: Controller, plant: "Plant", duration: float = 0
     b = reference_loop(plant, controller, step_reference(target), duration, dt, noise_std=1e-4, seed=3)
     assert a.tau.shape == (len(a.t), plant.n)
     assert np.array_equal(a.tau, b.tau), f"{controller.name}: two runs after reset differ"
+
+
+def _walk(size: int, n: int, ticks: int, q0, seed: int) -> list[BatchMeasurement]:
+    """Seeded measurements of ``size`` cases: a random walk of q around q0 and random true velocities,
+    accelerations and applied torques (every field the loop fills)."""
+    rng = np.random.default_rng(seed)
+    q = np.asarray(q0, dtype=float) + np.cumsum(rng.normal(0.0, 2e-3, (ticks, size, n)), axis=0)
+    target = np.asarray(q0, dtype=float) + 0.3
+    out = []
+    for k in range(ticks):
+        ref = np.broadcast_to(target + 0.1 * np.sin(k * 1e-2), (size, n)).copy()
+        out.append(BatchMeasurement(t=k * 1e-3, q=q[k], q_ref=ref, qd_ref=np.full((size, n), 0.1),
+                                    qdd_ref=np.full((size, n), -0.2), qd_true=rng.normal(size=(size, n)),
+                                    qdd_true=rng.normal(size=(size, n)), tau_applied=rng.normal(size=(size, n))))
+    return out
+
+
+def check_batch(make: Callable[[], list], plant: "Plant", control_dt: float = 1e-3, ticks: int = 200,
+                seed: int = 0) -> list[str]:
+    """The batch contract of :class:`controllers.base.BatchController`: ``make()`` returns B fresh controllers
+    (any parameters); one set runs case by case through each instance's own ``compute``, another as one batch
+    (``controllers.batch.batch_controllers``). At every tick row i must equal instance i's torque bit for bit,
+    also after ``keep`` drops every other case halfway. Engine-free: the measurements are a seeded random walk
+    around ``plant.q0``. Returns the per-case paths ("vectorised" / "per-case")."""
+    from controllers.batch import batch_controllers
+
+    scalar, batched = make(), make()
+    assert len(scalar) == len(batched) >= 1, "make() must return the same number of controllers each call"
+    for controller in scalar + batched:
+        controller.reset(plant, control_dt)
+    batch = batch_controllers(batched)
+    paths = list(batch.paths)
+    rows = np.arange(len(scalar))
+    for k, measurement in enumerate(_walk(len(scalar), plant.n, ticks, plant.q0, seed)):
+        if k == ticks // 2 and len(rows) > 1:
+            kept = np.arange(0, len(rows), 2)
+            batch.keep(kept)
+            rows = rows[kept]
+        measurement = measurement.take(rows)
+        got = np.asarray(batch.compute(measurement))
+        assert got.shape == (len(rows), plant.n), f"batch returned shape {got.shape} for {len(rows)} cases"
+        for position, case in enumerate(rows):
+            want = np.asarray(scalar[case].compute(measurement.row(position)), dtype=float)
+            assert np.array_equal(got[position], want, equal_nan=True), (
+                f"{scalar[case]!r} at tick {k}: batched {got[position].tolist()} != own {want.tolist()}")
+    return paths
+
+
+def check_batch_estimator(make: Callable[[], list], n: int = 3, dt: float = 1e-3, ticks: int = 200,
+                          seed: int = 0) -> list[str]:
+    """:func:`check_batch` for estimators (``controllers.batch.batch_estimators``): (qd_hat, qdd_hat) of every
+    row bit-identical to each instance's own ``update``, also after ``keep``."""
+    from controllers.batch import batch_estimators
+
+    scalar, batched = make(), make()
+    assert len(scalar) == len(batched) >= 1, "make() must return the same number of estimators each call"
+    q0 = np.linspace(-0.5, 0.5, n)
+    for estimator in scalar + batched:
+        estimator.reset(n, dt, q0)
+    batch = batch_estimators(batched)
+    paths = list(batch.paths)
+    rows = np.arange(len(scalar))
+    for k, measurement in enumerate(_walk(len(scalar), n, ticks, q0, seed)):
+        if k == ticks // 2 and len(rows) > 1:
+            kept = np.arange(0, len(rows), 2)
+            batch.keep(kept)
+            rows = rows[kept]
+        measurement = measurement.take(rows)
+        qd, qdd = batch.update(measurement)
+        for position, case in enumerate(rows):
+            want_qd, want_qdd = scalar[case].update(measurement.row(position))
+            assert np.array_equal(qd[position], want_qd) and np.array_equal(qdd[position], want_qdd), (
+                f"{scalar[case]!r} at tick {k}: batched estimates differ from its own")
+    return paths

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from controllers._common import check_dt, not_reset
-from controllers.base import Measurement
+from controllers.base import BatchMeasurement, Measurement
 
 if TYPE_CHECKING:
     from plants import Plant
@@ -31,8 +31,31 @@ class ZeroTorque:
             raise not_reset(self.name)
         return self._zeros.copy()
 
+    @classmethod
+    def batch(cls, instances: list["ZeroTorque"]) -> "ZeroTorqueBatch":
+        """One :class:`controllers.base.BatchController` for B reset instances."""
+        for instance in instances:
+            if instance._zeros is None:
+                raise not_reset(instance.name)
+        return ZeroTorqueBatch(len(instances), len(instances[0]._zeros))
+
     def describe(self) -> dict[str, Any]:
         return {"name": self.name}
 
     def __repr__(self) -> str:
         return "ZeroTorque()"
+
+
+class ZeroTorqueBatch:
+    """B zero-torque controllers: zeros (B, n)."""
+
+    name = ZeroTorque.name
+
+    def __init__(self, size: int, n: int) -> None:
+        self.size, self._n = size, n
+
+    def compute(self, measurement: BatchMeasurement) -> np.ndarray:
+        return np.zeros((self.size, self._n))
+
+    def keep(self, rows) -> None:
+        self.size = len(rows)

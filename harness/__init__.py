@@ -35,6 +35,8 @@ from harness.audit import AuditResult, audit  # noqa: E402
 
 _LAZY = {
     "simulate": "harness.loop:simulate",
+    "simulate_batch": "harness.batch:simulate_batch",
+    "BatchCase": "harness.batch:BatchCase",
     "Trajectory": "harness.loop:Trajectory",
     "cross_validate": "harness.crossval:cross_validate",
     "CrossValidation": "harness.crossval:CrossValidation",

@@ -93,6 +93,26 @@ class ReferenceDynamics:
         tau = self._from_pin(self._pin.rnea(self.model, self.data, self._to_pin(q), self._to_pin(qd), self._to_pin(qdd)).copy())
         return tau - self.damping_torque(qd) if self._has_damping else tau
 
+    def inverse_dynamics_batch(self, q, qd, qdd) -> np.ndarray:
+        """:meth:`inverse_dynamics` of B states at once: q, qd, qdd (B, n) -> tau (B, n) in N m.
+
+        Row i equals ``inverse_dynamics(q[i], qd[i], qdd[i])`` bit for bit: Pinocchio's ``rneaInParallel`` (one
+        thread: the same RNEA per column, without a Python call per case) where Pinocchio has it, else a loop."""
+        q, qd, qdd = (np.asarray(x, dtype=float) for x in (q, qd, qdd))
+        pin = self._pin
+        if hasattr(pin, "rneaInParallel"):
+            if getattr(self, "_pool", None) is None:
+                self._pool = pin.ModelPool(self.model, 1)  # its own model copy and data, for one thread
+            columns = [x if self._identity else x[:, np.argsort(self._index)] for x in (q, qd, qdd)]
+            tau_pin = np.empty((self.n, len(q)), order="F")
+            pin.rneaInParallel(1, self._pool, *(np.asfortranarray(x.T) for x in columns), tau_pin)
+            tau = tau_pin.T if self._identity else tau_pin.T[:, self._index]
+            tau = np.ascontiguousarray(tau)
+        else:  # pragma: no cover - a Pinocchio built without its parallel algorithms
+            tau = np.array([self._from_pin(self._pin.rnea(self.model, self.data, self._to_pin(a), self._to_pin(b),
+                                                          self._to_pin(c)).copy()) for a, b, c in zip(q, qd, qdd)])
+        return tau - self.damping_torque(qd) if self._has_damping else tau
+
     def step_euler(self, q, qd, tau, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One semi-implicit Euler step, the rule all three engines use: q'+ = q' + dt q'', q+ = q + dt q'+."""
         qdd = self.forward_dynamics(q, qd, tau)

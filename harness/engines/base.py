@@ -28,6 +28,12 @@ declared capabilities. An engine fills in small hooks only it knows::
     _add_pin_point(c)            required with CAP_PIN_POINT
     _add_couple_joints(c)        required with CAP_COUPLE_JOINTS
     mass_matrix, bias, forward_dynamics   required with CAP_AUDIT
+
+Batches (``harness.simulate_batch``): :class:`BatchStepper` steps B engines of one class in lock-step under the
+same rules as ``step`` (the torque check, damping before every physics step, the simulator's own flag, the
+state check), row by row: a case whose row fails gets its PhysicsError, the others go on. By default it calls
+each engine's hooks; ``EngineBase.batch_stepper`` may return a subclass that uses the simulator's own batch
+machinery instead (MuJoCo: ``mujoco.batch.Batch``).
 """
 
 from __future__ import annotations
@@ -594,6 +600,12 @@ class EngineBase(metaclass=_EngineMeta):
 
         return joint_vector(values, n, what)
 
+    @classmethod
+    def batch_stepper(cls, engines: Sequence["EngineBase"], threads: int = 1) -> BatchStepper:
+        """A :class:`BatchStepper` for engines of this class (their states as they are now). ``threads``: threads
+        the simulator's own batch machinery may use (the default stepper ignores it)."""
+        return BatchStepper(engines, threads)
+
     def raw_loop(self, steps: int) -> float:
         """Seconds for ``steps`` iterations of: apply a torque, step, read (q, q') through the simulator's
         native API with nothing else (the benchmark baseline). Engines override it."""
@@ -636,6 +648,141 @@ class EngineBase(metaclass=_EngineMeta):
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class BatchStepper:
+    """B engines of one class, stepped in lock-step with the rules of :meth:`EngineBase.step`, case by case.
+
+    Rows are the engines' positions in ``engines``; every call takes ``rows``, an increasing index array of the
+    cases still running, and (len(rows), n) arrays in the plant's joint order. The engines must share their
+    class, plant dynamics and settings. This base calls each engine's hooks (``_hold_torque``, or
+    ``_apply_torque`` and ``_physics_step`` with damping, ``_read_state``...); an engine with batch machinery
+    overrides the row hooks below (``_hold``, ``_apply``, ``_physics_steps``, ``_velocities``, ``_instability``,
+    ``_read``). ``close()`` leaves each engine holding its own final state.
+    """
+
+    #: how the batch is stepped, for the record
+    method: ClassVar[str] = "per-engine hooks"
+
+    def __init__(self, engines: Sequence["EngineBase"], threads: int = 1) -> None:
+        engines = list(engines)
+        if not engines:
+            raise ValueError("a batch needs at least one engine")
+        first = engines[0]
+        for engine in engines[1:]:
+            if (type(engine) is not type(first) or engine.n != first.n or engine.settings != first.settings
+                    or not np.array_equal(engine._damping, first._damping)):
+                raise ValueError(f"engine {first.name!r}: a batch needs engines of one class, plant and settings")
+        self.engines = engines
+        self.name = first.name
+        self.n = first.n
+        self.size = len(engines)
+        self.threads = threads
+        self._damping = first._damping
+        self._has_damping = first._has_damping
+        self._integrates_interval = first._integrates_interval
+        self._reports_instability = first._reports_instability
+        self._max_q, self._max_qd = first.settings.max_abs_q, first.settings.max_abs_qd
+
+    # -- the template
+    def state(self, rows) -> tuple[np.ndarray, np.ndarray]:
+        """q, q' of the cases ``rows``, fresh (len(rows), n) arrays."""
+        return self._read(np.asarray(rows))
+
+    def step(self, rows, tau, n_steps: int = 1) -> tuple[np.ndarray, np.ndarray, dict[int, "PhysicsError"]]:
+        """Advance the cases ``rows`` by ``n_steps`` physics steps holding torques tau (len(rows), n) N m, plus the
+        plant's damping recomputed before every physics step, as :meth:`EngineBase.step` does for one engine.
+
+        Returns (q, q') after the call, (len(rows), n) each, and {position in rows: PhysicsError} for the cases
+        that failed (a non-finite torque, the simulator's flag, a non-finite or runaway state; the message is the
+        one ``step`` raises). Raises ValueError for a wrong shape or n_steps < 1; any other error of a simulator
+        propagates (the batch is then in an unknown state).
+        """
+        rows = np.asarray(rows)
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != (len(rows), self.n):
+            raise ValueError(f"engine {self.name!r}: tau has shape {tau.shape}; expected ({len(rows)}, {self.n})")
+        if not n_steps >= 1:
+            raise ValueError(f"engine {self.name!r}: n_steps = {n_steps!r}; it must be a whole number >= 1")
+        failures: dict[int, PhysicsError] = {}
+        go = None  # positions stepped (None: all)
+        if not math.isfinite(tau.sum()):  # any NaN or inf makes the sum non-finite (or an overflow: look closer)
+            bad = np.flatnonzero(~np.all(np.isfinite(tau), axis=1))
+            for position in bad:
+                failures[int(position)] = PhysicsError(f"engine {self.name!r}: non-finite torque {tau[position].tolist()}")
+            if len(bad):
+                go = np.setdiff1d(np.arange(len(rows)), bad)
+        stepped, held = (rows, tau) if go is None else (rows[go], tau[go])
+        try:
+            if len(stepped):
+                if self._integrates_interval:  # the whole zero-order-hold interval at once (the reference's DOP853)
+                    for row, torque in zip(stepped, held):
+                        self.engines[row]._integrate_interval(torque, n_steps)
+                elif self._has_damping:
+                    damping = self._damping
+                    for _ in range(n_steps):
+                        self._apply(stepped, held - damping * self._velocities(stepped))  # recomputed every step
+                        self._physics_steps(stepped)
+                else:
+                    self._hold(stepped, held, n_steps)
+                if self._reports_instability:
+                    for position, flagged in self._instability(stepped).items():
+                        where = int(position) if go is None else int(go[position])
+                        failures[where] = PhysicsError(f"engine {self.name!r} {flagged}")
+        finally:
+            for row in stepped:
+                self.engines[row]._state_after_step = None
+        q, qd = self._read(rows)
+        # the common case in two reductions (a NaN makes max NaN and the comparison false); else row by row, where
+        # the engine's own check gives the verdict and the message
+        if not (np.abs(q).max() <= self._max_q and np.abs(qd).max() <= self._max_qd):
+            within = np.all(np.abs(q) <= self._max_q, axis=1) & np.all(np.abs(qd) <= self._max_qd, axis=1)
+            for position in np.flatnonzero(~within):
+                if int(position) not in failures:
+                    try:
+                        self.engines[rows[position]]._check_state(q[position], qd[position])
+                    except PhysicsError as exc:
+                        failures[int(position)] = exc
+        return q, qd, failures
+
+    def close(self) -> None:
+        """Leave every engine holding its own state (engines stepped through their hooks already do)."""
+
+    # -- row hooks (defaults: each engine's own hooks)
+    def _hold(self, rows: np.ndarray, tau: np.ndarray, n_steps: int) -> None:
+        """Undamped interval: tau (len(rows), n) held for n_steps physics steps."""
+        engines = self.engines
+        for row, torque in zip(rows, tau):
+            engines[row]._hold_torque(torque, n_steps)
+
+    def _apply(self, rows: np.ndarray, tau: np.ndarray) -> None:
+        engines = self.engines
+        for row, torque in zip(rows, tau):
+            engines[row]._apply_torque(torque)
+
+    def _physics_steps(self, rows: np.ndarray) -> None:
+        engines = self.engines
+        for row in rows:
+            engines[row]._physics_step()
+
+    def _velocities(self, rows: np.ndarray) -> np.ndarray:
+        engines = self.engines
+        return np.array([engines[row]._joint_velocities() for row in rows])
+
+    def _instability(self, rows: np.ndarray) -> dict[int, str]:
+        """{position in rows: the message completing "engine 'name' ..."} for the cases the simulator flagged."""
+        engines = self.engines
+        out = {}
+        for position, row in enumerate(rows):
+            flagged = engines[row]._simulator_instability()
+            if flagged:
+                out[position] = flagged
+        return out
+
+    def _read(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        engines = self.engines
+        states = [engines[row]._read_state() for row in rows]
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
 
 
 def _belongs_to_another_engine(key: str, own: str) -> bool:

@@ -11,6 +11,12 @@ Traps handled here (each measured, see docs/engines.md):
   geometry, but a default contype/conaffinity of 1 would make non-adjacent links collide.
 - The default time step is 2 ms: it is always set from the settings. Armature, damping, frictionloss and
   stiffness are checked to be zero after compilation.
+
+Batches step on ``mujoco.batch.Batch`` (:class:`MujocoBatchStepper`): one call advances every case's
+mjSTATE_INTEGRATION row, bit-identically to ``mj_step`` on each case's own MjData. Measured on pendulum3 with
+64 cases (one thread): about 2x the case-steps/s of a single MjData stepped alone in a Python loop, and 2.6x a
+Python loop over 64 MjData; a second thread was slower on this 2-core machine, so the default is one thread.
+The divergence flags are the batch's per-simulation warning counters (``Batch.warning``).
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import mujoco
 import numpy as np
 
 from harness.engines.base import (
+    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
@@ -261,6 +268,10 @@ class MujocoEngine(EngineBase):
         with self._state_kept():
             return self._forward_dynamics(q, qd, tau)
 
+    @classmethod
+    def batch_stepper(cls, engines, threads: int = 1) -> "MujocoBatchStepper":
+        return MujocoBatchStepper(engines, threads)
+
     def raw_loop(self, steps: int) -> float:
         m, d = self.model, self.data
         tau = np.zeros(self.n)
@@ -309,3 +320,93 @@ class MujocoEngine(EngineBase):
 
     def close(self) -> None:
         self.data = self._applied = self._physics_step = None
+
+
+_INTEGRATION_STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+_BAD_STATE = [_BADQPOS, _BADQVEL, _BADQACC]
+
+
+class MujocoBatchStepper(BatchStepper):
+    """B MuJoCo engines stepped as one ``mujoco.batch.Batch`` on ``threads`` threads (the caller's included).
+
+    Each case's mjSTATE_INTEGRATION (time, qpos, qvel, warm start, applied forces...) is copied from its engine
+    into a row of the batch; ``qfrc_applied``, ``qpos`` and ``qvel`` are live views of those rows, so applying B
+    torques, stepping B simulations and reading B states are one operation each. ``close()`` copies every row
+    back into its engine's MjData (the state; its warning counters stay the engine's own). The rules are :class:`BatchStepper`'s; the instability flag is each row's rise
+    in the bad-state warning counters, named as :meth:`MujocoEngine._simulator_instability` names it."""
+
+    method = "mujoco.batch.Batch"
+
+    def __init__(self, engines, threads: int = 1) -> None:
+        from mujoco import batch as mujoco_batch
+
+        super().__init__(engines, threads)
+        first = self.engines[0]
+        self._batch = mujoco_batch.Batch(first.model, self.size, nthread=max(1, int(threads)))
+        state = self._batch.state
+        for row, engine in enumerate(self.engines):
+            mujoco.mj_getState(engine.model, engine.data, state[row], _INTEGRATION_STATE)
+        self._qpos, self._qvel = self._batch.bind("qpos"), self._batch.bind("qvel")
+        self._qfrc, self._time = self._batch.bind("qfrc_applied"), self._batch.bind("time")
+        self._identity = first._identity
+        self._qadr, self._vadr = first._qadr, first._vadr
+        # warnings each engine's MjData had counted before the batch, which the batch's counters start after
+        self._earlier = np.array([[engine.data.warning[i].number for i in _WARNINGS] for engine in self.engines])
+        self._seen = np.zeros(self.size, dtype=int)  # the batch's bad-state warnings seen so far, per row
+        first_bad, last_bad = min(_BAD_STATE), max(_BAD_STATE)
+        assert _BAD_STATE == list(range(first_bad, last_bad + 1))  # contiguous: a view of the live counters
+        self._bad_counts = self._batch.warning[:, first_bad : last_bad + 1, 1]
+
+    def _all(self, rows: np.ndarray):
+        return slice(None) if len(rows) == self.size else rows
+
+    def _set_torque(self, rows: np.ndarray, tau: np.ndarray) -> None:
+        if self._identity:
+            self._qfrc[self._all(rows)] = tau
+        else:
+            self._qfrc[np.ix_(rows, self._vadr)] = tau
+
+    def _hold(self, rows, tau, n_steps) -> None:
+        self._set_torque(rows, tau)  # qfrc_applied persists across steps: set once for the undamped interval
+        self._batch.step(None if len(rows) == self.size else rows, nstep=n_steps)
+
+    def _apply(self, rows, tau) -> None:
+        self._set_torque(rows, tau)
+
+    def _physics_steps(self, rows) -> None:
+        self._batch.step(None if len(rows) == self.size else rows, nstep=1)
+
+    def _velocities(self, rows) -> np.ndarray:
+        qvel = self._qvel[self._all(rows)]
+        return qvel if self._identity else qvel[:, self._vadr]
+
+    def _instability(self, rows) -> dict[int, str]:
+        counts = self._bad_counts[self._all(rows)].sum(axis=1)  # this batch's bad-state warnings per row
+        risen = counts != self._seen[rows]
+        if not risen.any():
+            return {}
+        out = {}
+        for position in np.flatnonzero(risen):
+            row = rows[position]
+            self._seen[row] = counts[position]
+            numbers = self._earlier[row] + self._batch.warning[row][list(_WARNINGS), 1]
+            names = [mujoco.mjtWarning(w).name for w, number in zip(_WARNINGS, numbers) if number]
+            out[int(position)] = f"flagged instability ({', '.join(names)}) at t = {self._time[row]:.6g} s"
+        return out
+
+    def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
+        every = len(rows) == self.size
+        qpos = self._qpos.copy() if every else self._qpos[rows]
+        qvel = self._qvel.copy() if every else self._qvel[rows]
+        if self._identity:
+            return qpos, qvel
+        return qpos[:, self._qadr], qvel[:, self._vadr]
+
+    def close(self) -> None:
+        """Copy every row's state back into its engine (then mj_forward, as set_state does)."""
+        state = self._batch.state
+        for row, engine in enumerate(self.engines):
+            if engine.data is None:  # closed already
+                continue
+            mujoco.mj_setState(engine.model, engine.data, state[row], _INTEGRATION_STATE)
+            mujoco.mj_forward(engine.model, engine.data)
