@@ -458,6 +458,9 @@ class DaskExecutor:
         with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
             cluster = distributed.LocalCluster(
                 n_workers=self.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                # no dashboard, and the scheduler's HTTP endpoints on a free port, not on 8787 (which another
+                # cluster may hold: distributed then warns on stderr)
+                scheduler_kwargs={"dashboard_address": ":0"},
                 silence_logs=logging.CRITICAL, preload=["harness.executors"],
             )
         return distributed.Client(cluster), cluster
