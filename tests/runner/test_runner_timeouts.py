@@ -30,8 +30,10 @@ from harness.runner import run_experiment
 
 pytestmark = pytest.mark.engines
 
-#: Seconds: the hung case's timeout. The honest cases (0.1 s simulated, a few ms of work) never come near.
-TIMEOUT_S = 3.0
+#: Seconds: the hung case's timeout. The honest cases (0.1 s simulated) took at most 0.21 s in a process
+#: worker and 0.47 s in a Dask worker's forked child on this 2-core machine under a load of 5; with three
+#: copies of this suite running at once a 3 s timeout caught one of them.
+TIMEOUT_S = 10.0
 
 HANGS = """
 [experiment]
@@ -67,7 +69,7 @@ def test_a_hanging_case_times_out_and_the_sweep_goes_on(executor, tmp_path, gate
     assert summary.statuses == {"ok": 3, "error": 1}, summary.failures
     cases = pd.read_parquet(tmp_path / "out" / "cases.parquet").set_index("controller")
     assert cases.loc["hangs", "status"] == "error"
-    assert cases.loc["hangs", "message"] == timeout_message(TIMEOUT_S) == "timed out after 3 s (case timeout)"
+    assert cases.loc["hangs", "message"] == timeout_message(TIMEOUT_S) == "timed out after 10 s (case timeout)"
     assert (cases.loc["pd", "status"] == "ok").all()
     record = json.loads((tmp_path / "out" / "cases" / cases.loc["hangs", "case_id"] / "case.json").read_text())
     assert record["status"] == "error" and record["message"] == timeout_message(TIMEOUT_S)
@@ -95,18 +97,18 @@ def test_process_executor_replaces_the_worker_it_kills():
         timed_out.append(message)
         return "timed out"
 
-    results = dict(ProcessExecutor(2, case_timeout=1.0).run(_sleep_then_square, [-1.0, -2.0, 3.0, 4.0, 5.0], on_crash))
+    results = dict(ProcessExecutor(2, case_timeout=5.0).run(_sleep_then_square, [-1.0, -2.0, 3.0, 4.0, 5.0], on_crash))
     assert results == {-1.0: "timed out", -2.0: "timed out", 3.0: 9.0, 4.0: 16.0, 5.0: 25.0}
-    assert timed_out == [timeout_message(1.0)] * 2
+    assert timed_out == [timeout_message(5.0)] * 2
 
 
 def test_serial_executor_restores_the_alarm_handler():
     import signal
 
     before = signal.getsignal(signal.SIGALRM)
-    executor = SerialExecutor(case_timeout=0.5)
+    executor = SerialExecutor(case_timeout=2.0)
     results = dict(executor.run(_sleep_then_square, [2.0, -1.0, 3.0], lambda task, message: message))
-    assert results == {2.0: 4.0, -1.0: timeout_message(0.5), 3.0: 9.0}
+    assert results == {2.0: 4.0, -1.0: timeout_message(2.0), 3.0: 9.0}
     assert signal.getsignal(signal.SIGALRM) is before
     assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
 
@@ -122,11 +124,11 @@ def test_default_and_bad_timeouts():
 def test_cli_case_timeout(tmp_path, cli, gate):
     path = tmp_path / "hangs.toml"
     path.write_text(HANGS)
-    code, out, err = cli(["run", path, "--out", tmp_path / "out", "--no-progress", "--case-timeout", "3",
+    code, out, err = cli(["run", path, "--out", tmp_path / "out", "--no-progress", "--case-timeout", "10",
                           "--workers", "2"])
     assert code == 1, err  # an error case
     assert "error 1, ok 3" in out
-    assert "failed: s/hangs/mujoco: timed out after 3 s (case timeout)" in err
+    assert "failed: s/hangs/mujoco: timed out after 10 s (case timeout)" in err
     code, out, err = cli(["run", path, "--out", tmp_path / "out2", "--case-timeout", "0"])
     assert code == 2 and err.strip() == "simxval: error: --case-timeout 0; give a number of seconds > 0 (inf for none)"
     assert not alive(list(gate.blocked()))
