@@ -13,7 +13,24 @@ import typer
 from harness.converge import TARGET_FORMS
 from harness.executors import DEFAULT_CASE_TIMEOUT_S
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Cross-validate controllers on MuJoCo, PyBullet and DART.")
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Cross-validate controllers on every engine (MuJoCo, PyBullet, DART, Drake) against Pinocchio.")
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        from harness import __version__
+
+        typer.echo(f"simxval {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main_options(
+    version: bool = typer.Option(False, "--version", callback=_version_callback, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Cross-validate controllers on every engine against Pinocchio."""
 
 
 class OutputFormat(str, Enum):

@@ -200,3 +200,10 @@ def test_second_experiment_into_a_used_out_is_refused(cli, tmp_path):
     code, _, err = cli(["run", "quick", "--out", out, "--no-progress", "--executor", "serial", "--force"])
     assert code == 0, err
     assert set(pd.read_parquet(out / "cases.parquet")["experiment"]) == {"quick"}
+
+
+def test_version(cli):
+    import harness
+
+    code, out, _ = cli(["--version"])
+    assert code == 0 and out.strip() == f"simxval {harness.__version__}" and harness.__version__ != "0+unknown"
