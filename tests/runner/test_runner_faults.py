@@ -16,7 +16,7 @@ import time
 import pandas as pd
 import pytest
 
-from harness.engines import get_engine_class
+from harness.engines import engine_names, get_engine_class
 from harness.executors import ProcessExecutor
 from harness.experiments import parse
 from harness.runner import run_experiment
@@ -56,7 +56,7 @@ def _experiment(engines_toml, mode="raise", fail="[0.0, 1.0]", duration=0.3):
 
 def _status(cases: pd.DataFrame, controller: str, point: dict) -> set[str]:
     rows = cases[(cases["controller"] == controller) & (cases["grid_point"] == json.dumps(point))]
-    assert len(rows) == 3, rows
+    assert len(rows) == len(engine_names(builtin_only=True)), rows  # one per engine of engines_toml
     return set(rows["status"])
 
 
@@ -95,7 +95,8 @@ def test_cli_exit_code_is_0_when_cases_only_diverge(tmp_path, cli, engines_toml,
     path.write_text(FAULTS.format(engines=engines_toml, mode="raise", fail="[0.0]", duration=0.3))
     code, out, err = cli(["run", path, "--out", tmp_path / "out", "--no-progress"])
     assert code == 0, err
-    assert "diverged 3" in out and "ok 6" in out
+    engines = len(engine_names(builtin_only=True))  # those of engines_toml
+    assert f"diverged {engines}" in out and f"ok {2 * engines}" in out
     assert "warning" in err and "exceeds the stability bound" in err  # gamma_fraction 3.0
 
 
@@ -103,7 +104,7 @@ def test_cli_exit_code_is_1_when_a_case_errors(tmp_path, cli, engines_toml, faul
     path = tmp_path / "errors.toml"
     path.write_text(FAULTS.format(engines=engines_toml, mode="raise", fail="[1.0]", duration=0.3))
     code, out, err = cli(["run", path, "--out", tmp_path / "out", "--no-progress"])
-    assert "failed: s/faulty/" in err and "error 3" in out
+    assert "failed: s/faulty/" in err and f"error {len(engine_names(builtin_only=True))}" in out
     assert code == 1
 
 

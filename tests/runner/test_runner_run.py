@@ -105,6 +105,7 @@ def test_resume_of_a_finished_run_runs_nothing(quick_run, tmp_path, cli):
     stamps = {p: p.stat().st_mtime_ns for p in folder.glob("cases/*/*")}
     code, out, err = cli(["run", "quick", "--out", folder, "--resume", "--no-progress"])
     assert code == 0, err
-    assert "6 cases (0 run, 6 already done)" in out
+    cases = len(load("quick").cases())
+    assert f"{cases} cases (0 run, {cases} already done)" in out
     pd.testing.assert_frame_equal(pd.read_parquet(folder / "cases.parquet"), before)
     assert {p: p.stat().st_mtime_ns for p in folder.glob("cases/*/*")} == stamps  # nothing rewritten
