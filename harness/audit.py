@@ -61,9 +61,13 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 CONSTRAINED_Q_SPREAD = 0.3
 
 
-def _constrained_audit(plant, sim, rng, samples: int) -> tuple[float, float]:
+def _constrained_audit(plant, sim, rng, samples: int, ref) -> tuple[float, float]:
+    from plants.constraints import ConstraintModel
+
     model = plant.constraint_model()
-    ref = plant.reference()
+    if ref is not plant.reference():  # another gravity: the same constraints on that reference
+        model = ConstraintModel(plant)
+        model.ref = ref
     dt = sim.settings.dt
     worst_motion = worst_full = 0.0
     for _ in range(samples):
@@ -100,13 +104,23 @@ def audit(plant, engine: str, samples: int = 20, seed: int = 0, settings: Engine
         sim.close()
 
 
-def audit_engine(plant, sim, samples: int = 20, seed: int = 0) -> AuditResult:
-    """:func:`audit` of an engine instance ``sim`` already holding ``plant`` (its state is restored after)."""
+def _reference_for(plant, gravity):
+    """The plant's Pinocchio reference under the engine's gravity (plant.reference() has the default one)."""
+    if tuple(float(g) for g in gravity) == EngineSettings().gravity:
+        return plant.reference()
+    from plants.reference import ReferenceDynamics
+
+    return ReferenceDynamics(plant.prepared.reference_path, plant.joints, plant.damping, gravity=gravity)
+
+
+def audit_engine(plant, sim, samples: int = 20, seed: int = 0, *, constrained: bool = True) -> AuditResult:
+    """:func:`audit` of an engine instance ``sim`` already holding ``plant`` (its state is restored after);
+    ``constrained=False`` skips the constrained-step part (the model check needs only the tree model)."""
     if samples < 1:
         raise ValueError(f"samples = {samples}; the audit needs at least 1 sample")
     if CAP_AUDIT not in sim.capabilities:
         sim.require(CAP_AUDIT, "the model audit")
-    ref = plant.reference()
+    ref = _reference_for(plant, sim.settings.gravity)
     q_kept, qd_kept = sim.get_state()
     rng = np.random.default_rng(seed)
     worst = {"mass": 0.0, "bias": 0.0, "qdd": 0.0}
@@ -119,7 +133,7 @@ def audit_engine(plant, sim, samples: int = 20, seed: int = 0) -> AuditResult:
         # engines' own forward dynamics carry no damping: the harness adds it as a torque
         qdd_ref = ref.forward_dynamics(q, qd, tau - ref.damping_torque(qd))
         worst["qdd"] = max(worst["qdd"], _rel(sim.forward_dynamics(q, qd, tau), qdd_ref))
-    motion, formulation = _constrained_audit(plant, sim, rng, samples) if plant.constraints else (None, None)
+    motion, formulation = _constrained_audit(plant, sim, rng, samples, ref) if plant.constraints and constrained else (None, None)
     sim.set_state(q_kept, qd_kept)
     return AuditResult(
         plant=plant.name,

@@ -73,7 +73,7 @@ def check_engine_model(plant: "Plant", sim, samples: int = MODEL_CHECK_SAMPLES, 
         return ModelCheck(plant.name, sim.name, None, message=f"engine {sim.name!r} has no audit queries: model not checked")
     from harness.audit import audit_engine
 
-    result = audit_engine(plant, sim, samples=samples, seed=seed)
+    result = audit_engine(plant, sim, samples=samples, seed=seed, constrained=False)
     return _verdict(plant, sim.name, {"mass_rel_err": result.mass_rel_err, "bias_rel_err": result.bias_rel_err,
                                       "qdd_rel_err": result.qdd_rel_err})
 

@@ -301,3 +301,12 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary(tmp_path, monkeypatch):
     assert records == []  # the records could not be written either: nothing half-done claims to be a case
     summary = run_experiment(experiment, tmp_path, executor="serial", resume=True, progress=False, report=False)
     assert summary.statuses == {"ok": 4} and summary.ran == 4
+
+
+def test_the_model_check_uses_the_engine_gravity():
+    """The check compared an engine under zero gravity with Pinocchio under the default one: every zero-gravity run
+    was refused as a model mismatch."""
+    trajectory = harness.simulate(plants.get("pendulum2"), "mujoco", harness_controller(), q_ref=[0.3, 0.0],
+                                  duration=0.01, gravity=(0.0, 0.0, 0.0))
+    assert trajectory.settings["model_check"]["ok"] is True
+    assert trajectory.settings["model_check"]["bias_rel_err"] < 1e-12
