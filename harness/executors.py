@@ -40,9 +40,9 @@ from typing import Any, Callable, Iterator, Protocol, Sequence
 EXECUTOR_NAMES = ("serial", "process", "dask")
 
 #: Seconds a task may run before it is stopped and reported as an error. Far above any honest case: the
-#: built-in experiments' longest cases (5 s simulated at dt = 1 ms) take about 1 s, and a 10-minute
-#: simulation of a 7-joint arm at dt = 0.1 ms (6 million steps at ~35k steps/s) about 3 minutes, so
-#: this only ever stops a case that hangs.
+#: built-in experiments' longest (the 7-joint Kinova arm, 5 s simulated at dt = 1 ms) took at most 1.9 s
+#: on a loaded 2-core machine, and a 10-minute simulation of such an arm at dt = 0.1 ms (6 million steps
+#: at ~35k steps/s) takes about 3 minutes, so this only ever stops a case that hangs.
 DEFAULT_CASE_TIMEOUT_S = 1800.0
 #: Seconds to wait for a Dask scheduler given by address before giving up (a scheduler on the same
 #: network answers in milliseconds; distributed's own default is 30 s).
