@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/simxval run paper --out reports/paper
+	$(BIN)/simxval run paper --out reports/paper --no-report
 	$(BIN)/simxval converge paper:fig1:computed_torque:0 --levels 4 --out reports/paper/converge
 	$(BIN)/simxval report reports/paper
 

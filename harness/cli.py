@@ -57,6 +57,18 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+def _import_option() -> List[str]:
+    return typer.Option(None, "--import", metavar="MODULE",
+                        help="Import a module (name or .py file) that registers plants, controllers, estimators or "
+                             "engines before the command runs (repeatable).")
+
+
+def _import_user_modules(imports: Optional[List[str]]) -> None:
+    from harness.plugins import import_user_modules
+
+    import_user_modules(list(imports or []))
+
+
 def _check_names(kind: str, given: Optional[List[str]], known: List[str]) -> List[str]:
     if not given:
         return known
@@ -67,8 +79,9 @@ def _check_names(kind: str, given: Optional[List[str]], known: List[str]) -> Lis
 
 
 @app.command("list")
-def list_cmd() -> None:
+def list_cmd(imports: Optional[List[str]] = _import_option()) -> None:
     """List plants, engines, controllers and experiments."""
+    _import_user_modules(imports)
     import plants
     from harness.engines import engine_names
 
@@ -109,8 +122,10 @@ def audit_cmd(
     samples: int = typer.Option(20, help="Random states per pair."),
     seed: int = typer.Option(0, help="Seed of the random states."),
     fmt: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table, json or csv."),
+    imports: Optional[List[str]] = _import_option(),
 ) -> None:
     """Compare each engine's M(q), bias and forward dynamics with Pinocchio's on every plant."""
+    _import_user_modules(imports)
     import plants
     from harness.audit import audit
     from harness.engines import engine_names
@@ -160,12 +175,21 @@ def run_cmd(
     resume: bool = typer.Option(False, "--resume", help="Keep cases already finished and whole in the output folder; run the rest."),
     force: bool = typer.Option(False, "--force", help="Replace the results of a different experiment held in --out."),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
+    no_report: bool = typer.Option(False, "--no-report", help="Store and compare the cases, but write no report "
+                                   "(`simxval report OUT` writes it later)."),
+    imports: Optional[List[str]] = _import_option(),
     case_timeout: Optional[float] = typer.Option(
         None, "--case-timeout", metavar="SECONDS",
         help=f"Stop a case that runs longer and record it as an error (default {DEFAULT_CASE_TIMEOUT_S:g}; inf for none).",
     ),
+    batch: str = typer.Option(
+        "auto", "--batch", metavar="N",
+        help="Cases a worker runs in lock-step as one batch: auto (the cases with vectorised controllers, up to 64 "
+             "a batch), a number, or 1 for one case at a time.",
+    ),
 ) -> None:
     """Run an experiment on every engine, store the results and write the report."""
+    _import_user_modules(imports)
     from harness.engines import engine_names
     from harness.experiments import load
     from harness.runner import run_experiment
@@ -176,6 +200,14 @@ def run_cmd(
         raise UserError(f"--workers {workers}; give a number of worker processes >= 1")
     if case_timeout is not None and not case_timeout > 0:
         raise UserError(f"--case-timeout {case_timeout:g}; give a number of seconds > 0 (inf for none)")
+    batch_size: int | str = batch
+    if batch != "auto":
+        try:
+            batch_size = int(batch)
+        except ValueError:
+            batch_size = 0
+        if batch_size < 1:
+            raise UserError(f"--batch {batch}; give a number of cases per batch >= 1, or auto")
     out_dir = out or f"reports/{spec.folder_name}"
     from harness.runner import gamma_warnings
 
@@ -183,7 +215,7 @@ def run_cmd(
         typer.echo(f"simxval: warning: {warning}", err=True)
     summary = run_experiment(
         spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume,
-        force=force, progress=not no_progress, case_timeout=case_timeout,
+        force=force, progress=not no_progress, case_timeout=case_timeout, batch=batch_size, report=not no_report,
     )
     statuses = ", ".join(f"{k} {v}" for k, v in sorted(summary.statuses.items()))
     typer.echo(
@@ -195,7 +227,8 @@ def run_cmd(
         typer.echo(f"  failed: {failure}", err=True)
     if len(summary.failures) > 10:
         typer.echo(f"  ... and {len(summary.failures) - 10} more (see cases.parquet)", err=True)
-    typer.echo(f"report: {summary.report}")
+    if summary.report is not None:
+        typer.echo(f"report: {summary.report}")
     if summary.failures:  # a diverged or not engine-independent case is a finding; a crashed one is not
         raise typer.Exit(code=1)
 
@@ -222,37 +255,59 @@ class BenchFormat(str, Enum):
 
 @app.command("bench")
 def bench_cmd(
-    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine (repeatable; default: the three simulators)."),
+    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine (repeatable; default: every simulator)."),
     fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json."),
     no_sweep: bool = typer.Option(False, "--no-sweep", help="Skip the 1- and 2-worker sweep benchmark."),
+    plant: str = typer.Option("pendulum3", "--plant", "-p", help="The plant to benchmark (a registered plant)."),
 ) -> None:
-    """Raw engine steps/s against the harness's closed loop, and sweep cases/s with 1 and 2 workers."""
+    """Raw engine steps/s against the harness's closed loop, one case and batched, and sweep cases/s with 1 and 2
+    workers, one case at a time and in batches."""
+    import plants
     from harness.bench import run_bench
     from harness.engines import engine_names
 
     engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
-    result = run_bench(engines, sweep=not no_sweep)
+    _check_names("plant", [plant], plants.names())
+    result = run_bench(engines, sweep=not no_sweep, plant=plant)
     if fmt is BenchFormat.json:
         typer.echo(json.dumps(result, indent=2))
         return
     from rich.table import Table
 
-    table = Table(title=f"Physics steps/s on {result['plant']}, dt = 1 ms; control_dt = dt, and 10:1 = control_dt 10 ms")
-    for column in ("engine", "raw", "harness CT", "harness MF", "ratio CT", "ratio MF", "ratio CT 10:1", "ratio MF 10:1"):
+    table = Table(title=f"Physics steps/s on {result['plant']}, dt = 1 ms; control_dt = dt, and 10:1 = control_dt 10 ms; "
+                        f"batched: {result['batch']} cases in lock-step (case-steps/s)")
+    columns = ("engine", "raw", "harness CT", "harness MF", "ratio CT", "ratio MF", "ratio CT 10:1", "ratio MF 10:1",
+               "batched CT", "batched MF", "batched_ratio CT", "batched_ratio MF")
+    for column in columns:
         table.add_column(column, justify="left" if column == "engine" else "right")
     for name, row in result["engines"].items():
+        batched = row["batched"]
         table.add_row(
             name, f"{row['raw_steps_per_s']:,.0f}", f"{row['harness_computed_torque_steps_per_s']:,.0f}",
             f"{row['harness_model_free_steps_per_s']:,.0f}", f"{row['ratio_computed_torque']:.2f}", f"{row['ratio_model_free']:.2f}",
             f"{row['substeps_10']['ratio_computed_torque']:.2f}", f"{row['substeps_10']['ratio_model_free']:.2f}",
+            f"{batched['computed_torque']['case_steps_per_s']:,.0f}", f"{batched['model_free']['case_steps_per_s']:,.0f}",
+            f"{row['batched_ratio_computed_torque']:.2f}", f"{row['batched_ratio_model_free']:.2f}",
         )
     console = _console()
     console.print(table)
+    if "mujoco_batch" in result:
+        mj = result["mujoco_batch"]
+        console.print(f"MuJoCo, {mj['batch']} engines stepped: {mj['hooks_steps_per_s']:,.0f} case-steps/s through the "
+                      f"engine hooks, {mj['batch_1_thread_steps_per_s']:,.0f} through mujoco.batch on 1 thread, "
+                      f"{mj['batch_2_threads_steps_per_s']:,.0f} on 2")
+    if "memory" in result:
+        mem = result["memory"]
+        console.print(f"memory: a batch of {mem['batch']} cases of {mem['seconds']:g} s peaks at "
+                      f"{mem['peak_mb_log_every_1']:.0f} MB of Python heap ({mem['peak_mb_log_every_10']:.0f} MB with "
+                      f"log_every = 10)")
     if "sweep" in result:
         sweep = result["sweep"]
+        batched = sweep["batched"]
         console.print(
             f"sweep of {sweep['cases']} cases: {sweep['cases_per_s_1_worker']:.2f} cases/s with 1 worker, "
-            f"{sweep['cases_per_s_2_workers']:.2f} with 2 ({sweep['speedup']:.2f}x)"
+            f"{sweep['cases_per_s_2_workers']:.2f} with 2 ({sweep['speedup']:.2f}x), one case at a time; batched "
+            f"{batched['cases_per_s_1_worker']:.2f} and {batched['cases_per_s_2_workers']:.2f}"
         )
 
 
@@ -272,10 +327,12 @@ def converge_cmd(
     engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine or engine:integrator (repeatable)."),
     fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json (with the pair table)."),
     out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for converge.png, converge.json and converge.csv."),
+    imports: Optional[List[str]] = _import_option(),
 ) -> None:
     from harness.converge import converge
     from harness.converge_report import print_study, study_json, write_study
 
+    _import_user_modules(imports)
     if levels < 2:
         raise UserError(f"--levels {levels}; a convergence study needs at least 2 levels")
     if not dt > 0:

@@ -207,3 +207,69 @@ def test_version(cli):
 
     code, out, _ = cli(["--version"])
     assert code == 0 and out.strip() == f"simxval {harness.__version__}" and harness.__version__ != "0+unknown"
+
+
+LAB_MODULE = '''
+import controllers
+import plants
+from controllers.pd import PD
+
+
+class LabPD(PD):
+    name = "lab_pd"
+
+
+plants.register(lambda: plants.get("pendulum2").with_(name="lab_pendulum"), name="lab_pendulum")
+controllers.register_controller("lab_pd", LabPD)
+'''
+
+LAB_EXPERIMENT = """
+[experiment]
+name = "lab"
+engines = ["mujoco", "dart"]
+
+[[scenario]]
+name = "s"
+plant = "lab_pendulum"
+target = [0.3, 0.0]
+duration = 0.2
+
+[[controller]]
+label = "lab"
+type = "lab_pd"
+params = { kp = 20.0, kd = 5.0 }
+"""
+
+
+@pytest.mark.engines
+@pytest.mark.parametrize("form", ["file", "module"])
+def test_import_a_user_module_that_registers_a_plant_and_a_controller(cli, tmp_path, monkeypatch, form):
+    """Before: plants and controllers registered in Python were invisible to the CLI without an installed package."""
+    (tmp_path / "my_lab.py").write_text(LAB_MODULE)
+    path = tmp_path / "lab.toml"
+    path.write_text(LAB_EXPERIMENT)
+    monkeypatch.chdir(tmp_path)  # a module name is looked up in the current folder too, as python -m does
+    target = str(tmp_path / "my_lab.py") if form == "file" else "my_lab"
+    try:
+        code, out, err = cli(["run", path, "--import", target, "--out", tmp_path / "out", "--no-progress", "--no-report"])
+        assert code == 0, err
+        assert "2 cases (2 run" in out and "report:" not in out
+        cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
+        assert set(cases["controller_type"]) == {"lab_pd"} and set(cases["status"]) == {"ok"}
+        assert not (tmp_path / "out" / "report.html").exists()
+        code, out, _ = cli(["list", "--import", target])
+        assert code == 0 and "lab_pendulum" in out and "lab_pd" in out
+    finally:
+        for name, unregister in (("lab_pendulum", plants.unregister), ("lab_pd", controllers.unregister_controller)):
+            try:
+                unregister(name)
+            except KeyError:
+                pass
+        import sys
+
+        sys.modules.pop("my_lab", None)
+
+
+def test_import_of_a_missing_module_is_one_line(cli, tmp_path):
+    assert_user_error(cli, ["run", "quick", "--import", "no_such_lab_module", "--out", tmp_path / "out"],
+                      "--import no_such_lab_module", "no module named")
