@@ -22,6 +22,7 @@ the logs of long runs; it is recorded as ``settings["loop"]["log_every"]``.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
@@ -166,6 +167,7 @@ def simulate_batch(
     settings: EngineSettings | None = None,
     log_every: int = 1,
     threads: int = 1,
+    timings: dict[str, float] | None = None,
     **engine_settings: Any,
 ) -> list[Trajectory]:
     """Run B cases of ``plant`` on engine ``engine`` in lock-step; one :class:`harness.loop.Trajectory` per case, in
@@ -179,6 +181,8 @@ def simulate_batch(
         log_every: keep every N-th control tick in the logs (1: every tick), and the last tick recorded; bounds
             the memory of long runs (recorded as ``settings["loop"]["log_every"]`` when > 1).
         threads: threads for an engine's own batch machinery (MuJoCo: ``mujoco.batch.Batch``; 1 = the caller's).
+        timings: a dict to receive wall times in s: ``setup_s`` (building the B engines, the model check, the
+            controllers' resets) and ``loop_s`` (the ticks), for benchmarks.
 
     Raises LoopError for inconsistent settings of any case, before anything runs; an error raised by a controller or
     an engine (not a divergence, which is a case's status) ends the whole batch.
@@ -216,6 +220,7 @@ def simulate_batch(
     message = [""] * size
     recorded = np.zeros(size, dtype=int)
 
+    started = time.perf_counter()
     sims: list = []
     stepper = None
     model_record: dict[str, Any] = {"checked": False}
@@ -247,6 +252,7 @@ def simulate_batch(
         limits = np.array([np.full(n, np.inf) if p.limits is None else p.limits for p in prepared])
         noisy = np.array([p.use_noise for p in prepared])
         quantization = np.array([[p.quantization] for p in prepared])
+        quantizing = bool(np.any(quantization > 0))
         rngs = [np.random.default_rng(case.seed) if p.use_noise else None for case, p in zip(cases, prepared)]
         rows = _Rows(
             index=np.arange(size), ticks=ticks, limits=limits, lower=-limits, noise=np.array([p.noise for p in prepared]),
@@ -257,6 +263,8 @@ def simulate_batch(
             qd_prev=np.array([p.qd_start for p in prepared]), tau_prev=zeros.copy(),
         )
         q, qd = stepper.state(rows.index)
+        end_ticks = set(ticks.tolist())
+        looping = time.perf_counter()
 
         def stop(positions, what: str, when, text) -> None:
             """End the cases at ``positions`` of the running ones (recorded through tick k)."""
@@ -290,7 +298,7 @@ def simulate_batch(
                 values = [reference(time_k) for reference in rows.references]
                 q_target, qd_target, qdd_target = (np.array([v[i] for v in values]) for i in range(3))
             ref_log[at, slot] = q_target
-            ending = np.flatnonzero(rows.ticks == k)
+            ending = np.flatnonzero(rows.ticks == k) if k in end_ticks else ()
             if len(ending):
                 kept = stop(ending, STATUS_OK, None, None)
                 q, qd, q_target, qd_target, qdd_target = (x[kept] for x in (q, qd, q_target, qd_target, qdd_target))
@@ -309,7 +317,7 @@ def simulate_batch(
                     some = rows.noisy
                     q_measured = q.copy()
                     q_measured[some] = q[some] + rows.draws[some, column] * rows.noise[some]
-            if rows.quantized.any():
+            if quantizing and rows.quantized.any():
                 some, step = rows.quantized, rows.quantization
                 if some.all():
                     q_measured = np.round(q_measured / step) * step
@@ -345,6 +353,8 @@ def simulate_batch(
                     break
             rows.qd_prev, rows.tau_prev = qd, tau
             q, qd = q_next, qd_next
+        if timings is not None:
+            timings.update(setup_s=looping - started, loop_s=time.perf_counter() - looping)
         records = [sim.settings_record() for sim in sims]
     finally:
         if stepper is not None:

@@ -54,6 +54,8 @@ class ScenarioSpec:
         tracking_error (rad), tracking_time (s): the tracking verdict's band and deadline
             (``harness.metrics.Tracking``); None means the default (1e-3 rad; 80 % of the duration). Left out of
             :meth:`to_dict` when None, so the ids of cases written before these keys existed do not change.
+        log_every: keep every N-th control tick of the trajectory (and the last); 1 (every tick) is left out of
+            :meth:`to_dict`, for the same reason.
     """
 
     name: str
@@ -72,6 +74,7 @@ class ScenarioSpec:
     qd0: tuple[float, ...] = ()
     tracking_error: float | None = None
     tracking_time: float | None = None
+    log_every: int = 1
 
     def to_dict(self) -> dict[str, Any]:
         limits = self.torque_limits if isinstance(self.torque_limits, str) else list(self.torque_limits)
@@ -86,6 +89,8 @@ class ScenarioSpec:
         tracking = {k: v for k, v in (("error", self.tracking_error), ("time", self.tracking_time)) if v is not None}
         if tracking:  # at the defaults it is left out, for the same reason
             out["tracking"] = tracking
+        if self.log_every != 1:
+            out["log_every"] = self.log_every
         return out
 
     @classmethod
@@ -100,6 +105,7 @@ class ScenarioSpec:
             noise_std=float(data.get("noise_std", 0.0)), quantization=float(data.get("quantization", 0.0)),
             engine_settings=dict(data.get("engine_settings") or {}), qd0=_tuple(data.get("qd0") or ()),
             tracking_error=_optional_float(tracking.get("error")), tracking_time=_optional_float(tracking.get("time")),
+            log_every=int(data.get("log_every", 1)),
         )
 
     @property

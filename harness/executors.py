@@ -50,6 +50,9 @@ DASK_CONNECT_TIMEOUT_S = 5.0
 #: Seconds a Dask cluster may have no worker while cases wait before they are reported lost. A killed
 #: local worker is back in about 3 s, 7 s on a 2-core machine loaded 3.5 times over.
 DASK_NO_WORKERS_GRACE_S = 30.0
+#: The environment variable that overrides DASK_NO_WORKERS_GRACE_S (seconds > 0), for a cluster whose workers
+#: take longer to come back, or a test that need not wait for a nanny that does not exist.
+DASK_NO_WORKERS_GRACE_ENV = "SIMXVAL_DASK_NO_WORKERS_GRACE_S"
 #: Seconds a local Dask worker gets to stop after an interruption before it is killed.
 DASK_STOP_TIMEOUT_S = 0.5
 #: Seconds between health checks of a Dask cluster while no case finishes.
@@ -94,6 +97,27 @@ def _check_timeout(case_timeout: float | None) -> float:
     if isinstance(case_timeout, bool) or not isinstance(case_timeout, (int, float)) or not case_timeout > 0:
         raise ExecutorError(f"case timeout = {case_timeout!r}; give a number of seconds > 0 (inf for none)")
     return float(case_timeout)
+
+
+def task_timeout(case_timeout: float, task: Any) -> float:
+    """The timeout of ``task`` in s: ``case_timeout`` for each of the cases it holds (a task with a ``size``
+    attribute, such as the runner's batches, holds that many; any other task one)."""
+    size = getattr(task, "size", 1)
+    return case_timeout * (size if isinstance(size, int) and size >= 1 else 1)
+
+
+def no_workers_grace() -> float:
+    """DASK_NO_WORKERS_GRACE_S, or the number of seconds in the environment variable DASK_NO_WORKERS_GRACE_ENV."""
+    text = os.environ.get(DASK_NO_WORKERS_GRACE_ENV, "").strip()
+    if not text:
+        return DASK_NO_WORKERS_GRACE_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0:
+        raise ExecutorError(f"{DASK_NO_WORKERS_GRACE_ENV} = {text!r}; give a number of seconds > 0")
+    return value
 
 
 def timeout_message(seconds: float) -> str:
@@ -165,13 +189,13 @@ class SerialExecutor:
         try:
             for task in tasks:
                 try:
-                    signal.setitimer(signal.ITIMER_REAL, self.case_timeout)
+                    signal.setitimer(signal.ITIMER_REAL, task_timeout(self.case_timeout, task))
                     try:
                         result = fn(task)
                     finally:
                         signal.setitimer(signal.ITIMER_REAL, 0)
                 except CaseTimedOut:
-                    result = on_crash(task, timeout_message(self.case_timeout))
+                    result = on_crash(task, timeout_message(task_timeout(self.case_timeout, task)))
                 yield task, result
         finally:
             signal.signal(signal.SIGALRM, previous if previous is not None else signal.SIG_DFL)
@@ -262,7 +286,8 @@ class ProcessExecutor:
                     except (BrokenPipeError, ConnectionResetError):  # it died while idle: take another
                         worker.stop()
                         continue
-                    worker.task, worker.deadline = queue.popleft(), time.monotonic() + self.case_timeout
+                    worker.task = queue.popleft()
+                    worker.deadline = time.monotonic() + task_timeout(self.case_timeout, worker.task)
                     busy.append(worker)
                 next_deadline = min(w.deadline for w in busy)
                 timeout = None if math.isinf(next_deadline) else max(0.0, next_deadline - time.monotonic())
@@ -284,7 +309,7 @@ class ProcessExecutor:
                         result = on_crash(task, _crash_message(worker.process.exitcode))
                     elif time.monotonic() >= worker.deadline:
                         worker.stop()
-                        result = on_crash(task, timeout_message(self.case_timeout))
+                        result = on_crash(task, timeout_message(task_timeout(self.case_timeout, task)))
                     else:
                         continue
                     busy.remove(worker)
@@ -493,6 +518,7 @@ class DaskExecutor:
             yield from self._run(distributed, cancelled, fn, queue, on_crash)
 
     def _run(self, distributed, cancelled, fn, queue, on_crash):
+        grace = no_workers_grace()
         client, cluster = self._connect(distributed)
         in_flight: dict[Any, Any] = {}  # future -> task
         no_workers_since: float | None = None
@@ -506,16 +532,17 @@ class DaskExecutor:
                 threads = self._threads(client)
                 if threads == 0:
                     no_workers_since = no_workers_since or time.monotonic()
-                    if time.monotonic() - no_workers_since > DASK_NO_WORKERS_GRACE_S:
+                    if time.monotonic() - no_workers_since > grace:
                         lost = True
-                        why = f"the Dask cluster had no workers for {DASK_NO_WORKERS_GRACE_S:g} s"
+                        why = f"the Dask cluster had no workers for {grace:g} s"
                         yield from self._give_up(in_flight, queue, on_crash, why)
                         break
                 else:
                     no_workers_since = None
                 while queue and len(in_flight) < max(1, threads or 0):
                     task = queue.popleft()
-                    in_flight[client.submit(_run_in_child, fn, task, self.case_timeout, pure=False)] = task
+                    in_flight[client.submit(_run_in_child, fn, task, task_timeout(self.case_timeout, task),
+                                                 pure=False)] = task
                 try:
                     done, _ = distributed.wait(list(in_flight), timeout=DASK_POLL_S, return_when="FIRST_COMPLETED")
                 except TimeoutError:

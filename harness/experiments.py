@@ -139,6 +139,9 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             unit="rad", example="1e-4"),
         Key("tracking_time", _NUMBER, "Tracking verdict: the time from which the error must stay in the band.",
             default="0.8 x duration", unit="s", example="4.0"),
+        Key("log_every", (int,), "Keep every N-th control tick (and the last) in a case's stored trajectory and in "
+            "memory while it runs: bounds both for long runs. Metrics are computed from the kept ticks. Recorded as "
+            "the case's settings.loop.log_every.", default="1", unit="control ticks", example="10"),
     ),
     "controller": (
         Key("label", (str,), "Unique label of the controller in this experiment.", required=True,
@@ -381,6 +384,7 @@ class Experiment:
             q0=tuple(q0), target=tuple(target), duration=float(scenario.get("duration", 5.0)), dt=dt,
             control_dt=control_dt, engine_settings=dict(scenario.get("engine_settings", {})),
             tracking_error=_optional(scenario, "tracking_error"), tracking_time=_optional(scenario, "tracking_time"),
+            log_every=int(scenario.get("log_every", 1)),
         )
         out = []
         for controller in self.controllers:
@@ -584,6 +588,9 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
     for item in _grid(scenario, "torque_limits", "none"):
         if isinstance(item, str) and item not in ("none", "plant"):
             raise ExperimentError(f"{source}: {where}.torque_limits = {item!r}; use \"none\", \"plant\" or a list of N m")
+    if "log_every" in scenario and not scenario["log_every"] >= 1:
+        raise ExperimentError(f"{source}: {where}.log_every = {scenario['log_every']!r} must be a whole number of "
+                              "control ticks >= 1")
     dt = float(scenario.get("dt", 1e-3))
     control_dt = float(scenario.get("control_dt", dt))
     try:

@@ -763,7 +763,26 @@ def _provenance(out: Path, cases) -> dict[str, Any]:
                 info.setdefault("provenance", record.get("provenance"))
                 break
     info["seeds"] = sorted(int(s) for s in cases["seed"].unique())
+    info["execution"] = _execution(out, cases)
     return info
+
+
+def _execution(out: Path, cases) -> dict[str, Any]:
+    """Which loop ran the cases (``settings.loop.batch`` of each case.json): per path ("vectorised": a controller's
+    batch form in ``harness.simulate_batch``; "per-case": its scalar form, in a batch or alone through
+    ``harness.simulate``) the number of cases, and the batch sizes seen."""
+    paths: dict[str, int] = {}
+    sizes: set[int] = set()
+    folder = RunFolder(out)
+    for case_id in cases["case_id"]:
+        record = folder.load_record(case_id)
+        batch = ((record or {}).get("settings") or {}).get("loop", {}).get("batch")
+        if not isinstance(batch, dict):
+            paths["not run"] = paths.get("not run", 0) + 1
+            continue
+        paths[str(batch.get("path"))] = paths.get(str(batch.get("path")), 0) + 1
+        sizes.add(int(batch.get("size", 1)))
+    return {"cases_by_path": dict(sorted(paths.items())), "batch_sizes": sorted(sizes)}
 
 
 def _fmt(value: Any) -> str:

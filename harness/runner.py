@@ -20,7 +20,7 @@ import traceback
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -50,46 +50,220 @@ class CaseTask:
     case: CaseSpec
     plant: Any
     out_dir: str
+    #: user modules (``--import``) a worker imports before it runs the case (``harness.plugins.imported``)
+    imports: tuple[str, ...] = ()
+
+
+def _import_user_modules(task: CaseTask) -> None:
+    """In a worker that did not fork from the CLI (Dask): the user's modules, so their registrations exist."""
+    if task.imports:
+        from harness.plugins import import_user_modules
+
+        import_user_modules(list(task.imports))
 
 
 def _record(case: CaseSpec) -> dict[str, Any]:
     return {"case_id": case.case_id, "group_id": case.group_id, "spec": case.to_dict(), "metrics": {}}
 
 
-def run_case(task: CaseTask) -> dict[str, Any]:
-    """Run one case and store it; never raises for a failing case (the status says what happened)."""
-    import warnings
+#: The largest batch the runner makes by itself (``--batch auto``): past it the per-tick Python cost is already
+#: below a tenth of an engine step, while the engines' memory keeps growing (and caches cool: 64 DART worlds step
+#: about 20 % slower each than 16 do, on this kind of machine).
+MAX_BATCH = 64
+#: Bytes the logs of one automatic batch may take (``--batch auto`` makes smaller batches of long cases).
+BATCH_LOG_BUDGET = 256e6
+#: settings["loop"]["batch"] of a case run alone, through ``harness.simulate`` (the path before batching).
+SINGLE_RUN = {"size": 1, "path": "per-case", "stepping": "Engine.step"}
 
-    import controllers
-    from harness.engines import UnsupportedFeatureError
+
+@dataclass(frozen=True)
+class BatchTask:
+    """Cases a worker runs together in one ``harness.simulate_batch`` (one case: ``run_case``, as before). All
+    share plant, engine, dt, control_dt, engine settings and log_every."""
+
+    tasks: tuple[CaseTask, ...]
+    #: for a case rerun alone after its batch's worker died or timed out: what happened to the batch
+    rerun_after: str | None = None
+
+    @property
+    def size(self) -> int:
+        return len(self.tasks)
+
+
+def _simulate(task: CaseTask):
+    """One case alone: ``CaseSpec.run`` (``harness.simulate``), or the batched loop for a decimated log."""
+    if task.case.scenario.log_every != 1:
+        return _simulate_batch([task])[0]
+    trajectory = task.case.run(task.plant, check_model=False)
+    trajectory.settings["loop"]["batch"] = dict(SINGLE_RUN)
+    return trajectory
+
+
+def _simulate_batch(tasks: list[CaseTask]) -> list:
+    """The cases of one batch through ``harness.simulate_batch`` (controllers built from their specs)."""
+    from harness.batch import BatchCase, simulate_batch
+
+    first = tasks[0].case
+    shared = {key: value for key, value in first.simulate_kwargs().items()
+              if key not in ("q_ref", "q0", "qd0", "torque_limits", "noise_std", "quantization", "seed", "duration")}
+    cases = []
+    for task in tasks:
+        kwargs = task.case.simulate_kwargs()
+        cases.append(BatchCase(
+            controller=task.case.controller.build(), q_ref=kwargs["q_ref"], q0=kwargs["q0"], qd0=kwargs["qd0"],
+            torque_limits=kwargs["torque_limits"], noise_std=kwargs["noise_std"],
+            quantization=kwargs["quantization"], seed=kwargs["seed"], duration=kwargs["duration"],
+        ))
+    return simulate_batch(tasks[0].plant, first.engine, cases, check_model=False,
+                          log_every=first.scenario.log_every, **shared)
+
+
+def _store(task: CaseTask, trajectory, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Store one case's trajectory (or, with ``trajectory`` None, the failure in ``extra``); its cases.parquet row."""
     from harness.metrics import case_metrics
-    from harness.provenance import provenance
 
-    case, plant = task.case, task.plant
-    started = time.perf_counter()
-    record = _record(case)
+    record = _record(task.case)
     frame = None
-    try:
-        # the parent has already warned once per controller (gamma_warnings) and checked the model; workers stay quiet
-        warnings.simplefilter("ignore", controllers.GammaWarning)
-        trajectory = case.run(plant, check_model=False)
+    if trajectory is not None:
         record.update(
             status=trajectory.status, status_time=trajectory.status_time, message=trajectory.message,
-            metrics=case_metrics(trajectory, trajectory.settings["loop"]["torque_limits"], case.scenario.tracking),
+            metrics=case_metrics(trajectory, trajectory.settings["loop"]["torque_limits"], task.case.scenario.tracking),
             settings=trajectory.settings, provenance=trajectory.provenance,
         )
         frame = trajectory.to_frame()
-    except UnsupportedFeatureError as exc:
-        record.update(status=STATUS_UNSUPPORTED, message=str(exc), provenance=provenance())
-    except Exception as exc:  # fault isolation: one failing case never stops the sweep
-        record.update(status=STATUS_ERROR, message=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(),
-                      provenance=provenance())
-    record["wall_time_s"] = time.perf_counter() - started
+    record.update(extra or {})
+    record["wall_time_s"] = wall_time_s
     try:
         RunFolder(task.out_dir).save_case(record, frame)
     except StoreError as exc:  # a full disk or a vanished folder: report it, keep the sweep going
         record.update(status=STATUS_ERROR, message=f"could not store the case: {exc}", metrics={})
     return summary_row(record)
+
+
+def run_case(task: CaseTask, rerun_after: str | None = None) -> dict[str, Any]:
+    """Run one case and store it; never raises for a failing case (the status says what happened).
+    ``rerun_after``: the error of the batch this case was rerun from, recorded in its batch settings."""
+    import warnings
+
+    import controllers
+    from harness.engines import UnsupportedFeatureError
+    from harness.provenance import provenance
+
+    started = time.perf_counter()
+    trajectory, extra = None, None
+    try:
+        # the parent has already warned once per controller (gamma_warnings) and checked the model; workers stay quiet
+        warnings.simplefilter("ignore", controllers.GammaWarning)
+        _import_user_modules(task)
+        trajectory = _simulate(task)
+        if rerun_after is not None:
+            trajectory.settings["loop"]["batch"]["rerun_after"] = rerun_after
+    except UnsupportedFeatureError as exc:
+        extra = {"status": STATUS_UNSUPPORTED, "message": str(exc), "provenance": provenance()}
+    except Exception as exc:  # fault isolation: one failing case never stops the sweep
+        extra = {"status": STATUS_ERROR, "message": f"{type(exc).__name__}: {exc}",
+                 "traceback": traceback.format_exc(), "provenance": provenance()}
+    return _store(task, trajectory, time.perf_counter() - started, extra)
+
+
+def run_batch(batch: BatchTask) -> list[dict[str, Any]]:
+    """Run the cases of ``batch`` in lock-step and store each; their cases.parquet rows, in order. Never raises for
+    a failing case: when the batch as a whole fails (a controller or engine raising, a case that cannot be built),
+    each of its cases is rerun alone (``run_case``), so only the failing one keeps its error."""
+    import warnings
+
+    import controllers
+
+    if batch.size == 1:
+        return [run_case(batch.tasks[0], rerun_after=batch.rerun_after)]
+    started = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", controllers.GammaWarning)
+            _import_user_modules(batch.tasks[0])
+            trajectories = _simulate_batch(list(batch.tasks))
+    except Exception as exc:  # fault isolation: rerun one by one
+        why = f"its batch: {type(exc).__name__}: {exc}"
+        return [run_case(task, rerun_after=why) for task in batch.tasks]
+    share = (time.perf_counter() - started) / batch.size
+    # wall time: the batch's, shared out (case.json keeps the batch's whole time too)
+    return [_store(task, trajectory, share, {"batch_wall_time_s": share * batch.size})
+            for task, trajectory in zip(batch.tasks, trajectories)]
+
+
+class _Rerun:
+    """What ``crashed_batch`` gives for a batch of several cases whose worker died or timed out: rerun its cases."""
+
+    def __init__(self, message: str) -> None:
+        self.message = message
+
+
+def crashed_batch(batch: BatchTask, message: str) -> list[dict[str, Any]] | _Rerun:
+    """A batch whose worker died or timed out: one case is stored as crashed (``crashed_case``); the cases of a
+    larger batch are rerun one by one afterwards, each with its own crash isolation and timeout."""
+    if batch.size == 1:
+        return [crashed_case(batch.tasks[0], message)]
+    return _Rerun(message)
+
+
+def _batch_key(task: CaseTask) -> str:
+    """What the cases of one batch share: plant, engine, time steps, engine settings, log decimation."""
+    s = task.case.scenario
+    return json.dumps([s.plant, s.plant_digest, s.urdf, task.case.engine, s.dt, s.control_dt,
+                       dict(s.engine_settings), s.log_every], sort_keys=True, default=str)
+
+
+def _vectorised(case: CaseSpec) -> bool:
+    """Whether the case's controller (and its estimator) have a vectorised form (``controllers.batch``)."""
+    import controllers
+    from controllers.batch import vectorises
+
+    try:
+        cls = controllers.CONTROLLERS[case.controller.type]
+        estimator = case.controller.params.get("estimator")
+        name = estimator.get("name") if isinstance(estimator, dict) else estimator
+        estimator_cls = controllers.ESTIMATORS[name] if isinstance(name, str) else None
+    except (KeyError, ImportError, ValueError):
+        return False
+    return isinstance(cls, type) and vectorises(cls) and (estimator_cls is None or vectorises(estimator_cls))
+
+
+def _log_bytes(task: CaseTask) -> float:
+    s = task.case.scenario
+    ticks = int(s.duration / s.control_dt + 1e-9) // s.log_every + 2
+    return 7 * ticks * max(1, len(s.q0)) * 8.0
+
+
+def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int = 1) -> list[BatchTask]:
+    """Group ``tasks`` into batches of compatible cases (``_batch_key``).
+
+    ``batch = 1``: one case per batch (today's path: ``harness.simulate``). ``batch = N``: every compatible case
+    in batches of at most N (a controller without a vectorised form runs case by case inside its batch).
+    ``"auto"``: the cases whose controller and estimator are vectorised, in batches of near-equal size with at most
+    min(MAX_BATCH, ceil(cases / workers)) cases and BATCH_LOG_BUDGET bytes of logs; the others alone.
+    """
+    if batch == 1:
+        return [BatchTask((task,)) for task in tasks]
+    auto = batch == "auto"
+    limit = min(MAX_BATCH, max(1, math.ceil(len(tasks) / max(1, workers)))) if auto else int(batch)
+    groups: dict[str, list[CaseTask]] = {}
+    out: list[BatchTask] = []
+    for task in tasks:
+        if auto and not _vectorised(task.case):
+            out.append(BatchTask((task,)))
+            continue
+        groups.setdefault(_batch_key(task), []).append(task)
+    for members in groups.values():
+        size = limit
+        if auto:
+            size = max(1, min(size, int(BATCH_LOG_BUDGET // max(_log_bytes(t) for t in members))))
+        count = math.ceil(len(members) / size)
+        for i in range(count):  # near-equal parts, in the experiment's order
+            part = members[i * len(members) // count: (i + 1) * len(members) // count]
+            out.append(BatchTask(tuple(part)))
+    # batches start in the order of their first case, so a sweep still runs (and stores) roughly in file order
+    order = {id(task): i for i, task in enumerate(tasks)}
+    return sorted(out, key=lambda b: order[id(b.tasks[0])])
 
 
 def crashed_case(task: CaseTask, message: str) -> dict[str, Any]:
@@ -174,16 +348,26 @@ def run_experiment(
     progress: bool = True,
     report: bool = True,
     case_timeout: float | None = None,
+    batch: int | str = "auto",
+    imports: Sequence[str] = (),
 ) -> RunSummary:
     """Run every case of ``experiment`` (narrowed to ``engines``), store it, compare and report.
+
+    ``batch``: cases per batch run in lock-step by one worker (:func:`make_batches`): ``"auto"`` (the default),
+    a number, or 1 for one case at a time through ``harness.simulate``. Resume, fault isolation, timeouts
+    (``case_timeout`` per case; a batch gets the sum of its cases') and atomic writes stay per case.
+
+    ``imports``: the user modules (``--import``) that register what the cases use; a worker that did not fork from
+    this process (Dask) imports them before it runs a case.
 
     ``resume`` keeps every stored case that is finished and whole (see ``RunFolder.finished_record``) and runs
     the rest; ``force`` replaces the results of a different experiment held in ``out_dir`` (refused otherwise).
     Raises StoreError (one line) for an output folder that cannot be used.
     """
-    from harness.executors import make_executor
+    from harness.executors import ExecutorError, make_executor
 
     started = time.perf_counter()
+    batch = check_batch_size(batch)
     folder = RunFolder(out_dir)
     folder.check_usable()
     out = folder.root
@@ -203,6 +387,9 @@ def run_experiment(
     folder.write_json(MODEL_CHECK_FILE, [check.to_dict() for check in checks.values()])
     rows: dict[str, dict[str, Any]] = {}
     todo = []
+    from harness.plugins import portable
+
+    imports = portable(list(imports))
     for case in cases:
         plant = plants_by_scenario[case.scenario.name]
         check = checks.get((plant.name, case.engine))
@@ -213,16 +400,47 @@ def run_experiment(
         if record is not None and record["status"] != STATUS_MODEL_MISMATCH:
             rows[case.case_id] = summary_row(record)
         else:
-            todo.append(CaseTask(case, plant, str(out)))
-    runner = make_executor(executor, workers, address, **({} if case_timeout is None else {"case_timeout": case_timeout}))
+            todo.append(CaseTask(case, plant, str(out), imports))
+    from harness.executors import DEFAULT_CASE_TIMEOUT_S
+
+    per_case_timeout = DEFAULT_CASE_TIMEOUT_S if case_timeout is None else case_timeout
+    batches = make_batches(todo, batch, workers or _default_workers(executor))
+    # a batch may take as long as its cases one after another: the executors give it their timeouts summed
+    runner = make_executor(executor, workers, address, case_timeout=per_case_timeout)
     if todo:
         preload(sorted({task.case.engine for task in todo}))
     bar = _progress(progress, len(todo))
     try:
-        for task, row in runner.run(run_case, todo, crashed_case):
-            rows[task.case.case_id] = row
-            if bar:
-                bar.advance(row)
+        rerun: list[tuple[CaseTask, str]] = []
+        for batch_task, result in runner.run(run_batch, batches, crashed_batch):
+            if isinstance(result, _Rerun):
+                rerun += [(task, result.message) for task in batch_task.tasks]
+                continue
+            for task, row in zip(batch_task.tasks, result):
+                rows[task.case.case_id] = row
+                if bar:
+                    bar.advance(row)
+        # the cases of batches whose worker died or timed out, one by one: only the culprit crashes again
+        again = [BatchTask((task,), rerun_after=f"its batch: {why}") for task, why in rerun
+                 if folder.finished_record(task.case) is None]
+        for task, _ in rerun:
+            if folder.finished_record(task.case) is not None:  # stored before its batch's worker died
+                rows[task.case.case_id] = summary_row(folder.load_record(task.case.case_id))
+                if bar:
+                    bar.advance(rows[task.case.case_id])
+        if again:
+            try:
+                singles = make_executor(executor, workers, address, case_timeout=per_case_timeout)
+                for batch_task, result in singles.run(run_batch, again, crashed_batch):
+                    rows[batch_task.tasks[0].case.case_id] = result[0]
+                    if bar:
+                        bar.advance(result[0])
+            except ExecutorError:  # the executor is gone (a lost Dask scheduler): the batch's crash is theirs
+                for task, why in rerun:
+                    if task.case.case_id not in rows:
+                        rows[task.case.case_id] = crashed_case(task, why)
+                        if bar:
+                            bar.advance(rows[task.case.case_id])
     finally:
         if bar:
             bar.close()
@@ -256,6 +474,21 @@ def run_experiment(
         unknown=sum(1 for v in verdicts if v["engine_independent"] is None), report=report_path,
         wall_time_s=time.perf_counter() - started, failures=failures, warnings=warnings,
     )
+
+
+def _default_workers(executor: str) -> int:
+    from harness.executors import default_workers
+
+    return 1 if executor == "serial" else default_workers()
+
+
+def check_batch_size(batch: Any) -> int | str:
+    """``batch`` as run_experiment takes it; ValueError naming what is valid."""
+    if batch == "auto":
+        return batch
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ValueError(f"batch = {batch!r}; give a number of cases per batch >= 1, or \"auto\"")
+    return int(batch)
 
 
 def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> dict[tuple[str, str], Any]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Any, Mapping, Union
 
 from harness.engines.base import (
+    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
@@ -149,8 +150,8 @@ def make_engine(name: str, plant, settings: EngineSettings | None = None, **opti
 
 
 __all__ = [
-    "CAPABILITIES", "CAP_AUDIT", "CAP_COUPLE_JOINTS", "CAP_INTEGRATORS", "CAP_PIN_POINT", "ENGINES", "Engine",
-    "EngineBase", "EngineError", "EngineOption", "EngineRegistry", "EngineSettings", "EngineSettingsError",
+    "BatchStepper", "CAPABILITIES", "CAP_AUDIT", "CAP_COUPLE_JOINTS", "CAP_INTEGRATORS", "CAP_PIN_POINT", "ENGINES",
+    "Engine", "EngineBase", "EngineError", "EngineOption", "EngineRegistry", "EngineSettings", "EngineSettingsError",
     "PhysicsError", "SETTINGS_FIELDS", "UnknownEngineError", "UnsupportedFeatureError", "check_engine_settings",
     "engine_names", "engines", "get_engine_class", "make_engine", "number", "numbers", "register_engine",
     "settings_from", "unregister_engine",

@@ -657,8 +657,8 @@ class BatchStepper:
     cases still running, and (len(rows), n) arrays in the plant's joint order. The engines must share their
     class, plant dynamics and settings. This base calls each engine's hooks (``_hold_torque``, or
     ``_apply_torque`` and ``_physics_step`` with damping, ``_read_state``...); an engine with batch machinery
-    overrides the row hooks below (``_hold``, ``_apply``, ``_physics_steps``, ``_velocities``, ``_instability``,
-    ``_read``). ``close()`` leaves each engine holding its own final state.
+    overrides the row hooks below (``_hold``, ``_hold_damped``, ``_instability``, ``_read``), which must not check
+    anything (``step`` does). ``close()`` leaves each engine holding its own final state.
     """
 
     #: how the batch is stepped, for the record
@@ -683,6 +683,8 @@ class BatchStepper:
         self._integrates_interval = first._integrates_interval
         self._reports_instability = first._reports_instability
         self._max_q, self._max_qd = first.settings.max_abs_q, first.settings.max_abs_qd
+        for engine in engines:  # stepped through the hooks from now on: get_state() must read the simulator
+            engine._state_after_step = None
 
     # -- the template
     def state(self, rows) -> tuple[np.ndarray, np.ndarray]:
@@ -716,22 +718,21 @@ class BatchStepper:
         try:
             if len(stepped):
                 if self._integrates_interval:  # the whole zero-order-hold interval at once (the reference's DOP853)
-                    for row, torque in zip(stepped, held):
-                        self.engines[row]._integrate_interval(torque, n_steps)
+                    raised = self._each(stepped, held, lambda engine, torque: engine._integrate_interval(torque, n_steps))
                 elif self._has_damping:
-                    damping = self._damping
-                    for _ in range(n_steps):
-                        self._apply(stepped, held - damping * self._velocities(stepped))  # recomputed every step
-                        self._physics_steps(stepped)
+                    raised = self._hold_damped(stepped, held, n_steps)
                 else:
-                    self._hold(stepped, held, n_steps)
+                    raised = self._hold(stepped, held, n_steps)
+                for position, exc in raised.items():
+                    failures[int(position) if go is None else int(go[position])] = exc
                 if self._reports_instability:
                     for position, flagged in self._instability(stepped).items():
                         where = int(position) if go is None else int(go[position])
-                        failures[where] = PhysicsError(f"engine {self.name!r} {flagged}")
-        finally:
-            for row in stepped:
+                        failures.setdefault(where, PhysicsError(f"engine {self.name!r} {flagged}"))
+        except BaseException:
+            for row in stepped:  # as step(): never hand out a state from before a failed step
                 self.engines[row]._state_after_step = None
+            raise
         q, qd = self._read(rows)
         # the common case in two reductions (a NaN makes max NaN and the comparison false); else row by row, where
         # the engine's own check gives the verdict and the message
@@ -748,26 +749,32 @@ class BatchStepper:
     def close(self) -> None:
         """Leave every engine holding its own state (engines stepped through their hooks already do)."""
 
-    # -- row hooks (defaults: each engine's own hooks)
-    def _hold(self, rows: np.ndarray, tau: np.ndarray, n_steps: int) -> None:
-        """Undamped interval: tau (len(rows), n) held for n_steps physics steps."""
-        engines = self.engines
-        for row, torque in zip(rows, tau):
-            engines[row]._hold_torque(torque, n_steps)
+    # -- row hooks (defaults: each engine's own hooks). A PhysicsError of one engine is that row's failure.
+    def _each(self, rows: np.ndarray, tau: np.ndarray, call) -> dict[int, "PhysicsError"]:
+        """``call(engine, torque)`` for each row; {position: PhysicsError} of the engines that raised one."""
+        engines, raised = self.engines, {}
+        for position, (row, torque) in enumerate(zip(rows, tau)):
+            try:
+                call(engines[row], torque)
+            except PhysicsError as exc:
+                raised[position] = exc
+        return raised
 
-    def _apply(self, rows: np.ndarray, tau: np.ndarray) -> None:
-        engines = self.engines
-        for row, torque in zip(rows, tau):
-            engines[row]._apply_torque(torque)
+    def _hold(self, rows: np.ndarray, tau: np.ndarray, n_steps: int) -> dict[int, "PhysicsError"]:
+        """Undamped interval: tau (len(rows), n) held for n_steps physics steps (each engine's ``_hold_torque``)."""
+        return self._each(rows, tau, lambda engine, torque: engine._hold_torque(torque, n_steps))
 
-    def _physics_steps(self, rows: np.ndarray) -> None:
-        engines = self.engines
-        for row in rows:
-            engines[row]._physics_step()
+    def _hold_damped(self, rows: np.ndarray, tau: np.ndarray, n_steps: int) -> dict[int, "PhysicsError"]:
+        """Damped interval: before each physics step, tau - damping q' (as :meth:`EngineBase.step`)."""
+        damping = self._damping
 
-    def _velocities(self, rows: np.ndarray) -> np.ndarray:
-        engines = self.engines
-        return np.array([engines[row]._joint_velocities() for row in rows])
+        def hold(engine, torque):
+            apply, physics_step, velocities = engine._apply_torque, engine._physics_step, engine._joint_velocities
+            for _ in range(n_steps):
+                apply(torque - damping * velocities())  # the damping torque, recomputed before every step
+                physics_step()
+
+        return self._each(rows, tau, hold)
 
     def _instability(self, rows: np.ndarray) -> dict[int, str]:
         """{position in rows: the message completing "engine 'name' ..."} for the cases the simulator flagged."""

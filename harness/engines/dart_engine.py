@@ -20,6 +20,7 @@ import dartpy as dart
 import numpy as np
 
 from harness.engines.base import (
+    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_PIN_POINT,
@@ -240,6 +241,10 @@ class DartEngine(EngineBase):
     def _physics_step(self) -> None:
         self.world.step()
 
+    @classmethod
+    def batch_stepper(cls, engines, threads: int = 1) -> "DartBatchStepper":
+        return DartBatchStepper(engines, threads)
+
     # -- audit
     def _at(self, q, qd) -> None:
         self.set_state(q, qd)
@@ -302,3 +307,35 @@ class DartEngine(EngineBase):
         if getattr(self, "world", None) is not None:
             self.world.removeAllSkeletons()
             self.world = self._physics_step = self._set_forces = None
+
+
+class DartBatchStepper(BatchStepper):
+    """B DART engines: each engine's own ``setForces`` and ``world.step`` in one tight loop (no Python frame per
+    engine and step), and the B states read into one array; a plant with a MIMIC joint or another joint order takes
+    the hooks (:class:`BatchStepper`)."""
+
+    method = "dart: setForces + world.step per engine"
+
+    def __init__(self, engines, threads: int = 1) -> None:
+        super().__init__(engines, threads)
+        self._direct = all(engine._identity and not engine._mimic for engine in self.engines)
+        self._calls = [(engine._set_forces, engine.world.step) for engine in self.engines]
+        self._getters = [(engine.skeleton.getPositions, engine.skeleton.getVelocities) for engine in self.engines]
+
+    def _hold(self, rows, tau, n_steps) -> dict:
+        if not self._direct:
+            return super()._hold(rows, tau, n_steps)
+        calls = self._calls
+        for row, torque in zip(rows, tau):
+            set_forces, step = calls[row]
+            for _ in range(n_steps):  # world.step() clears the forces: set before every step
+                set_forces(torque)
+                step()
+        return {}
+
+    def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
+        if not self._direct:
+            return super()._read(rows)
+        getters = self._getters
+        return (np.array([getters[row][0]() for row in rows], dtype=float),
+                np.array([getters[row][1]() for row in rows], dtype=float))

@@ -46,6 +46,7 @@ from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from harness.engines.base import (
+    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
@@ -362,6 +363,10 @@ class DrakeEngine(EngineBase):
             first_sentence = str(exc).split(". ")[0].strip()
             raise PhysicsError(f"engine 'drake' at t = {self.context.get_time():.6g} s: {first_sentence}") from None
 
+    @classmethod
+    def batch_stepper(cls, engines, threads: int = 1) -> "DrakeBatchStepper":
+        return DrakeBatchStepper(engines, threads)
+
     def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
         # the input port keeps its value: set once for the whole undamped interval
         self._apply_torque(tau)
@@ -478,3 +483,22 @@ class DrakeEngine(EngineBase):
     def close(self) -> None:
         self.simulator = self.context = self._scratch = self._twin = None
         self._applied = self._applied_data = None
+
+
+class DrakeBatchStepper(BatchStepper):
+    """B Drake engines: each engine's own hooks for the interval (its step may raise PhysicsError: that case's
+    failure), and the B states read into one array in one pass."""
+
+    method = "drake: each engine's step"
+
+    def __init__(self, engines, threads: int = 1) -> None:
+        super().__init__(engines, threads)
+        self._direct = all(engine._identity for engine in self.engines)
+        self._getters = [(engine.mbp.GetPositionsAndVelocities, engine.context) for engine in self.engines]
+
+    def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
+        if not self._direct:
+            return super()._read(rows)
+        getters, n = self._getters, self.n
+        states = np.array([get(context) for get, context in (getters[row] for row in rows)], dtype=float)
+        return states[:, :n].copy(), states[:, n:].copy()

@@ -353,6 +353,7 @@ class MujocoBatchStepper(BatchStepper):
         # warnings each engine's MjData had counted before the batch, which the batch's counters start after
         self._earlier = np.array([[engine.data.warning[i].number for i in _WARNINGS] for engine in self.engines])
         self._seen = np.zeros(self.size, dtype=int)  # the batch's bad-state warnings seen so far, per row
+        self._total = 0
         first_bad, last_bad = min(_BAD_STATE), max(_BAD_STATE)
         assert _BAD_STATE == list(range(first_bad, last_bad + 1))  # contiguous: a view of the live counters
         self._bad_counts = self._batch.warning[:, first_bad : last_bad + 1, 1]
@@ -366,25 +367,29 @@ class MujocoBatchStepper(BatchStepper):
         else:
             self._qfrc[np.ix_(rows, self._vadr)] = tau
 
-    def _hold(self, rows, tau, n_steps) -> None:
+    def _ids(self, rows: np.ndarray):
+        return None if len(rows) == self.size else rows
+
+    def _hold(self, rows, tau, n_steps) -> dict:
         self._set_torque(rows, tau)  # qfrc_applied persists across steps: set once for the undamped interval
-        self._batch.step(None if len(rows) == self.size else rows, nstep=n_steps)
+        self._batch.step(self._ids(rows), nstep=n_steps)
+        return {}
 
-    def _apply(self, rows, tau) -> None:
-        self._set_torque(rows, tau)
-
-    def _physics_steps(self, rows) -> None:
-        self._batch.step(None if len(rows) == self.size else rows, nstep=1)
-
-    def _velocities(self, rows) -> np.ndarray:
-        qvel = self._qvel[self._all(rows)]
-        return qvel if self._identity else qvel[:, self._vadr]
+    def _hold_damped(self, rows, tau, n_steps) -> dict:
+        damping, every = self._damping, self._all(rows)
+        for _ in range(n_steps):
+            qvel = self._qvel[every]
+            self._set_torque(rows, tau - damping * (qvel if self._identity else qvel[:, self._vadr]))
+            self._batch.step(self._ids(rows), nstep=1)
+        return {}
 
     def _instability(self, rows) -> dict[int, str]:
-        counts = self._bad_counts[self._all(rows)].sum(axis=1)  # this batch's bad-state warnings per row
-        risen = counts != self._seen[rows]
-        if not risen.any():
+        total = int(self._bad_counts.sum())  # rows not stepped keep their counts: the total rises with a new flag
+        if total == self._total:
             return {}
+        self._total = total
+        counts = self._bad_counts[rows].sum(axis=1)  # this batch's bad-state warnings per row
+        risen = counts != self._seen[rows]
         out = {}
         for position in np.flatnonzero(risen):
             row = rows[position]

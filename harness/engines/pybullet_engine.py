@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from harness.engines.base import (
+    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_PIN_POINT,
@@ -246,6 +247,10 @@ class PybulletEngine(EngineBase):
             _set_joint_motors(body, joints, _TORQUE_CONTROL, forces=forces, physicsClientId=client)
             _step_simulation(physicsClientId=client)
 
+    @classmethod
+    def batch_stepper(cls, engines, threads: int = 1) -> "PybulletBatchStepper":
+        return PybulletBatchStepper(engines, threads)
+
     def raw_loop(self, steps: int) -> float:
         c, body, joints = self.client, self.body, self.joint_index
         forces = [0.0] * self.n
@@ -320,3 +325,29 @@ class PybulletEngine(EngineBase):
             except pybullet.error:  # pragma: no cover - already gone
                 pass
             self.client = self._physics_step = None
+
+
+class PybulletBatchStepper(BatchStepper):
+    """B PyBullet engines (one physics client each): the torques sent and ``stepSimulation`` called per engine in
+    one tight loop, and the B ``getJointStates`` replies turned into one array."""
+
+    method = "pybullet: setJointMotorControlArray + stepSimulation per client"
+
+    def __init__(self, engines, threads: int = 1) -> None:
+        super().__init__(engines, threads)
+        self._targets = [(engine.body, engine.joint_index, engine.client) for engine in self.engines]
+
+    def _hold(self, rows, tau, n_steps) -> dict:
+        targets = self._targets
+        for row, forces in zip(rows, tau.tolist()):
+            body, joints, client = targets[row]
+            for _ in range(n_steps):  # stepSimulation clears TORQUE_CONTROL forces: send them before every step
+                _set_joint_motors(body, joints, _TORQUE_CONTROL, forces=forces, physicsClientId=client)
+                _step_simulation(physicsClientId=client)
+        return {}
+
+    def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
+        targets = self._targets
+        replies = [_get_joint_states(*targets[row][:2], physicsClientId=targets[row][2]) for row in rows]
+        return (np.array([[joint[0] for joint in reply] for reply in replies]),
+                np.array([[joint[1] for joint in reply] for reply in replies]))
