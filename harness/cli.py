@@ -216,6 +216,7 @@ def run_cmd(
     summary = run_experiment(
         spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume,
         force=force, progress=not no_progress, case_timeout=case_timeout, batch=batch_size, report=not no_report,
+        imports=list(imports or []),
     )
     statuses = ", ".join(f"{k} {v}" for k, v in sorted(summary.statuses.items()))
     typer.echo(

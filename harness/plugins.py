@@ -9,8 +9,9 @@ A module registers what it brings when it is imported::
     controllers.register_controller("my_pd", MyPD)
 
 Then ``simxval run exp.toml --import my_lab`` (a module on the path or in the current folder) or
-``--import ./my_lab.py`` (a file). The process-based executors fork after the import, so their workers see the same
-registries; a dask cluster's workers import what they need themselves.
+``--import ./my_lab.py`` (a file). The process executor forks after the import, so its workers see the same
+registries; every case of a run also carries its ``--import`` modules (``run_experiment(imports=...)``), and a
+worker that has not imported them (a Dask worker, a spawned process) does so before it runs the case.
 """
 
 from __future__ import annotations
@@ -19,6 +20,15 @@ import importlib
 import importlib.util
 import sys
 from pathlib import Path
+
+
+def portable(names: list[str]) -> tuple[str, ...]:
+    """``names`` as another process started in the same folder can import them: files as absolute paths."""
+    return tuple(str(Path(n).expanduser().resolve()) if _is_file(str(n)) else str(n) for n in names)
+
+
+def _is_file(name: str) -> bool:
+    return name.endswith(".py") or "/" in name or "\\" in name
 
 
 class PluginError(ValueError):
@@ -43,9 +53,8 @@ def _import_one(name: str) -> None:
     if not name.strip():
         raise PluginError("--import: an empty module name; give a module (my_lab) or a file (./my_lab.py)")
     path = Path(name).expanduser()
-    is_file = name.endswith(".py") or "/" in name or "\\" in name
     try:
-        if is_file:
+        if _is_file(name):
             _import_file(name, path)
         else:
             _import_module(name)

@@ -270,6 +270,32 @@ def test_import_a_user_module_that_registers_a_plant_and_a_controller(cli, tmp_p
         sys.modules.pop("my_lab", None)
 
 
+@pytest.mark.engines
+def test_dask_workers_import_the_user_module_themselves(cli, tmp_path, monkeypatch):
+    """A Dask worker is its own process (not a fork of the CLI): each case carries the --import modules and the
+    worker imports them before it runs, so a user's plant and controller are found there too."""
+    pytest.importorskip("distributed", reason="the dask executor needs `distributed`")
+    (tmp_path / "my_lab.py").write_text(LAB_MODULE)
+    path = tmp_path / "lab.toml"
+    path.write_text(LAB_EXPERIMENT)
+    monkeypatch.chdir(tmp_path)
+    try:
+        code, out, err = cli(["run", path, "--import", str(tmp_path / "my_lab.py"), "--out", tmp_path / "out",
+                              "--executor", "dask", "--workers", "1", "--no-progress", "--no-report"])
+        assert code == 0, err
+        cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
+        assert set(cases["status"]) == {"ok"}, cases["message"].tolist()
+    finally:
+        for name, unregister in (("lab_pendulum", plants.unregister), ("lab_pd", controllers.unregister_controller)):
+            try:
+                unregister(name)
+            except KeyError:
+                pass
+        import sys
+
+        sys.modules.pop("my_lab", None)
+
+
 def test_import_of_a_missing_module_is_one_line(cli, tmp_path):
     assert_user_error(cli, ["run", "quick", "--import", "no_such_lab_module", "--out", tmp_path / "out"],
                       "--import no_such_lab_module", "no module named")
