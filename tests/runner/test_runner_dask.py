@@ -24,7 +24,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from harness.executors import DASK_CONNECT_TIMEOUT_S, DASK_NO_WORKERS_GRACE_S
+from harness.executors import DASK_CONNECT_TIMEOUT_S, DASK_NO_WORKERS_GRACE_ENV
 from stopping import EVENT_DEADLINE, console_script, descendants, wait_until_gone
 
 pytestmark = pytest.mark.engines
@@ -64,6 +64,9 @@ WORKERS = 2
 #: Failure guard (s): a run whose workers were killed must have ended this long after the kill.
 LOST_WORKERS_DEADLINE = 60
 LOST = "lost the connection to the Dask scheduler"
+#: Seconds without workers before the run gives up, in the test that waits for it (the default, 30 s, leaves a
+#: nanny time to restart a worker; the external cluster has none, so nothing is gained by waiting longer)
+GRACE_S = 2.0
 
 
 @pytest.fixture
@@ -73,10 +76,13 @@ def sweep_file(tmp_path) -> Path:
     return path
 
 
-def _start(sweep_file: Path, out: Path, gate, *extra: str) -> subprocess.Popen:
+def _start(sweep_file: Path, out: Path, gate, *extra: str, grace: float | None = None) -> subprocess.Popen:
     argv = [*console_script(), "run", str(sweep_file), "--out", str(out), "--executor", "dask",
             "--workers", str(WORKERS), "--no-progress", *extra]
-    return subprocess.Popen(argv, env=gate.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    env = gate.env()
+    if grace is not None:
+        env[DASK_NO_WORKERS_GRACE_ENV] = str(grace)
+    return subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
 
 
@@ -176,17 +182,17 @@ def test_dead_scheduler_ends_the_run(sweep_file, tmp_path, gate, external_cluste
 
 def test_a_cluster_without_workers_ends_the_run(sweep_file, tmp_path, gate, external_cluster):
     """Without a nanny nothing restarts the killed workers: the cases left are errors once the cluster has
-    had no workers for DASK_NO_WORKERS_GRACE_S."""
+    had no workers for the grace period (30 s by default; GRACE_S here, through the environment)."""
     _, workers, address = external_cluster
-    proc = _start(sweep_file, tmp_path / "out", gate, "--address", address)
+    proc = _start(sweep_file, tmp_path / "out", gate, "--address", address, grace=GRACE_S)
     gate.wait_blocked(WORKERS, proc)
     for worker in workers:
         worker.kill()
-    done = _finish(proc, LOST_WORKERS_DEADLINE + DASK_NO_WORKERS_GRACE_S)
+    done = _finish(proc, LOST_WORKERS_DEADLINE + GRACE_S)
     assert done.returncode == 1, done.stderr
     cases = _cases(tmp_path / "out")
     assert _status(cases, "before") == [("ok", ""), ("ok", "")]
-    no_workers = ("error", f"the Dask cluster had no workers for {DASK_NO_WORKERS_GRACE_S:g} s")
+    no_workers = ("error", f"the Dask cluster had no workers for {GRACE_S:g} s")
     assert _status(cases, "gate") == _status(cases, "after") == [no_workers, no_workers]
     assert "Traceback" not in done.stderr and "distributed" not in done.stderr, done.stderr
 
@@ -204,3 +210,16 @@ def test_unreachable_scheduler_is_one_line(tmp_path, cli, write_experiment):
     assert lines[0].startswith(f"simxval: error: cannot reach a Dask scheduler at --address 'tcp://127.0.0.1:{port}' "
                                f"within {DASK_CONNECT_TIMEOUT_S:g} s")
     assert "leave --address out for a local cluster" in lines[0]
+
+
+def test_the_no_workers_grace_comes_from_the_environment(monkeypatch):
+    from harness.executors import DASK_NO_WORKERS_GRACE_S, ExecutorError, no_workers_grace
+
+    monkeypatch.delenv(DASK_NO_WORKERS_GRACE_ENV, raising=False)
+    assert no_workers_grace() == DASK_NO_WORKERS_GRACE_S == 30.0
+    monkeypatch.setenv(DASK_NO_WORKERS_GRACE_ENV, "4.5")
+    assert no_workers_grace() == 4.5
+    for bad in ("0", "-1", "nan", "soon"):
+        monkeypatch.setenv(DASK_NO_WORKERS_GRACE_ENV, bad)
+        with pytest.raises(ExecutorError, match=f"{DASK_NO_WORKERS_GRACE_ENV} = '{bad}'; give a number of seconds > 0"):
+            no_workers_grace()
