@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test docs bench audit clean
+.PHONY: install run test lint docs bench audit clean
 
 install: $(STAMP)
 
@@ -19,8 +19,15 @@ run: $(STAMP)
 	$(BIN)/simxval converge paper:fig1:computed_torque:0 --levels 4 --out reports/paper/converge
 	$(BIN)/simxval report reports/paper
 
+# -n 2: the suite's files spread over two processes (this machine has two cores); a file's tests stay together, so
+# a module's fixture (one experiment run shared by its tests) runs once
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile
+
+# the style CI checks before the tests: ruff's lint rules and formatter (pyproject.toml [tool.ruff])
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 # the documentation site in site/ (open site/index.html; nothing is fetched from the network to build or view it)
 docs: $(STAMP)
