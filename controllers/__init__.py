@@ -81,7 +81,10 @@ class UnknownControllerError(ControllerError, UnknownNameError):
 
 #: name -> controller class or lazy "module:Class" (entry-point group ``simxval.controllers``).
 _REGISTRY: Registry[type] = Registry(
-    "controller", error=ControllerError, unknown_error=UnknownControllerError, group="simxval.controllers",
+    "controller",
+    error=ControllerError,
+    unknown_error=UnknownControllerError,
+    group="simxval.controllers",
     accept=accept_class(ControllerError, "controller"),
 )
 
@@ -119,7 +122,9 @@ def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
     if isinstance(spec, Mapping):
         spec = dict(spec)
         if "name" not in spec:
-            raise ControllerError(f"controller spec {spec!r} has no 'name'; known controllers: {', '.join(controller_names())}")
+            raise ControllerError(
+                f"controller spec {spec!r} has no 'name'; known controllers: {', '.join(controller_names())}"
+            )
         name = spec.pop("name")
         params = {**spec, **params}
     else:
@@ -130,13 +135,21 @@ def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
     takes_kwargs = any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
     unknown = sorted(set(params) - set(valid))
     if unknown and not takes_kwargs:
-        raise ControllerError(f"controller {name!r} has no parameter(s) {', '.join(unknown)}; valid params: {', '.join(valid)}")
+        raise ControllerError(
+            f"controller {name!r} has no parameter(s) {', '.join(unknown)}; valid params: {', '.join(valid)}"
+        )
     missing = [
-        p.name for p in sig.parameters.values()
-        if p.name != "self" and p.default is p.empty and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name not in params
+        p.name
+        for p in sig.parameters.values()
+        if p.name != "self"
+        and p.default is p.empty
+        and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+        and p.name not in params
     ]
     if missing:
-        raise ControllerError(f"controller {name!r} needs parameter(s) {', '.join(missing)}; valid params: {', '.join(valid)}")
+        raise ControllerError(
+            f"controller {name!r} needs parameter(s) {', '.join(missing)}; valid params: {', '.join(valid)}"
+        )
     return cls(**params)
 
 

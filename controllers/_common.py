@@ -41,8 +41,9 @@ def gain_matrix(value: Any, what: str, owner: str) -> float | np.ndarray:
     if a.ndim < 2:
         return gain(value, what, owner)
     if a.ndim > 2 or a.shape[0] != a.shape[1] or a.size == 0:
-        raise ControllerError(f"{owner}: {what} must be a scalar, a 1-D per-joint array or a square (n, n) matrix, "
-                              f"got shape {a.shape}")
+        raise ControllerError(
+            f"{owner}: {what} must be a scalar, a 1-D per-joint array or a square (n, n) matrix, got shape {a.shape}"
+        )
     if not np.all(np.isfinite(a)):
         raise ControllerError(f"{owner}: {what} matrix must be finite, got {a.tolist()!r}")
     asymmetry = float(np.max(np.abs(a - a.T)))
@@ -50,8 +51,9 @@ def gain_matrix(value: Any, what: str, owner: str) -> float | np.ndarray:
         raise ControllerError(f"{owner}: {what} matrix must be symmetric; |{what} - {what}^T| reaches {asymmetry:.3g}")
     smallest = float(np.linalg.eigvalsh(a)[0])
     if not smallest > 0:
-        raise ControllerError(f"{owner}: {what} matrix must be positive definite; its smallest eigenvalue is "
-                              f"{smallest:.6g}")
+        raise ControllerError(
+            f"{owner}: {what} matrix must be positive definite; its smallest eigenvalue is {smallest:.6g}"
+        )
     return a
 
 
@@ -62,8 +64,9 @@ def per_joint(value: float | np.ndarray, n: int, what: str, owner: str, plant: s
         return np.full(n, float(a))
     if a.ndim == 2:
         if a.shape != (n, n):
-            raise ControllerError(f"{owner}: {what} has shape {a.shape}, expected a scalar, ({n},) or ({n}, {n}) for "
-                                  f"plant {plant!r}")
+            raise ControllerError(
+                f"{owner}: {what} has shape {a.shape}, expected a scalar, ({n},) or ({n}, {n}) for plant {plant!r}"
+            )
         return a.copy()
     if a.shape != (n,):
         raise ControllerError(f"{owner}: {what} has shape {a.shape}, expected a scalar or ({n},) for plant {plant!r}")

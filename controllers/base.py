@@ -77,14 +77,29 @@ class BatchMeasurement:
 
     def row(self, i: int) -> Measurement:
         """Case i's :class:`Measurement` (row views of the batch's arrays)."""
-        return Measurement(t=self.t, q=self.q[i], q_ref=self.q_ref[i], qd_ref=self.qd_ref[i], qdd_ref=self.qdd_ref[i],
-                           qd_true=self.qd_true[i], qdd_true=self.qdd_true[i], tau_applied=self.tau_applied[i])
+        return Measurement(
+            t=self.t,
+            q=self.q[i],
+            q_ref=self.q_ref[i],
+            qd_ref=self.qd_ref[i],
+            qdd_ref=self.qdd_ref[i],
+            qd_true=self.qd_true[i],
+            qdd_true=self.qdd_true[i],
+            tau_applied=self.tau_applied[i],
+        )
 
     def take(self, rows) -> "BatchMeasurement":
         """The measurement of the cases ``rows`` (an index array into the batch), in that order."""
-        return BatchMeasurement(t=self.t, q=self.q[rows], q_ref=self.q_ref[rows], qd_ref=self.qd_ref[rows],
-                                qdd_ref=self.qdd_ref[rows], qd_true=self.qd_true[rows], qdd_true=self.qdd_true[rows],
-                                tau_applied=self.tau_applied[rows])
+        return BatchMeasurement(
+            t=self.t,
+            q=self.q[rows],
+            q_ref=self.q_ref[rows],
+            qd_ref=self.qd_ref[rows],
+            qdd_ref=self.qdd_ref[rows],
+            qd_true=self.qd_true[rows],
+            qdd_true=self.qdd_true[rows],
+            tau_applied=self.tau_applied[rows],
+        )
 
 
 @runtime_checkable

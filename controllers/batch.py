@@ -112,8 +112,10 @@ class PerCaseEstimators:
 
     def update(self, measurement: BatchMeasurement) -> tuple[np.ndarray, np.ndarray]:
         pairs = [estimator.update(measurement.row(i)) for i, estimator in enumerate(self._items)]
-        return (np.array([np.asarray(p[0], dtype=float) for p in pairs]),
-                np.array([np.asarray(p[1], dtype=float) for p in pairs]))
+        return (
+            np.array([np.asarray(p[0], dtype=float) for p in pairs]),
+            np.array([np.asarray(p[1], dtype=float) for p in pairs]),
+        )
 
     def keep(self, rows: np.ndarray) -> None:
         self._items = [self._items[i] for i in rows]
@@ -249,8 +251,10 @@ def shared(instances: Sequence[Any], attribute: str, owner: str) -> Any:
     for instance in instances[1:]:
         value = getattr(instance, attribute)
         if value is not first and value != first:
-            raise ControllerError(f"{owner}: instances of one batch differ in {attribute.lstrip('_')} ({first!r} vs "
-                                  f"{value!r}); batch only instances reset alike")
+            raise ControllerError(
+                f"{owner}: instances of one batch differ in {attribute.lstrip('_')} ({first!r} vs "
+                f"{value!r}); batch only instances reset alike"
+            )
     return first
 
 

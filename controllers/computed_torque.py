@@ -61,7 +61,12 @@ class ComputedTorque:
         return ComputedTorqueBatch(instances)
 
     def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "kp": jsonable(self.kp), "kd": jsonable(self.kd), "estimator": self.estimator.describe()}
+        return {
+            "name": self.name,
+            "kp": jsonable(self.kp),
+            "kd": jsonable(self.kd),
+            "estimator": self.estimator.describe(),
+        }
 
     def __repr__(self) -> str:
         return f"ComputedTorque(kp={jsonable(self.kp)!r}, kd={jsonable(self.kd)!r}, estimator={self.estimator!r})"

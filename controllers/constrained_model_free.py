@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from controllers._common import ControllerError, check_dt, check_measurement, gain, not_reset
+from controllers._common import ControllerError, check_dt, gain, not_reset
 from controllers.base import BatchMeasurement, Measurement
 from controllers.model_free import ModelFree, ModelFreeBatch
 
@@ -58,7 +58,9 @@ class ConstrainedModelFree(ModelFree):
     def reset(self, plant: "Plant", control_dt: float) -> None:
         check_dt(control_dt, self.name)
         if not plant.constraints:
-            raise ControllerError(f"{self.name}: plant {plant.name!r} has no constraints; use 'model_free' for unconstrained plants")
+            raise ControllerError(
+                f"{self.name}: plant {plant.name!r} has no constraints; use 'model_free' for unconstrained plants"
+            )
         self._constraints = plant.constraint_model()
         super().reset(plant, control_dt)
 

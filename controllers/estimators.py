@@ -238,8 +238,8 @@ class Levant(_Base):
     Parameters:
         L: Lipschitz constant of q'', i.e. an upper bound on |q'''| in rad/s^3 (default 200: a 1 Hz sine
             has |q'''| = 248 A, so amplitudes up to 0.8 rad). A step reference has unbounded jerk at the
-            step, so the differentiator loses exactness for a transient there. Exactness needs |q'''| <= L; a larger L converges faster but
-            passes more noise (error on q'' ~ L^(2/3) s^(1/3) for noise std s) and chatters more
+            step, so the differentiator loses exactness for a transient there. Exactness needs |q'''| <= L; a larger
+            L converges faster but passes more noise (error on q'' ~ L^(2/3) s^(1/3) for noise std s) and chatters more
             (~ L dt on q'').
         substeps: explicit-Euler substeps per sample (default 10), integer >= 1.
         interpolate: interpolate the input over the substeps (default True) rather than hold q_k.
@@ -538,7 +538,10 @@ class UnknownEstimatorError(EstimatorError, UnknownNameError):
 
 #: name -> estimator class or lazy "module:Class" (entry-point group ``simxval.estimators``).
 _REGISTRY: Registry[type] = Registry(
-    "estimator", error=EstimatorError, unknown_error=UnknownEstimatorError, group="simxval.estimators",
+    "estimator",
+    error=EstimatorError,
+    unknown_error=UnknownEstimatorError,
+    group="simxval.estimators",
     accept=accept_class(EstimatorError, "estimator"),
 )
 for _cls in (Ideal, FiniteDifference, SavitzkyGolay, Levant, Kalman):

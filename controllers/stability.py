@@ -128,7 +128,7 @@ def estimator_model(estimator: Any, n: int, dt: float) -> tuple[np.ndarray, np.n
         m = w - 1  # z_j = q_{k-j}, j = 1 .. w-1; the newest sample q_k is weighted by c[w-1], q_{k-j} by c[w-1-j]
         a = np.kron(np.eye(m, k=-1), eye)
         b = np.hstack([np.kron(np.eye(m, 1), eye), np.zeros((m * n, n))])
-        c = np.vstack([np.kron(c1[w - 2::-1][None, :], eye), np.kron(c2[w - 2::-1][None, :], eye)])
+        c = np.vstack([np.kron(c1[w - 2 :: -1][None, :], eye), np.kron(c2[w - 2 :: -1][None, :], eye)])
         d = np.block([[c1[w - 1] * eye, zero], [c2[w - 1] * eye, zero]])
         return a, b, c, d
     if isinstance(est, Kalman):
@@ -222,7 +222,9 @@ def gain_pattern(plant: "Plant", shape: Any = None, q=None) -> np.ndarray:
     if isinstance(shape, str):
         if shape == "inertia":
             return np.diag(np.diag(plant.reference().mass_matrix(_configuration(plant, q))))
-        raise ControllerError(f"{_OWNER}: unknown gain shape {shape!r}; use 'scalar', 'inertia', (n,) or (n, n) numbers")
+        raise ControllerError(
+            f"{_OWNER}: unknown gain shape {shape!r}; use 'scalar', 'inertia', (n,) or (n, n) numbers"
+        )
     pattern = per_joint(gain_matrix(shape, "shape", _OWNER), n, "shape", _OWNER, plant.name)
     return pattern if pattern.ndim == 2 else np.diag(pattern)
 
@@ -336,8 +338,8 @@ class LinearLoop:
         x0 = np.asarray(q_error, dtype=float).reshape(n)
         y0 = np.concatenate([x0, np.zeros(n)])
         m = self.base.shape[0] - 3 * n
-        a_est = self.base[2 * n:2 * n + m, 2 * n:2 * n + m]
-        b_est = self.base[2 * n:2 * n + m, :2 * n]
+        a_est = self.base[2 * n : 2 * n + m, 2 * n : 2 * n + m]
+        b_est = self.base[2 * n : 2 * n + m, : 2 * n]
         z0 = np.linalg.solve(np.eye(m) - a_est, b_est @ y0) if m else np.zeros(0)
         return np.concatenate([y0, z0, np.asarray(u_error, dtype=float).reshape(n)])
 
@@ -371,12 +373,16 @@ class LinearLoop:
         s, rho = self._scan()
         stable = np.flatnonzero(rho < 1.0 - _NEUTRAL)
         if not len(stable):
-            raise ControllerError(f"{_OWNER}: {self._what()}: no gain of this shape is stable (smallest rho "
-                                  f"{rho.min():.6g} over s = {s[0]:.3g} .. {s[-1]:.3g})")
+            raise ControllerError(
+                f"{_OWNER}: {self._what()}: no gain of this shape is stable (smallest rho "
+                f"{rho.min():.6g} over s = {s[0]:.3g} .. {s[-1]:.3g})"
+            )
         after = np.flatnonzero((rho >= 1.0) & (np.arange(len(s)) > stable[0]))
         if not len(after):
-            raise ControllerError(f"{_OWNER}: {self._what()}: rho < 1 up to s = {s[-1]:.3g} (100 x the delay-only "
-                                  "bound); no upper end found")
+            raise ControllerError(
+                f"{_OWNER}: {self._what()}: rho < 1 up to s = {s[-1]:.3g} (100 x the delay-only "
+                "bound); no upper end found"
+            )
         i = after[0]
         return float(brentq(lambda v: self.spectral_radius(v) - 1.0, s[i - 1], s[i], xtol=1e-12 * s[i], rtol=1e-12))
 
@@ -395,10 +401,14 @@ class LinearLoop:
             return top
         i = inside[np.argmin(rho[inside])]
         lo, hi = math.log(s[max(i - 1, 0)]), math.log(min(s[min(i + 1, len(s) - 1)], top))
-        found = minimize_scalar(lambda x: self.spectral_radius(math.exp(x)), bounds=(lo, hi), method="bounded",
-                                options={"xatol": 1e-10})
-        candidates = [(rho[i], float(s[i])), (float(found.fun), float(math.exp(found.x))),
-                      (self.spectral_radius(top), top)]
+        found = minimize_scalar(
+            lambda x: self.spectral_radius(math.exp(x)), bounds=(lo, hi), method="bounded", options={"xatol": 1e-10}
+        )
+        candidates = [
+            (rho[i], float(s[i])),
+            (float(found.fun), float(math.exp(found.x))),
+            (self.spectral_radius(top), top),
+        ]
         return min(candidates)[1]
 
     def lower(self, settling_time: float = SETTLING_TIME, reduction: float = REDUCTION, step=None) -> float:
@@ -429,8 +439,10 @@ class LinearLoop:
             below = np.flatnonzero(s < grid[0])
             lo = s[below[-1]] if len(below) else 0.0
             if lo == 0.0 or settles(lo):
-                raise ControllerError(f"{_OWNER}: {self._what()}: even s = {grid[0]:.3g} settles within "
-                                      f"{settling_time:g} s; no lower end on the scan")
+                raise ControllerError(
+                    f"{_OWNER}: {self._what()}: even s = {grid[0]:.3g} settles within "
+                    f"{settling_time:g} s; no lower end on the scan"
+                )
         else:
             lo = grid[first - 1]
         hi = grid[first]
@@ -439,7 +451,9 @@ class LinearLoop:
             lo, hi = (lo, mid) if settles(mid) else (mid, hi)
         return float(hi)
 
-    def window(self, settling_time: float = SETTLING_TIME, reduction: float = REDUCTION, step=None) -> tuple[float, float]:
+    def window(
+        self, settling_time: float = SETTLING_TIME, reduction: float = REDUCTION, step=None
+    ) -> tuple[float, float]:
         """(lower, upper)."""
         return self.lower(settling_time, reduction, step), self.upper()
 
@@ -478,8 +492,9 @@ def closed_loop(
     if substeps < 1 or abs(ratio - substeps) > 1e-9 * ratio:
         raise ControllerError(f"{_OWNER}: control_dt = {period:g} s is not a whole multiple of dt = {step:g} s")
     if plant.constraints:
-        raise ControllerError(f"{_OWNER}: plant {plant.name!r} has constraints; the window is predicted for "
-                              "unconstrained plants only")
+        raise ControllerError(
+            f"{_OWNER}: plant {plant.name!r} has constraints; the window is predicted for unconstrained plants only"
+        )
     n = plant.n
     qstar = _configuration(plant, q)
     kp_diag = np.diag(per_joint(gain(kp, "kp", _OWNER), n, "kp", _OWNER, plant.name))
@@ -510,9 +525,17 @@ def closed_loop(
     root = np.linalg.cholesky(pattern)
     load = float(np.linalg.eigvalsh(root.T @ np.linalg.inv(mass) @ root)[-1])
     return LinearLoop(
-        plant=plant.name, q=tuple(float(v) for v in qstar), control_dt=period, substeps=substeps,
-        shape=_shape_name(shape), pattern=pattern, estimator=est.describe(), base=base, slope=slope,
-        reference_scale=2.0 / (period * load), gravity_stiffness=stiffness,
+        plant=plant.name,
+        q=tuple(float(v) for v in qstar),
+        control_dt=period,
+        substeps=substeps,
+        shape=_shape_name(shape),
+        pattern=pattern,
+        estimator=est.describe(),
+        base=base,
+        slope=slope,
+        reference_scale=2.0 / (period * load),
+        gravity_stiffness=stiffness,
     )
 
 

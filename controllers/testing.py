@@ -115,7 +115,9 @@ def reference_loop(
 def _measurement(t: float, q, qd=None, qdd=None) -> Measurement:
     q = np.asarray(q, dtype=float)
     z = np.zeros_like(q)
-    return Measurement(t, q, z, z, z, z if qd is None else np.asarray(qd, float), z if qdd is None else np.asarray(qdd, float), z)
+    return Measurement(
+        t, q, z, z, z, z if qd is None else np.asarray(qd, float), z if qdd is None else np.asarray(qdd, float), z
+    )
 
 
 def check_estimator(estimator: Estimator, n: int = 2, dt: float = 1e-3, steps: int = 200) -> None:
@@ -134,7 +136,9 @@ def check_estimator(estimator: Estimator, n: int = 2, dt: float = 1e-3, steps: i
         out = []
         for k in range(steps):
             qd, qdd = estimator.update(_measurement(t[k], signal[k], np.cos(t[k]) * np.ones(n), np.zeros(n)))
-            assert np.shape(qd) == (n,) and np.shape(qdd) == (n,), f"{estimator.name}: output shapes {np.shape(qd)}, {np.shape(qdd)}"
+            assert np.shape(qd) == (n,) and np.shape(qdd) == (n,), (
+                f"{estimator.name}: output shapes {np.shape(qd)}, {np.shape(qdd)}"
+            )
             out.append(np.concatenate([qd, qdd]))
         return np.array(out)
 
@@ -169,14 +173,24 @@ def _walk(size: int, n: int, ticks: int, q0, seed: int) -> list[BatchMeasurement
     out = []
     for k in range(ticks):
         ref = np.broadcast_to(target + 0.1 * np.sin(k * 1e-2), (size, n)).copy()
-        out.append(BatchMeasurement(t=k * 1e-3, q=q[k], q_ref=ref, qd_ref=np.full((size, n), 0.1),
-                                    qdd_ref=np.full((size, n), -0.2), qd_true=rng.normal(size=(size, n)),
-                                    qdd_true=rng.normal(size=(size, n)), tau_applied=rng.normal(size=(size, n))))
+        out.append(
+            BatchMeasurement(
+                t=k * 1e-3,
+                q=q[k],
+                q_ref=ref,
+                qd_ref=np.full((size, n), 0.1),
+                qdd_ref=np.full((size, n), -0.2),
+                qd_true=rng.normal(size=(size, n)),
+                qdd_true=rng.normal(size=(size, n)),
+                tau_applied=rng.normal(size=(size, n)),
+            )
+        )
     return out
 
 
-def check_batch(make: Callable[[], list], plant: "Plant", control_dt: float = 1e-3, ticks: int = 200,
-                seed: int = 0) -> list[str]:
+def check_batch(
+    make: Callable[[], list], plant: "Plant", control_dt: float = 1e-3, ticks: int = 200, seed: int = 0
+) -> list[str]:
     """The batch contract of :class:`controllers.base.BatchController`: ``make()`` returns B fresh controllers
     (any parameters); one set runs case by case through each instance's own ``compute``, another as one batch
     (``controllers.batch.batch_controllers``). At every tick row i must equal instance i's torque bit for bit,
@@ -202,12 +216,14 @@ def check_batch(make: Callable[[], list], plant: "Plant", control_dt: float = 1e
         for position, case in enumerate(rows):
             want = np.asarray(scalar[case].compute(measurement.row(position)), dtype=float)
             assert np.array_equal(got[position], want, equal_nan=True), (
-                f"{scalar[case]!r} at tick {k}: batched {got[position].tolist()} != own {want.tolist()}")
+                f"{scalar[case]!r} at tick {k}: batched {got[position].tolist()} != own {want.tolist()}"
+            )
     return paths
 
 
-def check_batch_estimator(make: Callable[[], list], n: int = 3, dt: float = 1e-3, ticks: int = 200,
-                          seed: int = 0) -> list[str]:
+def check_batch_estimator(
+    make: Callable[[], list], n: int = 3, dt: float = 1e-3, ticks: int = 200, seed: int = 0
+) -> list[str]:
     """:func:`check_batch` for estimators (``controllers.batch.batch_estimators``): (qd_hat, qdd_hat) of every
     row bit-identical to each instance's own ``update``, also after ``keep``."""
     from controllers.batch import batch_estimators
@@ -230,5 +246,6 @@ def check_batch_estimator(make: Callable[[], list], n: int = 3, dt: float = 1e-3
         for position, case in enumerate(rows):
             want_qd, want_qdd = scalar[case].update(measurement.row(position))
             assert np.array_equal(qd[position], want_qd) and np.array_equal(qdd[position], want_qdd), (
-                f"{scalar[case]!r} at tick {k}: batched estimates differ from its own")
+                f"{scalar[case]!r} at tick {k}: batched estimates differ from its own"
+            )
     return paths

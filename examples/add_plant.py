@@ -24,7 +24,9 @@ plants.register(ur5, overwrite=True)
 
 for engine in harness.engine_names(builtin_only=True):
     result = harness.audit("ur5_example", engine)
-    print(f"audit {engine:9s} M {result.mass_rel_err:.1e}  bias {result.bias_rel_err:.1e}  qdd {result.qdd_rel_err:.1e}")
+    print(
+        f"audit {engine:9s} M {result.mass_rel_err:.1e}  bias {result.bias_rel_err:.1e}  qdd {result.qdd_rel_err:.1e}"
+    )
 
 target = np.array(ur5.q0) + [0.3, 0.0, 0.0, 0.0, 0.0, 0.0]
 runs = {
@@ -33,6 +35,8 @@ runs = {
 }
 names = sorted(runs)
 worst = max(np.max(np.abs(runs[a].q - runs[b].q)) for i, a in enumerate(names) for b in names[i + 1 :])
-print(f"computed torque, 1 s: final error {np.max(np.abs(runs['mujoco'].error[-1])):.2e} rad, "
-      f"worst cross-engine deviation {worst:.2e} rad")
+print(
+    f"computed torque, 1 s: final error {np.max(np.abs(runs['mujoco'].error[-1])):.2e} rad, "
+    f"worst cross-engine deviation {worst:.2e} rad"
+)
 assert worst < 1e-7, worst

@@ -63,6 +63,8 @@ params = { kp = 30.0, ki = 5.0, kd = 8.0 }
 
 with tempfile.TemporaryDirectory() as out:
     summary = run_experiment(experiment, out, executor="serial", progress=False)
-    print(f"{summary.cases} cases, statuses {summary.statuses}, {summary.independent}/{summary.groups} engine-independent")
+    print(
+        f"{summary.cases} cases, statuses {summary.statuses}, {summary.independent}/{summary.groups} engine-independent"
+    )
     print((Path(out) / "report.md").read_text().splitlines()[4])
     assert summary.statuses == {"ok": len(harness.engine_names())} and summary.independent == 1

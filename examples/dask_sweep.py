@@ -37,8 +37,13 @@ grid = { gamma_fraction = [0.25, 0.5] }
 if __name__ == "__main__":
     address = sys.argv[1] if len(sys.argv) > 1 else None
     with tempfile.TemporaryDirectory() as out:
-        summary = run_experiment(experiment, out, executor="dask", workers=2, address=address, progress=False, report=False)
+        summary = run_experiment(
+            experiment, out, executor="dask", workers=2, address=address, progress=False, report=False
+        )
         cases = pd.read_parquet(f"{out}/cases.parquet")
         print(cases.groupby(["noise_std", "engine"])["iae"].mean().unstack())
-        print(f"{summary.cases} cases on dask: {summary.statuses}; {summary.independent}/{summary.groups} engine-independent")
+        print(
+            f"{summary.cases} cases on dask: {summary.statuses}; "
+            f"{summary.independent}/{summary.groups} engine-independent"
+        )
         assert summary.statuses == {"ok": summary.cases}

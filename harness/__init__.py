@@ -10,7 +10,8 @@ Heavy parts (simulators, pandas, matplotlib) load on first use:
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 from typing import Any
 
 try:
@@ -18,6 +19,9 @@ try:
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
 
+# imported eagerly (it is light): the submodule harness.audit would otherwise shadow the function
+# as soon as anything imports it
+from harness.audit import AuditResult, audit  # noqa: E402
 from harness.engines import (
     Engine,
     EngineError,
@@ -28,10 +32,6 @@ from harness.engines import (
     make_engine,
     register_engine,
 )
-
-# imported eagerly (it is light): the submodule harness.audit would otherwise shadow the function
-# as soon as anything imports it
-from harness.audit import AuditResult, audit  # noqa: E402
 
 _LAZY = {
     "simulate": "harness.loop:simulate",
@@ -55,6 +55,16 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "__version__", "AuditResult", "audit", "Engine", "EngineError", "EngineSettings", "PhysicsError", "UnsupportedFeatureError", "engine_names",
-    "make_engine", "register_engine", *_LAZY,
+    "__version__",
+    "AuditResult",
+    "audit",
+    "Engine",
+    "EngineError",
+    "EngineSettings",
+    "PhysicsError",
+    "UnsupportedFeatureError",
+    "engine_names",
+    "make_engine",
+    "register_engine",
+    *_LAZY,
 ]

@@ -133,7 +133,9 @@ def audit_engine(plant, sim, samples: int = 20, seed: int = 0, *, constrained: b
         # engines' own forward dynamics carry no damping: the harness adds it as a torque
         qdd_ref = ref.forward_dynamics(q, qd, tau - ref.damping_torque(qd))
         worst["qdd"] = max(worst["qdd"], _rel(sim.forward_dynamics(q, qd, tau), qdd_ref))
-    motion, formulation = _constrained_audit(plant, sim, rng, samples, ref) if plant.constraints and constrained else (None, None)
+    motion, formulation = (
+        _constrained_audit(plant, sim, rng, samples, ref) if plant.constraints and constrained else (None, None)
+    )
     sim.set_state(q_kept, qd_kept)
     return AuditResult(
         plant=plant.name,

@@ -93,8 +93,9 @@ def _prepare(case: BatchCase, plant: "Plant", duration: float | None, control_dt
         raise LoopError(f"duration = {duration!r} s; it must be a positive number of seconds")
     ticks = int(math.floor(duration / control_dt + 1e-9))
     if ticks < 1:
-        raise LoopError(f"duration = {duration!r} s is shorter than one control period ({control_dt:g} s): nothing to "
-                        "simulate")
+        raise LoopError(
+            f"duration = {duration!r} s is shorter than one control period ({control_dt:g} s): nothing to simulate"
+        )
     reference = _reference_function(case.q_ref, n)
     constant = None if callable(case.q_ref) else reference(0.0)[0]
     noise = np.asarray(case.noise_std, dtype=float)
@@ -108,10 +109,15 @@ def _prepare(case: BatchCase, plant: "Plant", duration: float | None, control_dt
     if not (quantization >= 0 and math.isfinite(quantization)):
         raise LoopError(f"quantization = {quantization!r} rad; it must be >= 0")
     return _Prepared(
-        ticks=ticks, reference=reference, constant_target=constant, limits=_limits(case.torque_limits, plant),
+        ticks=ticks,
+        reference=reference,
+        constant_target=constant,
+        limits=_limits(case.torque_limits, plant),
         q_start=_state_vector(plant.q0 if case.q0 is None else case.q0, n, "q0"),
         qd_start=_state_vector(plant.qd0 if case.qd0 is None else case.qd0, n, "qd0"),
-        noise=noise, use_noise=bool(np.any(noise > 0)), quantization=quantization,
+        noise=noise,
+        use_noise=bool(np.any(noise > 0)),
+        quantization=quantization,
     )
 
 
@@ -152,7 +158,9 @@ class _Rows:
         for name in self._names:
             value = getattr(self, name)
             if value is not None:
-                setattr(self, name, value[positions] if isinstance(value, np.ndarray) else [value[i] for i in positions])
+                setattr(
+                    self, name, value[positions] if isinstance(value, np.ndarray) else [value[i] for i in positions]
+                )
 
 
 def simulate_batch(
@@ -255,12 +263,21 @@ def simulate_batch(
         quantizing = bool(np.any(quantization > 0))
         rngs = [np.random.default_rng(case.seed) if p.use_noise else None for case, p in zip(cases, prepared)]
         rows = _Rows(
-            index=np.arange(size), ticks=ticks, limits=limits, lower=-limits, noise=np.array([p.noise for p in prepared]),
-            noisy=noisy, quantization=quantization, quantized=quantization[:, 0] > 0, rngs=rngs,
+            index=np.arange(size),
+            ticks=ticks,
+            limits=limits,
+            lower=-limits,
+            noise=np.array([p.noise for p in prepared]),
+            noisy=noisy,
+            quantization=quantization,
+            quantized=quantization[:, 0] > 0,
+            rngs=rngs,
             draws=np.zeros((size, NOISE_CHUNK_TICKS, n)) if noisy.any() else None,
             target=np.array([p.constant_target for p in prepared]) if constant else None,
-            references=[p.reference for p in prepared], names=[case.controller.name for case in cases],
-            qd_prev=np.array([p.qd_start for p in prepared]), tau_prev=zeros.copy(),
+            references=[p.reference for p in prepared],
+            names=[case.controller.name for case in cases],
+            qd_prev=np.array([p.qd_start for p in prepared]),
+            tau_prev=zeros.copy(),
         )
         q, qd = stepper.state(rows.index)
         end_ticks = set(ticks.tolist())
@@ -326,19 +343,32 @@ def simulate_batch(
                     q_measured[some] = np.round(q_measured[some] / step[some]) * step[some]
             running = len(rows.index)
             measurement = BatchMeasurement(
-                t=time_k, q=q_measured, q_ref=q_target, qd_ref=qd_target, qdd_ref=qdd_target, qd_true=qd,
-                qdd_true=(qd - rows.qd_prev) / control_dt if k else np.zeros((running, n)), tau_applied=rows.tau_prev,
+                t=time_k,
+                q=q_measured,
+                q_ref=q_target,
+                qd_ref=qd_target,
+                qdd_ref=qdd_target,
+                qd_true=qd,
+                qdd_true=(qd - rows.qd_prev) / control_dt if k else np.zeros((running, n)),
+                tau_applied=rows.tau_prev,
             )
             tau_cmd = np.asarray(controller.compute(measurement), dtype=float)
             if tau_cmd.shape != (running, n):
-                raise LoopError(f"batched controller {rows.names[0]!r} returned shape {tau_cmd.shape}; expected "
-                                f"({running}, {n})")
+                raise LoopError(
+                    f"batched controller {rows.names[0]!r} returned shape {tau_cmd.shape}; expected ({running}, {n})"
+                )
             cmd_log[at, slot] = tau_cmd
             if not math.isfinite(tau_cmd.sum()):  # any NaN or inf makes the sum non-finite (or an overflow)
                 bad = np.flatnonzero(~np.all(np.isfinite(tau_cmd), axis=1))
                 if len(bad):
-                    kept = stop(bad, STATUS_DIVERGED, time_k, lambda position: (
-                        f"controller {rows.names[position]!r} returned a non-finite torque at t = {time_k:.6g} s"))
+                    kept = stop(
+                        bad,
+                        STATUS_DIVERGED,
+                        time_k,
+                        lambda position, time_k=time_k: (
+                            f"controller {rows.names[position]!r} returned a non-finite torque at t = {time_k:.6g} s"
+                        ),
+                    )
                     q, qd, tau_cmd = q[kept], qd[kept], tau_cmd[kept]
                     if not len(rows.index):
                         break
@@ -347,7 +377,12 @@ def simulate_batch(
             tau_log[at, slot] = tau
             q_next, qd_next, failures = stepper.step(rows.index, tau, substeps)
             if failures:
-                kept = stop(sorted(failures), STATUS_DIVERGED, t_all[k + 1], lambda position: str(failures[position]))
+                kept = stop(
+                    sorted(failures),
+                    STATUS_DIVERGED,
+                    t_all[k + 1],
+                    lambda position, failures=failures: str(failures[position]),
+                )
                 q_next, qd_next, qd, tau = q_next[kept], qd_next[kept], qd[kept], tau[kept]
                 if not len(rows.index):
                     break
@@ -371,23 +406,50 @@ def simulate_batch(
             kept_ticks = np.append(kept_ticks, count - 1)
         used = len(kept_ticks)
         loop_record = {
-            "dt": dt, "control_dt": control_dt, "substeps": substeps, "duration": p.ticks * control_dt,
-            "torque_limits": None if p.limits is None else p.limits.tolist(), "noise_std": p.noise.tolist(),
-            "quantization": p.quantization, "seed": case.seed, "q0": p.q_start.tolist(), "qd0": p.qd_start.tolist(),
-            "batch": {"size": size, "path": paths[case_index], "estimator_path": estimator_paths[case_index],
-                      "stepping": method, "threads": threads},
+            "dt": dt,
+            "control_dt": control_dt,
+            "substeps": substeps,
+            "duration": p.ticks * control_dt,
+            "torque_limits": None if p.limits is None else p.limits.tolist(),
+            "noise_std": p.noise.tolist(),
+            "quantization": p.quantization,
+            "seed": case.seed,
+            "q0": p.q_start.tolist(),
+            "qd0": p.qd_start.tolist(),
+            "batch": {
+                "size": size,
+                "path": paths[case_index],
+                "estimator_path": estimator_paths[case_index],
+                "stepping": method,
+                "threads": threads,
+            },
         }
         if every > 1:
             loop_record["log_every"] = every
-        out.append(Trajectory(
-            plant=plant.name, engine=engine, joints=plant.joints, t=t_all[kept_ticks],
-            q=q_log[case_index, :used], qd=qd_log[case_index, :used], q_ref=ref_log[case_index, :used],
-            tau_cmd=cmd_log[case_index, :used], tau=tau_log[case_index, :used], status=status[case_index],
-            status_time=status_time[case_index], message=message[case_index],
-            constraint_violation=None if phi_log is None else phi_log[case_index, :used],
-            constraint_velocity=None if phid_log is None else phid_log[case_index, :used],
-            settings={"engine": records[case_index], "loop": loop_record, "controller": case.controller.describe(),
-                      "plant": plant.describe(), "model_check": dict(model_record)},
-            provenance=provenance(),
-        ))
+        out.append(
+            Trajectory(
+                plant=plant.name,
+                engine=engine,
+                joints=plant.joints,
+                t=t_all[kept_ticks],
+                q=q_log[case_index, :used],
+                qd=qd_log[case_index, :used],
+                q_ref=ref_log[case_index, :used],
+                tau_cmd=cmd_log[case_index, :used],
+                tau=tau_log[case_index, :used],
+                status=status[case_index],
+                status_time=status_time[case_index],
+                message=message[case_index],
+                constraint_violation=None if phi_log is None else phi_log[case_index, :used],
+                constraint_velocity=None if phid_log is None else phid_log[case_index, :used],
+                settings={
+                    "engine": records[case_index],
+                    "loop": loop_record,
+                    "controller": case.controller.describe(),
+                    "plant": plant.describe(),
+                    "model_check": dict(model_record),
+                },
+                provenance=provenance(),
+            )
+        )
     return out

@@ -69,15 +69,23 @@ def harness_rate(engine: str, plant, controller, seconds: float = BENCH_SECONDS,
     best = 0.0
     for _ in range(REPEATS):
         start = time.perf_counter()
-        trajectory = simulate(plant, engine, controller, q_ref=_target(plant), duration=seconds, dt=1e-3,
-                              control_dt=substeps * 1e-3)
+        trajectory = simulate(
+            plant, engine, controller, q_ref=_target(plant), duration=seconds, dt=1e-3, control_dt=substeps * 1e-3
+        )
         elapsed = time.perf_counter() - start
         best = max(best, (len(trajectory.t) - 1) * substeps / elapsed)
     return best
 
 
-def batched_run(engine: str, plant, make_controller: Callable[[int], Any], batch: int = BENCH_BATCH,
-                seconds: float = BENCH_SECONDS, threads: int = 1, **kwargs: Any) -> dict[str, float]:
+def batched_run(
+    engine: str,
+    plant,
+    make_controller: Callable[[int], Any],
+    batch: int = BENCH_BATCH,
+    seconds: float = BENCH_SECONDS,
+    threads: int = 1,
+    **kwargs: Any,
+) -> dict[str, float]:
     """One ``simulate_batch`` of ``batch`` cases (controller ``make_controller(i)`` for case i), dt = control_dt =
     1 ms: ``case_steps_per_s`` over the ticks and ``case_steps_per_s_with_setup`` over the whole call."""
     from harness.batch import BatchCase, simulate_batch
@@ -87,8 +95,9 @@ def batched_run(engine: str, plant, make_controller: Callable[[int], Any], batch
     cases = [BatchCase(make_controller(i), target) for i in range(batch)]
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    trajectories = simulate_batch(plant, engine, cases, duration=seconds, dt=1e-3, threads=threads, timings=timings,
-                                  **kwargs)
+    trajectories = simulate_batch(
+        plant, engine, cases, duration=seconds, dt=1e-3, threads=threads, timings=timings, **kwargs
+    )
     whole = time.perf_counter() - start
     steps = sum(len(t.t) - 1 for t in trajectories)
     return {"case_steps_per_s": steps / timings["loop_s"], "case_steps_per_s_with_setup": steps / whole}
@@ -127,8 +136,9 @@ def engine_figures(engine: str, plant, batch: int = BENCH_BATCH, seconds: float 
         h_ct = harness_rate(engine, plant, computed_torque(), seconds)
         h_mf = harness_rate(engine, plant, model_free(), seconds)
         h_ct10 = harness_rate(engine, plant, computed_torque(), seconds, substeps=10)
-        h_mf10 = harness_rate(engine, plant, controllers.ModelFree(gamma=gamma_10, kp=25.0, kd=10.0), seconds,
-                              substeps=10)
+        h_mf10 = harness_rate(
+            engine, plant, controllers.ModelFree(gamma=gamma_10, kp=25.0, kd=10.0), seconds, substeps=10
+        )
     slower = min(ct["case_steps_per_s"], mf["case_steps_per_s"])
     return {
         "raw_steps_per_s": raw,
@@ -167,9 +177,11 @@ def mujoco_batch_figures(plant, batch: int = BENCH_BATCH, ticks: int = 2000) -> 
     try:
         rows = np.arange(batch)
         tau = np.zeros((batch, plant.n))
-        steppers = {"hooks_steps_per_s": lambda: BatchStepper(engines),
-                    "batch_1_thread_steps_per_s": lambda: type(engines[0]).batch_stepper(engines, 1),
-                    "batch_2_threads_steps_per_s": lambda: type(engines[0]).batch_stepper(engines, 2)}
+        steppers = {
+            "hooks_steps_per_s": lambda: BatchStepper(engines),
+            "batch_1_thread_steps_per_s": lambda: type(engines[0]).batch_stepper(engines, 1),
+            "batch_2_threads_steps_per_s": lambda: type(engines[0]).batch_stepper(engines, 2),
+        }
         out = {name: 0.0 for name in steppers}
         for _ in range(REPEATS):
             for name, make in steppers.items():
@@ -201,8 +213,14 @@ def memory_figures(plant, engine: str = "mujoco", batch: int = 64, seconds: floa
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", controllers.GammaWarning)
             tracemalloc.start()
-            trajectories = batched_run(engine, plant, lambda i: controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0),
-                                       batch, seconds, log_every=every)
+            trajectories = batched_run(
+                engine,
+                plant,
+                lambda i: controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0),
+                batch,
+                seconds,
+                log_every=every,
+            )
             peak = tracemalloc.get_traced_memory()[1]
             tracemalloc.stop()
         del trajectories
@@ -212,8 +230,9 @@ def memory_figures(plant, engine: str = "mujoco", batch: int = 64, seconds: floa
     return out
 
 
-def sweep_rate(workers: int, cases: int = 40, engine: str = "mujoco", batch: int | str = 1,
-               plant: str = BENCH_PLANT) -> float:
+def sweep_rate(
+    workers: int, cases: int = 40, engine: str = "mujoco", batch: int | str = 1, plant: str = BENCH_PLANT
+) -> float:
     """Cases/s of a sweep of ``cases`` model-free cases (2 s each) with ``workers`` processes and ``batch`` cases per
     batch (1: one case at a time, as before batching; "auto": the runner's choice)."""
     import plants as plants_pkg
@@ -244,15 +263,27 @@ grid = {{ gamma_fraction = [{fractions}] }}
         return cases / (time.perf_counter() - start)
 
 
-def run_bench(engines: list[str] | None = None, sweep: bool = True, plant: str = BENCH_PLANT,
-              batch: int = BENCH_BATCH, seconds: float = BENCH_SECONDS, memory: bool = True,
-              sweep_cases: int = 40) -> dict[str, Any]:
+def run_bench(
+    engines: list[str] | None = None,
+    sweep: bool = True,
+    plant: str = BENCH_PLANT,
+    batch: int = BENCH_BATCH,
+    seconds: float = BENCH_SECONDS,
+    memory: bool = True,
+    sweep_cases: int = 40,
+) -> dict[str, Any]:
     """All benchmarks; JSON-friendly: ``{"engines": {name: {...}}, "sweep": {...}, "machine": {...}, ...}``."""
     from harness.engines import engine_names
 
     chosen = engines or engine_names(builtin_only=True)
-    out: dict[str, Any] = {"plant": plant, "dt": 1e-3, "batch": batch, "seconds": seconds, "engines": {},
-                           "machine": {"cpus": os.cpu_count(), "load_average": list(os.getloadavg())}}
+    out: dict[str, Any] = {
+        "plant": plant,
+        "dt": 1e-3,
+        "batch": batch,
+        "seconds": seconds,
+        "engines": {},
+        "machine": {"cpus": os.cpu_count(), "load_average": list(os.getloadavg())},
+    }
     for engine in chosen:
         out["engines"][engine] = engine_figures(engine, plant, batch, seconds)
     if "mujoco" in chosen:
@@ -267,10 +298,18 @@ def run_bench(engines: list[str] | None = None, sweep: bool = True, plant: str =
         one_b = sweep_rate(1, sweep_cases, sweep_engine, "auto", plant)
         two_b = sweep_rate(2, sweep_cases, sweep_engine, "auto", plant)
         out["sweep"] = {
-            "cases": sweep_cases, "engine": sweep_engine,
-            "cases_per_s_1_worker": one, "cases_per_s_2_workers": two, "speedup": two / one,
-            "batched": {"cases_per_s_1_worker": one_b, "cases_per_s_2_workers": two_b, "speedup": two_b / one_b,
-                        "gain_1_worker": one_b / one, "gain_2_workers": two_b / two},
+            "cases": sweep_cases,
+            "engine": sweep_engine,
+            "cases_per_s_1_worker": one,
+            "cases_per_s_2_workers": two,
+            "speedup": two / one,
+            "batched": {
+                "cases_per_s_1_worker": one_b,
+                "cases_per_s_2_workers": two_b,
+                "speedup": two_b / one_b,
+                "gain_1_worker": one_b / one,
+                "gain_2_workers": two_b / two,
+            },
         }
     out["machine"]["load_average_after"] = list(os.getloadavg())
     return out

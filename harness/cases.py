@@ -79,10 +79,19 @@ class ScenarioSpec:
     def to_dict(self) -> dict[str, Any]:
         limits = self.torque_limits if isinstance(self.torque_limits, str) else list(self.torque_limits)
         out = {
-            "name": self.name, "plant": self.plant, "urdf": self.urdf, "plant_digest": self.plant_digest,
-            "q0": list(self.q0), "target": list(self.target), "duration": self.duration, "dt": self.dt,
-            "control_dt": self.control_dt, "torque_limits": limits, "noise_std": self.noise_std,
-            "quantization": self.quantization, "engine_settings": dict(self.engine_settings),
+            "name": self.name,
+            "plant": self.plant,
+            "urdf": self.urdf,
+            "plant_digest": self.plant_digest,
+            "q0": list(self.q0),
+            "target": list(self.target),
+            "duration": self.duration,
+            "dt": self.dt,
+            "control_dt": self.control_dt,
+            "torque_limits": limits,
+            "noise_std": self.noise_std,
+            "quantization": self.quantization,
+            "engine_settings": dict(self.engine_settings),
         }
         if any(self.qd0):  # at rest it is left out, so the ids of cases from rest never change
             out["qd0"] = list(self.qd0)
@@ -98,13 +107,22 @@ class ScenarioSpec:
         limits = data.get("torque_limits", "none")
         tracking = data.get("tracking") or {}
         return cls(
-            name=data["name"], plant=data["plant"], urdf=data.get("urdf"), plant_digest=data.get("plant_digest", ""),
-            q0=_tuple(data["q0"]), target=_tuple(data["target"]), duration=float(data["duration"]),
-            dt=float(data["dt"]), control_dt=float(data["control_dt"]),
+            name=data["name"],
+            plant=data["plant"],
+            urdf=data.get("urdf"),
+            plant_digest=data.get("plant_digest", ""),
+            q0=_tuple(data["q0"]),
+            target=_tuple(data["target"]),
+            duration=float(data["duration"]),
+            dt=float(data["dt"]),
+            control_dt=float(data["control_dt"]),
             torque_limits="none" if limits is None else (limits if isinstance(limits, str) else _tuple(limits)),
-            noise_std=float(data.get("noise_std", 0.0)), quantization=float(data.get("quantization", 0.0)),
-            engine_settings=dict(data.get("engine_settings") or {}), qd0=_tuple(data.get("qd0") or ()),
-            tracking_error=_optional_float(tracking.get("error")), tracking_time=_optional_float(tracking.get("time")),
+            noise_std=float(data.get("noise_std", 0.0)),
+            quantization=float(data.get("quantization", 0.0)),
+            engine_settings=dict(data.get("engine_settings") or {}),
+            qd0=_tuple(data.get("qd0") or ()),
+            tracking_error=_optional_float(tracking.get("error")),
+            tracking_time=_optional_float(tracking.get("time")),
             log_every=int(data.get("log_every", 1)),
         )
 
@@ -113,8 +131,9 @@ class ScenarioSpec:
         """The tracking verdict's tolerances (``harness.metrics.Tracking``)."""
         from harness.metrics import TRACKING_ERROR, Tracking
 
-        return Tracking(error=TRACKING_ERROR if self.tracking_error is None else self.tracking_error,
-                        time=self.tracking_time)
+        return Tracking(
+            error=TRACKING_ERROR if self.tracking_error is None else self.tracking_error, time=self.tracking_time
+        )
 
     @property
     def simulate_limits(self) -> str | tuple[float, ...] | None:
@@ -147,9 +166,13 @@ class ControllerSpec:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ControllerSpec":
-        return cls(label=data["label"], type=data["type"], params=dict(data.get("params") or {}),
-                   grid_point=dict(data.get("grid_point") or {}),
-                   model_knowledge=dict(data.get("model_knowledge") or {}))
+        return cls(
+            label=data["label"],
+            type=data["type"],
+            params=dict(data.get("params") or {}),
+            grid_point=dict(data.get("grid_point") or {}),
+            model_knowledge=dict(data.get("model_knowledge") or {}),
+        )
 
     def build(self) -> "Controller":
         import controllers
@@ -182,13 +205,22 @@ class CaseSpec:
         return {**self._group_dict(), "engine": self.engine}
 
     def _group_dict(self) -> dict[str, Any]:
-        return {"experiment": self.experiment, "scenario": self.scenario.to_dict(), "controller": self.controller.to_dict(),
-                "seed": self.seed}
+        return {
+            "experiment": self.experiment,
+            "scenario": self.scenario.to_dict(),
+            "controller": self.controller.to_dict(),
+            "seed": self.seed,
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "CaseSpec":
-        return cls(experiment=data["experiment"], scenario=ScenarioSpec.from_dict(data["scenario"]),
-                   controller=ControllerSpec.from_dict(data["controller"]), seed=int(data["seed"]), engine=data["engine"])
+        return cls(
+            experiment=data["experiment"],
+            scenario=ScenarioSpec.from_dict(data["scenario"]),
+            controller=ControllerSpec.from_dict(data["controller"]),
+            seed=int(data["seed"]),
+            engine=data["engine"],
+        )
 
     @functools.cached_property
     def case_id(self) -> str:
@@ -218,9 +250,17 @@ class CaseSpec:
 
         s = self.scenario
         return {
-            "q_ref": np.array(s.target), "duration": s.duration, "dt": s.dt, "control_dt": s.control_dt,
-            "q0": np.array(s.q0), "qd0": np.array(s.qd0) if s.qd0 else None, "torque_limits": s.simulate_limits,
-            "noise_std": s.noise_std, "quantization": s.quantization, "seed": self.seed, **dict(s.engine_settings),
+            "q_ref": np.array(s.target),
+            "duration": s.duration,
+            "dt": s.dt,
+            "control_dt": s.control_dt,
+            "q0": np.array(s.q0),
+            "qd0": np.array(s.qd0) if s.qd0 else None,
+            "torque_limits": s.simulate_limits,
+            "noise_std": s.noise_std,
+            "quantization": s.quantization,
+            "seed": self.seed,
+            **dict(s.engine_settings),
         }
 
     def run(self, plant: "Plant", **overrides: Any) -> "Trajectory":

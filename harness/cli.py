@@ -13,8 +13,11 @@ import typer
 from harness.converge import TARGET_FORMS
 from harness.executors import DEFAULT_CASE_TIMEOUT_S
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Cross-validate controllers on every engine (MuJoCo, PyBullet, DART, Drake) against Pinocchio.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Cross-validate controllers on every engine (MuJoCo, PyBullet, DART, Drake) against Pinocchio.",
+)
 
 
 def _version_callback(value: bool) -> None:
@@ -27,8 +30,9 @@ def _version_callback(value: bool) -> None:
 
 @app.callback()
 def _main_options(
-    version: bool = typer.Option(False, "--version", callback=_version_callback, is_eager=True,
-                                 help="Print the version and exit."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version_callback, is_eager=True, help="Print the version and exit."
+    ),
 ) -> None:
     """Cross-validate controllers on every engine against Pinocchio."""
 
@@ -47,7 +51,15 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from harness.engines import EngineError
     from plants import PlantError, URDFError
 
-    errors: list[type[BaseException]] = [UserError, PlantError, URDFError, EngineError, KeyError, ValueError, FileNotFoundError]
+    errors: list[type[BaseException]] = [
+        UserError,
+        PlantError,
+        URDFError,
+        EngineError,
+        KeyError,
+        ValueError,
+        FileNotFoundError,
+    ]
     try:
         from harness.experiments import ExperimentError
 
@@ -58,9 +70,13 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
 
 def _import_option() -> List[str]:
-    return typer.Option(None, "--import", metavar="MODULE",
-                        help="Import a module (name or .py file) that registers plants, controllers, estimators or "
-                             "engines before the command runs (repeatable).")
+    return typer.Option(
+        None,
+        "--import",
+        metavar="MODULE",
+        help="Import a module (name or .py file) that registers plants, controllers, estimators or "
+        "engines before the command runs (repeatable).",
+    )
 
 
 def _import_user_modules(imports: Optional[List[str]]) -> None:
@@ -167,25 +183,39 @@ class ExecutorName(str, Enum):
 @app.command("run")
 def run_cmd(
     experiment: str = typer.Argument("paper", help="A built-in experiment name or a .toml file."),
-    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine (repeatable; default: the experiment's)."),
+    engine: Optional[List[str]] = typer.Option(
+        None, "--engine", "-e", help="Engine (repeatable; default: the experiment's)."
+    ),
     out: Optional[str] = typer.Option(None, "--out", "-o", help="Output folder (default reports/<experiment>)."),
     workers: Optional[int] = typer.Option(None, "--workers", "-w", help="Worker processes (default: one per core)."),
     executor: ExecutorName = typer.Option(ExecutorName.process, "--executor", help="serial, process or dask."),
-    address: Optional[str] = typer.Option(None, "--address", help="Dask scheduler address (tcp://...); default a local cluster."),
-    resume: bool = typer.Option(False, "--resume", help="Keep cases already finished and whole in the output folder; run the rest."),
+    address: Optional[str] = typer.Option(
+        None, "--address", help="Dask scheduler address (tcp://...); default a local cluster."
+    ),
+    resume: bool = typer.Option(
+        False, "--resume", help="Keep cases already finished and whole in the output folder; run the rest."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace the results of a different experiment held in --out."),
     no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar."),
-    no_report: bool = typer.Option(False, "--no-report", help="Store and compare the cases, but write no report "
-                                   "(`simxval report OUT` writes it later)."),
+    no_report: bool = typer.Option(
+        False,
+        "--no-report",
+        help="Store and compare the cases, but write no report (`simxval report OUT` writes it later).",
+    ),
     imports: Optional[List[str]] = _import_option(),
     case_timeout: Optional[float] = typer.Option(
-        None, "--case-timeout", metavar="SECONDS",
-        help=f"Stop a case that runs longer and record it as an error (default {DEFAULT_CASE_TIMEOUT_S:g}; inf for none).",
+        None,
+        "--case-timeout",
+        metavar="SECONDS",
+        help=f"Stop a case that runs longer and record it as an error (default {DEFAULT_CASE_TIMEOUT_S:g}; "
+        "inf for none).",
     ),
     batch: str = typer.Option(
-        "auto", "--batch", metavar="N",
+        "auto",
+        "--batch",
+        metavar="N",
         help="Cases a worker runs in lock-step as one batch: auto (the cases with vectorised controllers, up to 64 "
-             "a batch), a number, or 1 for one case at a time.",
+        "a batch), a number, or 1 for one case at a time.",
     ),
 ) -> None:
     """Run an experiment on every engine, store the results and write the report."""
@@ -214,8 +244,18 @@ def run_cmd(
     for warning in gamma_warnings(spec.cases(engines), spec.plants()):
         typer.echo(f"simxval: warning: {warning}", err=True)
     summary = run_experiment(
-        spec, out_dir, engines=engines, executor=executor.value, workers=workers, address=address, resume=resume,
-        force=force, progress=not no_progress, case_timeout=case_timeout, batch=batch_size, report=not no_report,
+        spec,
+        out_dir,
+        engines=engines,
+        executor=executor.value,
+        workers=workers,
+        address=address,
+        resume=resume,
+        force=force,
+        progress=not no_progress,
+        case_timeout=case_timeout,
+        batch=batch_size,
+        report=not no_report,
         imports=list(imports or []),
     )
     statuses = ", ".join(f"{k} {v}" for k, v in sorted(summary.statuses.items()))
@@ -256,7 +296,9 @@ class BenchFormat(str, Enum):
 
 @app.command("bench")
 def bench_cmd(
-    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine (repeatable; default: every simulator)."),
+    engine: Optional[List[str]] = typer.Option(
+        None, "--engine", "-e", help="Engine (repeatable; default: every simulator)."
+    ),
     fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json."),
     no_sweep: bool = typer.Option(False, "--no-sweep", help="Skip the 1- and 2-worker sweep benchmark."),
     plant: str = typer.Option("pendulum3", "--plant", "-p", help="The plant to benchmark (a registered plant)."),
@@ -275,33 +317,58 @@ def bench_cmd(
         return
     from rich.table import Table
 
-    table = Table(title=f"Physics steps/s on {result['plant']}, dt = 1 ms; control_dt = dt, and 10:1 = control_dt 10 ms; "
-                        f"batched: {result['batch']} cases in lock-step (case-steps/s)")
-    columns = ("engine", "raw", "harness CT", "harness MF", "ratio CT", "ratio MF", "ratio CT 10:1", "ratio MF 10:1",
-               "batched CT", "batched MF", "batched_ratio CT", "batched_ratio MF")
+    table = Table(
+        title=f"Physics steps/s on {result['plant']}, dt = 1 ms; control_dt = dt, and 10:1 = control_dt 10 ms; "
+        f"batched: {result['batch']} cases in lock-step (case-steps/s)"
+    )
+    columns = (
+        "engine",
+        "raw",
+        "harness CT",
+        "harness MF",
+        "ratio CT",
+        "ratio MF",
+        "ratio CT 10:1",
+        "ratio MF 10:1",
+        "batched CT",
+        "batched MF",
+        "batched_ratio CT",
+        "batched_ratio MF",
+    )
     for column in columns:
         table.add_column(column, justify="left" if column == "engine" else "right")
     for name, row in result["engines"].items():
         batched = row["batched"]
         table.add_row(
-            name, f"{row['raw_steps_per_s']:,.0f}", f"{row['harness_computed_torque_steps_per_s']:,.0f}",
-            f"{row['harness_model_free_steps_per_s']:,.0f}", f"{row['ratio_computed_torque']:.2f}", f"{row['ratio_model_free']:.2f}",
-            f"{row['substeps_10']['ratio_computed_torque']:.2f}", f"{row['substeps_10']['ratio_model_free']:.2f}",
-            f"{batched['computed_torque']['case_steps_per_s']:,.0f}", f"{batched['model_free']['case_steps_per_s']:,.0f}",
-            f"{row['batched_ratio_computed_torque']:.2f}", f"{row['batched_ratio_model_free']:.2f}",
+            name,
+            f"{row['raw_steps_per_s']:,.0f}",
+            f"{row['harness_computed_torque_steps_per_s']:,.0f}",
+            f"{row['harness_model_free_steps_per_s']:,.0f}",
+            f"{row['ratio_computed_torque']:.2f}",
+            f"{row['ratio_model_free']:.2f}",
+            f"{row['substeps_10']['ratio_computed_torque']:.2f}",
+            f"{row['substeps_10']['ratio_model_free']:.2f}",
+            f"{batched['computed_torque']['case_steps_per_s']:,.0f}",
+            f"{batched['model_free']['case_steps_per_s']:,.0f}",
+            f"{row['batched_ratio_computed_torque']:.2f}",
+            f"{row['batched_ratio_model_free']:.2f}",
         )
     console = _console()
     console.print(table)
     if "mujoco_batch" in result:
         mj = result["mujoco_batch"]
-        console.print(f"MuJoCo, {mj['batch']} engines stepped: {mj['hooks_steps_per_s']:,.0f} case-steps/s through the "
-                      f"engine hooks, {mj['batch_1_thread_steps_per_s']:,.0f} through mujoco.batch on 1 thread, "
-                      f"{mj['batch_2_threads_steps_per_s']:,.0f} on 2")
+        console.print(
+            f"MuJoCo, {mj['batch']} engines stepped: {mj['hooks_steps_per_s']:,.0f} case-steps/s through the "
+            f"engine hooks, {mj['batch_1_thread_steps_per_s']:,.0f} through mujoco.batch on 1 thread, "
+            f"{mj['batch_2_threads_steps_per_s']:,.0f} on 2"
+        )
     if "memory" in result:
         mem = result["memory"]
-        console.print(f"memory: a batch of {mem['batch']} cases of {mem['seconds']:g} s peaks at "
-                      f"{mem['peak_mb_log_every_1']:.0f} MB of Python heap ({mem['peak_mb_log_every_10']:.0f} MB with "
-                      f"log_every = 10)")
+        console.print(
+            f"memory: a batch of {mem['batch']} cases of {mem['seconds']:g} s peaks at "
+            f"{mem['peak_mb_log_every_1']:.0f} MB of Python heap ({mem['peak_mb_log_every_10']:.0f} MB with "
+            f"log_every = 10)"
+        )
     if "sweep" in result:
         sweep = result["sweep"]
         batched = sweep["batched"]
@@ -314,20 +381,28 @@ def bench_cmd(
 
 _CONVERGE_HELP = (
     "Split cross-engine gaps into a numerical part (vanishes with dt) and a modelling residual.\n\n"
-    "TARGET is one case, in one of these forms:\n\n" + "\n\n".join(f"  {form}" for form in TARGET_FORMS)
+    "TARGET is one case, in one of these forms:\n\n"
+    + "\n\n".join(f"  {form}" for form in TARGET_FORMS)
     + "\n\nAn experiment without a case selector lists its cases to choose from."
 )
 
 
 @app.command("converge", help=_CONVERGE_HELP)
 def converge_cmd(
-    target: str = typer.Argument(..., help="One case: EXPERIMENT:SCENARIO:CONTROLLER[:N], a .toml path with the same "
-                                 "selector, a stored case folder OUT/cases/<id>, or a JSON case file."),
+    target: str = typer.Argument(
+        ...,
+        help="One case: EXPERIMENT:SCENARIO:CONTROLLER[:N], a .toml path with the same "
+        "selector, a stored case folder OUT/cases/<id>, or a JSON case file.",
+    ),
     dt: float = typer.Option(1e-3, "--dt", help="Coarsest physics time step (s)."),
     levels: int = typer.Option(4, "--levels", help="Number of time steps: dt, dt/2, dt/4, ..."),
-    engine: Optional[List[str]] = typer.Option(None, "--engine", "-e", help="Engine or engine:integrator (repeatable)."),
+    engine: Optional[List[str]] = typer.Option(
+        None, "--engine", "-e", help="Engine or engine:integrator (repeatable)."
+    ),
     fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json (with the pair table)."),
-    out: Optional[str] = typer.Option(None, "--out", "-o", help="Folder for converge.png, converge.json and converge.csv."),
+    out: Optional[str] = typer.Option(
+        None, "--out", "-o", help="Folder for converge.png, converge.json and converge.csv."
+    ),
     imports: Optional[List[str]] = _import_option(),
 ) -> None:
     from harness.converge import converge

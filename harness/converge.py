@@ -137,14 +137,32 @@ class ConvergeCase:
         return "free swing" if self.controller is None else f"closed loop ({self.controller['type']})"
 
     def describe(self) -> dict[str, Any]:
-        return {"label": self.label, "plant": getattr(self.plant, "name", None), "kind": self.kind,
-                "duration": self.duration, "spec": None if self.spec is None else self.spec.to_dict()}
+        return {
+            "label": self.label,
+            "plant": getattr(self.plant, "name", None),
+            "kind": self.kind,
+            "duration": self.duration,
+            "spec": None if self.spec is None else self.spec.to_dict(),
+        }
 
 
 #: The controller of a free swing.
 FREE_SWING_CONTROLLER = "zero_torque"
-_SIMPLE_KEYS = ("plant", "q0", "qd0", "duration", "controller", "target", "torque_limits", "noise_std", "quantization",
-                "seed", "control_dt", "engine_settings", "label")
+_SIMPLE_KEYS = (
+    "plant",
+    "q0",
+    "qd0",
+    "duration",
+    "controller",
+    "target",
+    "torque_limits",
+    "noise_std",
+    "quantization",
+    "seed",
+    "control_dt",
+    "engine_settings",
+    "label",
+)
 
 
 def case_from_dict(spec: Mapping[str, Any], label: str = "") -> ConvergeCase:
@@ -166,7 +184,9 @@ def case_from_dict(spec: Mapping[str, Any], label: str = "") -> ConvergeCase:
         return case_from_spec(CaseSpec.from_dict({**spec, "engine": spec.get("engine", "")}), label)
     unknown = sorted(set(spec) - set(_SIMPLE_KEYS))
     if unknown:
-        raise ConvergeError(f"case spec: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(sorted(_SIMPLE_KEYS))}")
+        raise ConvergeError(
+            f"case spec: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(sorted(_SIMPLE_KEYS))}"
+        )
     if "plant" not in spec:
         raise ConvergeError("case spec needs a 'plant' (a registered plant name)")
     return case_from_spec(_simple_spec(spec), label or spec.get("label") or "")
@@ -214,14 +234,24 @@ def _simple_spec(spec: Mapping[str, Any]) -> "CaseSpec":
     if not (duration > 0 and math.isfinite(duration)):
         raise ConvergeError(f"case spec: duration = {duration!r} s must be > 0")
     scenario = ScenarioSpec(
-        name="converge", plant=plant.name, urdf=None, plant_digest=plant_digest(plant), q0=tuple(q0.tolist()),
-        target=tuple(np.asarray(target, dtype=float).tolist()), duration=duration, dt=control_dt,
-        control_dt=control_dt, torque_limits=limits, noise_std=float(spec.get("noise_std") or 0.0),
-        quantization=float(spec.get("quantization") or 0.0), engine_settings=dict(spec.get("engine_settings") or {}),
+        name="converge",
+        plant=plant.name,
+        urdf=None,
+        plant_digest=plant_digest(plant),
+        q0=tuple(q0.tolist()),
+        target=tuple(np.asarray(target, dtype=float).tolist()),
+        duration=duration,
+        dt=control_dt,
+        control_dt=control_dt,
+        torque_limits=limits,
+        noise_std=float(spec.get("noise_std") or 0.0),
+        quantization=float(spec.get("quantization") or 0.0),
+        engine_settings=dict(spec.get("engine_settings") or {}),
         qd0=tuple(qd0.tolist()),
     )
-    return CaseSpec(experiment="converge", scenario=scenario, controller=controller_spec,
-                    seed=int(spec.get("seed") or 0), engine="")
+    return CaseSpec(
+        experiment="converge", scenario=scenario, controller=controller_spec, seed=int(spec.get("seed") or 0), engine=""
+    )
 
 
 def case_from_spec(spec: "CaseSpec", label: str = "") -> ConvergeCase:
@@ -230,8 +260,9 @@ def case_from_spec(spec: "CaseSpec", label: str = "") -> ConvergeCase:
 
     scenario = spec.scenario
     try:
-        plant = (plants.Plant.from_urdf(scenario.urdf, name=scenario.plant) if scenario.urdf
-                 else plants.get(scenario.plant))
+        plant = (
+            plants.Plant.from_urdf(scenario.urdf, name=scenario.plant) if scenario.urdf else plants.get(scenario.plant)
+        )
     except (plants.PlantError, plants.URDFError) as exc:
         raise ConvergeError(f"case {label or spec.label}: {exc}") from None
     kind = "free" if spec.controller.type == FREE_SWING_CONTROLLER else spec.controller.type
@@ -266,31 +297,40 @@ def _describe_target(selector: str, case: "CaseSpec") -> str:
     return f"{selector} ({', '.join(extras)})"
 
 
-def case_from_experiment(experiment: str | Path, scenario: str | None = None, controller: str | None = None,
-                         index: int | None = None) -> ConvergeCase:
+def case_from_experiment(
+    experiment: str | Path, scenario: str | None = None, controller: str | None = None, index: int | None = None
+) -> ConvergeCase:
     """The case of ``experiment`` (a built-in name or a .toml path) named by scenario, controller label and,
     when that names several cases (grid points, torque-limit or noise settings, seeds), their index.
     Anything short of one case raises ConvergeError listing the selectors to choose from."""
     targets = experiment_targets(experiment)
     scenarios = list(dict.fromkeys(case.scenario.name for _, case in targets))
     if scenario is not None and scenario not in scenarios:
-        raise ConvergeError(f"experiment {str(experiment)!r} has no scenario {scenario!r}; scenarios: {', '.join(scenarios)}")
+        raise ConvergeError(
+            f"experiment {str(experiment)!r} has no scenario {scenario!r}; scenarios: {', '.join(scenarios)}"
+        )
     chosen = [(sel, case) for sel, case in targets if scenario is None or case.scenario.name == scenario]
     labels = list(dict.fromkeys(case.controller.label for _, case in chosen))
     if controller is not None and controller not in labels:
-        raise ConvergeError(f"experiment {str(experiment)!r} scenario {scenario!r} has no controller {controller!r}; "
-                            f"controllers: {', '.join(labels)}")
+        raise ConvergeError(
+            f"experiment {str(experiment)!r} scenario {scenario!r} has no controller {controller!r}; "
+            f"controllers: {', '.join(labels)}"
+        )
     chosen = [(sel, case) for sel, case in chosen if controller is None or case.controller.label == controller]
     if index is not None:
         if scenario is None or controller is None or not 0 <= index < len(chosen):
-            raise ConvergeError(f"{experiment}:{scenario}:{controller}:{index}: no such case; choose one of: "
-                                + "; ".join(_describe_target(sel, case) for sel, case in chosen))
-        chosen = chosen[index:index + 1]
+            raise ConvergeError(
+                f"{experiment}:{scenario}:{controller}:{index}: no such case; choose one of: "
+                + "; ".join(_describe_target(sel, case) for sel, case in chosen)
+            )
+        chosen = chosen[index : index + 1]
     if len(chosen) != 1:
         listing = "; ".join(_describe_target(sel, case) for sel, case in chosen[:24])
         more = f"; ... and {len(chosen) - 24} more" if len(chosen) > 24 else ""
-        raise ConvergeError(f"{experiment!s} names {len(chosen)} cases; a convergence study takes one, choose it with "
-                            f"EXPERIMENT:SCENARIO:CONTROLLER[:N]: {listing}{more}")
+        raise ConvergeError(
+            f"{experiment!s} names {len(chosen)} cases; a convergence study takes one, choose it with "
+            f"EXPERIMENT:SCENARIO:CONTROLLER[:N]: {listing}{more}"
+        )
     selector, case = chosen[0]
     return case_from_spec(case, label=selector)
 
@@ -301,7 +341,7 @@ TARGET_FORMS = (
     "path/exp.toml:SCENARIO:CONTROLLER[:N]  a case of an experiment file",
     "OUT/cases/<case_id>  a case stored by `simxval run` (the folder or its case.json)",
     "case.json  a JSON file: a stored case record or a simple spec "
-    "({\"plant\": ..., \"q0\": ..., \"duration\": ..., \"controller\": {...}, \"target\": ...}; no controller = free swing)",
+    '({"plant": ..., "q0": ..., "duration": ..., "controller": {...}, "target": ...}; no controller = free swing)',
 )
 
 
@@ -342,7 +382,9 @@ def resolve_case(target: Union[str, Path, Mapping[str, Any], ConvergeCase]) -> C
     try:
         return _experiment_case(parts[0], parts[1:], text)
     except ExperimentError as exc:
-        raise ConvergeError(f"{text!r} is neither a stored case (folder with case.json) nor an experiment: {exc}") from None
+        raise ConvergeError(
+            f"{text!r} is neither a stored case (folder with case.json) nor an experiment: {exc}"
+        ) from None
 
 
 def _experiment_case(experiment: str, parts: list[str], text: str) -> ConvergeCase:
@@ -392,10 +434,15 @@ def _row_label(name: str, integrator: str) -> str:
 # results
 
 #: The order each built-in integrator converges with; an ok row far from it is "not applicable".
-NOMINAL_ORDER = {"euler": 1.0, "implicitfast": 1.0, "rk4": 4.0,
-                 # Drake's continuous plant: error-controlled, so these hold while the step dt binds rather than the
-                 # accuracy (rk3 at Drake's default 1e-4 on pendulum3: 2.99 .. 3.00)
-                 "rk3": 3.0, "implicit_euler": 1.0}
+NOMINAL_ORDER = {
+    "euler": 1.0,
+    "implicitfast": 1.0,
+    "rk4": 4.0,
+    # Drake's continuous plant: error-controlled, so these hold while the step dt binds rather than the
+    # accuracy (rk3 at Drake's default 1e-4 on pendulum3: 2.99 .. 3.00)
+    "rk3": 3.0,
+    "implicit_euler": 1.0,
+}
 #: Largest distance of the observed order from the nominal one before a row is "not applicable"
 #: (measured: semi-implicit Euler 0.9989 .. 1.0001, MuJoCo RK4 3.98 .. 3.99 on pendulum3).
 APPLICABLE_ORDER_TOL = 0.3
@@ -489,11 +536,27 @@ class ConvergenceResult:
         out = []
         ok = [r for r in self.rows if r.status == "ok" and r.q]
         for i, a in enumerate(ok):
-            for b in ok[i + 1:]:
+            for b in ok[i + 1 :]:
                 gap = float(np.max(np.abs(a.q[0] - b.q[0])))
-                extrap = float(np.max(np.abs(a.q_extrap - b.q_extrap))) if a.q_extrap is not None and b.q_extrap is not None else math.nan
-                romb = float(np.max(np.abs(a.q_romberg - b.q_romberg))) if a.q_romberg is not None and b.q_romberg is not None else math.nan
-                out.append({"a": a.label, "b": b.label, "gap_at_dt": gap, "extrapolated_gap": _finite(extrap), "romberg_gap": _finite(romb)})
+                extrap = (
+                    float(np.max(np.abs(a.q_extrap - b.q_extrap)))
+                    if a.q_extrap is not None and b.q_extrap is not None
+                    else math.nan
+                )
+                romb = (
+                    float(np.max(np.abs(a.q_romberg - b.q_romberg)))
+                    if a.q_romberg is not None and b.q_romberg is not None
+                    else math.nan
+                )
+                out.append(
+                    {
+                        "a": a.label,
+                        "b": b.label,
+                        "gap_at_dt": gap,
+                        "extrapolated_gap": _finite(extrap),
+                        "romberg_gap": _finite(romb),
+                    }
+                )
         return out
 
     def to_frame(self) -> "pd.DataFrame":
@@ -502,7 +565,8 @@ class ConvergenceResult:
 
         records = [
             {"engine": r.label, "integrator": r.integrator, "dt": h, "error": e}
-            for r in self.rows for h, e in zip(r.dts, r.errors)
+            for r in self.rows
+            for h, e in zip(r.dts, r.errors)
         ]
         return pd.DataFrame(records, columns=["engine", "integrator", "dt", "error"])
 
@@ -511,8 +575,12 @@ class ConvergenceResult:
             "case": self.case.describe(),
             "dts": list(self.dts),
             "control_dt": self.control_dt,
-            "reference": {"engine": REFERENCE_ENGINE, "integrator": REFERENCE_INTEGRATOR,
-                          "accuracy": _finite(self.reference_accuracy), "settings": self.reference_settings},
+            "reference": {
+                "engine": REFERENCE_ENGINE,
+                "integrator": REFERENCE_INTEGRATOR,
+                "accuracy": _finite(self.reference_accuracy),
+                "settings": self.reference_settings,
+            },
             "engines": self.summary(),
             "pairs": self.pairs(),
             "wall_time_s": self.wall_time_s,
@@ -564,21 +632,28 @@ def _check_applicable(row: "EngineConvergence", case: ConvergeCase) -> None:
     if estimator not in (None, "ideal", "finite_difference"):
         why.append(f"its estimator {estimator!r} adds lag of its own")
     row.status = STATUS_NOT_APPLICABLE
-    row.message = (f"the error is not dominated by the time step: observed order {row.order:.2f} (finest pair {finest:.2f}), "
-                   f"{row.integrator} converges with order {nominal:g}" + (f"; {', '.join(why)}" if why else "")
-                   + "; the residual says nothing about modelling")
+    row.message = (
+        f"the error is not dominated by the time step: observed order {row.order:.2f} (finest pair {finest:.2f}), "
+        f"{row.integrator} converges with order {nominal:g}"
+        + (f"; {', '.join(why)}" if why else "")
+        + "; the residual says nothing about modelling"
+    )
 
 
 def order_for_extrapolation(order_finest: float, order_fit: float) -> float:
     """The finest pair's order rounded to an integer if within ``ORDER_SNAP`` of it, else the fitted order."""
-    if math.isfinite(order_finest) and round(order_finest) >= 1 and abs(order_finest - round(order_finest)) <= ORDER_SNAP:
+    if (
+        math.isfinite(order_finest)
+        and round(order_finest) >= 1
+        and abs(order_finest - round(order_finest)) <= ORDER_SNAP
+    ):
         return float(round(order_finest))
     return order_fit
 
 
 def richardson(q_coarse: np.ndarray, q_fine: np.ndarray, ratio: float, order: float) -> np.ndarray:
     """q(h/r) + (q(h/r) - q(h)) / (r^p - 1): the dt -> 0 extrapolation of a method of order p."""
-    return q_fine + (q_fine - q_coarse) / (ratio ** order - 1.0)
+    return q_fine + (q_fine - q_coarse) / (ratio**order - 1.0)
 
 
 def romberg(qs: Sequence[np.ndarray], ratio: float, order: float) -> np.ndarray:
@@ -622,7 +697,6 @@ def converge(
     diverges at some level gets status ``"diverged"`` and NaN errors from that level on.
     """
     import time
-
     from dataclasses import replace
 
     from harness.engines import UnsupportedFeatureError
@@ -638,8 +712,13 @@ def converge(
         import plants as plants_pkg
 
         the_plant = plants_pkg.get(plant) if isinstance(plant, str) else plant
-        case = ConvergeCase(plant=the_plant, spec=None, label=getattr(run, "__name__", "custom"), custom=True,
-                            custom_duration=duration or math.nan)
+        case = ConvergeCase(
+            plant=the_plant,
+            spec=None,
+            label=getattr(run, "__name__", "custom"),
+            custom=True,
+            custom_duration=duration or math.nan,
+        )
     else:
         case = resolve_case(case_spec_or_callable)
         if duration is not None:
@@ -663,8 +742,14 @@ def converge(
     if len(set(labels)) != len(labels):
         raise ConvergeError(f"engines {labels} name a row twice")
 
-    reference = run(REFERENCE_ENGINE, dt=control_dt, control_dt=control_dt, integrator=REFERENCE_INTEGRATOR,
-                    reference_rtol=reference_rtol, reference_atol=reference_atol)
+    reference = run(
+        REFERENCE_ENGINE,
+        dt=control_dt,
+        control_dt=control_dt,
+        integrator=REFERENCE_INTEGRATOR,
+        reference_rtol=reference_rtol,
+        reference_atol=reference_atol,
+    )
     if getattr(reference, "status", "ok") != "ok":
         raise ConvergeError(f"the continuous reference diverged: {getattr(reference, 'message', '')}")
     q_ref = np.asarray(reference.q)
@@ -673,15 +758,23 @@ def converge(
         # tighter tolerances AND at least 4 steps per control period: a different discretisation, so the
         # difference measures the reference's error (DOP853 often takes one step per period, which a
         # tighter tolerance alone would not change)
-        tight = run(REFERENCE_ENGINE, dt=control_dt, control_dt=control_dt, integrator=REFERENCE_INTEGRATOR,
-                    reference_rtol=max(reference_rtol / 100, 2.3e-14), reference_atol=reference_atol / 100,
-                    reference_max_step=control_dt / 4)
+        tight = run(
+            REFERENCE_ENGINE,
+            dt=control_dt,
+            control_dt=control_dt,
+            integrator=REFERENCE_INTEGRATOR,
+            reference_rtol=max(reference_rtol / 100, 2.3e-14),
+            reference_atol=reference_atol / 100,
+            reference_max_step=control_dt / 4,
+        )
         accuracy = float(np.max(np.abs(np.asarray(tight.q) - q_ref)))
 
     rows = []
     for label in labels:
         name, integrator = parse_engine(label)
-        row = EngineConvergence(label=_row_label(name, integrator), engine=name, integrator=integrator, dts=dts, errors=[math.nan] * levels)
+        row = EngineConvergence(
+            label=_row_label(name, integrator), engine=name, integrator=integrator, dts=dts, errors=[math.nan] * levels
+        )
         rows.append(row)
         for i, h in enumerate(dts):
             try:
@@ -700,8 +793,11 @@ def converge(
             continue
         row.orders, row.order = observed_orders(dts, row.errors)
         if min(row.errors) < ROUNDOFF_FLOOR:
-            row.message = (f"errors reach {min(row.errors):.1e} rad, near the round-off floor (< {ROUNDOFF_FLOOR:g} rad): order and "
-                           "extrapolation may be unreliable; use a coarser dt")
+            row.message = (
+                f"errors reach {min(row.errors):.1e} rad, near the round-off floor (< {ROUNDOFF_FLOOR:g} rad): "
+                "order and "
+                "extrapolation may be unreliable; use a coarser dt"
+            )
         _check_applicable(row, case)
         row.order_used = order_for_extrapolation(row.orders[-1], row.order)
         if math.isfinite(row.order_used) and row.order_used > 0:
@@ -716,9 +812,13 @@ def converge(
         else:  # no convergence to speak of (e.g. identical to the reference): the gap is all there is
             row.residual = row.errors[-1]
     return ConvergenceResult(
-        case=case, dts=dts, control_dt=control_dt, t=np.asarray(reference.t), reference_q=q_ref, rows=rows,
-        reference_accuracy=accuracy, reference_settings=getattr(reference, "settings", {}).get("engine", {}),
+        case=case,
+        dts=dts,
+        control_dt=control_dt,
+        t=np.asarray(reference.t),
+        reference_q=q_ref,
+        rows=rows,
+        reference_accuracy=accuracy,
+        reference_settings=getattr(reference, "settings", {}).get("engine", {}),
         wall_time_s=time.perf_counter() - started,
     )
-
-

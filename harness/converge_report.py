@@ -22,8 +22,19 @@ def converge_table(result: ConvergenceResult) -> "pd.DataFrame":
     numerical (rad)."""
     import pandas as pd
 
-    columns = ["engine", "integrator", "status", *[f"error@{h:g}" for h in result.dts], "order", "order_finest",
-               "order_used", "residual", "residual_coarse", "residual_romberg", "numerical"]
+    columns = [
+        "engine",
+        "integrator",
+        "status",
+        *[f"error@{h:g}" for h in result.dts],
+        "order",
+        "order_finest",
+        "order_used",
+        "residual",
+        "residual_coarse",
+        "residual_romberg",
+        "numerical",
+    ]
     rows = [{k: v for k, v in s.items() if k in columns} for s in result.summary()]
     return pd.DataFrame(rows, columns=columns)
 
@@ -55,8 +66,17 @@ def converge_figure(result: ConvergenceResult, path: str | Path) -> Path:
         color = f"C{i % 10}"
         order = f", p = {row.order:.2f}" if math.isfinite(row.order) else ""
         # rows often coincide (every Euler engine): shrinking open markers keep each one visible
-        ax.loglog(h[good], e[good], linestyle="-", marker=markers[i % len(markers)], markersize=11 - 1.2 * (i % 6),
-                  markerfacecolor="none", linewidth=2.2 - 0.3 * (i % 6), color=color, label=f"{row.label}{order}")
+        ax.loglog(
+            h[good],
+            e[good],
+            linestyle="-",
+            marker=markers[i % len(markers)],
+            markersize=11 - 1.2 * (i % 6),
+            markerfacecolor="none",
+            linewidth=2.2 - 0.3 * (i % 6),
+            color=color,
+            label=f"{row.label}{order}",
+        )
         finite.extend(e[good])
         if math.isfinite(row.residual) and row.residual > 0:
             ax.axhline(row.residual, color=color, linestyle=":", linewidth=1)
@@ -72,8 +92,11 @@ def converge_figure(result: ConvergenceResult, path: str | Path) -> Path:
         ax.axhline(result.reference_accuracy, color="k", linestyle=":", linewidth=1, label="reference accuracy")
     ax.set_xlabel("physics time step dt (s)")
     ax.set_ylabel("max |q - q_reference| over control ticks and joints (rad)")
-    ax.set_title(f"Convergence to the continuous reference: {result.case.label}\n"
-                 f"{result.case.kind}, control period {result.control_dt:g} s; dotted: extrapolated residual", fontsize=10)
+    ax.set_title(
+        f"Convergence to the continuous reference: {result.case.label}\n"
+        f"{result.case.kind}, control period {result.control_dt:g} s; dotted: extrapolated residual",
+        fontsize=10,
+    )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     fig.savefig(path, dpi=120)
@@ -97,9 +120,14 @@ def write_study(result: ConvergenceResult, folder: str | Path) -> list[Path]:
 
 def study_json(result: ConvergenceResult) -> dict[str, Any]:
     """What ``--format json`` prints: the case, one object per engine row and the pair table."""
-    return {"case": result.case.describe(), "control_dt": result.control_dt, "dts": list(result.dts),
-            "reference_accuracy": None if not math.isfinite(result.reference_accuracy) else result.reference_accuracy,
-            "engines": result.summary(), "pairs": result.pairs()}
+    return {
+        "case": result.case.describe(),
+        "control_dt": result.control_dt,
+        "dts": list(result.dts),
+        "reference_accuracy": None if not math.isfinite(result.reference_accuracy) else result.reference_accuracy,
+        "engines": result.summary(),
+        "pairs": result.pairs(),
+    }
 
 
 def print_study(result: ConvergenceResult, console=None) -> None:
@@ -111,8 +139,11 @@ def print_study(result: ConvergenceResult, console=None) -> None:
     def fmt_num(x, spec=".2e"):
         return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
-    table = Table(title=f"{result.case.label}: {result.case.kind}, {result.case.duration:g} s, control period {result.control_dt:g} s "
-                        f"(error = max |q - q_reference| at control ticks, rad)")
+    table = Table(
+        title=f"{result.case.label}: {result.case.kind}, {result.case.duration:g} s, "
+        f"control period {result.control_dt:g} s "
+        f"(error = max |q - q_reference| at control ticks, rad)"
+    )
     table.add_column("engine", no_wrap=True)
     for h in result.dts:
         table.add_column(f"dt={h:g}", justify="right")
@@ -120,8 +151,14 @@ def print_study(result: ConvergenceResult, console=None) -> None:
         table.add_column(name, justify="right")
     for s in result.summary():
         table.add_row(
-            s["engine"], *[fmt_num(e) for e in s["errors"]], fmt_num(s["order"], ".2f"), fmt_num(s["order_finest"], ".2f"),
-            fmt_num(s["residual"]), fmt_num(s["residual_romberg"]), fmt_num(s["numerical"]), s["status"] + (" *" if s.get("message") else ""),
+            s["engine"],
+            *[fmt_num(e) for e in s["errors"]],
+            fmt_num(s["order"], ".2f"),
+            fmt_num(s["order_finest"], ".2f"),
+            fmt_num(s["residual"]),
+            fmt_num(s["residual_romberg"]),
+            fmt_num(s["numerical"]),
+            s["status"] + (" *" if s.get("message") else ""),
         )
     console = console or Console()
     console.print(table)
@@ -130,11 +167,17 @@ def print_study(result: ConvergenceResult, console=None) -> None:
             console.print(f"* {s['engine']}: {s['message']}")
     pairs = [p for p in result.pairs() if p["extrapolated_gap"] is not None]
     if pairs:
-        gaps = Table(title="cross-engine gap (rad): at the coarsest dt and extrapolated to dt -> 0", title_justify="left")
+        gaps = Table(
+            title="cross-engine gap (rad): at the coarsest dt and extrapolated to dt -> 0", title_justify="left"
+        )
         for name in ("a", "b", "at dt", "dt -> 0", "dt -> 0 (romberg)"):
             gaps.add_column(name, justify="left" if name in ("a", "b") else "right", no_wrap=name in ("a", "b"))
         for p in pairs:
-            gaps.add_row(p["a"], p["b"], fmt_num(p["gap_at_dt"]), fmt_num(p["extrapolated_gap"]), fmt_num(p["romberg_gap"]))
+            gaps.add_row(
+                p["a"], p["b"], fmt_num(p["gap_at_dt"]), fmt_num(p["extrapolated_gap"]), fmt_num(p["romberg_gap"])
+            )
         console.print(gaps)
-    console.print(f"reference: Pinocchio + DOP853; accuracy (vs a 100x tighter run) {fmt_num(result.reference_accuracy)} rad; "
-                  f"wall time {result.wall_time_s:.1f} s")
+    console.print(
+        f"reference: Pinocchio + DOP853; accuracy (vs a 100x tighter run) {fmt_num(result.reference_accuracy)} rad; "
+        f"wall time {result.wall_time_s:.1f} s"
+    )

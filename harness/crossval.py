@@ -477,7 +477,8 @@ def cross_validate(
     (``harness.loop.LoopError``) and exceptions of the controller itself are raised.
     """
     import plants as plants_pkg
-    from harness.engines import engine_names, engines as engine_registry
+    from harness.engines import engine_names
+    from harness.engines import engines as engine_registry
 
     if isinstance(plant, str):
         plant = plants_pkg.get(plant)

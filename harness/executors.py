@@ -81,8 +81,9 @@ class Executor(Protocol):
 
     name: str
 
-    def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any],
-            on_crash: Callable[[Any, str], Any]) -> Iterator[tuple[Any, Any]]: ...
+    def run(
+        self, fn: Callable[[Any], Any], tasks: Sequence[Any], on_crash: Callable[[Any, str], Any]
+    ) -> Iterator[tuple[Any, Any]]: ...
 
     def describe(self) -> dict[str, Any]: ...
 
@@ -177,8 +178,11 @@ class SerialExecutor:
         self.case_timeout = _check_timeout(case_timeout)
 
     def _alarm_available(self) -> bool:
-        return (math.isfinite(self.case_timeout) and hasattr(signal, "setitimer")
-                and threading.current_thread() is threading.main_thread())
+        return (
+            math.isfinite(self.case_timeout)
+            and hasattr(signal, "setitimer")
+            and threading.current_thread() is threading.main_thread()
+        )
 
     def run(self, fn, tasks, on_crash):
         if not self._alarm_available():
@@ -201,8 +205,12 @@ class SerialExecutor:
             signal.signal(signal.SIGALRM, previous if previous is not None else signal.SIG_DFL)
 
     def describe(self) -> dict[str, Any]:
-        return {"executor": "serial", "workers": 1, "case_timeout_s": self.case_timeout,
-                "case_timeout_enforced": self._alarm_available()}
+        return {
+            "executor": "serial",
+            "workers": 1,
+            "case_timeout_s": self.case_timeout,
+            "case_timeout_enforced": self._alarm_available(),
+        }
 
 
 def _raise_timed_out(signum, frame):
@@ -240,8 +248,9 @@ class _Worker:
         parent_end, child_end = context.Pipe()
         # with fork the child gets copies of the parent's pipe ends (its own and its siblings'): it closes them
         inherited = [parent_end, *(w.conn for w in others)] if context.get_start_method() == "fork" else []
-        self.process = context.Process(target=_worker_loop, args=(child_end, fn, os.getpid(), inherited),
-                                       name="simxval-worker")
+        self.process = context.Process(
+            target=_worker_loop, args=(child_end, fn, os.getpid(), inherited), name="simxval-worker"
+        )
         self.process.start()
         child_end.close()
         self.conn = parent_end
@@ -320,8 +329,12 @@ class ProcessExecutor:
                 worker.stop()
 
     def describe(self) -> dict[str, Any]:
-        return {"executor": "process", "workers": self.workers, "start_method": self._context.get_start_method(),
-                "case_timeout_s": self.case_timeout}
+        return {
+            "executor": "process",
+            "workers": self.workers,
+            "start_method": self._context.get_start_method(),
+            "case_timeout_s": self.case_timeout,
+        }
 
 
 # ---- dask
@@ -482,11 +495,15 @@ class DaskExecutor:
         # process executor (crashes inside a case are caught by its forked child before that).
         with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
             cluster = distributed.LocalCluster(
-                n_workers=self.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                n_workers=self.workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
                 # no dashboard, and the scheduler's HTTP endpoints on a free port, not on 8787 (which another
                 # cluster may hold: distributed then warns on stderr)
                 scheduler_kwargs={"dashboard_address": ":0"},
-                silence_logs=logging.CRITICAL, preload=["harness.executors"],
+                silence_logs=logging.CRITICAL,
+                preload=["harness.executors"],
             )
         return distributed.Client(cluster), cluster
 
@@ -503,7 +520,8 @@ class DaskExecutor:
             from distributed.utils import silence_logging_cmgr
         except ImportError as exc:  # pragma: no cover - a dependency
             raise ExecutorError(
-                f"the dask executor needs `distributed` ({exc}); pip install 'dask[distributed]'") from None
+                f"the dask executor needs `distributed` ({exc}); pip install 'dask[distributed]'"
+            ) from None
 
         cancelled = (asyncio.CancelledError, concurrent.futures.CancelledError)
         # distributed logs each lost connection or worker with a traceback; here each is reported once,
@@ -513,8 +531,7 @@ class DaskExecutor:
         # A SpecCluster drops a worker for good when it is not back 15 s after it was lost
         # (distributed.deploy.lost-worker-timeout); a restart on a loaded machine may take that long, and
         # a cluster without workers is this executor's to notice (DASK_NO_WORKERS_GRACE_S).
-        with (silence_logging_cmgr(logging.CRITICAL),
-              dask.config.set({"distributed.deploy.lost-worker-timeout": "1h"})):
+        with silence_logging_cmgr(logging.CRITICAL), dask.config.set({"distributed.deploy.lost-worker-timeout": "1h"}):
             yield from self._run(distributed, cancelled, fn, queue, on_crash)
 
     def _run(self, distributed, cancelled, fn, queue, on_crash):
@@ -541,8 +558,9 @@ class DaskExecutor:
                     no_workers_since = None
                 while queue and len(in_flight) < max(1, threads or 0):
                     task = queue.popleft()
-                    in_flight[client.submit(_run_in_child, fn, task, task_timeout(self.case_timeout, task),
-                                                 pure=False)] = task
+                    in_flight[
+                        client.submit(_run_in_child, fn, task, task_timeout(self.case_timeout, task), pure=False)
+                    ] = task
                 try:
                     done, _ = distributed.wait(list(in_flight), timeout=DASK_POLL_S, return_when="FIRST_COMPLETED")
                 except TimeoutError:
@@ -621,12 +639,17 @@ class DaskExecutor:
                 raise
 
     def describe(self) -> dict[str, Any]:
-        return {"executor": "dask", "workers": self.workers, "address": self.address,
-                "case_timeout_s": self.case_timeout}
+        return {
+            "executor": "dask",
+            "workers": self.workers,
+            "address": self.address,
+            "case_timeout_s": self.case_timeout,
+        }
 
 
-def make_executor(name: str = "process", workers: int | None = None, address: str | None = None,
-                  case_timeout: float | None = None) -> Executor:
+def make_executor(
+    name: str = "process", workers: int | None = None, address: str | None = None, case_timeout: float | None = None
+) -> Executor:
     """An executor by name (``serial``, ``process``, ``dask``); ``case_timeout`` in s (default
     DEFAULT_CASE_TIMEOUT_S, ``math.inf`` for none)."""
     if name == "serial":

@@ -70,108 +70,269 @@ class Key:
 
     @property
     def type_names(self) -> str:
-        return "/".join({"str": "string", "list": "array", "dict": "table", "int": "integer", "float": "float",
-                         "bool": "boolean"}[t.__name__] for t in self.types)
+        return "/".join(
+            {"str": "string", "list": "array", "dict": "table", "int": "integer", "float": "float", "bool": "boolean"}[
+                t.__name__
+            ]
+            for t in self.types
+        )
 
 
 _NUMBER = (int, float)
 
 SCHEMA: dict[str, tuple[Key, ...]] = {
     "experiment": (
-        Key("name", (str,), "Name of the experiment; the default output folder is reports/<name>.", required=True,
-            example='"paper"'),
+        Key(
+            "name",
+            (str,),
+            "Name of the experiment; the default output folder is reports/<name>.",
+            required=True,
+            example='"paper"',
+        ),
         Key("description", (str,), "One line for the report.", example='"Fig. 1 on every engine"'),
-        Key("engines", (list,), "Engines to run every case on (any registered engine).",
-            default="every registered simulator", example='["dart", "mujoco", "pybullet"]'),
-        Key("seeds", (list,), "Noise seeds; each seed is a case. Integers in [0, 2^63).", default="[0]",
-            example="[0, 1, 2]"),
-        Key("audit", (bool,), "Write the full model audit (20 random states per plant and engine) to audit.json "
-            "and the report. A short audit gates every (plant, engine) pair anyway.", default="false",
-            example="true"),
+        Key(
+            "engines",
+            (list,),
+            "Engines to run every case on (any registered engine).",
+            default="every registered simulator",
+            example='["dart", "mujoco", "pybullet"]',
+        ),
+        Key(
+            "seeds",
+            (list,),
+            "Noise seeds; each seed is a case. Integers in [0, 2^63).",
+            default="[0]",
+            example="[0, 1, 2]",
+        ),
+        Key(
+            "audit",
+            (bool,),
+            "Write the full model audit (20 random states per plant and engine) to audit.json "
+            "and the report. A short audit gates every (plant, engine) pair anyway.",
+            default="false",
+            example="true",
+        ),
     ),
     "tolerances": (
-        Key("q_max_dev", _NUMBER, "Largest allowed pairwise max |q_a - q_b| over a run.", default="1e-8", unit="rad",
-            example="1e-8"),
-        Key("metric_rel_spread", _NUMBER, "Metrics agree when max - min <= this x |mean| ...", default="1e-6",
-            example="1e-6"),
-        Key("metric_abs_floor", _NUMBER, "... or <= this absolute floor (the metric's own unit), for values near 0.",
-            default="1e-8", example="1e-8"),
-        Key("status_time_dev", _NUMBER, "Cases that diverge on every engine agree when their divergence times "
-            "differ by at most this.", default="0.01", unit="s", example="0.01"),
+        Key(
+            "q_max_dev",
+            _NUMBER,
+            "Largest allowed pairwise max |q_a - q_b| over a run.",
+            default="1e-8",
+            unit="rad",
+            example="1e-8",
+        ),
+        Key(
+            "metric_rel_spread",
+            _NUMBER,
+            "Metrics agree when max - min <= this x |mean| ...",
+            default="1e-6",
+            example="1e-6",
+        ),
+        Key(
+            "metric_abs_floor",
+            _NUMBER,
+            "... or <= this absolute floor (the metric's own unit), for values near 0.",
+            default="1e-8",
+            example="1e-8",
+        ),
+        Key(
+            "status_time_dev",
+            _NUMBER,
+            "Cases that diverge on every engine agree when their divergence times differ by at most this.",
+            default="0.01",
+            unit="s",
+            example="0.01",
+        ),
     ),
     "scenario": (
         Key("name", (str,), "Unique name of the scenario.", required=True, example='"step"'),
         Key("description", (str,), "One line for the report.", example='"0.5 rad step of joint 1"'),
-        Key("plant", (str,), "A registered plant (`simxval list`). Give plant or urdf, not both.",
-            example='"pendulum3"'),
-        Key("urdf", (str,), "A URDF file, relative to the experiment file. Give plant or urdf, not both.",
-            example='"robots/arm.urdf"'),
-        Key("package_dirs", (list,), "Folders searched for package:// meshes of the urdf (each holds the package "
-            "folders), relative to the experiment file. Only with urdf.", default="[]",
-            example='["robots/share"]'),
-        Key("locked_joints", (dict,), "Joints of the urdf welded at a position before anything simulates it "
-            "(grippers, fingers). Only with urdf.", default="{}", unit="rad (m for prismatic)",
-            example="{ finger_joint1 = 0.0 }"),
-        Key("friction", (str,), '"refuse" (a urdf with Coulomb friction is an error: engines model it differently) '
+        Key(
+            "plant", (str,), "A registered plant (`simxval list`). Give plant or urdf, not both.", example='"pendulum3"'
+        ),
+        Key(
+            "urdf",
+            (str,),
+            "A URDF file, relative to the experiment file. Give plant or urdf, not both.",
+            example='"robots/arm.urdf"',
+        ),
+        Key(
+            "package_dirs",
+            (list,),
+            "Folders searched for package:// meshes of the urdf (each holds the package "
+            "folders), relative to the experiment file. Only with urdf.",
+            default="[]",
+            example='["robots/share"]',
+        ),
+        Key(
+            "locked_joints",
+            (dict,),
+            "Joints of the urdf welded at a position before anything simulates it (grippers, fingers). Only with urdf.",
+            default="{}",
+            unit="rad (m for prismatic)",
+            example="{ finger_joint1 = 0.0 }",
+        ),
+        Key(
+            "friction",
+            (str,),
+            '"refuse" (a urdf with Coulomb friction is an error: engines model it differently) '
             'or "drop" (removed on every engine and in the reference, and recorded). Only with urdf.',
-            default='"refuse"', example='"drop"'),
-        Key("q0", (list,), "Initial joint positions (projected onto the constraints if any).", default="the plant's",
-            unit="rad", example="[0.0, 0.0, 0.0]"),
-        Key("target", (list,), "The step target (projected onto the constraints if any).", required=True, unit="rad",
-            example="[0.5, 0.0, 0.0]"),
-        Key("duration", _NUMBER, "Simulated time; at least one control period.", default="5.0", unit="s",
-            example="5.0"),
+            default='"refuse"',
+            example='"drop"',
+        ),
+        Key(
+            "q0",
+            (list,),
+            "Initial joint positions (projected onto the constraints if any).",
+            default="the plant's",
+            unit="rad",
+            example="[0.0, 0.0, 0.0]",
+        ),
+        Key(
+            "target",
+            (list,),
+            "The step target (projected onto the constraints if any).",
+            required=True,
+            unit="rad",
+            example="[0.5, 0.0, 0.0]",
+        ),
+        Key(
+            "duration", _NUMBER, "Simulated time; at least one control period.", default="5.0", unit="s", example="5.0"
+        ),
         Key("dt", _NUMBER, "Physics time step.", default="1e-3", unit="s", example="1e-3"),
         Key("control_dt", _NUMBER, "Control period, a whole multiple of dt.", default="dt", unit="s", example="1e-3"),
-        Key("torque_limits", (str, list), '"none", "plant" (the plant\'s limits) or one limit per joint; a list of '
-            "these is a grid. Applied by the harness, unknown to the controller.", default='"none"', unit="N m",
-            example='["none", "plant"]'),
-        Key("noise_std", (int, float, list), "Std of the Gaussian position noise; a list is a grid.", default="0.0",
-            unit="rad", example="1e-4"),
-        Key("quantization", (int, float, list), "Sensor resolution (0 = none); a list is a grid.", default="0.0",
-            unit="rad", example="1e-5"),
-        Key("engine_settings", (dict,), "EngineSettings fields (integrator, gravity, ...) and engine options "
-            "(<engine>_<option>); unknown keys are errors.", default="{}", example='{ mujoco_solref = [0.002, 1.0] }'),
-        Key("tolerances", (dict,), "Overrides of [tolerances] for this scenario's verdicts.", default="{}",
-            example="{ q_max_dev = 1e-3 }"),
-        Key("tracking_error", _NUMBER, "Tracking verdict: the band max |q - q_ref| must stay within from "
-            "tracking_time to the end of the run (column `tracking`: tracked / not tracking).", default="1e-3",
-            unit="rad", example="1e-4"),
-        Key("tracking_time", _NUMBER, "Tracking verdict: the time from which the error must stay in the band.",
-            default="0.8 x duration", unit="s", example="4.0"),
-        Key("log_every", (int,), "Keep every N-th control tick (and the last) in a case's stored trajectory and in "
+        Key(
+            "torque_limits",
+            (str, list),
+            '"none", "plant" (the plant\'s limits) or one limit per joint; a list of '
+            "these is a grid. Applied by the harness, unknown to the controller.",
+            default='"none"',
+            unit="N m",
+            example='["none", "plant"]',
+        ),
+        Key(
+            "noise_std",
+            (int, float, list),
+            "Std of the Gaussian position noise; a list is a grid.",
+            default="0.0",
+            unit="rad",
+            example="1e-4",
+        ),
+        Key(
+            "quantization",
+            (int, float, list),
+            "Sensor resolution (0 = none); a list is a grid.",
+            default="0.0",
+            unit="rad",
+            example="1e-5",
+        ),
+        Key(
+            "engine_settings",
+            (dict,),
+            "EngineSettings fields (integrator, gravity, ...) and engine options "
+            "(<engine>_<option>); unknown keys are errors.",
+            default="{}",
+            example="{ mujoco_solref = [0.002, 1.0] }",
+        ),
+        Key(
+            "tolerances",
+            (dict,),
+            "Overrides of [tolerances] for this scenario's verdicts.",
+            default="{}",
+            example="{ q_max_dev = 1e-3 }",
+        ),
+        Key(
+            "tracking_error",
+            _NUMBER,
+            "Tracking verdict: the band max |q - q_ref| must stay within from "
+            "tracking_time to the end of the run (column `tracking`: tracked / not tracking).",
+            default="1e-3",
+            unit="rad",
+            example="1e-4",
+        ),
+        Key(
+            "tracking_time",
+            _NUMBER,
+            "Tracking verdict: the time from which the error must stay in the band.",
+            default="0.8 x duration",
+            unit="s",
+            example="4.0",
+        ),
+        Key(
+            "log_every",
+            (int,),
+            "Keep every N-th control tick (and the last) in a case's stored trajectory and in "
             "memory while it runs: bounds both for long runs. Metrics are computed from the kept ticks. Recorded as "
-            "the case's settings.loop.log_every.", default="1", unit="control ticks", example="10"),
+            "the case's settings.loop.log_every.",
+            default="1",
+            unit="control ticks",
+            example="10",
+        ),
     ),
     "controller": (
-        Key("label", (str,), "Unique label of the controller in this experiment.", required=True,
-            example='"model_free"'),
+        Key(
+            "label", (str,), "Unique label of the controller in this experiment.", required=True, example='"model_free"'
+        ),
         Key("type", (str,), "A registered controller (`simxval list`).", required=True, example='"model_free"'),
         Key("description", (str,), "One line for the report.", example='"the paper\'s eq. 5/20"'),
         Key("scenarios", (list,), "Scenarios this controller runs in.", default="all", example='["step"]'),
-        Key("params", (dict,), "Constructor parameters, and the keys of [controller.params] below that the "
-            "experiment resolves from the plant's model first.", default="{}",
-            example="{ kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }"),
-        Key("grid", (dict,), "Parameters to sweep: each combination of the listed values is a case.", default="{}",
-            example="{ gamma_fraction = [0.25, 0.5] }"),
+        Key(
+            "params",
+            (dict,),
+            "Constructor parameters, and the keys of [controller.params] below that the "
+            "experiment resolves from the plant's model first.",
+            default="{}",
+            example="{ kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }",
+        ),
+        Key(
+            "grid",
+            (dict,),
+            "Parameters to sweep: each combination of the listed values is a case.",
+            default="{}",
+            example="{ gamma_fraction = [0.25, 0.5] }",
+        ),
     ),
     # not a table of its own: keys of a controller's params (or grid) that the experiment turns into constructor
     # parameters from the plant's reference model, per scenario (resolve_controller)
     "controller.params": (
-        Key("gamma_fraction", _NUMBER, "Sets gamma from the model, for a model-free controller. Scalar shape: "
+        Key(
+            "gamma_fraction",
+            _NUMBER,
+            "Sets gamma from the model, for a model-free controller. Scalar shape: "
             "gamma = f x gamma_bound(plant, control_dt) at the plant's q0 (the delay-only bound, as in the paper). "
             "Other shapes: Gamma = f x high x shape, high the upper end of the shape's predicted window at the "
-            "target (controllers.gamma_window).", unit="1", example="0.5"),
-        Key("gamma_shape", (str, list), '"scalar" (Gamma = gamma I), "inertia" (Gamma = s diag M(target): the same '
+            "target (controllers.gamma_window).",
+            unit="1",
+            example="0.5",
+        ),
+        Key(
+            "gamma_shape",
+            (str, list),
+            '"scalar" (Gamma = gamma I), "inertia" (Gamma = s diag M(target): the same '
             "window for every joint) or one positive number per joint (Gamma = s diag(pattern)); s comes from "
-            'gamma_fraction, gamma = "best" or a number gamma.', default='"scalar"', example='"inertia"'),
-        Key("gamma", _NUMBER + (str, list), 'A number (with gamma_shape: the scale s), one number per joint, a '
+            'gamma_fraction, gamma = "best" or a number gamma.',
+            default='"scalar"',
+            example='"inertia"',
+        ),
+        Key(
+            "gamma",
+            _NUMBER + (str, list),
+            "A number (with gamma_shape: the scale s), one number per joint, a "
             'symmetric positive-definite matrix (a list of rows), or "best": the fastest predicted decay of the '
             "shape that stays stable at twice the gain (controllers.gamma_best).",
-            unit="N m/s per rad/s^2 (the scale of inertia: 1/s)", example='"best"'),
-        Key("u0", (str, list), 'The initial torque: one number per joint, or "gravity" for g(q0) from the reference '
-            "model (recorded as model knowledge the controller was given).", default="zeros", unit="N m",
-            example='"gravity"'),
+            unit="N m/s per rad/s^2 (the scale of inertia: 1/s)",
+            example='"best"',
+        ),
+        Key(
+            "u0",
+            (str, list),
+            'The initial torque: one number per joint, or "gravity" for g(q0) from the reference '
+            "model (recorded as model knowledge the controller was given).",
+            default="zeros",
+            unit="N m",
+            example='"gravity"',
+        ),
     ),
 }
 
@@ -241,8 +402,9 @@ def _grid(scenario: Mapping[str, Any], key: str, default: Any) -> list:
     return value if isinstance(value, list) else [value]
 
 
-def resolve_controller(plant, control_dt: float, params: Mapping[str, Any], *, dt: float | None = None, q0=None,
-                       target=None) -> tuple[dict[str, Any], dict[str, str]]:
+def resolve_controller(
+    plant, control_dt: float, params: Mapping[str, Any], *, dt: float | None = None, q0=None, target=None
+) -> tuple[dict[str, Any], dict[str, str]]:
     """Controller parameters with the model-derived keys resolved, and what the model told the controller.
 
     The only place that does it (see [controller.params] in :data:`SCHEMA`):
@@ -268,7 +430,7 @@ def resolve_controller(plant, control_dt: float, params: Mapping[str, Any], *, d
     goal = np.asarray(plant.q0 if target is None else target, dtype=float)
     if isinstance(resolved.get("u0"), str):
         if resolved["u0"] != "gravity":
-            raise ValueError(f"u0 = {resolved['u0']!r}; give one torque per joint (N m) or \"gravity\"")
+            raise ValueError(f'u0 = {resolved["u0"]!r}; give one torque per joint (N m) or "gravity"')
         resolved["u0"] = plant.reference().gravity(start).tolist()
         knowledge["u0"] = "g(q0) from the reference model (Pinocchio)"
     shape = resolved.pop("gamma_shape", "scalar")
@@ -283,8 +445,14 @@ def resolve_controller(plant, control_dt: float, params: Mapping[str, Any], *, d
     if scalar and gamma != "best":
         return resolved, knowledge
     loop = controllers.closed_loop(
-        plant, control_dt, kp=resolved.get("kp", 1.0), kd=resolved.get("kd", 1.0),
-        estimator=resolved.get("estimator", "finite_difference"), q=goal, shape=shape, dt=dt,
+        plant,
+        control_dt,
+        kp=resolved.get("kp", 1.0),
+        kd=resolved.get("kd", 1.0),
+        estimator=resolved.get("estimator", "finite_difference"),
+        q=goal,
+        shape=shape,
+        dt=dt,
     )
     name = shape if isinstance(shape, str) else f"pattern {list(shape)}"
     where = "diag M(target)" if shape == "inertia" else ("I" if scalar else "diag(pattern)")
@@ -298,8 +466,10 @@ def resolve_controller(plant, control_dt: float, params: Mapping[str, Any], *, d
         scale = float(gamma)
         how = f"{scale:g} x {where} at the target"
     else:
-        raise ValueError(f"gamma_shape = {shape!r} needs gamma_fraction, gamma = \"best\" or a number gamma (the "
-                         f"scale), got gamma = {gamma!r}")
+        raise ValueError(
+            f'gamma_shape = {shape!r} needs gamma_fraction, gamma = "best" or a number gamma (the '
+            f"scale), got gamma = {gamma!r}"
+        )
     value = loop.gain(scale)
     resolved["gamma"] = float(value) if np.ndim(value) == 0 else np.asarray(value).tolist()
     knowledge["gamma"] = f"{how}: {scale:.6g} x {where}"
@@ -364,15 +534,23 @@ class Experiment:
         where = f"{self.source}: scenario {scenario['name']!r}"
         for key in ("noise_std", "quantization"):
             for value in _grid(scenario, key, 0.0):
-                if not isinstance(value, (int, float)) or isinstance(value, bool) or not (value >= 0 and math.isfinite(value)):
+                if (
+                    not isinstance(value, (int, float))
+                    or isinstance(value, bool)
+                    or not (value >= 0 and math.isfinite(value))
+                ):
                     raise ExperimentError(f"{where}: {key} = {value!r}; it must be a number >= 0 (rad)")
         limit_grid = _grid(scenario, "torque_limits", "none")
         for item in limit_grid:
-            if isinstance(item, list) and (len(item) != plant.n or not all(
-                    isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in item)):
-                raise ExperimentError(f"{where}: torque_limits = {item!r}; give {plant.n} positive numbers (N m), \"none\" or \"plant\"")
+            if isinstance(item, list) and (
+                len(item) != plant.n
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in item)
+            ):
+                raise ExperimentError(
+                    f'{where}: torque_limits = {item!r}; give {plant.n} positive numbers (N m), "none" or "plant"'
+                )
             if item == "plant" and plant.torque_limits is None:
-                raise ExperimentError(f"{where}: torque_limits = \"plant\" but plant {plant.name!r} has no torque limits")
+                raise ExperimentError(f'{where}: torque_limits = "plant" but plant {plant.name!r} has no torque limits')
         dt = float(scenario.get("dt", 1e-3))
         control_dt = float(scenario.get("control_dt", dt))
         q0 = _vector(scenario.get("q0", list(plant.q0)), plant.n, "q0", where)
@@ -380,10 +558,18 @@ class Experiment:
         if plant.constraints:
             q0, target = self._feasible(plant, q0, target, where)
         scenario_spec = dict(
-            name=scenario["name"], plant=plant.name, urdf=scenario.get("urdf"), plant_digest=plant_digest(plant),
-            q0=tuple(q0), target=tuple(target), duration=float(scenario.get("duration", 5.0)), dt=dt,
-            control_dt=control_dt, engine_settings=dict(scenario.get("engine_settings", {})),
-            tracking_error=_optional(scenario, "tracking_error"), tracking_time=_optional(scenario, "tracking_time"),
+            name=scenario["name"],
+            plant=plant.name,
+            urdf=scenario.get("urdf"),
+            plant_digest=plant_digest(plant),
+            q0=tuple(q0),
+            target=tuple(target),
+            duration=float(scenario.get("duration", 5.0)),
+            dt=dt,
+            control_dt=control_dt,
+            engine_settings=dict(scenario.get("engine_settings", {})),
+            tracking_error=_optional(scenario, "tracking_error"),
+            tracking_time=_optional(scenario, "tracking_time"),
             log_every=int(scenario.get("log_every", 1)),
         )
         out = []
@@ -395,19 +581,33 @@ class Experiment:
             for values in itertools.product(*(grid[k] for k in keys)):
                 point = dict(zip(keys, values))
                 try:
-                    params, knowledge = resolve_controller(plant, control_dt, {**controller.get("params", {}), **point},
-                                                           dt=dt, q0=q0, target=target)
+                    params, knowledge = resolve_controller(
+                        plant, control_dt, {**controller.get("params", {}), **point}, dt=dt, q0=q0, target=target
+                    )
                 except ValueError as exc:
                     raise ExperimentError(f"{where}: controller {controller['label']!r}: {exc}") from None
-                controller_spec = ControllerSpec(label=controller["label"], type=controller["type"], params=params,
-                                                 grid_point=point, model_knowledge=knowledge)
+                controller_spec = ControllerSpec(
+                    label=controller["label"],
+                    type=controller["type"],
+                    params=params,
+                    grid_point=point,
+                    model_knowledge=knowledge,
+                )
                 for noise, quantization, limits in itertools.product(
-                        _grid(scenario, "noise_std", 0.0), _grid(scenario, "quantization", 0.0), limit_grid):
-                    spec = ScenarioSpec(**scenario_spec, noise_std=float(noise or 0.0),
-                                        quantization=float(quantization or 0.0),
-                                        torque_limits=limits if isinstance(limits, str) else tuple(map(float, limits)))
-                    out.extend(CaseSpec(experiment=self.name, scenario=spec, controller=controller_spec, seed=int(seed),
-                                        engine="") for seed in self.seeds)
+                    _grid(scenario, "noise_std", 0.0), _grid(scenario, "quantization", 0.0), limit_grid
+                ):
+                    spec = ScenarioSpec(
+                        **scenario_spec,
+                        noise_std=float(noise or 0.0),
+                        quantization=float(quantization or 0.0),
+                        torque_limits=limits if isinstance(limits, str) else tuple(map(float, limits)),
+                    )
+                    out.extend(
+                        CaseSpec(
+                            experiment=self.name, scenario=spec, controller=controller_spec, seed=int(seed), engine=""
+                        )
+                        for seed in self.seeds
+                    )
         return out
 
     @staticmethod
@@ -446,7 +646,7 @@ def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
         except (plants.URDFError, plants.PlantError) as exc:
             raise ExperimentError(f"{where}: {exc}") from None
     if "plant" not in scenario:
-        raise ExperimentError(f"{where} needs plant = \"NAME\" or urdf = \"PATH\"")
+        raise ExperimentError(f'{where} needs plant = "NAME" or urdf = "PATH"')
     try:
         return plants.get(scenario["plant"])
     except plants.PlantError as exc:
@@ -480,7 +680,9 @@ def plant_digest(plant) -> str:
         if description.get(key) == default:
             description.pop(key)
     prepared = plant.prepared
-    texts = [re.sub(r">\s+<", "><", path.read_text().strip()) for path in (prepared.reference_path, prepared.engine_path)]
+    texts = [
+        re.sub(r">\s+<", "><", path.read_text().strip()) for path in (prepared.reference_path, prepared.engine_path)
+    ]
     return digest({"urdf": hashlib.sha256("".join(texts).encode()).hexdigest()[:16], **description})
 
 
@@ -507,7 +709,9 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
     engines = head.get("engines", engine_names())
     for engine in engines:
         if engine not in known_engines:
-            raise ExperimentError(f"{source}: experiment.engines: unknown engine {engine!r}; known engines: {', '.join(known_engines)}")
+            raise ExperimentError(
+                f"{source}: experiment.engines: unknown engine {engine!r}; known engines: {', '.join(known_engines)}"
+            )
     if not engines:
         raise ExperimentError(f"{source}: experiment.engines is empty; list at least one of {', '.join(known_engines)}")
     if len(set(engines)) != len(engines):
@@ -532,9 +736,16 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
     for i, controller in enumerate(controller_list):
         _check_controller(controller, i, labels, names, source)
     return Experiment(
-        name=head["name"], source=source, description=head.get("description", ""), engines=list(engines),
-        seeds=list(seeds), audit=bool(head.get("audit", False)), tolerances=tolerances, scenarios=scenarios,
-        controllers=controller_list, base_dir=base_dir or Path.cwd(),
+        name=head["name"],
+        source=source,
+        description=head.get("description", ""),
+        engines=list(engines),
+        seeds=list(seeds),
+        audit=bool(head.get("audit", False)),
+        tolerances=tolerances,
+        scenarios=scenarios,
+        controllers=controller_list,
+        base_dir=base_dir or Path.cwd(),
     )
 
 
@@ -560,26 +771,34 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
         if key in scenario and not (scenario[key] > 0 and math.isfinite(scenario[key])):
             raise ExperimentError(f"{source}: {where}.{key} = {scenario[key]!r} must be > 0")
     if "plant" in scenario and "urdf" in scenario:
-        raise ExperimentError(f"{source}: {where} names both plant = {scenario['plant']!r} and urdf = {scenario['urdf']!r}; give one")
+        raise ExperimentError(
+            f"{source}: {where} names both plant = {scenario['plant']!r} and urdf = {scenario['urdf']!r}; give one"
+        )
     for key in URDF_KEYS:
         if key in scenario and "urdf" not in scenario:
-            raise ExperimentError(f"{source}: {where}.{key} is an option of urdf = \"PATH\" scenarios; a registered "
-                                  "plant brings its own")
+            raise ExperimentError(
+                f'{source}: {where}.{key} is an option of urdf = "PATH" scenarios; a registered plant brings its own'
+            )
     folders = scenario.get("package_dirs", [])
     if not all(isinstance(folder, str) and folder for folder in folders):
         raise ExperimentError(f"{source}: {where}.package_dirs = {folders!r} must be a list of folder paths (strings)")
     for joint, position in scenario.get("locked_joints", {}).items():
         if isinstance(position, bool) or not isinstance(position, (int, float)) or not math.isfinite(position):
-            raise ExperimentError(f"{source}: {where}.locked_joints.{joint} = {position!r} must be a finite number "
-                                  "(rad, or m for a prismatic joint)")
+            raise ExperimentError(
+                f"{source}: {where}.locked_joints.{joint} = {position!r} must be a finite number "
+                "(rad, or m for a prismatic joint)"
+            )
     if scenario.get("friction", "refuse") not in ("refuse", "drop"):
-        raise ExperimentError(f"{source}: {where}.friction = {scenario['friction']!r}; use \"refuse\" (the default) "
-                              "or \"drop\"")
+        raise ExperimentError(
+            f'{source}: {where}.friction = {scenario["friction"]!r}; use "refuse" (the default) or "drop"'
+        )
     for key in ("tracking_error", "tracking_time"):
         value = scenario.get(key)
         if value is not None and not (math.isfinite(value) and (value > 0 if key == "tracking_error" else value >= 0)):
-            raise ExperimentError(f"{source}: {where}.{key} = {value!r} must be a finite number "
-                                  f"{'> 0 (rad)' if key == 'tracking_error' else '>= 0 (s)'}")
+            raise ExperimentError(
+                f"{source}: {where}.{key} = {value!r} must be a finite number "
+                f"{'> 0 (rad)' if key == 'tracking_error' else '>= 0 (s)'}"
+            )
     if "plant" in scenario and scenario["plant"] not in plants.names():
         try:
             plants.get(scenario["plant"])
@@ -587,10 +806,11 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
             raise ExperimentError(f"{source}: {where}.plant: {exc}") from None
     for item in _grid(scenario, "torque_limits", "none"):
         if isinstance(item, str) and item not in ("none", "plant"):
-            raise ExperimentError(f"{source}: {where}.torque_limits = {item!r}; use \"none\", \"plant\" or a list of N m")
+            raise ExperimentError(f'{source}: {where}.torque_limits = {item!r}; use "none", "plant" or a list of N m')
     if "log_every" in scenario and not scenario["log_every"] >= 1:
-        raise ExperimentError(f"{source}: {where}.log_every = {scenario['log_every']!r} must be a whole number of "
-                              "control ticks >= 1")
+        raise ExperimentError(
+            f"{source}: {where}.log_every = {scenario['log_every']!r} must be a whole number of control ticks >= 1"
+        )
     dt = float(scenario.get("dt", 1e-3))
     control_dt = float(scenario.get("control_dt", dt))
     try:
@@ -599,8 +819,10 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
         raise ExperimentError(f"{source}: {where}: {exc}") from None
     duration = float(scenario.get("duration", 5.0))
     if duration < control_dt * (1 - 1e-9):
-        raise ExperimentError(f"{source}: {where}.duration = {duration!r} s is shorter than one control period "
-                              f"({control_dt:g} s): nothing would be simulated")
+        raise ExperimentError(
+            f"{source}: {where}.duration = {duration!r} s is shorter than one control period "
+            f"({control_dt:g} s): nothing would be simulated"
+        )
     _check_engine_settings(scenario.get("engine_settings", {}), engines, f"{source}: {where}.engine_settings")
 
 
@@ -630,10 +852,15 @@ def _check_controller(controller: Any, i: int, labels: set[str], scenario_names:
     labels.add(controller["label"])
     known = controllers.controller_names()
     if controller["type"] not in known:
-        raise ExperimentError(f"{source}: {where}.type: unknown controller {controller['type']!r}; known controllers: {', '.join(known)}")
+        raise ExperimentError(
+            f"{source}: {where}.type: unknown controller {controller['type']!r}; known controllers: {', '.join(known)}"
+        )
     for scenario_name in controller.get("scenarios", []):
         if scenario_name not in scenario_names:
-            raise ExperimentError(f"{source}: {where}.scenarios: unknown scenario {scenario_name!r}; scenarios: {', '.join(sorted(scenario_names))}")
+            raise ExperimentError(
+                f"{source}: {where}.scenarios: unknown scenario {scenario_name!r}; "
+                f"scenarios: {', '.join(sorted(scenario_names))}"
+            )
     for key, values in controller.get("grid", {}).items():
         if not isinstance(values, list) or not values:
             raise ExperimentError(f"{source}: {where}.grid.{key} must be a non-empty list")
@@ -641,18 +868,30 @@ def _check_controller(controller: Any, i: int, labels: set[str], scenario_names:
             raise ExperimentError(f"{source}: {where}.grid.{key} = {values!r} lists a value twice")
     combined = {**controller.get("params", {}), **controller.get("grid", {})}
     for shape in _as_grid(combined, "gamma_shape", controller.get("grid", {})):
-        if not (shape in GAMMA_SHAPES or (isinstance(shape, list) and shape and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in shape))):
-            raise ExperimentError(f"{source}: {where} ({controller['label']}): gamma_shape = {shape!r}; use "
-                                  f"{', '.join(map(repr, GAMMA_SHAPES))} or one positive number per joint")
+        if not (
+            shape in GAMMA_SHAPES
+            or (
+                isinstance(shape, list)
+                and shape
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in shape)
+            )
+        ):
+            raise ExperimentError(
+                f"{source}: {where} ({controller['label']}): gamma_shape = {shape!r}; use "
+                f"{', '.join(map(repr, GAMMA_SHAPES))} or one positive number per joint"
+            )
     for u0 in _as_grid(combined, "u0", controller.get("grid", {})):
         if isinstance(u0, str) and u0 != "gravity":
-            raise ExperimentError(f"{source}: {where} ({controller['label']}): u0 = {u0!r}; give one torque per "
-                                  "joint (N m) or \"gravity\" (g(q0) from the reference model)")
+            raise ExperimentError(
+                f"{source}: {where} ({controller['label']}): u0 = {u0!r}; give one torque per "
+                'joint (N m) or "gravity" (g(q0) from the reference model)'
+            )
     for gamma in _as_grid(combined, "gamma", controller.get("grid", {})):
         if isinstance(gamma, str) and gamma != "best":
-            raise ExperimentError(f"{source}: {where} ({controller['label']}): gamma = {gamma!r}; give a number, one "
-                                  "per joint, a matrix or \"best\"")
+            raise ExperimentError(
+                f"{source}: {where} ({controller['label']}): gamma = {gamma!r}; give a number, one "
+                'per joint, a matrix or "best"'
+            )
     try:  # build one instance now so a wrong parameter fails here, not in a worker
         params = {**controller.get("params", {}), **{k: v[0] for k, v in controller.get("grid", {}).items()}}
         if "gamma_fraction" in params and "gamma" in params:
@@ -695,6 +934,8 @@ def load(name_or_path: str | Path) -> Experiment:
         return parse(text, source=str(candidate), base_dir=candidate.resolve().parent)
     names = experiment_names()
     if str(name_or_path) not in names:
-        raise ExperimentError(f"unknown experiment {str(name_or_path)!r}; built-in experiments: {', '.join(names)} (or give a .toml path)")
+        raise ExperimentError(
+            f"unknown experiment {str(name_or_path)!r}; built-in experiments: {', '.join(names)} (or give a .toml path)"
+        )
     path = resources.files("harness") / "experiment_files" / f"{name_or_path}.toml"
     return parse(path.read_text(), source=f"experiment {name_or_path!r}", base_dir=Path(str(path)).parent)

@@ -220,7 +220,9 @@ def simulate(
         raise LoopError(f"duration = {duration!r} s; it must be a positive number of seconds")
     ticks = int(math.floor(duration / control_dt + 1e-9))
     if ticks < 1:
-        raise LoopError(f"duration = {duration!r} s is shorter than one control period ({control_dt:g} s): nothing to simulate")
+        raise LoopError(
+            f"duration = {duration!r} s is shorter than one control period ({control_dt:g} s): nothing to simulate"
+        )
     reference = _reference_function(q_ref, n)
     limits = _limits(torque_limits, plant)
     lower = None if limits is None else -limits

@@ -30,7 +30,13 @@ def step_metrics(t: np.ndarray, y: np.ndarray, y0: float, target: float) -> dict
     if normalised.max() < RISE_LIMITS[0]:  # never left the start: no rise, no settling
         return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
     try:
-        info = control.step_info(normalised, T=np.asarray(t) - t[0], yfinal=1.0, SettlingTimeThreshold=SETTLING_THRESHOLD, RiseTimeLimits=RISE_LIMITS)
+        info = control.step_info(
+            normalised,
+            T=np.asarray(t) - t[0],
+            yfinal=1.0,
+            SettlingTimeThreshold=SETTLING_THRESHOLD,
+            RiseTimeLimits=RISE_LIMITS,
+        )
     except (IndexError, ValueError):  # step_info needs a response that crosses its rise limits
         return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
     return {
@@ -68,11 +74,19 @@ class Tracking:
     time: float | None = None
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.error, (int, float)) and not isinstance(self.error, bool) and self.error > 0
-                and math.isfinite(self.error)):
+        if not (
+            isinstance(self.error, (int, float))
+            and not isinstance(self.error, bool)
+            and self.error > 0
+            and math.isfinite(self.error)
+        ):
             raise ValueError(f"tracking error = {self.error!r} rad must be a finite number > 0")
-        if self.time is not None and not (isinstance(self.time, (int, float)) and not isinstance(self.time, bool)
-                                          and self.time >= 0 and math.isfinite(self.time)):
+        if self.time is not None and not (
+            isinstance(self.time, (int, float))
+            and not isinstance(self.time, bool)
+            and self.time >= 0
+            and math.isfinite(self.time)
+        ):
             raise ValueError(f"tracking time = {self.time!r} s must be a finite number >= 0")
 
     def deadline(self, planned_duration: float) -> float:
@@ -106,8 +120,12 @@ def tracking_metrics(trajectory: "Trajectory", tracking: Tracking | None = None)
     settled = tracking_settling_time(t, trajectory.q - trajectory.q_ref, tracking.error) if len(t) else math.nan
     ran_to_the_end = len(t) > 0 and t[-1] - t[0] >= planned * (1 - 1e-9)
     tracked = trajectory.status == "ok" and ran_to_the_end and settled <= deadline + 1e-12
-    return {"tracking_settling_time": settled, "tracked": 1.0 if tracked else 0.0, "tracking_band": tracking.error,
-            "tracking_deadline": deadline}
+    return {
+        "tracking_settling_time": settled,
+        "tracked": 1.0 if tracked else 0.0,
+        "tracking_band": tracking.error,
+        "tracking_deadline": deadline,
+    }
 
 
 def tracking_label(tracked: Any) -> str:
@@ -117,8 +135,9 @@ def tracking_label(tracked: Any) -> str:
     return TRACKED if float(tracked) == 1.0 else NOT_TRACKING
 
 
-def case_metrics(trajectory: "Trajectory", torque_limits: Sequence[float] | None = None,
-                 tracking: Tracking | None = None) -> dict[str, float]:
+def case_metrics(
+    trajectory: "Trajectory", torque_limits: Sequence[float] | None = None, tracking: Tracking | None = None
+) -> dict[str, float]:
     """The metrics of one run.
 
     - ``iae``: integrated absolute error, sum over joints of :func:`integrated_absolute_error` (rad s);
@@ -190,7 +209,9 @@ class Tolerances:
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0):
+            if not (
+                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0
+            ):
                 raise ValueError(f"tolerance {name} = {value!r} must be a finite number >= 0")
 
     def to_dict(self) -> dict[str, float]:
@@ -248,12 +269,17 @@ def _pair_deviation(qa: np.ndarray, qb: np.ndarray) -> dict[str, Any]:
     diff, scale = diff[finite], np.maximum(1.0, np.maximum(np.abs(a[finite]), np.abs(b[finite])))
     if not len(diff):
         return {"q_max_dev": math.nan, "q_rms_dev": math.nan, "q_max_rel_dev": math.nan, "samples": 0}
-    return {"q_max_dev": float(diff.max()), "q_rms_dev": float(np.sqrt(np.mean(diff**2))),
-            "q_max_rel_dev": float((diff / scale).max()), "samples": int(len(diff))}
+    return {
+        "q_max_dev": float(diff.max()),
+        "q_rms_dev": float(np.sqrt(np.mean(diff**2))),
+        "q_max_rel_dev": float((diff / scale).max()),
+        "samples": int(len(diff)),
+    }
 
 
-def compare_group(group: str, trajectories: Mapping[str, Any], metrics: Mapping[str, Mapping[str, float]],
-                  tolerances: Tolerances) -> Comparison:
+def compare_group(
+    group: str, trajectories: Mapping[str, Any], metrics: Mapping[str, Mapping[str, float]], tolerances: Tolerances
+) -> Comparison:
     """Judge the runs of one group (engine name -> trajectory-like ``.status``, ``.q`` (K, n) rad, optional
     ``.status_time`` s; and engine -> metrics) against ``tolerances``.
 
@@ -299,19 +325,29 @@ def compare_group(group: str, trajectories: Mapping[str, Any], metrics: Mapping[
             spread = known[late] - known[early]
             if spread > tol.status_time_dev:
                 verdict = False
-                reasons.append(f"diverged at different times: {early} {known[early]:.4g} s, {late} {known[late]:.4g} s "
-                               f"(differ by {spread:.3g} s > status_time_dev {tol.status_time_dev:g} s)")
+                reasons.append(
+                    f"diverged at different times: {early} {known[early]:.4g} s, {late} {known[late]:.4g} s "
+                    f"(differ by {spread:.3g} s > status_time_dev {tol.status_time_dev:g} s)"
+                )
             else:
-                reasons.append(f"every engine diverged, within {spread:.3g} s <= status_time_dev {tol.status_time_dev:g} s")
-        worst = max(comparison.pairs, key=lambda p: p["q_max_rel_dev"] if math.isfinite(p["q_max_rel_dev"]) else math.inf)
+                reasons.append(
+                    f"every engine diverged, within {spread:.3g} s <= status_time_dev {tol.status_time_dev:g} s"
+                )
+        worst = max(
+            comparison.pairs, key=lambda p: p["q_max_rel_dev"] if math.isfinite(p["q_max_rel_dev"]) else math.inf
+        )
         rel = worst["q_max_rel_dev"]
         if not rel <= tol.q_max_dev:
             verdict = False
-            reasons.append(f"before diverging, q deviation {worst['engine_a']}-{worst['engine_b']} = {rel:.3g} "
-                           f"(scaled by max(1 rad, |q|)) > q_max_dev {tol.q_max_dev:.3g}")
+            reasons.append(
+                f"before diverging, q deviation {worst['engine_a']}-{worst['engine_b']} = {rel:.3g} "
+                f"(scaled by max(1 rad, |q|)) > q_max_dev {tol.q_max_dev:.3g}"
+            )
         else:
-            reasons.append(f"before diverging, worst q deviation {rel:.3g} (scaled by max(1 rad, |q|), "
-                           f"{worst['engine_a']}-{worst['engine_b']}) <= q_max_dev {tol.q_max_dev:.3g}")
+            reasons.append(
+                f"before diverging, worst q deviation {rel:.3g} (scaled by max(1 rad, |q|), "
+                f"{worst['engine_a']}-{worst['engine_b']}) <= q_max_dev {tol.q_max_dev:.3g}"
+            )
     else:
         verdict = _judge_ok_group(comparison, comparable, metrics, tol) and verdict
     if unavailable and verdict:
@@ -324,18 +360,23 @@ def compare_group(group: str, trajectories: Mapping[str, Any], metrics: Mapping[
     return comparison
 
 
-def _judge_ok_group(comparison: Comparison, engines: list[str], metrics: Mapping[str, Mapping[str, float]],
-                    tol: Tolerances) -> bool:
+def _judge_ok_group(
+    comparison: Comparison, engines: list[str], metrics: Mapping[str, Mapping[str, float]], tol: Tolerances
+) -> bool:
     """The all-ok rule: every pair's q deviation within q_max_dev and every verdict metric within its spread."""
     reasons, verdict = comparison.reasons, True
     for pair in comparison.pairs:
         if not pair["q_max_dev"] <= tol.q_max_dev:
             verdict = False
-            reasons.append(f"q deviation {pair['engine_a']}-{pair['engine_b']} = {pair['q_max_dev']:.3g} rad > "
-                           f"q_max_dev {tol.q_max_dev:.3g} rad")
+            reasons.append(
+                f"q deviation {pair['engine_a']}-{pair['engine_b']} = {pair['q_max_dev']:.3g} rad > "
+                f"q_max_dev {tol.q_max_dev:.3g} rad"
+            )
     if verdict:
-        reasons.append(f"all ok; worst q deviation {comparison.worst_q_dev:.3g} rad ({comparison.worst_pair}) <= "
-                       f"q_max_dev {tol.q_max_dev:.3g} rad")
+        reasons.append(
+            f"all ok; worst q deviation {comparison.worst_q_dev:.3g} rad ({comparison.worst_pair}) <= "
+            f"q_max_dev {tol.q_max_dev:.3g} rad"
+        )
     names = sorted(set().union(*(metrics.get(e, {}).keys() for e in engines))) if metrics else []
     passed = []
     for name in names:
@@ -355,11 +396,18 @@ def _judge_ok_group(comparison: Comparison, engines: list[str], metrics: Mapping
         if difference > allowed:
             verdict = False
             worst = engines[int(np.nanargmax(values))], engines[int(np.nanargmin(values))]
-            reasons.append(f"{name} differs by {difference:.3g} ({spread:.3g} relative) > allowed {allowed:.3g} "
-                           f"({worst[0]} vs {worst[1]})")
+            reasons.append(
+                f"{name} differs by {difference:.3g} ({spread:.3g} relative) > allowed {allowed:.3g} "
+                f"({worst[0]} vs {worst[1]})"
+            )
         else:
-            floor = allowed == tol.metric_abs_floor and tol.metric_abs_floor > tol.metric_rel_spread * abs(float(values.mean()))
-            passed.append(f"{name} {difference:.2g} <= " + (f"floor {allowed:.2g}" if floor else f"{tol.metric_rel_spread:g} x |mean|"))
+            floor = allowed == tol.metric_abs_floor and tol.metric_abs_floor > tol.metric_rel_spread * abs(
+                float(values.mean())
+            )
+            passed.append(
+                f"{name} {difference:.2g} <= "
+                + (f"floor {allowed:.2g}" if floor else f"{tol.metric_rel_spread:g} x |mean|")
+            )
     if passed:
         reasons.append("metrics agree: " + ", ".join(passed))
     return verdict

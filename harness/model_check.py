@@ -56,26 +56,44 @@ class ModelCheck:
 
 
 def _verdict(plant: "Plant", engine: str, errors: dict[str, float]) -> ModelCheck:
-    limits = {"mass_rel_err": MODEL_CHECK_MASS_REL, "bias_rel_err": MODEL_CHECK_BIAS_REL, "qdd_rel_err": MODEL_CHECK_QDD_REL}
-    over = [f"{k.removesuffix('_rel_err')} {errors[k]:.2g} > {limits[k]:g}" for k in limits if not errors[k] <= limits[k]]
+    limits = {
+        "mass_rel_err": MODEL_CHECK_MASS_REL,
+        "bias_rel_err": MODEL_CHECK_BIAS_REL,
+        "qdd_rel_err": MODEL_CHECK_QDD_REL,
+    }
+    over = [
+        f"{k.removesuffix('_rel_err')} {errors[k]:.2g} > {limits[k]:g}" for k in limits if not errors[k] <= limits[k]
+    ]
     if over:
-        message = (f"engine {engine!r} does not hold the reference model of {plant.name!r} (relative error against "
-                   f"Pinocchio: {', '.join(over)}); its results are not compared")
+        message = (
+            f"engine {engine!r} does not hold the reference model of {plant.name!r} (relative error against "
+            f"Pinocchio: {', '.join(over)}); its results are not compared"
+        )
         return ModelCheck(plant.name, engine, False, **errors, message=message)
-    return ModelCheck(plant.name, engine, True, **errors,
-                      message=f"model matches Pinocchio (M {errors['mass_rel_err']:.1e}, bias {errors['bias_rel_err']:.1e}, "
-                              f"q'' {errors['qdd_rel_err']:.1e} relative)")
+    return ModelCheck(
+        plant.name,
+        engine,
+        True,
+        **errors,
+        message=f"model matches Pinocchio (M {errors['mass_rel_err']:.1e}, bias {errors['bias_rel_err']:.1e}, "
+        f"q'' {errors['qdd_rel_err']:.1e} relative)",
+    )
 
 
 def check_engine_model(plant: "Plant", sim, samples: int = MODEL_CHECK_SAMPLES, seed: int = 0) -> ModelCheck:
     """Check a built engine instance ``sim`` holding ``plant`` (its state is kept)."""
     if CAP_AUDIT not in sim.capabilities:
-        return ModelCheck(plant.name, sim.name, None, message=f"engine {sim.name!r} has no audit queries: model not checked")
+        return ModelCheck(
+            plant.name, sim.name, None, message=f"engine {sim.name!r} has no audit queries: model not checked"
+        )
     from harness.audit import audit_engine
 
     result = audit_engine(plant, sim, samples=samples, seed=seed, constrained=False)
-    return _verdict(plant, sim.name, {"mass_rel_err": result.mass_rel_err, "bias_rel_err": result.bias_rel_err,
-                                      "qdd_rel_err": result.qdd_rel_err})
+    return _verdict(
+        plant,
+        sim.name,
+        {"mass_rel_err": result.mass_rel_err, "bias_rel_err": result.bias_rel_err, "qdd_rel_err": result.qdd_rel_err},
+    )
 
 
 #: (plant, engine name, gravity) -> ModelCheck, per process

@@ -65,8 +65,10 @@ def _import_one(name: str) -> None:
         raise PluginError(f"--import {name}: syntax error at {where}: {exc.msg}") from None
     except ModuleNotFoundError as exc:
         if exc.name and (exc.name == name or name.startswith(exc.name + ".")):
-            raise PluginError(f"--import {name}: no module named {exc.name!r} on the Python path or in the current "
-                              f"folder ({Path.cwd()}); give a module name or a path to a .py file") from None
+            raise PluginError(
+                f"--import {name}: no module named {exc.name!r} on the Python path or in the current "
+                f"folder ({Path.cwd()}); give a module name or a path to a .py file"
+            ) from None
         raise PluginError(f"--import {name}: it needs the module {exc.name!r}, which is not installed") from None
     except BaseException as exc:  # noqa: BLE001 - any failure inside a user's module (even sys.exit) is one line
         if isinstance(exc, KeyboardInterrupt):
@@ -105,8 +107,10 @@ def _import_file(name: str, path: Path) -> None:
     if existing is not None and getattr(existing, "__file__", None) == resolved:
         return
     if existing is not None:
-        raise PluginError(f"--import {name}: a module named {module_name!r} is already imported from "
-                          f"{getattr(existing, '__file__', 'elsewhere')}; rename the file")
+        raise PluginError(
+            f"--import {name}: a module named {module_name!r} is already imported from "
+            f"{getattr(existing, '__file__', 'elsewhere')}; rename the file"
+        )
     spec = importlib.util.spec_from_file_location(module_name, resolved)
     if spec is None or spec.loader is None:
         raise PluginError(f"--import {name}: cannot be imported as a Python module")

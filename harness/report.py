@@ -975,7 +975,7 @@ def write_report(out_dir: str | Path) -> Path:
                 "engine-dependent": "background-color:#fbe3e3",
                 "unknown": "background-color:#fff3cd",
             }
-            styler = styler.map(lambda v: colours.get(v, ""), subset=["verdict"])
+            styler = styler.map(lambda v, colours=colours: colours.get(v, ""), subset=["verdict"])
             styler = styler.set_properties(subset=["decided by"], **{"text-align": "left", "min-width": "28em"})
         html += [
             f"<h2>{escape(title)}</h2>",

@@ -104,18 +104,30 @@ def _simulate_batch(tasks: list[CaseTask]) -> list:
     from harness.batch import BatchCase, simulate_batch
 
     first = tasks[0].case
-    shared = {key: value for key, value in first.simulate_kwargs().items()
-              if key not in ("q_ref", "q0", "qd0", "torque_limits", "noise_std", "quantization", "seed", "duration")}
+    shared = {
+        key: value
+        for key, value in first.simulate_kwargs().items()
+        if key not in ("q_ref", "q0", "qd0", "torque_limits", "noise_std", "quantization", "seed", "duration")
+    }
     cases = []
     for task in tasks:
         kwargs = task.case.simulate_kwargs()
-        cases.append(BatchCase(
-            controller=task.case.controller.build(), q_ref=kwargs["q_ref"], q0=kwargs["q0"], qd0=kwargs["qd0"],
-            torque_limits=kwargs["torque_limits"], noise_std=kwargs["noise_std"],
-            quantization=kwargs["quantization"], seed=kwargs["seed"], duration=kwargs["duration"],
-        ))
-    return simulate_batch(tasks[0].plant, first.engine, cases, check_model=False,
-                          log_every=first.scenario.log_every, **shared)
+        cases.append(
+            BatchCase(
+                controller=task.case.controller.build(),
+                q_ref=kwargs["q_ref"],
+                q0=kwargs["q0"],
+                qd0=kwargs["qd0"],
+                torque_limits=kwargs["torque_limits"],
+                noise_std=kwargs["noise_std"],
+                quantization=kwargs["quantization"],
+                seed=kwargs["seed"],
+                duration=kwargs["duration"],
+            )
+        )
+    return simulate_batch(
+        tasks[0].plant, first.engine, cases, check_model=False, log_every=first.scenario.log_every, **shared
+    )
 
 
 def _store(task: CaseTask, trajectory, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -126,9 +138,12 @@ def _store(task: CaseTask, trajectory, wall_time_s: float, extra: dict[str, Any]
     frame = None
     if trajectory is not None:
         record.update(
-            status=trajectory.status, status_time=trajectory.status_time, message=trajectory.message,
+            status=trajectory.status,
+            status_time=trajectory.status_time,
+            message=trajectory.message,
             metrics=case_metrics(trajectory, trajectory.settings["loop"]["torque_limits"], task.case.scenario.tracking),
-            settings=trajectory.settings, provenance=trajectory.provenance,
+            settings=trajectory.settings,
+            provenance=trajectory.provenance,
         )
         frame = trajectory.to_frame()
     record.update(extra or {})
@@ -161,8 +176,12 @@ def run_case(task: CaseTask, rerun_after: str | None = None) -> dict[str, Any]:
     except UnsupportedFeatureError as exc:
         extra = {"status": STATUS_UNSUPPORTED, "message": str(exc), "provenance": provenance()}
     except Exception as exc:  # fault isolation: one failing case never stops the sweep
-        extra = {"status": STATUS_ERROR, "message": f"{type(exc).__name__}: {exc}",
-                 "traceback": traceback.format_exc(), "provenance": provenance()}
+        extra = {
+            "status": STATUS_ERROR,
+            "message": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+            "provenance": provenance(),
+        }
     return _store(task, trajectory, time.perf_counter() - started, extra)
 
 
@@ -187,8 +206,10 @@ def run_batch(batch: BatchTask) -> list[dict[str, Any]]:
         return [run_case(task, rerun_after=why) for task in batch.tasks]
     share = (time.perf_counter() - started) / batch.size
     # wall time: the batch's, shared out (case.json keeps the batch's whole time too)
-    return [_store(task, trajectory, share, {"batch_wall_time_s": share * batch.size})
-            for task, trajectory in zip(batch.tasks, trajectories)]
+    return [
+        _store(task, trajectory, share, {"batch_wall_time_s": share * batch.size})
+        for task, trajectory in zip(batch.tasks, trajectories)
+    ]
 
 
 class _Rerun:
@@ -209,8 +230,11 @@ def crashed_batch(batch: BatchTask, message: str) -> list[dict[str, Any]] | _Rer
 def _batch_key(task: CaseTask) -> str:
     """What the cases of one batch share: plant, engine, time steps, engine settings, log decimation."""
     s = task.case.scenario
-    return json.dumps([s.plant, s.plant_digest, s.urdf, task.case.engine, s.dt, s.control_dt,
-                       dict(s.engine_settings), s.log_every], sort_keys=True, default=str)
+    return json.dumps(
+        [s.plant, s.plant_digest, s.urdf, task.case.engine, s.dt, s.control_dt, dict(s.engine_settings), s.log_every],
+        sort_keys=True,
+        default=str,
+    )
 
 
 def _vectorised(case: CaseSpec) -> bool:
@@ -259,7 +283,7 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
             size = max(1, min(size, int(BATCH_LOG_BUDGET // max(_log_bytes(t) for t in members))))
         count = math.ceil(len(members) / size)
         for i in range(count):  # near-equal parts, in the experiment's order
-            part = members[i * len(members) // count: (i + 1) * len(members) // count]
+            part = members[i * len(members) // count : (i + 1) * len(members) // count]
             out.append(BatchTask(tuple(part)))
     # batches start in the order of their first case, so a sweep still runs (and stores) roughly in file order
     order = {id(task): i for i, task in enumerate(tasks)}
@@ -270,8 +294,13 @@ def crashed_case(task: CaseTask, message: str) -> dict[str, Any]:
     """The record of a case whose worker died or timed out; stored like any other case."""
     from harness.provenance import provenance
 
-    record = {**_record(task.case), "status": STATUS_ERROR, "message": message, "provenance": provenance(),
-              "wall_time_s": math.nan}
+    record = {
+        **_record(task.case),
+        "status": STATUS_ERROR,
+        "message": message,
+        "provenance": provenance(),
+        "wall_time_s": math.nan,
+    }
     try:
         RunFolder(task.out_dir).save_case(record)
     except StoreError:
@@ -310,8 +339,9 @@ def summary_row(record: dict[str, Any]) -> dict[str, Any]:
         "message": record.get("message", ""),
         # "tracked" / "not tracking" (harness.metrics.tracking_metrics), "" for a case without a run
         "tracking": tracking_label(record.get("metrics", {}).get("tracked")),
-        "model_knowledge": (json.dumps(dict(controller.model_knowledge), sort_keys=True)
-                            if controller.model_knowledge else ""),
+        "model_knowledge": (
+            json.dumps(dict(controller.model_knowledge), sort_keys=True) if controller.model_knowledge else ""
+        ),
     }  # wall time stays in case.json: cases.parquet is a pure function of the specs and seeds
     for key, value in record.get("metrics", {}).items():
         row[key] = value
@@ -377,12 +407,20 @@ def run_experiment(
     folder.claim(experiment_id, experiment.name, force=force)
     warnings = gamma_warnings(cases, plants_by_scenario)
     chosen_engines = list(dict.fromkeys(engines or experiment.engines))
-    folder.write_experiment({
-        "experiment_id": experiment_id, "name": experiment.name, "source": experiment.source,
-        "description": experiment.description, "engines": chosen_engines, "scenarios": experiment.scenarios,
-        "controllers": experiment.controllers, "tolerances": experiment.tolerances, "seeds": experiment.seeds,
-        "scenario_tolerances": {s["name"]: experiment.tolerances_for(s).to_dict() for s in experiment.scenarios},
-    })
+    folder.write_experiment(
+        {
+            "experiment_id": experiment_id,
+            "name": experiment.name,
+            "source": experiment.source,
+            "description": experiment.description,
+            "engines": chosen_engines,
+            "scenarios": experiment.scenarios,
+            "controllers": experiment.controllers,
+            "tolerances": experiment.tolerances,
+            "seeds": experiment.seeds,
+            "scenario_tolerances": {s["name"]: experiment.tolerances_for(s).to_dict() for s in experiment.scenarios},
+        }
+    )
     checks = model_checks(cases, plants_by_scenario)
     folder.write_json(MODEL_CHECK_FILE, [check.to_dict() for check in checks.values()])
     rows: dict[str, dict[str, Any]] = {}
@@ -421,8 +459,11 @@ def run_experiment(
                 if bar:
                     bar.advance(row)
         # the cases of batches whose worker died or timed out, one by one: only the culprit crashes again
-        again = [BatchTask((task,), rerun_after=f"its batch: {why}") for task, why in rerun
-                 if folder.finished_record(task.case) is None]
+        again = [
+            BatchTask((task,), rerun_after=f"its batch: {why}")
+            for task, why in rerun
+            if folder.finished_record(task.case) is None
+        ]
         for task, _ in rerun:
             if folder.finished_record(task.case) is not None:  # stored before its batch's worker died
                 rows[task.case.case_id] = summary_row(folder.load_record(task.case.case_id))
@@ -465,14 +506,25 @@ def run_experiment(
     statuses: dict[str, int] = {}
     for row in rows.values():
         statuses[row["status"]] = statuses.get(row["status"], 0) + 1
-    failures = [f"{r['scenario']}/{r['controller']}/{r['engine']}: {r['message']}" for r in rows.values()
-                if r["status"] == STATUS_ERROR]
+    failures = [
+        f"{r['scenario']}/{r['controller']}/{r['engine']}: {r['message']}"
+        for r in rows.values()
+        if r["status"] == STATUS_ERROR
+    ]
     return RunSummary(
-        out_dir=out, cases=len(cases), ran=len(todo), skipped=len(cases) - len(todo), statuses=statuses,
-        groups=len(verdicts), independent=sum(1 for v in verdicts if v["engine_independent"] is True),
+        out_dir=out,
+        cases=len(cases),
+        ran=len(todo),
+        skipped=len(cases) - len(todo),
+        statuses=statuses,
+        groups=len(verdicts),
+        independent=sum(1 for v in verdicts if v["engine_independent"] is True),
         dependent=sum(1 for v in verdicts if v["engine_independent"] is False),
-        unknown=sum(1 for v in verdicts if v["engine_independent"] is None), report=report_path,
-        wall_time_s=time.perf_counter() - started, failures=failures, warnings=warnings,
+        unknown=sum(1 for v in verdicts if v["engine_independent"] is None),
+        report=report_path,
+        wall_time_s=time.perf_counter() - started,
+        failures=failures,
+        warnings=warnings,
     )
 
 
@@ -487,7 +539,7 @@ def check_batch_size(batch: Any) -> int | str:
     if batch == "auto":
         return batch
     if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
-        raise ValueError(f"batch = {batch!r}; give a number of cases per batch >= 1, or \"auto\"")
+        raise ValueError(f'batch = {batch!r}; give a number of cases per batch >= 1, or "auto"')
     return int(batch)
 
 
@@ -514,8 +566,14 @@ def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> d
 def _store_mismatch(folder: RunFolder, case: CaseSpec, check) -> dict[str, Any]:
     from harness.provenance import provenance
 
-    record = {**_record(case), "status": STATUS_MODEL_MISMATCH, "message": check.message, "model_check": check.to_dict(),
-              "provenance": provenance(), "wall_time_s": 0.0}
+    record = {
+        **_record(case),
+        "status": STATUS_MODEL_MISMATCH,
+        "message": check.message,
+        "model_check": check.to_dict(),
+        "provenance": provenance(),
+        "wall_time_s": 0.0,
+    }
     folder.save_case(record)
     return summary_row(record)
 
@@ -537,8 +595,15 @@ def gamma_warnings(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) ->
         params = case.controller.params
         if "gamma" not in params:
             continue
-        key = (case.scenario.name, case.controller.label, json.dumps(dict(params), sort_keys=True),
-               case.scenario.control_dt, case.scenario.dt, case.scenario.q0, case.scenario.target)
+        key = (
+            case.scenario.name,
+            case.controller.label,
+            json.dumps(dict(params), sort_keys=True),
+            case.scenario.control_dt,
+            case.scenario.dt,
+            case.scenario.q0,
+            case.scenario.target,
+        )
         if key in seen:
             continue
         seen.add(key)
@@ -570,8 +635,13 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | 
         worst = None
         for where, q in (("the target", s.target), ("q0", s.q0)):
             loop = controllers.closed_loop(
-                plant, s.control_dt, kp=params.get("kp", 1.0), kd=params.get("kd", 1.0),
-                estimator=params.get("estimator", "finite_difference"), q=q, dt=s.dt,
+                plant,
+                s.control_dt,
+                kp=params.get("kp", 1.0),
+                kd=params.get("kd", 1.0),
+                estimator=params.get("estimator", "finite_difference"),
+                q=q,
+                dt=s.dt,
                 shape=None if scalar else gamma,
             )
             scale = float(gamma) if scalar else 1.0
@@ -582,8 +652,10 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | 
         load = controllers.make_controller(case.controller.type, **params).load(plant, s.control_dt, s.q0)
         if load < 1.0:
             return None
-        return (f"{name}: gamma = {shown} exceeds the stability bound: {load:.3g} x the delay-only bound "
-                f"({bound_text}); expect divergence")
+        return (
+            f"{name}: gamma = {shown} exceeds the stability bound: {load:.3g} x the delay-only bound "
+            f"({bound_text}); expect divergence"
+        )
     if worst is None:
         return None
     where, rho, loop, scale = worst
@@ -593,17 +665,23 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | 
     except ValueError:
         high = None
     if high is None:
-        return (f"{name}: gamma = {shown} cannot be stable: the closed loop linearised at {where} has spectral radius "
-                f"{rho:.6g} >= 1 and no gain of this shape is stable there ({bound_text}); expect drift or "
-                "divergence (controllers.gamma_window; try gamma_shape = \"inertia\")")
+        return (
+            f"{name}: gamma = {shown} cannot be stable: the closed loop linearised at {where} has spectral radius "
+            f"{rho:.6g} >= 1 and no gain of this shape is stable there ({bound_text}); expect drift or "
+            'divergence (controllers.gamma_window; try gamma_shape = "inertia")'
+        )
     if scale < high:
-        return (f"{name}: gamma = {shown} is below the stable range: the closed loop linearised at {where} grows "
-                f"by {-rate:.3g}/s (spectral radius {rho:.6g} per tick); expect drift, not tracking "
-                "(controllers.gamma_window gives the usable range)")
+        return (
+            f"{name}: gamma = {shown} is below the stable range: the closed loop linearised at {where} grows "
+            f"by {-rate:.3g}/s (spectral radius {rho:.6g} per tick); expect drift, not tracking "
+            "(controllers.gamma_window gives the usable range)"
+        )
     extra = f"; {bound_text}" if scalar else ""
     upper = f"; the upper end for this gain's shape is {high / scale:.4g} x it"
-    return (f"{name}: gamma = {shown} exceeds the stability bound: the closed loop linearised at {where} has "
-            f"spectral radius {rho:.4g} >= 1{upper}{extra}; expect divergence")
+    return (
+        f"{name}: gamma = {shown} exceeds the stability bound: the closed loop linearised at {where} has "
+        f"spectral radius {rho:.4g} >= 1{upper}{extra}; expect divergence"
+    )
 
 
 def preload(engines: list[str]) -> None:
@@ -628,8 +706,9 @@ def _write_cases_table(folder: RunFolder, rows: list[dict[str, Any]]) -> None:
     frame = pd.DataFrame(rows)
     if frame.empty:
         return
-    frame = frame.sort_values(["scenario", "controller", "grid_point", "torque_limits", "noise_std", "seed", "engine"],
-                              kind="stable").reset_index(drop=True)
+    frame = frame.sort_values(
+        ["scenario", "controller", "grid_point", "torque_limits", "noise_std", "seed", "engine"], kind="stable"
+    ).reset_index(drop=True)
     folder.write_table(CASES_TABLE, frame)
 
 
@@ -689,24 +768,31 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
             metrics[row["engine"]] = {k: float(row[k]) for k in VERDICT_METRICS if k in row and pd.notna(row[k])}
         comparison = compare_group(str(group_id), stored, metrics, tol)
         label = {
-            "group_id": group_id, "scenario": first["scenario"], "plant": first["plant"], "controller": first["controller"],
-            "grid_point": first["grid_point"], "torque_limits": first["torque_limits"], "noise_std": first["noise_std"],
+            "group_id": group_id,
+            "scenario": first["scenario"],
+            "plant": first["plant"],
+            "controller": first["controller"],
+            "grid_point": first["grid_point"],
+            "torque_limits": first["torque_limits"],
+            "noise_std": first["noise_std"],
             "seed": first["seed"],
         }
         for pair in comparison.pairs:
             pair_rows.append({**label, **pair})
-        verdict_rows.append({
-            **label,
-            "engines": ",".join(comparison.engines),
-            "statuses": ",".join(f"{e}={s}" for e, s in comparison.statuses.items()),
-            "worst_pair": comparison.worst_pair,
-            "worst_q_dev": comparison.worst_q_dev,
-            "q_tolerance": tol.q_max_dev,
-            "worst_metric_spread": max((v for v in comparison.spreads.values() if math.isfinite(v)), default=0.0),
-            "verdict": comparison.verdict,
-            "engine_independent": comparison.engine_independent,
-            "reasons": "; ".join(comparison.reasons),
-        })
+        verdict_rows.append(
+            {
+                **label,
+                "engines": ",".join(comparison.engines),
+                "statuses": ",".join(f"{e}={s}" for e, s in comparison.statuses.items()),
+                "worst_pair": comparison.worst_pair,
+                "worst_q_dev": comparison.worst_q_dev,
+                "q_tolerance": tol.q_max_dev,
+                "worst_metric_spread": max((v for v in comparison.spreads.values() if math.isfinite(v)), default=0.0),
+                "verdict": comparison.verdict,
+                "engine_independent": comparison.engine_independent,
+                "reasons": "; ".join(comparison.reasons),
+            }
+        )
     verdicts = pd.DataFrame(verdict_rows)
     if not verdicts.empty:
         verdicts["engine_independent"] = verdicts["engine_independent"].astype("boolean")
@@ -741,13 +827,21 @@ class _progress:
     def __init__(self, enabled: bool, total: int):
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        self._bar = Progress(TextColumn("[bold]cases"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                             TextColumn("{task.description}"), transient=False)
+        self._bar = Progress(
+            TextColumn("[bold]cases"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("{task.description}"),
+            transient=False,
+        )
         self._bar.start()
         self._task = self._bar.add_task("", total=total)
 
     def advance(self, row: dict[str, Any]) -> None:
-        self._bar.update(self._task, advance=1, description=f"{row['scenario']}/{row['controller']}/{row['engine']}: {row['status']}")
+        self._bar.update(
+            self._task, advance=1, description=f"{row['scenario']}/{row['controller']}/{row['engine']}: {row['status']}"
+        )
 
     def close(self) -> None:
         self._bar.stop()

@@ -168,8 +168,9 @@ def _controller_section() -> list[str]:
 
 def experiment_reference() -> str:
     """The Markdown text of docs/experiments.md."""
-    from harness.experiments import experiment_names
     from importlib import resources
+
+    from harness.experiments import experiment_names
 
     example_name = "quick" if "quick" in experiment_names() else experiment_names()[0]
     example = (resources.files("harness") / "experiment_files" / f"{example_name}.toml").read_text().strip()

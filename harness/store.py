@@ -122,7 +122,9 @@ class RunFolder:
             probe.write_text("")
             probe.unlink()
         except OSError as exc:
-            raise StoreError(f"--out {self.root}: cannot write there ({exc.strerror or exc}); give a writable folder") from None
+            raise StoreError(
+                f"--out {self.root}: cannot write there ({exc.strerror or exc}); give a writable folder"
+            ) from None
 
     def experiment_info(self) -> dict[str, Any] | None:
         return read_json(self.root / EXPERIMENT_FILE)
@@ -208,7 +210,9 @@ class RunFolder:
         if record is None or not path.is_file():
             raise StoreError(f"case {case_id}: no trajectory stored")
         if not self._trajectory_intact(record):
-            raise StoreError(f"case {case_id}: {TRAJECTORY} does not match the hash in its case.json (altered or truncated)")
+            raise StoreError(
+                f"case {case_id}: {TRAJECTORY} does not match the hash in its case.json (altered or truncated)"
+            )
         try:
             return pd.read_parquet(path, columns=list(columns))
         except Exception as exc:  # pyarrow raises several types for a damaged file
@@ -235,4 +239,6 @@ class RunFolder:
         try:
             return pd.read_parquet(path)
         except Exception as exc:
-            raise StoreError(f"{path}: unreadable ({type(exc).__name__}: {exc}); rerun `simxval run ... --resume`") from None
+            raise StoreError(
+                f"{path}: unreadable ({type(exc).__name__}: {exc}); rerun `simxval run ... --resume`"
+            ) from None

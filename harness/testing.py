@@ -111,8 +111,11 @@ def _reference_run(plant, q0, qd0, torques, hold: int, dt: float, gravity=None) 
     """The same as :func:`_run` by Pinocchio + semi-implicit Euler (damping held over each physics step)."""
     from plants.reference import ReferenceDynamics
 
-    ref = plant.reference() if gravity is None else ReferenceDynamics(
-        plant.prepared.reference_path, plant.joints, plant.damping, gravity=gravity)
+    ref = (
+        plant.reference()
+        if gravity is None
+        else ReferenceDynamics(plant.prepared.reference_path, plant.joints, plant.damping, gravity=gravity)
+    )
     q, qd = np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float)
     out = []
     for tau in torques:
@@ -199,8 +202,13 @@ def check_audit(engine: str, plant="pendulum3", tolerances: ConformanceTolerance
     )
 
 
-def check_free_swing(engine: str, plant="pendulum3", seconds: float = 2.0, dt: float = 1e-3,
-                     tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> float:
+def check_free_swing(
+    engine: str,
+    plant="pendulum3",
+    seconds: float = 2.0,
+    dt: float = 1e-3,
+    tolerances: ConformanceTolerances = DEFAULT_TOLERANCES,
+) -> float:
     """A free swing matches Pinocchio stepped by semi-implicit Euler; returns the max deviation (rad)."""
     plant = _plant(plant)
     q0, qd0 = _swing_start(plant)
@@ -215,8 +223,9 @@ def check_free_swing(engine: str, plant="pendulum3", seconds: float = 2.0, dt: f
     return deviation
 
 
-def check_torque_response(engine: str, plant=DRIVEN_PLANT,
-                          tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> float:
+def check_torque_response(
+    engine: str, plant=DRIVEN_PLANT, tolerances: ConformanceTolerances = DEFAULT_TOLERANCES
+) -> float:
     """Torques held over several physics steps per call (a zero-order hold), on a plant with joint damping,
     match the discrete reference; returns the max deviation (rad)."""
     plant = _plant(plant)
@@ -370,7 +379,8 @@ def _coupled_plant():
     from plants.constraints import CoupleJoints
 
     return plants.get("pendulum3").with_(
-        name="conformance_coupled", constraints=(CoupleJoints("joint1", "joint3", ratio=2.0, offset=0.1),))
+        name="conformance_coupled", constraints=(CoupleJoints("joint1", "joint3", ratio=2.0, offset=0.1),)
+    )
 
 
 def _constraint_run(engine: str, plant, q_start, tau) -> tuple[float, float]:
@@ -451,8 +461,9 @@ def run_check(name: str, engine: str, plant="pendulum3", tolerances: Conformance
     return check(engine, plant)
 
 
-def check_engine(engine: str, plant="pendulum3",
-                 tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> dict[str, str]:
+def check_engine(
+    engine: str, plant="pendulum3", tolerances: ConformanceTolerances = DEFAULT_TOLERANCES
+) -> dict[str, str]:
     """Run every conformance check; raise AssertionError with the first failure. Returns check -> "passed"
     or "skipped: <reason>" (a check that does not apply never counts as passed)."""
     outcome = {}

@@ -8,8 +8,18 @@ True
 """
 
 from plants.builtin import register_builtins as _register_builtins
-from plants.registry import PLANTS, Registry, UnknownNameError, UnknownPlantError, get, names, register, registry, unregister
 from plants.constraints import ConstraintError, CoupleJoints, PinPoint
+from plants.registry import (
+    PLANTS,
+    Registry,
+    UnknownNameError,
+    UnknownPlantError,
+    get,
+    names,
+    register,
+    registry,
+    unregister,
+)
 from plants.spec import Plant, PlantError
 from plants.urdf import URDFError
 
@@ -17,6 +27,19 @@ _register_builtins()
 PLANTS.mark_builtin()
 
 __all__ = [
-    "ConstraintError", "CoupleJoints", "PLANTS", "PinPoint", "Plant", "PlantError", "Registry", "URDFError", "UnknownNameError", "UnknownPlantError", "get", "names",
-    "register", "registry", "unregister",
+    "ConstraintError",
+    "CoupleJoints",
+    "PLANTS",
+    "PinPoint",
+    "Plant",
+    "PlantError",
+    "Registry",
+    "URDFError",
+    "UnknownNameError",
+    "UnknownPlantError",
+    "get",
+    "names",
+    "register",
+    "registry",
+    "unregister",
 ]

@@ -43,7 +43,9 @@ def example_robot_data_dir() -> Path:
         share = Path(sysconfig.get_paths()[key]) / "cmeel.prefix" / "share"
         if (share / "example-robot-data" / "robots").is_dir():
             return share
-    raise PlantError("the example-robot-data package is not installed; run `make install` (pip install example-robot-data)")
+    raise PlantError(
+        "the example-robot-data package is not installed; run `make install` (pip install example-robot-data)"
+    )
 
 
 def panda() -> Plant:
@@ -81,7 +83,12 @@ class ExampleRobot:
 
 
 _UR_JOINTS = (
-    "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
 )
 #: Elbow up, wrist_2 away from its singular 0 and pi.
 _UR_Q0 = (0.0, -1.2, 1.4, -1.8, -1.57, 0.0)
@@ -95,15 +102,25 @@ _SO_JOINTS = ("shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex", "wris
 #: and ReferenceDynamics.frame_id cannot tell the two Pinocchio frames apart).
 EXAMPLE_ROBOTS: dict[str, ExampleRobot] = {
     "ur3": ExampleRobot(
-        "ur_description/urdf/ur3_robot.urdf", _UR_JOINTS, _UR_Q0, "tool0",
+        "ur_description/urdf/ur3_robot.urdf",
+        _UR_JOINTS,
+        _UR_Q0,
+        "tool0",
         "Universal Robots UR3, 6 joints (example-robot-data)",
     ),
     "ur5": ExampleRobot(
-        "ur_description/urdf/ur5_robot.urdf", _UR_JOINTS, _UR_Q0, "tool0",
-        "Universal Robots UR5, 6 joints (example-robot-data)", srdf="ur_description/srdf/ur5.srdf",
+        "ur_description/urdf/ur5_robot.urdf",
+        _UR_JOINTS,
+        _UR_Q0,
+        "tool0",
+        "Universal Robots UR5, 6 joints (example-robot-data)",
+        srdf="ur_description/srdf/ur5.srdf",
     ),
     "ur10": ExampleRobot(
-        "ur_description/urdf/ur10_robot.urdf", _UR_JOINTS, _UR_Q0, "tool0",
+        "ur_description/urdf/ur10_robot.urdf",
+        _UR_JOINTS,
+        _UR_Q0,
+        "tool0",
         "Universal Robots UR10, 6 joints (example-robot-data)",
     ),
     "kinova": ExampleRobot(
@@ -125,8 +142,12 @@ EXAMPLE_ROBOTS: dict[str, ExampleRobot] = {
         srdf="z1_description/srdf/z1.srdf",
     ),
     "so101": ExampleRobot(
-        "so_arm_description/urdf/so101.urdf", _SO_JOINTS, (0.0, -0.8, 0.8, 0.0, 0.3), "gripper_frame_link",
-        "SO-101 arm, 5 joints, gripper locked shut", locked=(("gripper", 0.0),),
+        "so_arm_description/urdf/so101.urdf",
+        _SO_JOINTS,
+        (0.0, -0.8, 0.8, 0.0, 0.3),
+        "gripper_frame_link",
+        "SO-101 arm, 5 joints, gripper locked shut",
+        locked=(("gripper", 0.0),),
     ),
     "talos_left_arm": ExampleRobot(
         "talos_data/robots/talos_left_arm.urdf",

@@ -59,7 +59,12 @@ class PinPoint:
             raise ConstraintError(f"PinPoint: plant {plant.name!r} has no link {self.link!r}; links: {known}")
 
     def describe(self) -> dict[str, Any]:
-        return {"type": "PinPoint", "link": self.link, "point_in_link": list(self.point_in_link), "anchor_in_world": list(self.anchor_in_world)}
+        return {
+            "type": "PinPoint",
+            "link": self.link,
+            "point_in_link": list(self.point_in_link),
+            "anchor_in_world": list(self.anchor_in_world),
+        }
 
 
 @dataclass(frozen=True)
@@ -74,14 +79,24 @@ class CoupleJoints:
     def check(self, plant: "Plant") -> None:
         for joint in (self.joint_a, self.joint_b):
             if joint not in plant.joints:
-                raise ConstraintError(f"CoupleJoints: plant {plant.name!r} has no joint {joint!r}; joints: {', '.join(plant.joints)}")
+                raise ConstraintError(
+                    f"CoupleJoints: plant {plant.name!r} has no joint {joint!r}; joints: {', '.join(plant.joints)}"
+                )
         if self.joint_a == self.joint_b:
             raise ConstraintError("CoupleJoints: joint_a and joint_b must differ")
         if not (np.isfinite(self.ratio) and np.isfinite(self.offset)) or self.ratio == 0:
-            raise ConstraintError(f"CoupleJoints: ratio = {self.ratio}, offset = {self.offset}; ratio must be finite and non-zero")
+            raise ConstraintError(
+                f"CoupleJoints: ratio = {self.ratio}, offset = {self.offset}; ratio must be finite and non-zero"
+            )
 
     def describe(self) -> dict[str, Any]:
-        return {"type": "CoupleJoints", "joint_a": self.joint_a, "joint_b": self.joint_b, "ratio": self.ratio, "offset": self.offset}
+        return {
+            "type": "CoupleJoints",
+            "joint_a": self.joint_a,
+            "joint_b": self.joint_b,
+            "ratio": self.ratio,
+            "offset": self.offset,
+        }
 
 
 @dataclass
@@ -116,12 +131,16 @@ class ConstraintModel:
                 "the constraints are redundant or singular there"
             )
         if self.rows >= self.n:
-            raise ConstraintError(f"plant {self.plant.name!r}: {self.rows} constraint rows leave no degree of freedom ({self.n} joints)")
+            raise ConstraintError(
+                f"plant {self.plant.name!r}: {self.rows} constraint rows leave no degree of freedom ({self.n} joints)"
+            )
 
     def _motion_basis(self, pin: PinPoint) -> np.ndarray:
         """Orthonormal rows spanning the directions the point can move in (from J at sampled q)."""
         rng = np.random.default_rng(12345)
-        stack = [self.ref.point_jacobian(pin.link, rng.uniform(-np.pi, np.pi, self.n), pin.point_in_link) for _ in range(8)]
+        stack = [
+            self.ref.point_jacobian(pin.link, rng.uniform(-np.pi, np.pi, self.n), pin.point_in_link) for _ in range(8)
+        ]
         u, s, _ = np.linalg.svd(np.hstack(stack))
         keep = s > 1e-9 * s[0]
         return u[:, keep].T
@@ -229,9 +248,9 @@ class ConstraintModel:
                 return q
             q = q - np.linalg.pinv(self.jacobian(q)) @ residual
         raise ConstraintError(
-            f"plant {self.plant.name!r}: no configuration near q = {np.round(start, 6).tolist()} satisfies its constraints "
-            f"(|phi| = {np.linalg.norm(self.phi(q)):.3g} after {max_iter} Gauss-Newton iterations); the constraint may be "
-            "unreachable, or q too far from a feasible configuration"
+            f"plant {self.plant.name!r}: no configuration near q = {np.round(start, 6).tolist()} satisfies its "
+            f"constraints (|phi| = {np.linalg.norm(self.phi(q)):.3g} after {max_iter} Gauss-Newton iterations); the "
+            "constraint may be unreachable, or q too far from a feasible configuration"
         )
 
 

@@ -66,7 +66,9 @@ class ReferenceDynamics:
 
     def bias(self, q, qd) -> np.ndarray:
         """C(q, q') q' + g(q), (n,) in N m, without joint damping (``rnea`` with zero acceleration)."""
-        return self._from_pin(self._pin.rnea(self.model, self.data, self._to_pin(q), self._to_pin(qd), np.zeros(self.n)).copy())
+        return self._from_pin(
+            self._pin.rnea(self.model, self.data, self._to_pin(q), self._to_pin(qd), np.zeros(self.n)).copy()
+        )
 
     def gravity(self, q) -> np.ndarray:
         """g(q), (n,) in N m: the torque that holds the plant still at q."""
@@ -86,11 +88,15 @@ class ReferenceDynamics:
         tau = np.asarray(tau, dtype=float)
         if self._has_damping:
             tau = tau + self.damping_torque(qd)
-        return self._from_pin(self._pin.aba(self.model, self.data, self._to_pin(q), self._to_pin(qd), self._to_pin(tau)).copy())
+        return self._from_pin(
+            self._pin.aba(self.model, self.data, self._to_pin(q), self._to_pin(qd), self._to_pin(tau)).copy()
+        )
 
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """tau = M q'' + C q' + g + damping q', (n,) in N m (``rnea``)."""
-        tau = self._from_pin(self._pin.rnea(self.model, self.data, self._to_pin(q), self._to_pin(qd), self._to_pin(qdd)).copy())
+        tau = self._from_pin(
+            self._pin.rnea(self.model, self.data, self._to_pin(q), self._to_pin(qd), self._to_pin(qdd)).copy()
+        )
         return tau - self.damping_torque(qd) if self._has_damping else tau
 
     def inverse_dynamics_batch(self, q, qd, qdd) -> np.ndarray:
@@ -109,8 +115,14 @@ class ReferenceDynamics:
             tau = tau_pin.T if self._identity else tau_pin.T[:, self._index]
             tau = np.ascontiguousarray(tau)
         else:  # pragma: no cover - a Pinocchio built without its parallel algorithms
-            tau = np.array([self._from_pin(self._pin.rnea(self.model, self.data, self._to_pin(a), self._to_pin(b),
-                                                          self._to_pin(c)).copy()) for a, b, c in zip(q, qd, qdd)])
+            tau = np.array(
+                [
+                    self._from_pin(
+                        self._pin.rnea(self.model, self.data, self._to_pin(a), self._to_pin(b), self._to_pin(c)).copy()
+                    )
+                    for a, b, c in zip(q, qd, qdd)
+                ]
+            )
         return tau - self.damping_torque(qd) if self._has_damping else tau
 
     def step_euler(self, q, qd, tau, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -161,7 +173,9 @@ class ReferenceDynamics:
         pin.computeJointJacobians(self.model, self.data, qp)
         pin.updateFramePlacements(self.model, self.data)
         # eigenpy hands a 6 x 1 matrix back as a (6,) vector: keep the (6, nv) shape for 1-dof plants
-        jac = np.asarray(pin.getFrameJacobian(self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, self.n)
+        jac = np.asarray(
+            pin.getFrameJacobian(self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        ).reshape(6, self.n)
         rot = self.data.oMf[fid].rotation
         offset = rot @ np.asarray(point, dtype=float)
         lin = jac[:3] - _skew(offset) @ jac[3:]

@@ -106,7 +106,9 @@ class Registry(Generic[T]):
         if name not in self._entries:
             raise self._unknown(name)
         if name in self._builtin:
-            raise self.error(f"{self.kind} {name!r} is built in and cannot be removed; register(..., overwrite=True) replaces it")
+            raise self.error(
+                f"{self.kind} {name!r} is built in and cannot be removed; register(..., overwrite=True) replaces it"
+            )
         del self._entries[name]
         self._built.pop(name, None)
 
@@ -167,7 +169,9 @@ class Registry(Generic[T]):
         known = sorted(self._entries)
         close = difflib.get_close_matches(str(name), known, n=1, cutoff=0.6)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        return self.unknown_error(f"unknown {self.kind} {name!r}{hint}; known {self.kind}s: {', '.join(known) or '(none)'}")
+        return self.unknown_error(
+            f"unknown {self.kind} {name!r}{hint}; known {self.kind}s: {', '.join(known) or '(none)'}"
+        )
 
     def _import(self, name: str, entry: str) -> Any:
         module, _, attr = entry.partition(":")
@@ -218,7 +222,9 @@ def accept_class(error: type[Exception], kind: str) -> Callable[[str, Any], None
 
     def accept(name: str, entry: Any) -> None:
         if not isinstance(entry, type):
-            raise error(f"{kind} {name!r}: register a class or a 'module:Class' string, got {type(entry).__name__} {entry!r}")
+            raise error(
+                f"{kind} {name!r}: register a class or a 'module:Class' string, got {type(entry).__name__} {entry!r}"
+            )
 
     return accept
 
@@ -253,7 +259,9 @@ def _build_plant(name: str, entry: Any) -> Plant:
             break
         plant = plant()
     if not isinstance(plant, Plant):
-        raise PlantError(f"the factory registered for plant {name!r} returned {type(plant).__name__}, not a plants.Plant")
+        raise PlantError(
+            f"the factory registered for plant {name!r} returned {type(plant).__name__}, not a plants.Plant"
+        )
     if plant.name != name:
         raise PlantError(f"the factory registered for plant {name!r} returned a plant named {plant.name!r}")
     return plant
@@ -261,8 +269,12 @@ def _build_plant(name: str, entry: Any) -> Plant:
 
 #: The plant registry (entries: a Plant, a zero-argument factory, or a lazy "module:function" string).
 PLANTS: Registry[Plant] = Registry(
-    "plant", error=PlantError, unknown_error=UnknownPlantError, group="simxval.plants",
-    accept=_accept_plant, build=_build_plant,
+    "plant",
+    error=PlantError,
+    unknown_error=UnknownPlantError,
+    group="simxval.plants",
+    accept=_accept_plant,
+    build=_build_plant,
 )
 
 
@@ -271,7 +283,9 @@ def register(plant: Plant | PlantFactory | str, *, name: str | None = None, over
     (default ``plant.name``). A taken name is refused unless ``overwrite=True``."""
     if name is None:
         if not isinstance(plant, Plant):
-            raise PlantError(f"register({type(plant).__name__}) needs name=...; only a plants.Plant carries its own name")
+            raise PlantError(
+                f"register({type(plant).__name__}) needs name=...; only a plants.Plant carries its own name"
+            )
         name = plant.name
     PLANTS.register(name, plant, overwrite=overwrite)
 

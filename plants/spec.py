@@ -5,14 +5,14 @@ from __future__ import annotations
 import functools
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
-from plants.validate import joint_vector
 from plants.urdf import FRICTION_POLICIES, PreparedURDF, URDFError, _cache_dir, prepare, read_urdf
+from plants.validate import joint_vector
 
 if TYPE_CHECKING:
     from plants.constraints import Constraint, ConstraintModel
@@ -26,8 +26,16 @@ class PlantError(ValueError):
 def _vector(values, n: int, what: str, plant: str, *, positive: bool = False) -> tuple[float, ...] | None:
     if values is None:
         return None
-    arr = joint_vector(values, n, what, error=PlantError, where=f"plant {plant!r}", broadcast=True, positive=positive,
-                       allow_inf=positive)
+    arr = joint_vector(
+        values,
+        n,
+        what,
+        error=PlantError,
+        where=f"plant {plant!r}",
+        broadcast=True,
+        positive=positive,
+        allow_inf=positive,
+    )
     return tuple(float(v) for v in arr)
 
 
@@ -97,13 +105,16 @@ class Plant:
         joints = tuple(joints)
         if sorted(joints) != sorted(prepared.joints) or len(set(joints)) != len(joints):
             raise PlantError(
-                f"plant {name!r}: joints must be a permutation of the moving joints {list(prepared.joints)}, got {list(joints)}"
+                f"plant {name!r}: joints must be a permutation of the moving joints {list(prepared.joints)}, "
+                f"got {list(joints)}"
                 " (lock any joint you do not actuate)"
             )
         n = len(joints)
         if isinstance(torque_limits, str):
             if torque_limits != "urdf":
-                raise PlantError(f"plant {name!r}: torque_limits={torque_limits!r}; use 'urdf', a number or {n} numbers")
+                raise PlantError(
+                    f"plant {name!r}: torque_limits={torque_limits!r}; use 'urdf', a number or {n} numbers"
+                )
             order = [prepared.joints.index(j) for j in joints]
             torque_limits = prepared.effort[order]
         plant = cls(

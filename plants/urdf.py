@@ -207,7 +207,11 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
         for mesh in link.iter("mesh"):
             filename = mesh.get("filename", "")
             if _resolve_mesh(filename, path.parent, package_dirs) is None:
-                hint = " (pass package_dirs=[...] with the folder that holds the package)" if filename.startswith("package://") else ""
+                hint = (
+                    " (pass package_dirs=[...] with the folder that holds the package)"
+                    if filename.startswith("package://")
+                    else ""
+                )
                 raise URDFError(f"{path}: link {name!r} refers to mesh {filename!r} that cannot be found{hint}")
             meshes.append(filename)
         inertial = link.find("inertial")
@@ -215,7 +219,9 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
             links[name] = Inertial.zero()
             continue
         mass_elem = inertial.find("mass")
-        mass = float(_floats(None if mass_elem is None else mass_elem.get("value"), 1, 0.0, f"link {name!r} mass", path)[0])
+        mass = float(
+            _floats(None if mass_elem is None else mass_elem.get("value"), 1, 0.0, f"link {name!r} mass", path)[0]
+        )
         if mass < 0:
             raise URDFError(f"{path}: link {name!r} has negative mass {mass} kg; mass must be >= 0")
         frame = _origin(inertial.find("origin"), f"link {name!r} inertial", path)
@@ -270,7 +276,13 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
             raise URDFError(f"{path}: joint {name!r} is defined twice")
         joint_names.add(name)
         children.add(child)
-        axis = _floats(joint.find("axis").get("xyz") if joint.find("axis") is not None else None, 3, 0.0, f"joint {name!r} axis", path)
+        axis = _floats(
+            joint.find("axis").get("xyz") if joint.find("axis") is not None else None,
+            3,
+            0.0,
+            f"joint {name!r} axis",
+            path,
+        )
         if joint.find("axis") is None:
             axis = np.array([1.0, 0.0, 0.0])  # the URDF default
         norm = float(np.linalg.norm(axis))
@@ -331,7 +343,7 @@ def _tree_root(path: Path, links: dict[str, Inertial], joints: list[JointInfo]) 
         while link not in seen:
             seen.append(link)
             link = parent_joint[link].parent
-        loop = [parent_joint[c] for c in seen[seen.index(link):][::-1]]  # parent -> child order
+        loop = [parent_joint[c] for c in seen[seen.index(link) :][::-1]]  # parent -> child order
         first = min(range(len(loop)), key=lambda i: joints.index(loop[i]))  # start at the first in the file
         loop = loop[first:] + loop[:first]
         steps = ", ".join(f"{j.name!r} ({j.parent} -> {j.child})" for j in loop)
@@ -396,8 +408,12 @@ def _inertial_element(inertial: Inertial) -> ET.Element:
     ET.SubElement(
         elem,
         "inertia",
-        ixx=repr(float(i[0, 0])), ixy=repr(float(i[0, 1])), ixz=repr(float(i[0, 2])),
-        iyy=repr(float(i[1, 1])), iyz=repr(float(i[1, 2])), izz=repr(float(i[2, 2])),
+        ixx=repr(float(i[0, 0])),
+        ixy=repr(float(i[0, 1])),
+        ixz=repr(float(i[0, 2])),
+        iyy=repr(float(i[1, 1])),
+        iyz=repr(float(i[1, 2])),
+        izz=repr(float(i[2, 2])),
     )
     return elem
 
@@ -617,7 +633,9 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None, fri
                 from scipy.spatial.transform import Rotation
 
                 move[:3, :3] = Rotation.from_rotvec(joint.axis * value).as_matrix()
-            joint = JointInfo(joint.name, "fixed", joint.parent, joint.child, joint.origin @ move, joint.axis, 0.0, 0.0, None, None)
+            joint = JointInfo(
+                joint.name, "fixed", joint.parent, joint.child, joint.origin @ move, joint.axis, 0.0, 0.0, None, None
+            )
             changes.append(f"joint {joint.name!r} locked at {value}")
         elif joint.type in MOVING_TYPES:
             if joint.mimic is not None:

@@ -8,8 +8,17 @@ from typing import Any
 import numpy as np
 
 
-def joint_vector(values: Any, n: int, what: str, *, error: type[Exception] = ValueError, where: str = "",
-                 broadcast: bool = False, positive: bool = False, allow_inf: bool = False) -> np.ndarray:
+def joint_vector(
+    values: Any,
+    n: int,
+    what: str,
+    *,
+    error: type[Exception] = ValueError,
+    where: str = "",
+    broadcast: bool = False,
+    positive: bool = False,
+    allow_inf: bool = False,
+) -> np.ndarray:
     """``values`` as a float (n,) array, or ``error("<where>: <what> ...")`` naming what is wrong.
 
     Args:
@@ -30,8 +39,10 @@ def joint_vector(values: Any, n: int, what: str, *, error: type[Exception] = Val
     if arr.ndim == 0 and broadcast:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
-        raise error(f"{head}{what} = {values!r} has {arr.size} values in shape {arr.shape}; expected {n} finite "
-                    "numbers, one per joint" + (" (or one number)" if broadcast else ""))
+        raise error(
+            f"{head}{what} = {values!r} has {arr.size} values in shape {arr.shape}; expected {n} finite "
+            "numbers, one per joint" + (" (or one number)" if broadcast else "")
+        )
     finite = np.isfinite(arr) | (allow_inf & (arr == np.inf))
     if not np.all(finite):
         raise error(f"{head}{what} = {arr.tolist()} contains NaN or infinite values")

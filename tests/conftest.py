@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
-
 from typing import Callable
 
 import pytest
@@ -35,8 +34,10 @@ TOLERANCES = _load_tolerances()
 
 def pytest_configure(config) -> None:
     if not config.pluginmanager.has_plugin("simxval"):
-        raise pytest.UsageError("the simxval pytest plugin is not loaded: install the project (`make install`, or "
-                                "`pip install -e .`) and do not pass -p no:simxval")
+        raise pytest.UsageError(
+            "the simxval pytest plugin is not loaded: install the project (`make install`, or "
+            "`pip install -e .`) and do not pass -p no:simxval"
+        )
 
 
 @pytest.fixture

@@ -14,8 +14,6 @@ import plants
 AUDIT_KEYS = {"plant", "engine", "mass_rel_err", "bias_rel_err", "qdd_rel_err", "settings"}
 
 
-
-
 @pytest.mark.engines
 def test_audit_json(cli, tol):
     code, out, err = cli(["audit", "--plant", "pendulum1", "--format", "json", "--samples", "5"])
@@ -36,7 +34,10 @@ def test_audit_csv(cli, engine_name):
     code, out, err = cli(["audit", "-p", "pendulum2", "-e", engine_name, "--format", "csv", "--samples", "2"])
     assert code == 0, err
     header = out.splitlines()[0]
-    assert header == "plant,engine,samples,seed,mass_rel_err,bias_rel_err,qdd_rel_err,constrained_qdd_rel_err,constraint_formulation_rel_err"
+    assert (
+        header == "plant,engine,samples,seed,mass_rel_err,bias_rel_err,qdd_rel_err,constrained_qdd_rel_err,"
+        "constraint_formulation_rel_err"
+    )
     rows = list(csv.DictReader(io.StringIO(out)))
     assert len(rows) == 1 and rows[0]["plant"] == "pendulum2" and rows[0]["engine"] == engine_name
     assert rows[0]["samples"] == "2"

@@ -38,9 +38,9 @@ params = {{ kp = 25.0, kd = 10.0, {gamma} }}
 
 
 def experiment(plant='plant = "pendulum1"', extra="", gamma="gamma_fraction = 0.5") -> str:
-    return EXPERIMENT.format(engines=json.dumps(harness.engine_names(builtin_only=True)), plant=plant, extra=extra, gamma=gamma)
-
-
+    return EXPERIMENT.format(
+        engines=json.dumps(harness.engine_names(builtin_only=True)), plant=plant, extra=extra, gamma=gamma
+    )
 
 
 def assert_user_error(cli, argv, *fragments) -> str:
@@ -77,9 +77,15 @@ def test_missing_experiment_file(cli, tmp_path):
 
 BAD_FILES = {
     "wrong key": (experiment(extra="speed = 2.0"), ["scenario[0].speed", "valid keys", "duration"]),
-    "wrong type": (experiment().replace("duration = 0.2", 'duration = "5"'), ["scenario[0].duration", "'5'", "integer/float"]),
+    "wrong type": (
+        experiment().replace("duration = 0.2", 'duration = "5"'),
+        ["scenario[0].duration", "'5'", "integer/float"],
+    ),
     "unknown plant": (experiment(plant='plant = "pendulum7"'), ["'pendulum7'", "known plants", "pendulum1"]),
-    "control_dt not a multiple of dt": (experiment(extra="control_dt = 2.5e-3"), ["control_dt = 0.0025", "whole multiple of dt = 0.001"]),
+    "control_dt not a multiple of dt": (
+        experiment(extra="control_dt = 2.5e-3"),
+        ["control_dt = 0.0025", "whole multiple of dt = 0.001"],
+    ),
     "nan in q0": (experiment(extra="q0 = [nan]"), ["scenario 's'", "q0 = [nan]", "NaN or infinite"]),
     "invalid TOML": (experiment().replace("target = [0.3]", "target = [0.3"), ["not valid TOML", "line"]),
 }
@@ -96,7 +102,10 @@ def test_bad_experiment_file(cli, tmp_path, write, text, fragments):
 BAD_URDFS = {
     "missing": (None, ["missing.urdf", "not found"]),
     "truncated XML": (GOOD_URDF[: len(GOOD_URDF) // 2], ["bad.urdf", "malformed URDF"]),
-    "negative mass": (GOOD_URDF.replace('<mass value="1.0"/>', '<mass value="-1.0"/>'), ["bad.urdf", "link 'link1'", "negative mass -1.0 kg", ">= 0"]),
+    "negative mass": (
+        GOOD_URDF.replace('<mass value="1.0"/>', '<mass value="-1.0"/>'),
+        ["bad.urdf", "link 'link1'", "negative mass -1.0 kg", ">= 0"],
+    ),
 }
 
 
@@ -111,12 +120,21 @@ def test_bad_urdf(cli, tmp_path, write, urdf, fragments):
 
 
 def test_unknown_engine(cli, tmp_path):
-    assert_user_error(cli, ["run", "quick", "--engine", "bullet", "--out", tmp_path / "out"], "'bullet'", "known engines", "mujoco", "pybullet")
+    assert_user_error(
+        cli,
+        ["run", "quick", "--engine", "bullet", "--out", tmp_path / "out"],
+        "'bullet'",
+        "known engines",
+        "mujoco",
+        "pybullet",
+    )
 
 
 @pytest.mark.parametrize("workers", ["0", "-2"])
 def test_workers_below_one(cli, tmp_path, workers):
-    assert_user_error(cli, ["run", "quick", "--workers", workers, "--out", tmp_path / "out"], f"--workers {workers}", ">= 1")
+    assert_user_error(
+        cli, ["run", "quick", "--workers", workers, "--out", tmp_path / "out"], f"--workers {workers}", ">= 1"
+    )
 
 
 @pytest.mark.parametrize("folder", ["empty", "absent"])
@@ -127,11 +145,15 @@ def test_report_without_results(cli, tmp_path, folder):
     assert_user_error(cli, ["report", target], str(target), "cases.parquet", "simxval run")
 
 
-@pytest.mark.parametrize("argv, fragment", [
-    (["run", "quick", "--executor", "threads"], "threads"),
-    (["run", "quick", "--workers", "two"], "--workers"),
-    (["rn", "quick"], "rn"),
-], ids=["bad executor", "non-integer workers", "unknown command"])
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["run", "quick", "--executor", "threads"], "threads"),
+        (["run", "quick", "--workers", "two"], "--workers"),
+        (["rn", "quick"], "rn"),
+    ],
+    ids=["bad executor", "non-integer workers", "unknown command"],
+)
 def test_usage_errors(cli, argv, fragment):
     code, out, err = cli(argv)
     assert "Traceback" not in out + err and fragment in err
@@ -157,17 +179,27 @@ def test_gamma_above_the_bound_warns_and_runs(cli, tmp_path, write):
 def test_out_that_is_a_file(cli, tmp_path):
     (tmp_path / "taken").write_text("x")
     assert_user_error(cli, ["run", "quick", "--out", tmp_path / "taken", "--no-progress"], "--out", "is a file")
-    assert_user_error(cli, ["run", "quick", "--out", tmp_path / "taken" / "below", "--no-progress"], "cannot write there")
+    assert_user_error(
+        cli, ["run", "quick", "--out", tmp_path / "taken" / "below", "--no-progress"], "cannot write there"
+    )
 
 
-@pytest.mark.parametrize("edit, fragments", [
-    ("", ["experiment.seeds", "[0, 2^63 - 1]"]),
-    ("q0 = [[0], [0]]", ["q0 = [[0], [0]]", "1 finite numbers"]),
-    ('urdf = "x.urdf"', ["names both plant", "give one"]),
-    ("duration = 0.0001", ["shorter than one control period"]),
-], ids=["huge seed", "nested q0", "plant and urdf", "short duration"])
+@pytest.mark.parametrize(
+    "edit, fragments",
+    [
+        ("", ["experiment.seeds", "[0, 2^63 - 1]"]),
+        ("q0 = [[0], [0]]", ["q0 = [[0], [0]]", "1 finite numbers"]),
+        ('urdf = "x.urdf"', ["names both plant", "give one"]),
+        ("duration = 0.0001", ["shorter than one control period"]),
+    ],
+    ids=["huge seed", "nested q0", "plant and urdf", "short duration"],
+)
 def test_values_that_crashed_are_one_line_errors(cli, tmp_path, write, edit, fragments):
-    text = experiment(extra=edit) if edit else experiment().replace('name = "cli"', 'name = "cli"\nseeds = [100000000000000000000000]')
+    text = (
+        experiment(extra=edit)
+        if edit
+        else experiment().replace('name = "cli"', 'name = "cli"\nseeds = [100000000000000000000000]')
+    )
     if edit.startswith("duration"):
         text = experiment().replace("duration = 0.2", edit)
     assert_user_error(cli, ["run", write("exp.toml", text), "--out", tmp_path / "out", "--no-progress"], *fragments)
@@ -209,7 +241,7 @@ def test_version(cli):
     assert code == 0 and out.strip() == f"simxval {harness.__version__}" and harness.__version__ != "0+unknown"
 
 
-LAB_MODULE = '''
+LAB_MODULE = """
 import controllers
 import plants
 from controllers.pd import PD
@@ -221,7 +253,7 @@ class LabPD(PD):
 
 plants.register(lambda: plants.get("pendulum2").with_(name="lab_pendulum"), name="lab_pendulum")
 controllers.register_controller("lab_pd", LabPD)
-'''
+"""
 
 LAB_EXPERIMENT = """
 [experiment]
@@ -251,7 +283,9 @@ def test_import_a_user_module_that_registers_a_plant_and_a_controller(cli, tmp_p
     monkeypatch.chdir(tmp_path)  # a module name is looked up in the current folder too, as python -m does
     target = str(tmp_path / "my_lab.py") if form == "file" else "my_lab"
     try:
-        code, out, err = cli(["run", path, "--import", target, "--out", tmp_path / "out", "--no-progress", "--no-report"])
+        code, out, err = cli(
+            ["run", path, "--import", target, "--out", tmp_path / "out", "--no-progress", "--no-report"]
+        )
         assert code == 0, err
         assert "2 cases (2 run" in out and "report:" not in out
         cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
@@ -280,8 +314,22 @@ def test_dask_workers_import_the_user_module_themselves(cli, tmp_path, monkeypat
     path.write_text(LAB_EXPERIMENT)
     monkeypatch.chdir(tmp_path)
     try:
-        code, out, err = cli(["run", path, "--import", str(tmp_path / "my_lab.py"), "--out", tmp_path / "out",
-                              "--executor", "dask", "--workers", "1", "--no-progress", "--no-report"])
+        code, out, err = cli(
+            [
+                "run",
+                path,
+                "--import",
+                str(tmp_path / "my_lab.py"),
+                "--out",
+                tmp_path / "out",
+                "--executor",
+                "dask",
+                "--workers",
+                "1",
+                "--no-progress",
+                "--no-report",
+            ]
+        )
         assert code == 0, err
         cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
         assert set(cases["status"]) == {"ok"}, cases["message"].tolist()
@@ -297,5 +345,9 @@ def test_dask_workers_import_the_user_module_themselves(cli, tmp_path, monkeypat
 
 
 def test_import_of_a_missing_module_is_one_line(cli, tmp_path):
-    assert_user_error(cli, ["run", "quick", "--import", "no_such_lab_module", "--out", tmp_path / "out"],
-                      "--import no_such_lab_module", "no module named")
+    assert_user_error(
+        cli,
+        ["run", "quick", "--import", "no_such_lab_module", "--out", tmp_path / "out"],
+        "--import no_such_lab_module",
+        "no module named",
+    )

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from my_controllers import GravityPD
 
 import harness
 from harness.engines import get_engine_class
-from my_controllers import GravityPD
 
 URDF = Path(__file__).parent / "robots" / "two_link_arm.urdf"
 STEP = [0.4, -0.3]  # rad, from the plant's q0 = 0 (arm horizontal)

@@ -10,13 +10,13 @@ from __future__ import annotations
 from typing import Any, Mapping, Union
 
 from harness.engines.base import (
-    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
     CAP_PIN_POINT,
     CAPABILITIES,
     SETTINGS_FIELDS,
+    BatchStepper,
     Engine,
     EngineBase,
     EngineError,
@@ -38,13 +38,15 @@ class UnknownEngineError(EngineError, UnknownNameError):
 
 def _accept_engine(name: str, entry: Any) -> None:
     if not isinstance(entry, type):
-        raise EngineError(f"engine {name!r}: register a class or a 'module:Class' string, "
-                          f"got {type(entry).__name__} {entry!r}")
+        raise EngineError(
+            f"engine {name!r}: register a class or a 'module:Class' string, got {type(entry).__name__} {entry!r}"
+        )
     required = ("name", "capabilities", "integrators", "step", "get_state", "set_state", "close")
     missing = [attribute for attribute in required if not hasattr(entry, attribute)]
     if missing:
-        raise EngineError(f"engine {name!r}: {entry.__qualname__} lacks {', '.join(missing)}; "
-                          "subclass harness.engines.EngineBase")
+        raise EngineError(
+            f"engine {name!r}: {entry.__qualname__} lacks {', '.join(missing)}; subclass harness.engines.EngineBase"
+        )
 
 
 class EngineRegistry(Registry[type]):
@@ -53,15 +55,24 @@ class EngineRegistry(Registry[type]):
 
     def __init__(self) -> None:
         super().__init__(
-            "engine", error=EngineError, unknown_error=UnknownEngineError, group="simxval.engines",
+            "engine",
+            error=EngineError,
+            unknown_error=UnknownEngineError,
+            group="simxval.engines",
             accept=_accept_engine,
-            install_hints={"dart": "dartpy", "drake": "drake", "mujoco": "mujoco", "pybullet": "pybullet",
-                           "reference": "pin scipy"},
+            install_hints={
+                "dart": "dartpy",
+                "drake": "drake",
+                "mujoco": "mujoco",
+                "pybullet": "pybullet",
+                "reference": "pin scipy",
+            },
         )
         self.references: set[str] = set()
 
-    def register(self, name: str, entry: Any, *, overwrite: bool = False, builtin: bool = False,
-                 reference: bool = False) -> None:
+    def register(
+        self, name: str, entry: Any, *, overwrite: bool = False, builtin: bool = False, reference: bool = False
+    ) -> None:
         super().register(name, entry, overwrite=overwrite, builtin=builtin)
         if reference:
             self.references.add(name)
@@ -150,9 +161,32 @@ def make_engine(name: str, plant, settings: EngineSettings | None = None, **opti
 
 
 __all__ = [
-    "BatchStepper", "CAPABILITIES", "CAP_AUDIT", "CAP_COUPLE_JOINTS", "CAP_INTEGRATORS", "CAP_PIN_POINT", "ENGINES",
-    "Engine", "EngineBase", "EngineError", "EngineOption", "EngineRegistry", "EngineSettings", "EngineSettingsError",
-    "PhysicsError", "SETTINGS_FIELDS", "UnknownEngineError", "UnsupportedFeatureError", "check_engine_settings",
-    "engine_names", "engines", "get_engine_class", "make_engine", "number", "numbers", "register_engine",
-    "settings_from", "unregister_engine",
+    "BatchStepper",
+    "CAPABILITIES",
+    "CAP_AUDIT",
+    "CAP_COUPLE_JOINTS",
+    "CAP_INTEGRATORS",
+    "CAP_PIN_POINT",
+    "ENGINES",
+    "Engine",
+    "EngineBase",
+    "EngineError",
+    "EngineOption",
+    "EngineRegistry",
+    "EngineSettings",
+    "EngineSettingsError",
+    "PhysicsError",
+    "SETTINGS_FIELDS",
+    "UnknownEngineError",
+    "UnsupportedFeatureError",
+    "check_engine_settings",
+    "engine_names",
+    "engines",
+    "get_engine_class",
+    "make_engine",
+    "number",
+    "numbers",
+    "register_engine",
+    "settings_from",
+    "unregister_engine",
 ]

@@ -77,10 +77,12 @@ CAP_INTEGRATORS = "integrators"  # more than one integrator (see EngineBase.inte
 CAPABILITIES = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_INTEGRATORS})
 
 #: constraint capability -> (constraint class in plants.constraints, the hook that translates one)
-CONSTRAINT_HOOKS: Mapping[str, tuple[str, str]] = MappingProxyType({
-    CAP_PIN_POINT: ("PinPoint", "_add_pin_point"),
-    CAP_COUPLE_JOINTS: ("CoupleJoints", "_add_couple_joints"),
-})
+CONSTRAINT_HOOKS: Mapping[str, tuple[str, str]] = MappingProxyType(
+    {
+        CAP_PIN_POINT: ("PinPoint", "_add_pin_point"),
+        CAP_COUPLE_JOINTS: ("CoupleJoints", "_add_couple_joints"),
+    }
+)
 _AUDIT_METHODS = ("mass_matrix", "bias", "forward_dynamics")
 #: the template methods: an engine implements the hooks they call instead
 _TEMPLATE_METHODS = ("step", "set_state", "get_state")
@@ -116,8 +118,9 @@ class EngineSettings:
         if not _is_number(self.dt) or not (math.isfinite(self.dt) and self.dt > 0):
             raise EngineSettingsError(f"dt = {self.dt!r} s; the physics time step must be a positive number of seconds")
         if not isinstance(self.integrator, str) or not self.integrator:
-            raise EngineSettingsError(f"integrator = {self.integrator!r}; it must be an integrator name such as "
-                                      "'euler'")
+            raise EngineSettingsError(
+                f"integrator = {self.integrator!r}; it must be an integrator name such as 'euler'"
+            )
         gravity = tuple(self.gravity) if isinstance(self.gravity, (list, tuple, np.ndarray)) else None
         if gravity is None or len(gravity) != 3 or not all(_is_number(g) and math.isfinite(g) for g in gravity):
             raise EngineSettingsError(f"gravity = {self.gravity!r}; it must be 3 finite numbers (m/s^2)")
@@ -129,8 +132,9 @@ class EngineSettings:
         options = self.options
         if isinstance(options, Mapping):
             options = tuple(sorted(options.items()))
-        pairs = isinstance(options, tuple) and all(isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str)
-                                                   for p in options)
+        pairs = isinstance(options, tuple) and all(
+            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) for p in options
+        )
         if not pairs:
             raise EngineSettingsError(f"options = {self.options!r}; give a mapping of option names to values")
         object.__setattr__(self, "options", options)
@@ -184,8 +188,15 @@ class EngineOption:
         return self.default(settings) if callable(self.default) else self.default
 
 
-def number(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False, high_open: bool = False,
-           integer: bool = False, allow_none: bool = False) -> Callable[[Any], Any]:
+def number(
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+    integer: bool = False,
+    allow_none: bool = False,
+) -> Callable[[Any], Any]:
     """An option check: a (finite unless a bound is infinite) number in the interval, as float (or int)."""
     left, right = "(" if low_open else "[", ")" if high_open else "]"
     kind = "an integer" if integer else "a number"
@@ -305,28 +316,36 @@ class EngineBase(metaclass=_EngineMeta):
         where = f"engine class {cls.__qualname__}"
         for method in _TEMPLATE_METHODS:
             if method in cls.__dict__:
-                raise TypeError(f"{where} overrides {method}(), which EngineBase owns (torque, damping and state "
-                                f"checks); "
-                                "implement the hooks instead (_write_state, _read_state, _apply_torque, _physics_step)")
+                raise TypeError(
+                    f"{where} overrides {method}(), which EngineBase owns (torque, damping and state "
+                    f"checks); "
+                    "implement the hooks instead (_write_state, _read_state, _apply_torque, _physics_step)"
+                )
         if not isinstance(cls.capabilities, frozenset) or not cls.capabilities <= CAPABILITIES:
-            raise TypeError(f"{where}: capabilities = {cls.capabilities!r} must be a frozenset of "
-                            f"{sorted(CAPABILITIES)}")
+            raise TypeError(
+                f"{where}: capabilities = {cls.capabilities!r} must be a frozenset of {sorted(CAPABILITIES)}"
+            )
         integrators = cls.integrators
         if not isinstance(integrators, tuple) or not integrators or not all(isinstance(i, str) for i in integrators):
             raise TypeError(f"{where}: integrators = {cls.integrators!r} must be a non-empty tuple of names")
         if (CAP_INTEGRATORS in cls.capabilities) != (len(cls.integrators) > 1):
-            raise TypeError(f"{where}: declare capability {CAP_INTEGRATORS!r} exactly when it offers more than one "
-                            f"integrator (integrators = {cls.integrators})")
+            raise TypeError(
+                f"{where}: declare capability {CAP_INTEGRATORS!r} exactly when it offers more than one "
+                f"integrator (integrators = {cls.integrators})"
+            )
         for capability, (constraint, hook) in CONSTRAINT_HOOKS.items():
             if capability in cls.capabilities and getattr(cls, hook) is getattr(EngineBase, hook):
-                raise TypeError(f"{where} declares capability {capability!r} but does not implement "
-                                f"{hook}(constraint), "
-                                f"which translates a plants.{constraint}")
+                raise TypeError(
+                    f"{where} declares capability {capability!r} but does not implement "
+                    f"{hook}(constraint), "
+                    f"which translates a plants.{constraint}"
+                )
         if CAP_AUDIT in cls.capabilities:
             missing = [m for m in _AUDIT_METHODS if getattr(cls, m) is getattr(EngineBase, m)]
             if missing:
-                raise TypeError(f"{where} declares capability {CAP_AUDIT!r} but does not implement "
-                                f"{', '.join(missing)}")
+                raise TypeError(
+                    f"{where} declares capability {CAP_AUDIT!r} but does not implement {', '.join(missing)}"
+                )
         if "options" in cls.__dict__:
             options = cls.options
             if not isinstance(options, Mapping) or not all(isinstance(o, EngineOption) for o in options.values()):
@@ -342,8 +361,9 @@ class EngineBase(metaclass=_EngineMeta):
         self.plant = plant
         settings = EngineSettings() if settings is None else settings
         if not isinstance(settings, EngineSettings):
-            raise EngineSettingsError(f"engine {self.name!r}: settings must be an EngineSettings, got "
-                                      f"{type(settings).__name__}")
+            raise EngineSettingsError(
+                f"engine {self.name!r}: settings must be an EngineSettings, got {type(settings).__name__}"
+            )
         self.settings = settings
         if settings.integrator not in self.integrators:
             raise UnsupportedFeatureError(
@@ -404,13 +424,16 @@ class EngineBase(metaclass=_EngineMeta):
             for capability, (kind, hook) in CONSTRAINT_HOOKS.items():
                 if isinstance(constraint, getattr(spec, kind)):
                     if capability not in self.capabilities:
-                        raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r} "
-                                                      f"(it lacks capability {capability!r})")
+                        raise UnsupportedFeatureError(
+                            f"engine {self.name!r} cannot enforce constraint {constraint!r} "
+                            f"(it lacks capability {capability!r})"
+                        )
                     out.append((constraint, getattr(self, hook)))
                     break
             else:
-                raise UnsupportedFeatureError(f"engine {self.name!r} cannot enforce constraint {constraint!r} (no "
-                                              f"capability covers it)")
+                raise UnsupportedFeatureError(
+                    f"engine {self.name!r} cannot enforce constraint {constraint!r} (no capability covers it)"
+                )
         return out
 
     def _translate_constraints(self) -> None:
@@ -477,8 +500,9 @@ class EngineBase(metaclass=_EngineMeta):
         finite = math.isfinite(sum(q.tolist()) + sum(qd.tolist()))  # any NaN or inf makes the sum non-finite
         finite = finite or bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))  # (or an overflow: look closer)
         if not finite:
-            raise ValueError(f"engine {self.name!r}: set_state needs finite values, got q = {q.tolist()}, qd = "
-                             f"{qd.tolist()}")
+            raise ValueError(
+                f"engine {self.name!r}: set_state needs finite values, got q = {q.tolist()}, qd = {qd.tolist()}"
+            )
         self._state_after_step = None
         self._write_state(q, qd)
 
@@ -670,8 +694,12 @@ class BatchStepper:
             raise ValueError("a batch needs at least one engine")
         first = engines[0]
         for engine in engines[1:]:
-            if (type(engine) is not type(first) or engine.n != first.n or engine.settings != first.settings
-                    or not np.array_equal(engine._damping, first._damping)):
+            if (
+                type(engine) is not type(first)
+                or engine.n != first.n
+                or engine.settings != first.settings
+                or not np.array_equal(engine._damping, first._damping)
+            ):
                 raise ValueError(f"engine {first.name!r}: a batch needs engines of one class, plant and settings")
         self.engines = engines
         self.name = first.name
@@ -711,14 +739,18 @@ class BatchStepper:
         if not math.isfinite(tau.sum()):  # any NaN or inf makes the sum non-finite (or an overflow: look closer)
             bad = np.flatnonzero(~np.all(np.isfinite(tau), axis=1))
             for position in bad:
-                failures[int(position)] = PhysicsError(f"engine {self.name!r}: non-finite torque {tau[position].tolist()}")
+                failures[int(position)] = PhysicsError(
+                    f"engine {self.name!r}: non-finite torque {tau[position].tolist()}"
+                )
             if len(bad):
                 go = np.setdiff1d(np.arange(len(rows)), bad)
         stepped, held = (rows, tau) if go is None else (rows[go], tau[go])
         try:
             if len(stepped):
                 if self._integrates_interval:  # the whole zero-order-hold interval at once (the reference's DOP853)
-                    raised = self._each(stepped, held, lambda engine, torque: engine._integrate_interval(torque, n_steps))
+                    raised = self._each(
+                        stepped, held, lambda engine, torque: engine._integrate_interval(torque, n_steps)
+                    )
                 elif self._has_damping:
                     raised = self._hold_damped(stepped, held, n_steps)
                 else:

@@ -20,10 +20,10 @@ import dartpy as dart
 import numpy as np
 
 from harness.engines.base import (
-    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_PIN_POINT,
+    BatchStepper,
     EngineBase,
     EngineError,
     EngineOption,
@@ -58,15 +58,21 @@ class DartEngine(EngineBase):
     # limits), whose statics have no effect on it. Every constrained DART engine sets the same value.
     options = {
         "dart_erp": EngineOption(
-            0.8, number(0.0, 1.0, low_open=True),
+            0.8,
+            number(0.0, 1.0, low_open=True),
             "DynamicJointConstraint (the pin) error reduction per step, fraction (DART default 0.01); constrained "
-            "plants only"),
+            "plants only",
+        ),
         "dart_max_error_reduction_velocity": EngineOption(
-            10.0, number(0.0, low_open=True), "the pin's error reduction velocity cap, m/s (DART default 10); "
-                                              "constrained plants only"),
+            10.0,
+            number(0.0, low_open=True),
+            "the pin's error reduction velocity cap, m/s (DART default 10); constrained plants only",
+        ),
         "dart_cfm": EngineOption(
-            1e-9, number(1e-9), "the pin's constraint force mixing (DART default and minimum 1e-9); constrained plants "
-                                "only"),
+            1e-9,
+            number(1e-9),
+            "the pin's constraint force mixing (DART default and minimum 1e-9); constrained plants only",
+        ),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
@@ -122,8 +128,11 @@ class DartEngine(EngineBase):
         joint_constraint.setErrorReductionParameter(erp)
         joint_constraint.setMaxErrorReductionVelocity(max_erv)
         joint_constraint.setConstraintForceMixing(cfm)
-        applied = (joint_constraint.getErrorReductionParameter(), joint_constraint.getMaxErrorReductionVelocity(),
-                   joint_constraint.getConstraintForceMixing())
+        applied = (
+            joint_constraint.getErrorReductionParameter(),
+            joint_constraint.getMaxErrorReductionVelocity(),
+            joint_constraint.getConstraintForceMixing(),
+        )
         if applied != (erp, max_erv, cfm):
             raise EngineError(
                 f"engine 'dart': constraint stabilisation did not take: asked {(erp, max_erv, cfm)}, got {applied}"
@@ -157,9 +166,14 @@ class DartEngine(EngineBase):
         self._pending_constraints.append(ball)
         self.set_state(q, qd)
         self._constraint_record.append(
-            {**constraint.describe(), "dart": f"BallJointConstraint(body {host!r}, world anchor), built at a feasible "
-                                              f"q "
-             f"(point-anchor gap {gap:.2g} m there)", "body": host, "feasible_q": feasible.tolist()}
+            {
+                **constraint.describe(),
+                "dart": f"BallJointConstraint(body {host!r}, world anchor), built at a feasible "
+                f"q "
+                f"(point-anchor gap {gap:.2g} m there)",
+                "body": host,
+                "feasible_q": feasible.tolist(),
+            }
         )
 
     def _add_couple_joints(self, constraint) -> None:
@@ -194,9 +208,12 @@ class DartEngine(EngineBase):
         axis = rotation @ np.asarray(joint_b.getAxis(), dtype=float)
         self._mimic.append((self.plant.joints.index(constraint.joint_b), child, parent, axis))
         self._constraint_record.append(
-            {**constraint.describe(), "dart": f"{constraint.joint_b!r} MIMIC of {constraint.joint_a!r}, "
-                                              f"MimicConstraintType.Coupler, "
-             "its torque applied as a moment pair on its child/parent bodies"}
+            {
+                **constraint.describe(),
+                "dart": f"{constraint.joint_b!r} MIMIC of {constraint.joint_a!r}, "
+                f"MimicConstraintType.Coupler, "
+                "its torque applied as a moment pair on its child/parent bodies",
+            }
         )
 
     def _apply_mimic_torques(self, tau: np.ndarray) -> None:
@@ -296,11 +313,15 @@ class DartEngine(EngineBase):
 
     def settings_record(self) -> dict[str, Any]:
         record = super().settings_record()
-        record["native"] = {"time_step": float(self.world.getTimeStep()),
-                            "gravity": np.asarray(self.world.getGravity()).tolist()}
+        record["native"] = {
+            "time_step": float(self.world.getTimeStep()),
+            "gravity": np.asarray(self.world.getGravity()).tolist(),
+        }
         if self._constraint_record:
-            record["constraints"] = {"constraints": list(self._constraint_record),
-                                     "solver": dict(self._constraint_solver)}
+            record["constraints"] = {
+                "constraints": list(self._constraint_record),
+                "solver": dict(self._constraint_solver),
+            }
         return record
 
     def close(self) -> None:
@@ -337,5 +358,7 @@ class DartBatchStepper(BatchStepper):
         if not self._direct:
             return super()._read(rows)
         getters = self._getters
-        return (np.array([getters[row][0]() for row in rows], dtype=float),
-                np.array([getters[row][1]() for row in rows], dtype=float))
+        return (
+            np.array([getters[row][0]() for row in rows], dtype=float),
+            np.array([getters[row][1]() for row in rows], dtype=float),
+        )

@@ -46,11 +46,11 @@ from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from harness.engines.base import (
-    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
     CAP_PIN_POINT,
+    BatchStepper,
     EngineBase,
     EngineError,
     EngineOption,
@@ -109,8 +109,9 @@ def _drake_log_collected(messages: list[str]):
         logger.propagate = propagate
 
 
-def load_plant(path, *, time_step: float, gravity, root: str, restore: Collection[str] = ()
-               ) -> tuple[MultibodyPlant, list[str], list[str]]:
+def load_plant(
+    path, *, time_step: float, gravity, root: str, restore: Collection[str] = ()
+) -> tuple[MultibodyPlant, list[str], list[str]]:
     """An unfinalised ``MultibodyPlant`` of the URDF at ``path`` with Drake's hidden defaults neutralised.
 
     Args:
@@ -144,17 +145,20 @@ def load_plant(path, *, time_step: float, gravity, root: str, restore: Collectio
         ]
         if DEFAULT_SAMPLED_PORTS not in restore:
             plant.SetUseSampledOutputPorts(False)
-            neutralised.append("output ports live, not sampled (SetUseSampledOutputPorts(False); sampled ports make "
-                               "the step an unrestricted update: EvalUniquePeriodicDiscreteUpdate refuses it and "
-                               "CalcForcedDiscreteVariableUpdate silently does nothing)")
+            neutralised.append(
+                "output ports live, not sampled (SetUseSampledOutputPorts(False); sampled ports make "
+                "the step an unrestricted update: EvalUniquePeriodicDiscreteUpdate refuses it and "
+                "CalcForcedDiscreteVariableUpdate silently does nothing)"
+            )
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(gravity, dtype=float))
     neutralised.append(f"gravity {list(map(float, gravity))} m/s^2 (Drake default [0, 0, -9.81])")
     if DEFAULT_MIMIC not in restore:
         parsed = list(plant.GetConstraintIds())
         for constraint_id in parsed:
             plant.RemoveConstraint(constraint_id)
-        neutralised.append(f"constraints the parser made from <mimic> removed ({len(parsed)}; couplings are "
-                           "plants.CoupleJoints)")
+        neutralised.append(
+            f"constraints the parser made from <mimic> removed ({len(parsed)}; couplings are plants.CoupleJoints)"
+        )
     joints = [plant.get_joint(index) for model in models for index in plant.GetJointIndices(model)]
     if DEFAULT_DAMPING not in restore:
         for joint in joints:
@@ -188,11 +192,15 @@ class DrakeEngine(EngineBase):
     # for 1, 0.1, 0.01 and 0 (tests/constraints/test_constraint_drake.py). The time step is the knob that acts.
     options = {
         "drake_accuracy": EngineOption(
-            1e-4, number(0.0, 1.0, low_open=True),
-            "target accuracy of the error-controlled integrator (Drake default 1e-4); rk3 and implicit_euler only"),
+            1e-4,
+            number(0.0, 1.0, low_open=True),
+            "target accuracy of the error-controlled integrator (Drake default 1e-4); rk3 and implicit_euler only",
+        ),
         "drake_error_control": EngineOption(
-            True, _boolean,
-            "error control of the continuous integrators (false: fixed steps of dt); rk3 and implicit_euler only"),
+            True,
+            _boolean,
+            "error control of the continuous integrators (false: fixed steps of dt); rk3 and implicit_euler only",
+        ),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
@@ -200,16 +208,21 @@ class DrakeEngine(EngineBase):
         s = self.settings
         self.discrete = s.integrator == "euler"
         self.mbp, neutralised, self.parser_messages = load_plant(
-            plant.prepared.engine_path, time_step=s.dt if self.discrete else 0.0, gravity=s.gravity,
-            root=plant.prepared.root)
+            plant.prepared.engine_path,
+            time_step=s.dt if self.discrete else 0.0,
+            gravity=s.gravity,
+            root=plant.prepared.root,
+        )
         self.neutralised += neutralised
         mbp = self.mbp
         self._constraint_record: list[dict[str, Any]] = []
         self._translate_constraints()  # constraints must exist before Finalize
         mbp.Finalize()
         if mbp.num_positions() != self.n or mbp.num_velocities() != self.n:
-            raise EngineError(f"Drake model of {plant.name!r} has nq = {mbp.num_positions()}, "
-                              f"nv = {mbp.num_velocities()}; expected {self.n}")
+            raise EngineError(
+                f"Drake model of {plant.name!r} has nq = {mbp.num_positions()}, "
+                f"nv = {mbp.num_velocities()}; expected {self.n}"
+            )
         q_index, v_index = [], []
         for joint_name in plant.joints:
             if not mbp.HasJointNamed(joint_name) or mbp.GetJointByName(joint_name).num_velocities() != 1:
@@ -223,8 +236,9 @@ class DrakeEngine(EngineBase):
         self.context = mbp.CreateDefaultContext()
         for joint in (mbp.get_joint(i) for i in mbp.GetJointIndices()):
             if joint.num_velocities() and np.any(joint.GetDampingVector(self.context)):
-                raise EngineError(f"Drake joint {joint.name()!r} has damping {joint.GetDampingVector(self.context)}; "
-                                  "expected 0")
+                raise EngineError(
+                    f"Drake joint {joint.name()!r} has damping {joint.GetDampingVector(self.context)}; expected 0"
+                )
         # fixed once: FixValue again would free this value (see the module docstring)
         self._applied = mbp.get_applied_generalized_force_input_port().FixValue(self.context, np.zeros(self.n))
         self._applied_data = self._applied.GetMutableData  # each call invalidates what depends on the torque
@@ -243,8 +257,12 @@ class DrakeEngine(EngineBase):
         dt = self.settings.dt
         accuracy, error_control = self.option_values["drake_accuracy"], self.option_values["drake_error_control"]
         self._simulator_config = SimulatorConfig(
-            integration_scheme=CONTINUOUS_SCHEMES[self.settings.integrator], max_step_size=dt, accuracy=accuracy,
-            use_error_control=error_control, publish_every_time_step=False)
+            integration_scheme=CONTINUOUS_SCHEMES[self.settings.integrator],
+            max_step_size=dt,
+            accuracy=accuracy,
+            use_error_control=error_control,
+            publish_every_time_step=False,
+        )
         self.simulator = Simulator(self.mbp, self.context)
         self._new_integrator()
         control = f"error-controlled, accuracy {accuracy:g} (Drake default 1e-4)" if error_control else "fixed steps"
@@ -271,14 +289,16 @@ class DrakeEngine(EngineBase):
         if not self.discrete:
             raise UnsupportedFeatureError(
                 f"engine 'drake' enforces constraints only on its discrete SAP plant (integrator 'euler'), not with "
-                f"integrator {self.settings.integrator!r} ({constraint!r})")
+                f"integrator {self.settings.integrator!r} ({constraint!r})"
+            )
 
     def _add_pin_point(self, constraint) -> None:
         self._discrete_plant_required(constraint)
         host, pose = self.plant.prepared.frame_in_engine[constraint.link]
         if host == self.plant.prepared.root:
             raise UnsupportedFeatureError(
-                f"engine 'drake' cannot pin a point of the welded root link {host!r} ({constraint!r})")
+                f"engine 'drake' cannot pin a point of the welded root link {host!r} ({constraint!r})"
+            )
         point = pose[:3, :3] @ np.asarray(constraint.point_in_link, dtype=float) + pose[:3, 3]  # in the body frame
         anchor = np.asarray(constraint.anchor_in_world, dtype=float)
         # Drake 1.51.1 segfaults in the discrete update when body_B is the world body itself: the point is pinned
@@ -288,9 +308,16 @@ class DrakeEngine(EngineBase):
         fixed = self._world_fixed_body(body.model_instance())
         constraint_id = self.mbp.AddBallConstraint(body, point, fixed, anchor)
         self._constraint_record.append(
-            {**constraint.describe(), "drake": f"AddBallConstraint(body, p_AP, {fixed.name()!r} (welded to the world "
-             "at the identity), p_BQ = anchor)", "body": host, "p_AP": point.tolist(), "p_BQ": anchor.tolist(),
-             "id": int(constraint_id.get_value())})
+            {
+                **constraint.describe(),
+                "drake": f"AddBallConstraint(body, p_AP, {fixed.name()!r} (welded to the world "
+                "at the identity), p_BQ = anchor)",
+                "body": host,
+                "p_AP": point.tolist(),
+                "p_BQ": anchor.tolist(),
+                "id": int(constraint_id.get_value()),
+            }
+        )
 
     def _world_fixed_body(self, model_instance):
         """A body welded to the world at the identity, other than the world body (see _add_pin_point)."""
@@ -310,8 +337,13 @@ class DrakeEngine(EngineBase):
         ratio, offset = float(constraint.ratio), float(constraint.offset)
         constraint_id = self.mbp.AddCouplerConstraint(joint_b, joint_a, ratio, offset)
         self._constraint_record.append(
-            {**constraint.describe(), "drake": "AddCouplerConstraint(joint0 = joint_b, joint1 = joint_a, gear_ratio = "
-             "ratio, offset) (q0 = gear_ratio q1 + offset)", "id": int(constraint_id.get_value())})
+            {
+                **constraint.describe(),
+                "drake": "AddCouplerConstraint(joint0 = joint_b, joint1 = joint_a, gear_ratio = "
+                "ratio, offset) (q0 = gear_ratio q1 + offset)",
+                "id": int(constraint_id.get_value()),
+            }
+        )
 
     def _translate_constraints(self) -> None:
         super()._translate_constraints()
@@ -414,8 +446,9 @@ class DrakeEngine(EngineBase):
                 mbp = self.mbp
             else:
                 prepared = self.plant.prepared
-                mbp, _, _ = load_plant(prepared.engine_path, time_step=0.0, gravity=self.settings.gravity,
-                                       root=prepared.root)
+                mbp, _, _ = load_plant(
+                    prepared.engine_path, time_step=0.0, gravity=self.settings.gravity, root=prepared.root
+                )
                 mbp.Finalize()
             context = mbp.CreateDefaultContext()
             applied = mbp.get_applied_generalized_force_input_port().FixValue(context, np.zeros(self.n))
@@ -461,8 +494,12 @@ class DrakeEngine(EngineBase):
             )
         else:
             c = self._simulator_config
-            native["simulator"] = {"integration_scheme": c.integration_scheme, "max_step_size": c.max_step_size,
-                                   "accuracy": c.accuracy, "use_error_control": c.use_error_control}
+            native["simulator"] = {
+                "integration_scheme": c.integration_scheme,
+                "max_step_size": c.max_step_size,
+                "accuracy": c.accuracy,
+                "use_error_control": c.use_error_control,
+            }
         if self.parser_messages:
             native["parser_messages"] = list(self.parser_messages)
         record["native"] = native
@@ -472,10 +509,11 @@ class DrakeEngine(EngineBase):
                 "solver": {
                     "solver": "SAP",
                     "discrete_contact_approximation": self.mbp.get_discrete_contact_approximation().name,
-                    "near_rigid_beta": SAP_CONSTRAINT_BETA, "relaxation_time": float(self.mbp.time_step()),
+                    "near_rigid_beta": SAP_CONSTRAINT_BETA,
+                    "relaxation_time": float(self.mbp.time_step()),
                     "plant_sap_near_rigid_threshold": float(self.mbp.get_sap_near_rigid_threshold()),
                     "note": "beta and the relaxation time are fixed by Drake; the plant's near-rigid threshold acts on "
-                            "contact only",
+                    "contact only",
                 },
             }
         return record

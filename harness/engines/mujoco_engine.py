@@ -21,20 +21,19 @@ The divergence flags are the batch's per-simulation warning counters (``Batch.wa
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
-
 import functools
 import time
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
 
 from harness.engines.base import (
-    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
     CAP_PIN_POINT,
+    BatchStepper,
     EngineBase,
     EngineError,
     EngineOption,
@@ -55,6 +54,7 @@ _BADQPOS, _BADQVEL, _BADQACC = (
     int(getattr(mujoco.mjtWarning, n)) for n in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
 )
 
+
 def _solimp(value) -> tuple[float, ...]:
     """(d0, dwidth[, width[, mid, power]]) -> all five, completed with MuJoCo's defaults (0.001, 0.5, 2)."""
     solimp = numbers(2, 3, 5)(value)
@@ -74,16 +74,21 @@ class MujocoEngine(EngineBase):
     # the default (0.02, 1) left the connect 0.57 rad off after 3 s)
     options = {
         "mujoco_solref": EngineOption(
-            lambda settings: (2.0 * settings.dt, 1.0), numbers(2),
-            "equality constraints' solref (time constant s, damping ratio); default (2 dt, 1); constrained plants "
-            "only"),
+            lambda settings: (2.0 * settings.dt, 1.0),
+            numbers(2),
+            "equality constraints' solref (time constant s, damping ratio); default (2 dt, 1); constrained plants only",
+        ),
         "mujoco_solimp": EngineOption(
-            (0.99, 0.999, 0.001, 0.5, 2.0), _solimp,
-            "equality constraints' solimp (d0, dwidth, width, mid, power), 2, 3 or 5 values; constrained plants only"),
+            (0.99, 0.999, 0.001, 0.5, 2.0),
+            _solimp,
+            "equality constraints' solimp (d0, dwidth, width, mid, power), 2, 3 or 5 values; constrained plants only",
+        ),
         "mujoco_iterations": EngineOption(
-            100, number(1, integer=True), "constraint solver iterations (MuJoCo default 100); constrained plants only"),
+            100, number(1, integer=True), "constraint solver iterations (MuJoCo default 100); constrained plants only"
+        ),
         "mujoco_tolerance": EngineOption(
-            1e-12, number(0.0), "constraint solver tolerance (MuJoCo default 1e-8); constrained plants only"),
+            1e-12, number(0.0), "constraint solver tolerance (MuJoCo default 1e-8); constrained plants only"
+        ),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
@@ -157,12 +162,23 @@ class MujocoEngine(EngineBase):
         self.spec.worldbody.add_site(name=on_world, pos=list(constraint.anchor_in_world))
         solref, solimp = self._solref_solimp()
         self.spec.add_equality(
-            name=f"simxval_pin{k}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_SITE,
-            name1=on_link, name2=on_world, solref=solref, solimp=solimp,
+            name=f"simxval_pin{k}",
+            type=mujoco.mjtEq.mjEQ_CONNECT,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=on_link,
+            name2=on_world,
+            solref=solref,
+            solimp=solimp,
         )
         self._constraint_record.append(
-            {**constraint.describe(), "mujoco": "equality connect between sites", "site_body": host,
-             "site_pos_in_body": point.tolist(), "solref": solref, "solimp": solimp}
+            {
+                **constraint.describe(),
+                "mujoco": "equality connect between sites",
+                "site_body": host,
+                "site_pos_in_body": point.tolist(),
+                "solref": solref,
+                "solimp": solimp,
+            }
         )
 
     def _add_couple_joints(self, constraint) -> None:
@@ -171,16 +187,23 @@ class MujocoEngine(EngineBase):
         solref, solimp = self._solref_solimp()
         k = len(self._constraint_record)
         equality = self.spec.add_equality(
-            name=f"simxval_couple{k}", type=mujoco.mjtEq.mjEQ_JOINT, name1=constraint.joint_b, name2=constraint.joint_a,
-            solref=solref, solimp=solimp,
+            name=f"simxval_couple{k}",
+            type=mujoco.mjtEq.mjEQ_JOINT,
+            name1=constraint.joint_b,
+            name2=constraint.joint_a,
+            solref=solref,
+            solimp=solimp,
         )
         data = np.zeros(len(equality.data))
         data[:2] = float(constraint.offset), float(constraint.ratio)
         equality.data = data
         self._constraint_record.append(
-            {**constraint.describe(), "mujoco": "equality joint, polycoef [offset, ratio, 0, 0, 0] (joint_b = "
-                                                "poly(joint_a))",
-             "solref": solref, "solimp": solimp}
+            {
+                **constraint.describe(),
+                "mujoco": "equality joint, polycoef [offset, ratio, 0, 0, 0] (joint_b = poly(joint_a))",
+                "solref": solref,
+                "solimp": solimp,
+            }
         )
 
     def _configure_constraint_solver(self) -> None:
@@ -196,8 +219,11 @@ class MujocoEngine(EngineBase):
         self.neutralised += [
             f"constraint solver: iterations {m.opt.iterations}, tolerance {m.opt.tolerance:g} (MuJoCo default 100, "
             f"1e-8)",
-            *(f"constraint {c['type']}: {c['mujoco']}, solref {c['solref']}, solimp {c['solimp']} "
-              "(MuJoCo default solref (0.02, 1), solimp (0.9, 0.95, 0.001, 0.5, 2))" for c in self._constraint_record),
+            *(
+                f"constraint {c['type']}: {c['mujoco']}, solref {c['solref']}, solimp {c['solimp']} "
+                "(MuJoCo default solref (0.02, 1), solimp (0.9, 0.95, 0.001, 0.5, 2))"
+                for c in self._constraint_record
+            ),
         ]
 
     # -- state and stepping (the hooks of EngineBase)
@@ -332,7 +358,8 @@ class MujocoBatchStepper(BatchStepper):
     Each case's mjSTATE_INTEGRATION (time, qpos, qvel, warm start, applied forces...) is copied from its engine
     into a row of the batch; ``qfrc_applied``, ``qpos`` and ``qvel`` are live views of those rows, so applying B
     torques, stepping B simulations and reading B states are one operation each. ``close()`` copies every row
-    back into its engine's MjData (the state; its warning counters stay the engine's own). The rules are :class:`BatchStepper`'s; the instability flag is each row's rise
+    back into its engine's MjData (the state; its warning counters stay the engine's own). The rules are
+    :class:`BatchStepper`'s; the instability flag is each row's rise
     in the bad-state warning counters, named as :meth:`MujocoEngine._simulator_instability` names it."""
 
     method = "mujoco.batch.Batch"

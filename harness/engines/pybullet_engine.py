@@ -22,10 +22,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from harness.engines.base import (
-    BatchStepper,
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_PIN_POINT,
+    BatchStepper,
     EngineBase,
     EngineError,
     EngineOption,
@@ -76,17 +76,24 @@ class PybulletEngine(EngineBase):
     # 3.2.7, identical trajectories for 0.2 and 0.8), the global erp on the pin
     options = {
         "pybullet_erp": EngineOption(
-            0.8, number(0.0, 1.0), "JOINT_GEAR (joint coupling) error reduction per step, fraction; constrained plants "
-                                   "only"),
+            0.8,
+            number(0.0, 1.0),
+            "JOINT_GEAR (joint coupling) error reduction per step, fraction; constrained plants only",
+        ),
         "pybullet_max_force": EngineOption(
-            1e8, number(0.0, low_open=True), "force cap of every constraint, N or N m; constrained plants only"),
+            1e8, number(0.0, low_open=True), "force cap of every constraint, N or N m; constrained plants only"
+        ),
         "pybullet_global_erp": EngineOption(
-            0.8, number(0.0, 1.0), "global error reduction (acts on the pin), fraction (default 0.2); constrained "
-                                   "plants only"),
+            0.8,
+            number(0.0, 1.0),
+            "global error reduction (acts on the pin), fraction (default 0.2); constrained plants only",
+        ),
         "pybullet_solver_iterations": EngineOption(
-            200, number(1, integer=True), "numSolverIterations (PyBullet default 50); constrained plants only"),
+            200, number(1, integer=True), "numSolverIterations (PyBullet default 50); constrained plants only"
+        ),
         "pybullet_solver_residual": EngineOption(
-            1e-12, number(0.0), "solverResidualThreshold (PyBullet default 1e-7); constrained plants only"),
+            1e-12, number(0.0), "solverResidualThreshold (PyBullet default 1e-7); constrained plants only"
+        ),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
@@ -115,8 +122,9 @@ class PybulletEngine(EngineBase):
                 names[info[1].decode()] = (index, info[2])
             missing = [j for j in plant.joints if j not in names]
             if missing or len(names) != self.n:
-                raise EngineError(f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected "
-                                  f"{list(plant.joints)}")
+                raise EngineError(
+                    f"PyBullet model of {plant.name!r} has joints {sorted(names)}; expected {list(plant.joints)}"
+                )
             self.joint_index = [names[j][0] for j in plant.joints]
             # the _physics_step hook, bound without a Python frame
             self._physics_step = functools.partial(_step_simulation, physicsClientId=c)
@@ -129,8 +137,13 @@ class PybulletEngine(EngineBase):
             )
             for link in range(-1, self.n):
                 pybullet.changeDynamics(
-                    self.body, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                    maxJointVelocity=float(self.settings.max_abs_qd) * 10, physicsClientId=c,
+                    self.body,
+                    link,
+                    linearDamping=0.0,
+                    angularDamping=0.0,
+                    jointDamping=0.0,
+                    maxJointVelocity=float(self.settings.max_abs_qd) * 10,
+                    physicsClientId=c,
                 )
                 pybullet.setCollisionFilterGroupMask(self.body, link, 0, 0, physicsClientId=c)
             self.neutralised += [
@@ -168,16 +181,29 @@ class PybulletEngine(EngineBase):
         pivot = rot.T @ (point - com_pos)
         max_force = self.option_values["pybullet_max_force"]
         uid = pybullet.createConstraint(
-            self.body, link, -1, -1, pybullet.JOINT_POINT2POINT, [0.0, 0.0, 0.0],
-            parentFramePosition=pivot.tolist(), childFramePosition=list(constraint.anchor_in_world), physicsClientId=c,
+            self.body,
+            link,
+            -1,
+            -1,
+            pybullet.JOINT_POINT2POINT,
+            [0.0, 0.0, 0.0],
+            parentFramePosition=pivot.tolist(),
+            childFramePosition=list(constraint.anchor_in_world),
+            physicsClientId=c,
         )
         # the global erp of setPhysicsEngineParameter governs the pin, so that is what is recorded
         pybullet.changeConstraint(uid, maxForce=max_force, physicsClientId=c)
         self._constraint_ids.append(uid)
         global_erp = self.option_values["pybullet_global_erp"]
         self._constraint_record.append(
-            {**constraint.describe(), "pybullet": "JOINT_POINT2POINT to the world (-1), stabilised by the global erp",
-             "link_index": link, "pivot_in_com_frame": pivot.tolist(), "erp": global_erp, "maxForce": max_force}
+            {
+                **constraint.describe(),
+                "pybullet": "JOINT_POINT2POINT to the world (-1), stabilised by the global erp",
+                "link_index": link,
+                "pivot_in_com_frame": pivot.tolist(),
+                "erp": global_erp,
+                "maxForce": max_force,
+            }
         )
 
     def _add_couple_joints(self, constraint) -> None:
@@ -190,16 +216,29 @@ class PybulletEngine(EngineBase):
         target = -float(constraint.offset) / float(constraint.ratio)
         erp, max_force = self.option_values["pybullet_erp"], self.option_values["pybullet_max_force"]
         uid = pybullet.createConstraint(
-            self.body, a, self.body, b, pybullet.JOINT_GEAR, [0.0, 1.0, 0.0],
-            parentFramePosition=[0.0, 0.0, 0.0], childFramePosition=[0.0, 0.0, 0.0], physicsClientId=c,
+            self.body,
+            a,
+            self.body,
+            b,
+            pybullet.JOINT_GEAR,
+            [0.0, 1.0, 0.0],
+            parentFramePosition=[0.0, 0.0, 0.0],
+            childFramePosition=[0.0, 0.0, 0.0],
+            physicsClientId=c,
         )
         pybullet.changeConstraint(
             uid, gearRatio=gear_ratio, relativePositionTarget=target, maxForce=max_force, erp=erp, physicsClientId=c
         )
         self._constraint_ids.append(uid)
         self._constraint_record.append(
-            {**constraint.describe(), "pybullet": "JOINT_GEAR (q_a + gearRatio q_b = relativePositionTarget)",
-             "gearRatio": gear_ratio, "relativePositionTarget": target, "erp": erp, "maxForce": max_force}
+            {
+                **constraint.describe(),
+                "pybullet": "JOINT_GEAR (q_a + gearRatio q_b = relativePositionTarget)",
+                "gearRatio": gear_ratio,
+                "relativePositionTarget": target,
+                "erp": erp,
+                "maxForce": max_force,
+            }
         )
 
     def _configure_constraint_solver(self) -> None:
@@ -215,14 +254,19 @@ class PybulletEngine(EngineBase):
             f"constraint solver: global erp {params['erp']} (default 0.2), numSolverIterations "
             f"{params['numSolverIterations']} (default 50), solverResidualThreshold "
             f"{params['solverResidualThreshold']:g} (default 1e-7)",
-            *(f"constraint {r['type']}: {r['pybullet']}, erp {r['erp']}, maxForce {r['maxForce']:g}"
-              for r in self._constraint_record),
+            *(
+                f"constraint {r['type']}: {r['pybullet']}, erp {r['erp']}, maxForce {r['maxForce']:g}"
+                for r in self._constraint_record
+            ),
         ]
 
     # -- state and stepping (the hooks of EngineBase)
     def _write_state(self, q, qd) -> None:
         pybullet.resetJointStatesMultiDof(
-            self.body, self.joint_index, [[v] for v in q], targetVelocities=[[v] for v in qd],
+            self.body,
+            self.joint_index,
+            [[v] for v in q],
+            targetVelocities=[[v] for v in qd],
             physicsClientId=self.client,
         )
 
@@ -235,8 +279,9 @@ class PybulletEngine(EngineBase):
 
     def _apply_torque(self, tau: np.ndarray) -> None:
         # TORQUE_CONTROL forces are cleared by every stepSimulation: the base sends them before each step
-        _set_joint_motors(self.body, self.joint_index, _TORQUE_CONTROL, forces=tau.tolist(),
-                          physicsClientId=self.client)
+        _set_joint_motors(
+            self.body, self.joint_index, _TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=self.client
+        )
 
     def _physics_step(self) -> None:
         _step_simulation(physicsClientId=self.client)
@@ -277,8 +322,9 @@ class PybulletEngine(EngineBase):
     def bias(self, q, qd) -> np.ndarray:
         q = self._vector(q, self.n, "q")
         qd = self._vector(qd, self.n, "qd")
-        bias = pybullet.calculateInverseDynamics(self.body, self._to_bullet(q), self._to_bullet(qd), [0.0] * self.n,
-                                                 physicsClientId=self.client)
+        bias = pybullet.calculateInverseDynamics(
+            self.body, self._to_bullet(q), self._to_bullet(qd), [0.0] * self.n, physicsClientId=self.client
+        )
         return np.array(bias)[self.joint_index]
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
@@ -349,5 +395,7 @@ class PybulletBatchStepper(BatchStepper):
     def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
         targets = self._targets
         replies = [_get_joint_states(*targets[row][:2], physicsClientId=targets[row][2]) for row in rows]
-        return (np.array([[joint[0] for joint in reply] for reply in replies]),
-                np.array([[joint[1] for joint in reply] for reply in replies]))
+        return (
+            np.array([[joint[0] for joint in reply] for reply in replies]),
+            np.array([[joint[1] for joint in reply] for reply in replies]),
+        )

@@ -66,16 +66,23 @@ class ReferenceEngine(EngineBase):
     integrators: ClassVar[tuple[str, ...]] = ("euler", "dop853")
     options = {
         "reference_rtol": EngineOption(
-            DEFAULT_RTOL, number(_MIN_RTOL, 1.0, high_open=True), "DOP853 relative tolerance (dop853 only)"),
+            DEFAULT_RTOL, number(_MIN_RTOL, 1.0, high_open=True), "DOP853 relative tolerance (dop853 only)"
+        ),
         "reference_atol": EngineOption(
-            DEFAULT_ATOL, number(0.0, 1.0, low_open=True, high_open=True), "DOP853 absolute tolerance, rad and rad/s "
-                                                                           "(dop853 only)"),
+            DEFAULT_ATOL,
+            number(0.0, 1.0, low_open=True, high_open=True),
+            "DOP853 absolute tolerance, rad and rad/s (dop853 only)",
+        ),
         "reference_max_step": EngineOption(
-            None, number(0.0, low_open=True, allow_none=True), "DOP853 largest step in s, none = unlimited (dop853 "
-                                                               "only)"),
+            None,
+            number(0.0, low_open=True, allow_none=True),
+            "DOP853 largest step in s, none = unlimited (dop853 only)",
+        ),
         "reference_baumgarte": EngineOption(
-            0.0, number(0.0, math.inf, high_open=True),
-            "Baumgarte drift correction omega, 1/s, 0 = off (constrained plants only; mostly useful with euler)"),
+            0.0,
+            number(0.0, math.inf, high_open=True),
+            "Baumgarte drift correction omega, 1/s, 0 = off (constrained plants only; mostly useful with euler)",
+        ),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
@@ -89,7 +96,8 @@ class ReferenceEngine(EngineBase):
             self._dyn = ReferenceDynamics(path, plant.joints, plant.damping, gravity=s.gravity)
             self._tree = (
                 ReferenceDynamics(path, plant.joints, np.zeros(plant.n), gravity=s.gravity)
-                if self._has_damping else self._dyn
+                if self._has_damping
+                else self._dyn
             )
         except ValueError as exc:
             raise EngineError(f"Pinocchio could not load {plant.urdf}: {exc}") from None
@@ -110,8 +118,9 @@ class ReferenceEngine(EngineBase):
         self._closed = False
         self.time = 0.0
         if self._euler:
-            self.neutralised.append("semi-implicit Euler, q'' from Pinocchio; joint damping held over each step (as on "
-                                    "every engine)")
+            self.neutralised.append(
+                "semi-implicit Euler, q'' from Pinocchio; joint damping held over each step (as on every engine)"
+            )
         else:
             self.neutralised += [
                 f"scipy.integrate.solve_ivp DOP853, rtol {self.rtol:g}, atol {self.atol:g}, over each step call",
@@ -200,8 +209,16 @@ class ReferenceEngine(EngineBase):
         if first is not None and not first < min(span, self.max_step):
             first = None
         with np.errstate(all="ignore"):  # a diverging state is reported below, not as a warning
-            sol = solve_ivp(rhs, (0.0, span), y0, method="DOP853", rtol=self.rtol, atol=self.atol,
-                            first_step=first, max_step=self.max_step)
+            sol = solve_ivp(
+                rhs,
+                (0.0, span),
+                y0,
+                method="DOP853",
+                rtol=self.rtol,
+                atol=self.atol,
+                first_step=first,
+                max_step=self.max_step,
+            )
         if sol.status != 0:
             raise PhysicsError(f"engine 'reference': DOP853 failed at t = {self.time:.6g} s: {sol.message}")
         y = sol.y[:, -1]
@@ -233,15 +250,19 @@ class ReferenceEngine(EngineBase):
         record = super().settings_record()
         native: dict[str, Any] = {
             "integrator": self.settings.integrator,
-            "method": ("semi-implicit Euler (ReferenceDynamics.step_euler)" if self._euler
-                       else "scipy.integrate.solve_ivp DOP853"),
+            "method": (
+                "semi-implicit Euler (ReferenceDynamics.step_euler)"
+                if self._euler
+                else "scipy.integrate.solve_ivp DOP853"
+            ),
             "damping": "held over each physics step" if self._euler else "continuous (inside the ODE)",
             "gravity": list(self.settings.gravity),
         }
         if not self._euler:
             max_step = self.max_step if np.isfinite(self.max_step) else None
-            native.update(rtol=self.rtol, atol=self.atol, max_step=max_step,
-                          interval="one solve_ivp call per step() call")
+            native.update(
+                rtol=self.rtol, atol=self.atol, max_step=max_step, interval="one solve_ivp call per step() call"
+            )
         if self._cm is not None:
             native["constraints"] = {
                 "method": "exact KKT (ConstraintModel.forward_dynamics)",

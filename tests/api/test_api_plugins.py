@@ -50,8 +50,12 @@ def test_new_plant_from_urdf_audit_and_closed_loop(ur5):
         result = harness.audit("ur5_api_test", engine)
         assert max(result.mass_rel_err, result.bias_rel_err, result.qdd_rel_err) <= AUDIT_REL, (engine, result)
     target = np.array(ur5.q0) + np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0])
-    runs = {e: harness.simulate("ur5_api_test", e, controllers.ComputedTorque(kp=100.0, kd=20.0), q_ref=target, duration=1.0)
-            for e in harness.engine_names()}
+    runs = {
+        e: harness.simulate(
+            "ur5_api_test", e, controllers.ComputedTorque(kp=100.0, kd=20.0), q_ref=target, duration=1.0
+        )
+        for e in harness.engine_names()
+    }
     assert all(r.ok for r in runs.values())
     names = sorted(runs)
     for i, a in enumerate(names):
@@ -78,8 +82,9 @@ class PinocchioEulerEngine(EngineBase):
         from plants.reference import ReferenceDynamics
 
         # the tree model without damping: EngineBase.step adds -damping * q' to the torque before every step
-        self._tree = ReferenceDynamics(plant.prepared.reference_path, plant.joints, np.zeros(plant.n),
-                                       gravity=self.settings.gravity)
+        self._tree = ReferenceDynamics(
+            plant.prepared.reference_path, plant.joints, np.zeros(plant.n), gravity=self.settings.gravity
+        )
         self._tau = np.zeros(self.n)
         self.neutralised.append("none: Pinocchio has no hidden defaults")
 
@@ -148,7 +153,8 @@ def test_entry_points_register_plants_controllers_and_engines(tmp_path, monkeypa
     """A package declares all three through entry points; nothing of it is imported until asked for."""
     package = tmp_path / "simxval_plugin_demo"
     package.mkdir()
-    (package / "__init__.py").write_text(textwrap.dedent("""
+    (package / "__init__.py").write_text(
+        textwrap.dedent("""
         import plants
         from controllers import PD
 
@@ -162,11 +168,13 @@ def test_entry_points_register_plants_controllers_and_engines(tmp_path, monkeypa
 
         class PluginFD(FiniteDifference):
             name = "plugin_fd"
-    """))
+    """)
+    )
     info = tmp_path / "simxval_plugin_demo-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: simxval-plugin-demo\nVersion: 0.1\n")
-    (info / "entry_points.txt").write_text(textwrap.dedent("""
+    (info / "entry_points.txt").write_text(
+        textwrap.dedent("""
         [simxval.plants]
         plugin_pendulum = simxval_plugin_demo:double_pendulum
         [simxval.controllers]
@@ -175,15 +183,20 @@ def test_entry_points_register_plants_controllers_and_engines(tmp_path, monkeypa
         plugin_fd = simxval_plugin_demo:PluginFD
         [simxval.engines]
         plugin_engine = harness.engines.reference_engine:ReferenceEngine
-    """))
+    """)
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     import controllers as controllers_pkg
+    import controllers.estimators as estimators_pkg
     import harness.engines as engines_pkg
 
-    import controllers.estimators as estimators_pkg
-
     # every registry reads its entry-point group once: make each read it again, now that the package is there
-    for registry in (plants.PLANTS, controllers_pkg._REGISTRY, estimators_pkg._REGISTRY, getattr(engines_pkg, "ENGINES", engines_pkg)):
+    for registry in (
+        plants.PLANTS,
+        controllers_pkg._REGISTRY,
+        estimators_pkg._REGISTRY,
+        getattr(engines_pkg, "ENGINES", engines_pkg),
+    ):
         monkeypatch.setattr(registry, "_entry_points_loaded", False)
     try:
         assert "plugin_pendulum" in plants.names()
@@ -205,5 +218,12 @@ def test_entry_points_register_plants_controllers_and_engines(tmp_path, monkeypa
 @pytest.mark.parametrize("script", sorted(p.name for p in (REPO / "examples").glob("*.py")))
 def test_example_runs(script, tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    done = subprocess.run([sys.executable, str(REPO / "examples" / script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, str(REPO / "examples" / script)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]

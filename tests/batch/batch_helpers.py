@@ -1,5 +1,6 @@
-"""Helpers of the batched-loop suite (imported by name, as tests/runner does): the comparison of a batched run with ``harness.simulate``'s, and
-controllers without a vectorised form (they must run case by case with the same results)."""
+"""Helpers of the batched-loop suite (imported by name, as tests/runner does): the comparison of a batched run
+with ``harness.simulate``'s, and controllers without a vectorised form (they must run case by case with the same
+results)."""
 
 from __future__ import annotations
 
@@ -36,8 +37,11 @@ def assert_same_run(single, batched) -> None:
     for name in ("constraint_violation", "constraint_velocity"):
         a, b = getattr(single, name), getattr(batched, name)
         assert (a is None) == (b is None) and (a is None or np.array_equal(a, b, equal_nan=True)), f"{what}: {name}"
-    assert (single.status, single.status_time, single.message) == (batched.status, batched.status_time,
-                                                                   batched.message), what
+    assert (single.status, single.status_time, single.message) == (
+        batched.status,
+        batched.status_time,
+        batched.message,
+    ), what
     assert without_batch_record(single.settings) == without_batch_record(batched.settings), what
 
 

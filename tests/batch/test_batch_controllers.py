@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from batch_helpers import Plain
 
 import controllers
 import plants
-from batch_helpers import Plain
 from controllers.base import BatchController, BatchEstimator
 from controllers.batch import PER_CASE, VECTORISED, batch_controllers, vectorises
 from controllers.estimators import ESTIMATORS, make_estimator
@@ -47,8 +47,16 @@ def test_model_free_batch_in_every_gain_form():
         out = []
         for i, gamma in enumerate(_gain_forms(plant.n) * 2):
             estimator = ["finite_difference", "ideal", {"name": "savgol", "window": 9}, "levant", "kalman"][i % 5]
-            out.append(controllers.ModelFree(gamma=gamma, kp=25.0 + i, kd=[10.0, 9.0, 8.0], estimator=estimator,
-                                             u0=0.1 * i, anti_windup=i % 2 == 1))
+            out.append(
+                controllers.ModelFree(
+                    gamma=gamma,
+                    kp=25.0 + i,
+                    kd=[10.0, 9.0, 8.0],
+                    estimator=estimator,
+                    u0=0.1 * i,
+                    anti_windup=i % 2 == 1,
+                )
+            )
         return out
 
     assert check_batch(make, plant) == [VECTORISED] * 6
@@ -58,8 +66,11 @@ def test_constrained_model_free_batch():
     plant = plants.get("fourbar")
 
     def make():
-        return [controllers.ConstrainedModelFree(gamma=gamma, rho=rho, kp=25.0, kd=10.0)
-                for rho in (0.0, 20.0) for gamma in _gain_forms(plant.n)]
+        return [
+            controllers.ConstrainedModelFree(gamma=gamma, rho=rho, kp=25.0, kd=10.0)
+            for rho in (0.0, 20.0)
+            for gamma in _gain_forms(plant.n)
+        ]
 
     assert check_batch(make, plant) == [VECTORISED] * 6
 
@@ -69,11 +80,13 @@ def test_computed_torque_pd_and_zero_torque_batches(plant_name):
     plant = plants.get(plant_name)
 
     def make():
-        return [controllers.ComputedTorque(kp=25.0, kd=10.0), controllers.ComputedTorque(kp=[20.0] * plant.n, kd=5.0,
-                                                                                        estimator="kalman"),
-                controllers.PD(kp=10.0, kd=1.0), controllers.PD(kp=10.0, kd=1.0, gravity_compensation=True,
-                                                                estimator="finite_difference"),
-                controllers.ZeroTorque()]
+        return [
+            controllers.ComputedTorque(kp=25.0, kd=10.0),
+            controllers.ComputedTorque(kp=[20.0] * plant.n, kd=5.0, estimator="kalman"),
+            controllers.PD(kp=10.0, kd=1.0),
+            controllers.PD(kp=10.0, kd=1.0, gravity_compensation=True, estimator="finite_difference"),
+            controllers.ZeroTorque(),
+        ]
 
     assert check_batch(make, plant) == [VECTORISED] * 5
 

@@ -14,11 +14,11 @@ import warnings
 
 import numpy as np
 import pytest
+from batch_helpers import NaNAfter, Plain, assert_same_run
 
 import controllers
 import harness
 import plants
-from batch_helpers import NaNAfter, Plain, assert_same_run
 from harness.batch import BatchCase, simulate_batch
 
 pytestmark = pytest.mark.engines
@@ -36,13 +36,27 @@ def _pendulum_cases(plant):
         noise = {"noise_std": 1e-5 * (i % 2), "seed": i, "quantization": 1e-6 * (i % 3 == 2)}
         out.append((controllers.ModelFree(gamma=0.5 * bound, kp=25.0, kd=10.0, estimator=estimator), noise))
         other = [
-            (controllers.ModelFree(gamma=np.linspace(0.2, 0.4, n) * bound, kp=25.0, kd=[10.0, 9.0, 8.0][:n],
-                                   estimator=estimator, u0=0.1), {"torque_limits": "plant"}),
-            (controllers.ModelFree(gamma=0.3 * bound * (np.eye(n) + 0.05), kp=25.0, kd=10.0, estimator=estimator,
-                                   anti_windup=True), {"torque_limits": "plant", **noise}),
+            (
+                controllers.ModelFree(
+                    gamma=np.linspace(0.2, 0.4, n) * bound,
+                    kp=25.0,
+                    kd=[10.0, 9.0, 8.0][:n],
+                    estimator=estimator,
+                    u0=0.1,
+                ),
+                {"torque_limits": "plant"},
+            ),
+            (
+                controllers.ModelFree(
+                    gamma=0.3 * bound * (np.eye(n) + 0.05), kp=25.0, kd=10.0, estimator=estimator, anti_windup=True
+                ),
+                {"torque_limits": "plant", **noise},
+            ),
             (controllers.ComputedTorque(kp=25.0, kd=10.0, estimator=estimator), noise),
-            (controllers.PD(kp=20.0, kd=2.0, gravity_compensation=i % 2 == 0, estimator=estimator),
-             {"qd0": np.full(n, 0.2)}),
+            (
+                controllers.PD(kp=20.0, kd=2.0, gravity_compensation=i % 2 == 0, estimator=estimator),
+                {"qd0": np.full(n, 0.2)},
+            ),
         ]
         out += [other[i % 4], other[(i + 1) % 4]]
     out += [
@@ -61,8 +75,10 @@ def _both(plant, engine, target, make_cases, duration):
     """simulate() of each case, and simulate_batch() of all of them (fresh controllers from ``make_cases()``)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", controllers.GammaWarning)
-        single = [harness.simulate(plant, engine, controller, q_ref=target, duration=duration, **kwargs)
-                  for controller, kwargs in make_cases()]
+        single = [
+            harness.simulate(plant, engine, controller, q_ref=target, duration=duration, **kwargs)
+            for controller, kwargs in make_cases()
+        ]
         batch = [BatchCase(controller, target, **kwargs) for controller, kwargs in make_cases()]
         batched = simulate_batch(plant, engine, batch, duration=duration)
     return single, batched
@@ -92,10 +108,12 @@ def test_constrained_model_free_batched_is_simulate(engine_name):
 
     def cases():
         return [
-            (controllers.ConstrainedModelFree(gamma=0.5 * bound, rho=rho, kp=25.0, kd=10.0, estimator=estimator),
-             kwargs)
-            for rho in (0.0, 50.0) for estimator, kwargs in (("finite_difference", {}),
-                                                             ("kalman", {"noise_std": 1e-5, "seed": 2}))
+            (
+                controllers.ConstrainedModelFree(gamma=0.5 * bound, rho=rho, kp=25.0, kd=10.0, estimator=estimator),
+                kwargs,
+            )
+            for rho in (0.0, 50.0)
+            for estimator, kwargs in (("finite_difference", {}), ("kalman", {"noise_std": 1e-5, "seed": 2}))
         ] + [(controllers.ComputedTorque(kp=25.0, kd=10.0), {"torque_limits": "plant"})]
 
     single, batched = _both(plant, engine_name, target, cases, duration=0.1)
@@ -111,9 +129,11 @@ def test_damped_plant_batched_is_simulate(engine_name):
     target = np.array(plant.q0) + 0.3
 
     def cases():
-        return [(controllers.ComputedTorque(kp=25.0, kd=10.0), {}),
-                (controllers.ModelFree(gamma=0.5 * bound, kp=25.0, kd=10.0), {"torque_limits": "plant"}),
-                (controllers.PD(kp=50.0, kd=5.0, gravity_compensation=True), {"qd0": np.full(plant.n, 0.5)})]
+        return [
+            (controllers.ComputedTorque(kp=25.0, kd=10.0), {}),
+            (controllers.ModelFree(gamma=0.5 * bound, kp=25.0, kd=10.0), {"torque_limits": "plant"}),
+            (controllers.PD(kp=50.0, kd=5.0, gravity_compensation=True), {"qd0": np.full(plant.n, 0.5)}),
+        ]
 
     single, batched = _both(plant, engine_name, target, cases, duration=0.1)
     for a, b in zip(single, batched):

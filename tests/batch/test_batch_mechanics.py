@@ -8,11 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from batch_helpers import assert_same_run
 
 import controllers
 import harness
 import plants
-from batch_helpers import assert_same_run
 from harness.batch import NOISE_CHUNK_TICKS, BatchCase, simulate_batch
 from harness.engines import BatchStepper, make_engine
 from harness.loop import LoopError
@@ -39,14 +39,24 @@ def test_one_draw_of_k_rows_is_k_draws_of_one_row():
 def test_a_cases_noise_does_not_depend_on_its_batch():
     duration = (NOISE_CHUNK_TICKS + 100) * 1e-3  # past a chunk of pre-drawn noise
     noisy = {"noise_std": 1e-4, "seed": 5, "quantization": 1e-6}
-    alone = simulate_batch(PLANT, "mujoco", [BatchCase(_model_free(estimator="kalman"), TARGET, **noisy)],
-                           duration=duration)[0]
+    alone = simulate_batch(
+        PLANT, "mujoco", [BatchCase(_model_free(estimator="kalman"), TARGET, **noisy)], duration=duration
+    )[0]
     mates = [BatchCase(_model_free(estimator="kalman"), TARGET, noise_std=1e-4, seed=seed) for seed in (1, 2)]
-    together = simulate_batch(PLANT, "mujoco", [mates[0], BatchCase(_model_free(estimator="kalman"), TARGET, **noisy),
-                                                mates[1], BatchCase(controllers.ZeroTorque(), TARGET)],
-                              duration=duration)[1]
-    single = harness.simulate(PLANT, "mujoco", _model_free(estimator="kalman"), q_ref=TARGET, duration=duration,
-                              **noisy)
+    together = simulate_batch(
+        PLANT,
+        "mujoco",
+        [
+            mates[0],
+            BatchCase(_model_free(estimator="kalman"), TARGET, **noisy),
+            mates[1],
+            BatchCase(controllers.ZeroTorque(), TARGET),
+        ],
+        duration=duration,
+    )[1]
+    single = harness.simulate(
+        PLANT, "mujoco", _model_free(estimator="kalman"), q_ref=TARGET, duration=duration, **noisy
+    )
     assert_same_run(single, alone)
     assert_same_run(single, together)
 
@@ -65,16 +75,23 @@ def test_decimated_logs_keep_every_nth_tick_and_the_last():
     full = harness.simulate(PLANT, "mujoco", _model_free(), q_ref=TARGET, duration=0.1, torque_limits="plant")
     diverging = harness.simulate(PLANT, "mujoco", _model_free(4.0), q_ref=TARGET, duration=0.1)
     assert diverging.status == "diverged" and (len(diverging.t) - 1) % every  # its last tick is not a 7th
-    kept, stopped = simulate_batch(PLANT, "mujoco", [BatchCase(_model_free(), TARGET, torque_limits="plant"),
-                                                     BatchCase(_model_free(4.0), TARGET)],
-                                   duration=0.1, log_every=every)
+    kept, stopped = simulate_batch(
+        PLANT,
+        "mujoco",
+        [BatchCase(_model_free(), TARGET, torque_limits="plant"), BatchCase(_model_free(4.0), TARGET)],
+        duration=0.1,
+        log_every=every,
+    )
     for whole, decimated in ((full, kept), (diverging, stopped)):
         ticks = list(range(0, len(whole.t), every))
         ticks += [len(whole.t) - 1] if ticks[-1] != len(whole.t) - 1 else []
         for name in ("t", "q", "qd", "q_ref", "tau_cmd", "tau"):
             assert np.array_equal(getattr(decimated, name), getattr(whole, name)[ticks], equal_nan=True), name
-        assert (decimated.status, decimated.status_time, decimated.message) == (whole.status, whole.status_time,
-                                                                               whole.message)
+        assert (decimated.status, decimated.status_time, decimated.message) == (
+            whole.status,
+            whole.status_time,
+            whole.message,
+        )
         assert decimated.settings["loop"]["log_every"] == every
     assert len(kept.t) == 101 // every + 2 and kept.t[-1] == full.t[-1]
 
@@ -88,8 +105,9 @@ def test_bad_batches_are_refused_before_anything_runs():
     with pytest.raises(LoopError, match="duration"):
         simulate_batch(PLANT, "mujoco", [BatchCase(_model_free(), TARGET)])
     with pytest.raises(LoopError, match=r"q_ref has shape \(2,\); the plant has 3 joints"):
-        simulate_batch(PLANT, "mujoco", [BatchCase(_model_free(), TARGET), BatchCase(_model_free(), [0.1, 0.2])],
-                       duration=0.1)
+        simulate_batch(
+            PLANT, "mujoco", [BatchCase(_model_free(), TARGET), BatchCase(_model_free(), [0.1, 0.2])], duration=0.1
+        )
     with pytest.raises(LoopError, match="at least one case"):
         simulate_batch(PLANT, "mujoco", [], duration=0.1)
 
@@ -102,8 +120,9 @@ def test_a_raising_controller_ends_its_batch():
             return super().compute(measurement)
 
     with pytest.raises(RuntimeError, match="raises on cue"):
-        simulate_batch(PLANT, "mujoco", [BatchCase(_model_free(), TARGET), BatchCase(Raises(kp=1.0, kd=1.0), TARGET)],
-                       duration=0.1)
+        simulate_batch(
+            PLANT, "mujoco", [BatchCase(_model_free(), TARGET), BatchCase(Raises(kp=1.0, kd=1.0), TARGET)], duration=0.1
+        )
 
 
 @pytest.mark.parametrize("stepper", ["engine's own", "hooks"])

@@ -4,8 +4,9 @@ Measured with mujoco 4.0.1, pybullet 3.2.7, dartpy 6.20.0, pin 4.1.0 on the 2-co
 engines' default constraint settings (MuJoCo solref (2 dt, 1), solimp (0.99, 0.999, 0.001, 0.5, 2),
 tolerance 1e-12; PyBullet erp 0.8 per constraint and global, maxForce 1e8, 200 solver iterations;
 DART DynamicJointConstraint ERP 0.8 (the class of its BallJointConstraint pin; the numbers before that fix,
-when ERP stayed at DART's default 0.01, are kept in brackets). The closed loop is ConstrainedModelFree(gamma = 0.5 gamma_bound(pendulum3,
-1 ms) = 7.31, rho, kp = 25, kd = 10), finite differences, no torque limits, control_dt = dt.
+when ERP stayed at DART's default 0.01, are kept in brackets). The closed loop is
+ConstrainedModelFree(gamma = 0.5 gamma_bound(pendulum3, 1 ms) = 7.31, rho, kp = 25, kd = 10), finite differences,
+no torque limits, control_dt = dt.
 """
 
 from __future__ import annotations

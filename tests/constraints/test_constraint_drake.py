@@ -144,7 +144,7 @@ def test_dart_coupler_judged_against_two_exact_engines(coupled_runs):
     if not {"dart", "pybullet"} <= set(runs):
         pytest.skip("needs DART and PyBullet")
     exact = ("drake", "pybullet", "exact")
-    exact_spread = max(np.max(np.abs(runs[a] - runs[b])) for i, a in enumerate(exact) for b in exact[i + 1:])
+    exact_spread = max(np.max(np.abs(runs[a] - runs[b])) for i, a in enumerate(exact) for b in exact[i + 1 :])
     dart_gap = min(np.max(np.abs(runs["dart"] - runs[e])) for e in ("drake", "pybullet", "exact"))
     assert exact_spread <= 1e-8, exact_spread  # measured 1.3e-9 rad
     assert dart_gap >= 1e4 * exact_spread, (dart_gap, exact_spread)  # measured 3.17e-4 rad

@@ -105,7 +105,9 @@ def test_rejects_a_negative_rho(gamma):
 def _drive(ctrl, plant, qs):
     ctrl.reset(plant, 1e-3)
     z = np.zeros(plant.n)
-    return np.array([ctrl.compute(Measurement(k * 1e-3, q, np.array(plant.q0), z, z, z, z, z)) for k, q in enumerate(qs)])
+    return np.array(
+        [ctrl.compute(Measurement(k * 1e-3, q, np.array(plant.q0), z, z, z, z, z)) for k, q in enumerate(qs)]
+    )
 
 
 def test_rho_zero_equals_model_free(gamma, cmf):

@@ -28,8 +28,15 @@ MIN_EFFECT_RAD = 1e-8
 
 def _run(engine, **options):
     plant = plants.get("fourbar")
-    return harness.simulate(plant, engine, controllers.PD(kp=1e-9, kd=1e-9), q_ref=list(plant.q0), duration=0.5,
-                            qd0=[0.5, 0.0, 0.0], **options)
+    return harness.simulate(
+        plant,
+        engine,
+        controllers.PD(kp=1e-9, kd=1e-9),
+        q_ref=list(plant.q0),
+        duration=0.5,
+        qd0=[0.5, 0.0, 0.0],
+        **options,
+    )
 
 
 @pytest.mark.parametrize("engine, option, loose", KNOBS, ids=[k[0] for k in KNOBS])

@@ -36,7 +36,10 @@ TOL = {
     "fd_clean_qd": (1.02 * A * W**2 * DT / 2, "A w^2 dt/2 + O(dt^2)"),
     "fd_clean_qdd": (1.02 * A * W**3 * DT, "A w^3 dt + O(dt^2)"),
     # noise s: rms sqrt(2) s/dt = 0.141 on q' (measured 0.143), sqrt(6) s/dt^2 = 245 on q'' (measured 247)
-    "fd_noise_rms_qdd": ((0.9 * np.sqrt(6) * NOISE / DT**2, 1.1 * np.sqrt(6) * NOISE / DT**2), "sqrt(6) s / dt^2 +-10 %"),
+    "fd_noise_rms_qdd": (
+        (0.9 * np.sqrt(6) * NOISE / DT**2, 1.1 * np.sqrt(6) * NOISE / DT**2),
+        "sqrt(6) s / dt^2 +-10 %",
+    ),
     # savgol(15, 3): clean 2.31e-5 / 0.016, noisy rms q'' 18.0 (theory: 1e-4 * ||c2|| = 17.8)
     "savgol_clean_qd": (5e-5, "measured 2.3e-5: 4th-derivative bias of an end-point cubic fit"),
     "savgol_clean_qdd": (0.03, "measured 0.016"),
@@ -103,7 +106,9 @@ def run_estimator():
         est.reset(1, t[1] - t[0], [q[0] * 0.0])
         out = np.empty((t.size, 2))
         for k in range(t.size):
-            m = measurement(t[k], q[k], None if qd_true is None else qd_true[k], None if qdd_true is None else qdd_true[k])
+            m = measurement(
+                t[k], q[k], None if qd_true is None else qd_true[k], None if qdd_true is None else qdd_true[k]
+            )
             a, b = est.update(m)
             out[k] = a[0], b[0]
         return out

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from controllers import ComputedTorque, GammaWarning, ModelFree, PD, gamma_bound, gamma_bound_over
+from controllers import PD, ComputedTorque, GammaWarning, ModelFree, gamma_bound, gamma_bound_over
 from controllers.testing import reference_loop, step_reference
 
 STEP = step_reference([0.5, 0.0, 0.0])  # 0.5 rad step of joint 1 from rest at q = 0
@@ -46,7 +46,11 @@ def test_computed_torque_step(pendulum3, tol):
 
 @pytest.mark.parametrize("cls", ["computed_torque", "model_free"])
 def test_finite_difference_equals_ideal(cls, pendulum3, tol):
-    make = (lambda est: ComputedTorque(25.0, 10.0, estimator=est)) if cls == "computed_torque" else (lambda est: _mf(10.0, estimator=est))
+    make = (
+        (lambda est: ComputedTorque(25.0, 10.0, estimator=est))
+        if cls == "computed_torque"
+        else (lambda est: _mf(10.0, estimator=est))
+    )
     a = reference_loop(pendulum3, make("ideal"), STEP, 1.0, DT)
     b = reference_loop(pendulum3, make("finite_difference"), STEP, 1.0, DT)
     assert np.abs(a.tau - b.tau).max() <= tol["fd_equals_ideal_tau"]

@@ -58,7 +58,8 @@ def test_load_of_a_matrix_is_the_largest_eigenvalue_of_gamma_m_inverse(pendulum3
     # for a diagonal Gamma the matrix and vector forms agree
     diag = [9.0, 6.0, 3.0]
     assert ModelFree(np.diag(diag), 1.0, 1.0).load(pendulum3, DT) == pytest.approx(
-        ModelFree(diag, 1.0, 1.0).load(pendulum3, DT), rel=1e-12)
+        ModelFree(diag, 1.0, 1.0).load(pendulum3, DT), rel=1e-12
+    )
 
 
 def test_a_matrix_above_the_bound_warns(pendulum3):
@@ -67,15 +68,18 @@ def test_a_matrix_above_the_bound_warns(pendulum3):
         ModelFree(big, 25.0, 10.0).reset(pendulum3, DT)
 
 
-@pytest.mark.parametrize("gamma, match", [
-    ([[1.0, 2.0], [0.0, 1.0]], "gamma matrix must be symmetric"),
-    ([[1.0, 2.0], [2.0, 1.0]], "gamma matrix must be positive definite; its smallest eigenvalue is -1"),
-    ([[1.0, np.nan], [np.nan, 1.0]], "gamma matrix must be finite"),
-    ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], r"square \(n, n\) matrix, got shape \(2, 3\)"),
-    ([[[1.0]]], r"got shape \(1, 1, 1\)"),
-    ([1.0, -1.0], "gamma must be finite and > 0"),
-    ("fast", "gamma must be a number, a 1-D per-joint array or a square matrix"),
-])
+@pytest.mark.parametrize(
+    "gamma, match",
+    [
+        ([[1.0, 2.0], [0.0, 1.0]], "gamma matrix must be symmetric"),
+        ([[1.0, 2.0], [2.0, 1.0]], "gamma matrix must be positive definite; its smallest eigenvalue is -1"),
+        ([[1.0, np.nan], [np.nan, 1.0]], "gamma matrix must be finite"),
+        ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], r"square \(n, n\) matrix, got shape \(2, 3\)"),
+        ([[[1.0]]], r"got shape \(1, 1, 1\)"),
+        ([1.0, -1.0], "gamma must be finite and > 0"),
+        ("fast", "gamma must be a number, a 1-D per-joint array or a square matrix"),
+    ],
+)
 def test_bad_matrices_are_one_line_errors(gamma, match):
     with pytest.raises(controllers.ControllerError, match=match) as info:
         ModelFree(gamma, 25.0, 10.0)

@@ -12,9 +12,9 @@ import pytest
 import controllers
 from controllers import (
     CONTROLLERS,
+    PD,
     ComputedTorque,
     ModelFree,
-    PD,
     controller_names,
     make_controller,
     register_controller,
@@ -66,7 +66,9 @@ def test_per_joint_gains(pendulum3):
     c = ComputedTorque([25.0, 16.0, 9.0], [10.0, 8.0, 6.0])
     c.reset(pendulum3, 1e-3)
     assert c.describe()["kp"] == [25.0, 16.0, 9.0]
-    with pytest.raises(ValueError, match=r"computed_torque: kp has shape \(2,\), expected a scalar or \(3,\) for plant 'pendulum3'"):
+    with pytest.raises(
+        ValueError, match=r"computed_torque: kp has shape \(2,\), expected a scalar or \(3,\) for plant 'pendulum3'"
+    ):
         ComputedTorque([1.0, 2.0], 1.0).reset(pendulum3, 1e-3)
 
 
@@ -79,8 +81,14 @@ def test_per_joint_gains(pendulum3):
         (lambda: ModelFree(np.nan, 1.0, 1.0), "gamma must be finite and > 0"),
         (lambda: ModelFree(1.0, "a", 1.0), "kp must be a number"),
         (lambda: ModelFree(1.0, 1.0, 1.0, u0=[[1.0]]), "u0 must be"),
-        (lambda: make_controller("lqr"), "unknown controller 'lqr'; known controllers: computed_torque, constrained_model_free, model_free, pd"),
-        (lambda: make_controller("pd", kp=1.0, kd=1.0, ki=1.0), r"'pd' has no parameter\(s\) ki; valid params: kp, kd, gravity_compensation, estimator"),
+        (
+            lambda: make_controller("lqr"),
+            "unknown controller 'lqr'; known controllers: computed_torque, constrained_model_free, model_free, pd",
+        ),
+        (
+            lambda: make_controller("pd", kp=1.0, kd=1.0, ki=1.0),
+            r"'pd' has no parameter\(s\) ki; valid params: kp, kd, gravity_compensation, estimator",
+        ),
         (lambda: make_controller("model_free", kp=1.0, kd=1.0), r"'model_free' needs parameter\(s\) gamma"),
         (lambda: make_controller("pd", kp=1.0, kd=1.0, estimator="magic"), "unknown estimator 'magic'"),
     ],
@@ -129,5 +137,7 @@ def test_registry_is_read_only():
 def test_import_is_light():
     # importing the package must not import scipy or pinocchio
     code = "import sys, controllers; print(sorted(m for m in ('scipy', 'pinocchio') if m in sys.modules))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=controllers.__path__[0] + "/..")
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=controllers.__path__[0] + "/.."
+    )
     assert out.stdout.strip() == "[]"

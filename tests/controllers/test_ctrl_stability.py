@@ -57,8 +57,13 @@ def _deviation(plant, loop, estimator, size):
     q0 = target - step
     ref = plant.reference()
     u0 = ref.gravity(q0)
-    run = _quiet(plant.with_(q0=tuple(q0)), ModelFree(loop.gain(s), KP, KD, estimator=estimator, u0=u0),
-                 step_reference(target), 0.5, DT)
+    run = _quiet(
+        plant.with_(q0=tuple(q0)),
+        ModelFree(loop.gain(s), KP, KD, estimator=estimator, u0=u0),
+        step_reference(target),
+        0.5,
+        DT,
+    )
     linear = loop.response(s, q0 - target, u0 - ref.gravity(target), len(run.t) - 1)
     return float(np.abs(linear - (run.q - run.q_ref)).max())
 
@@ -67,8 +72,11 @@ def _deviation(plant, loop, estimator, size):
 SHORT_SAVGOL = {"name": "savgol", "window": 7, "order": 2}
 
 
-@pytest.mark.parametrize("name, estimator", [("pendulum3", e) for e in LINEAR] + [
-    ("kinova", e) for e in ("ideal", "finite_difference", SHORT_SAVGOL, "kalman")])
+@pytest.mark.parametrize(
+    "name, estimator",
+    [("pendulum3", e) for e in LINEAR]
+    + [("kinova", e) for e in ("ideal", "finite_difference", SHORT_SAVGOL, "kalman")],
+)
 def test_the_linear_loop_is_the_nonlinear_loop_to_first_order(name, estimator):
     plant = _plant(name)
     loop = _loop(plant, "inertia", estimator)
@@ -92,8 +100,14 @@ def _measurements(n, steps, seed=0):
     return out, q, qd
 
 
-@pytest.mark.parametrize("estimator", [*LINEAR, {"name": "savgol", "window": 9, "order": 2},
-                                       {"name": "kalman", "jerk_psd": [1e4, 1e6], "noise_std": 1e-4}])
+@pytest.mark.parametrize(
+    "estimator",
+    [
+        *LINEAR,
+        {"name": "savgol", "window": 9, "order": 2},
+        {"name": "kalman", "jerk_psd": [1e4, 1e6], "noise_std": 1e-4},
+    ],
+)
 def test_estimator_linear_models_reproduce_the_estimators(estimator):
     n, steps = 2, 300
     est = make_estimator(estimator)
@@ -107,7 +121,9 @@ def test_estimator_linear_models_reproduce_the_estimators(estimator):
         z = a @ z + b @ y
         qd_hat, qdd_hat = est.update(m)
         actual = np.concatenate([qd_hat, qdd_hat])
-        assert np.allclose(predicted, actual, rtol=TOL["estimator_rel"], atol=TOL["estimator_rel"] * np.abs(actual).max()), k
+        assert np.allclose(
+            predicted, actual, rtol=TOL["estimator_rel"], atol=TOL["estimator_rel"] * np.abs(actual).max()
+        ), k
 
 
 def test_upper_end_is_close_to_gamma_bound_and_confirmed_on_the_reference_loop(pendulum3):
@@ -154,7 +170,11 @@ def test_the_lower_end_is_a_settling_requirement(pendulum3):
     loop = _loop(pendulum3, "inertia", "finite_difference")
     low, high = loop.window(settling, reduction)
     assert 0 < low < high
-    assert loop.settling_time(0.9 * low, reduction=reduction) > settling >= loop.settling_time(1.1 * low, reduction=reduction)
+    assert (
+        loop.settling_time(0.9 * low, reduction=reduction)
+        > settling
+        >= loop.settling_time(1.1 * low, reduction=reduction)
+    )
     # the step's size does not matter, its direction does
     assert loop.lower(settling, reduction, step=[0.3, 0.3, 0.3]) == pytest.approx(low, rel=1e-5)
     assert loop.lower(settling, reduction, step=[0.3, 0.0, 0.0]) != pytest.approx(low, rel=1e-3)
@@ -181,19 +201,22 @@ def test_the_kinova_has_no_scalar_window_at_1ms():
     with pytest.raises(ControllerError, match="no gain of this shape is stable"):
         loop.upper()
     # the inertia shape has a window
-    low, high = gamma_window(kinova, DT, kp=KP, kd=KD, estimator="finite_difference", shape="inertia",
-                             settling_time=2.0, reduction=0.1)
+    low, high = gamma_window(
+        kinova, DT, kp=KP, kd=KD, estimator="finite_difference", shape="inertia", settling_time=2.0, reduction=0.1
+    )
     assert 0 < low < high
 
 
 def test_spectral_radius_of_a_given_gain():
     pendulum3 = _plant("pendulum3")
     loop = _loop(pendulum3, [3.0, 2.0, 1.0], "ideal")
-    assert controllers.spectral_radius(pendulum3, DT, [6.0, 4.0, 2.0], kp=KP, kd=KD, estimator="ideal") == \
-        pytest.approx(loop.spectral_radius(2.0), rel=1e-12)
+    assert controllers.spectral_radius(
+        pendulum3, DT, [6.0, 4.0, 2.0], kp=KP, kd=KD, estimator="ideal"
+    ) == pytest.approx(loop.spectral_radius(2.0), rel=1e-12)
     matrix = np.array([[3.0, 0.5, 0.0], [0.5, 2.0, 0.2], [0.0, 0.2, 1.0]])
-    assert controllers.spectral_radius(pendulum3, DT, 2.0 * matrix, kp=KP, kd=KD, estimator="ideal") == \
-        pytest.approx(_loop(pendulum3, matrix, "ideal").spectral_radius(2.0), rel=1e-12)
+    assert controllers.spectral_radius(pendulum3, DT, 2.0 * matrix, kp=KP, kd=KD, estimator="ideal") == pytest.approx(
+        _loop(pendulum3, matrix, "ideal").spectral_radius(2.0), rel=1e-12
+    )
 
 
 class _Linear:
@@ -222,16 +245,19 @@ def test_a_user_estimator_with_a_linear_model_is_used(pendulum3):
     assert mine == _loop(pendulum3, None, "finite_difference").upper()
 
 
-@pytest.mark.parametrize("make, match", [
-    (lambda p: _loop(p, None, "levant"), "estimator 'levant' is a nonlinear"),
-    (lambda p: _loop(plants.get("fourbar"), None, "ideal"), "plant 'fourbar' has constraints"),
-    (lambda p: _loop(p, "diagonal", "ideal"), "unknown gain shape 'diagonal'"),
-    (lambda p: _loop(p, [1.0, 2.0], "ideal"), r"shape has shape \(2,\)"),
-    (lambda p: closed_loop(p, 2.5e-3, kp=KP, kd=KD, dt=1e-3), "not a whole multiple"),
-    (lambda p: _loop(p, None, "ideal").lower(0.0), "settling_time = 0.0 s"),
-    (lambda p: _loop(p, None, "ideal").best(0.5), "margin = 0.5"),
-    (lambda p: _loop(p, None, "ideal").lower(0.05, 1e-3), "no gain of this shape settles within 0.05 s"),
-])
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda p: _loop(p, None, "levant"), "estimator 'levant' is a nonlinear"),
+        (lambda p: _loop(plants.get("fourbar"), None, "ideal"), "plant 'fourbar' has constraints"),
+        (lambda p: _loop(p, "diagonal", "ideal"), "unknown gain shape 'diagonal'"),
+        (lambda p: _loop(p, [1.0, 2.0], "ideal"), r"shape has shape \(2,\)"),
+        (lambda p: closed_loop(p, 2.5e-3, kp=KP, kd=KD, dt=1e-3), "not a whole multiple"),
+        (lambda p: _loop(p, None, "ideal").lower(0.0), "settling_time = 0.0 s"),
+        (lambda p: _loop(p, None, "ideal").best(0.5), "margin = 0.5"),
+        (lambda p: _loop(p, None, "ideal").lower(0.05, 1e-3), "no gain of this shape settles within 0.05 s"),
+    ],
+)
 def test_what_cannot_be_predicted_is_a_one_line_error(pendulum3, make, match):
     with pytest.raises(ControllerError, match=match) as info:
         make(pendulum3)

@@ -19,7 +19,6 @@ from harness.engines import (
     CAP_PIN_POINT,
     Engine,
     EngineError,
-    EngineSettings,
     PhysicsError,
     UnsupportedFeatureError,
     get_engine_class,
@@ -91,7 +90,7 @@ def test_euler_is_step_euler_bit_for_bit(make, plant_name):
     q, qd = np.array(plant.q0) + 0.2, rng.uniform(-1, 1, plant.n)
     engine.set_state(q, qd)
     ref = plant.reference()
-    for k in range(300):
+    for _ in range(300):
         tau = rng.uniform(-2, 2, plant.n)
         q, qd = ref.step_euler(q, qd, tau, 1e-3)
         engine.step(tau)
@@ -165,12 +164,16 @@ def test_bad_tolerance(make):
 
 
 def test_settings_record(make):
-    record = make("pendulum1", integrator="dop853", dt=5e-4, reference_rtol=1e-11, reference_atol=1e-13).settings_record()
+    record = make(
+        "pendulum1", integrator="dop853", dt=5e-4, reference_rtol=1e-11, reference_atol=1e-13
+    ).settings_record()
     assert record["engine"] == "reference" and "pin" in record["version"] and "scipy" in record["version"]
     assert record["settings"]["integrator"] == "dop853" and record["settings"]["dt"] == 5e-4
     assert record["native"]["rtol"] == 1e-11 and record["native"]["atol"] == 1e-13
     assert record["native"]["damping"].startswith("continuous")
-    assert record["neutralised_defaults"] and all(isinstance(line, str) and line for line in record["neutralised_defaults"])
+    assert record["neutralised_defaults"] and all(
+        isinstance(line, str) and line for line in record["neutralised_defaults"]
+    )
     assert make("pendulum1").settings_record()["native"]["integrator"] == "euler"
 
 

@@ -48,7 +48,9 @@ EULER_PAIR_GAP = 1e-8
 
 FREE_SWING = {"plant": "pendulum3", "q0": [0.3, -0.2, 0.4], "duration": 1.0}
 MODEL_FREE = {
-    "plant": "pendulum3", "duration": 1.0, "target": [0.5, 0.0, 0.0],
+    "plant": "pendulum3",
+    "duration": 1.0,
+    "target": [0.5, 0.0, 0.0],
     "controller": {"type": "model_free", "params": {"kp": 25.0, "kd": 10.0, "gamma_fraction": 0.25}},
 }
 EULER_ENGINES = ["mujoco", "pybullet", "dart", "reference"]
@@ -170,8 +172,24 @@ def test_reference_accuracy_is_reported(small):
 
 
 def test_cli_json_and_out(tmp_path, cli):
-    code, out, err = cli(["converge", _spec_file(tmp_path), "--dt", "1e-3", "--levels", "2", "-e", "reference",
-                          "-e", "mujoco", "--format", "json", "--out", tmp_path / "out"])
+    code, out, err = cli(
+        [
+            "converge",
+            _spec_file(tmp_path),
+            "--dt",
+            "1e-3",
+            "--levels",
+            "2",
+            "-e",
+            "reference",
+            "-e",
+            "mujoco",
+            "--format",
+            "json",
+            "--out",
+            tmp_path / "out",
+        ]
+    )
     assert code == 0, err
     study = json.loads(out)
     rows = study["engines"]
@@ -203,7 +221,11 @@ def test_an_experiment_without_a_case_lists_its_cases(cli):
     assert "paper names 12 cases" in err and "paper:fig1:computed_torque:0 (torque_limits=none, seed=0)" in err
     assert "paper:fourbar:constrained_model_free:1 (rho=50.0" in err
     code, _, err = cli(["converge", "paper:fig1:model_free"])
-    assert code == 2 and "names 8 cases" in err and "paper:fig1:model_free:7 (gamma_fraction=0.75, torque_limits=plant" in err
+    assert (
+        code == 2
+        and "names 8 cases" in err
+        and "paper:fig1:model_free:7 (gamma_fraction=0.75, torque_limits=plant" in err
+    )
 
 
 def _spec_file(tmp_path):
@@ -235,8 +257,12 @@ def test_noisy_model_free_case_is_not_applicable():
     """Before: reported "ok" with order 0.58 and a 0.56 rad "residual"."""
     # measured (5 s, 1e-4 rad noise, 0.75 gamma_bound): orders 0.44 and 0.70 for dt = 1, 0.5, 0.25 ms on the
     # reference and MuJoCo alike; at 0.5 gamma_bound, or 1 s, the same noise still converges at order 0.98 .. 1.07
-    noisy = {**MODEL_FREE, "noise_std": 1e-4, "duration": 5.0,
-             "controller": {"type": "model_free", "params": {"kp": 25.0, "kd": 10.0, "gamma_fraction": 0.75}}}
+    noisy = {
+        **MODEL_FREE,
+        "noise_std": 1e-4,
+        "duration": 5.0,
+        "controller": {"type": "model_free", "params": {"kp": 25.0, "kd": 10.0, "gamma_fraction": 0.75}},
+    }
     result = converge(noisy, engines=["reference"], dt=1e-3, levels=3, reference_check=False)
     row = result.row("reference")
     assert row.status == "not applicable", row.summary()
@@ -296,7 +322,9 @@ def test_custom_runner_and_unsupported_rows():
 
 def test_constrained_reference_euler_is_first_order():
     # the discrete constrained rule (KKT + semi-implicit Euler, no stabilisation) against DOP853 on the fourbar
-    result = converge({"plant": "fourbar", "qd0": [1.0, 0.0, 0.0], "duration": 0.3}, engines=["reference"], dt=1e-3, levels=3)
+    result = converge(
+        {"plant": "fourbar", "qd0": [1.0, 0.0, 0.0], "duration": 0.3}, engines=["reference"], dt=1e-3, levels=3
+    )
     row = result.row("reference")
     assert abs(row.order - 1) < EULER_ORDER_TOL, row.summary()
     assert row.residual < EULER_RESIDUAL, row.summary()

@@ -26,7 +26,9 @@ def test_audit_is_seeded(engine_name, tol):
     first = audit("pendulum2", engine_name, samples=3, seed=7)
     again = audit("pendulum2", engine_name, samples=3, seed=7)
     assert (first.mass_rel_err, first.bias_rel_err, first.qdd_rel_err) == (
-        again.mass_rel_err, again.bias_rel_err, again.qdd_rel_err
+        again.mass_rel_err,
+        again.bias_rel_err,
+        again.qdd_rel_err,
     )
     assert first.samples == 3 and first.seed == 7
 

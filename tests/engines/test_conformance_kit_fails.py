@@ -214,8 +214,13 @@ def test_broken_engine_fails_its_check(matrix, broken):
 
 
 def test_every_check_fails_on_some_broken_engine(matrix):
-    failing = {check for engine, row in matrix.items() if engine != "reference"
-               for check, result in row.items() if result == "fail"}
+    failing = {
+        check
+        for engine, row in matrix.items()
+        if engine != "reference"
+        for check, result in row.items()
+        if result == "fail"
+    }
     assert failing == set(CHECKS), f"checks no broken engine fails: {set(CHECKS) - failing}"
 
 

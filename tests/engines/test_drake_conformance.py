@@ -14,4 +14,3 @@ pytestmark = pytest.mark.engines
 
 class TestDrake(EngineConformance):
     engine = "drake"
-

@@ -22,8 +22,14 @@ def test_drake_rows_are_offered():
 
 @pytest.fixture(scope="module")
 def study():
-    return converge(CASE, engines=["drake", "drake:rk3", "drake:implicit_euler"], dt=1e-3, levels=3, duration=0.3,
-                    reference_check=False)
+    return converge(
+        CASE,
+        engines=["drake", "drake:rk3", "drake:implicit_euler"],
+        dt=1e-3,
+        levels=3,
+        duration=0.3,
+        reference_check=False,
+    )
 
 
 def test_rk3_converges_with_order_three_to_the_reference(study):

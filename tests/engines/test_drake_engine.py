@@ -34,8 +34,9 @@ def rel(a, b) -> float:
 
 
 def finalized(path, plant, *, time_step=DT, gravity=(0.0, 0.0, -9.81), restore=()):
-    mbp, neutralised, _ = drake_engine.load_plant(path, time_step=time_step, gravity=gravity, root=plant.prepared.root,
-                                                  restore=restore)
+    mbp, neutralised, _ = drake_engine.load_plant(
+        path, time_step=time_step, gravity=gravity, root=plant.prepared.root, restore=restore
+    )
     mbp.Finalize()
     return mbp, neutralised
 
@@ -209,8 +210,17 @@ def test_gravity_from_the_settings(make, tol):
 
 def test_neutralised_defaults_recorded(make):
     lines = make("drake", "arm4").settings_record()["neutralised_defaults"]
-    for what in ("damping 0", "position limits", "welded", "<mimic>", "no SceneGraph", "gravity", "kSap", "not sampled",
-                 "time step"):
+    for what in (
+        "damping 0",
+        "position limits",
+        "welded",
+        "<mimic>",
+        "no SceneGraph",
+        "gravity",
+        "kSap",
+        "not sampled",
+        "time step",
+    ):
         assert any(what in line for line in lines), (what, lines)
     native = make("drake", "arm4").settings_record()["native"]
     assert native["mode"] == "discrete" and native["time_step"] == DT and native["use_sampled_output_ports"] is False
@@ -317,8 +327,12 @@ def test_continuous_mode_settings_recorded(make):
     record = engine.settings_record()
     native = record["native"]
     assert native["mode"] == "continuous" and native["time_step"] == 0.0
-    assert native["simulator"] == {"integration_scheme": "runge_kutta3", "max_step_size": 5e-4, "accuracy": 1e-6,
-                                   "use_error_control": True}
+    assert native["simulator"] == {
+        "integration_scheme": "runge_kutta3",
+        "max_step_size": 5e-4,
+        "accuracy": 1e-6,
+        "use_error_control": True,
+    }
     assert record["settings"]["options"]["drake_accuracy"] == 1e-6
 
 

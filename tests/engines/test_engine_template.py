@@ -32,7 +32,6 @@ from harness.engines import (
     check_engine_settings,
     engine_names,
     get_engine_class,
-    make_engine,
     number,
     register_engine,
     unregister_engine,
@@ -83,8 +82,9 @@ def _hooks(**extra):
     return {**body, **extra}
 
 
-@pytest.mark.parametrize("capability, hook",
-                         [(CAP_PIN_POINT, "_add_pin_point"), (CAP_COUPLE_JOINTS, "_add_couple_joints")])
+@pytest.mark.parametrize(
+    "capability, hook", [(CAP_PIN_POINT, "_add_pin_point"), (CAP_COUPLE_JOINTS, "_add_couple_joints")]
+)
 def test_a_constraint_capability_without_its_hook_fails_at_class_creation(capability, hook):
     with pytest.raises(TypeError, match=f"declares capability '{capability}' but does not implement {hook}"):
         type("Claims", (EngineBase,), _hooks(name="claims", capabilities=frozenset({capability})))
@@ -93,9 +93,17 @@ def test_a_constraint_capability_without_its_hook_fails_at_class_creation(capabi
 def test_the_audit_capability_requires_the_three_audit_methods():
     with pytest.raises(TypeError, match="'audit' but does not implement mass_matrix, bias, forward_dynamics"):
         type("Audits", (EngineBase,), _hooks(name="audits", capabilities=frozenset({CAP_AUDIT})))
-    audited = type("Audits", (EngineBase,), _hooks(
-        name="audits", capabilities=frozenset({CAP_AUDIT}), mass_matrix=lambda s, q: None, bias=lambda s, q, qd: None,
-        forward_dynamics=lambda s, q, qd, tau: None))
+    audited = type(
+        "Audits",
+        (EngineBase,),
+        _hooks(
+            name="audits",
+            capabilities=frozenset({CAP_AUDIT}),
+            mass_matrix=lambda s, q: None,
+            bias=lambda s, q, qd: None,
+            forward_dynamics=lambda s, q, qd, tau: None,
+        ),
+    )
     assert CAP_AUDIT in audited.capabilities
 
 
@@ -228,11 +236,13 @@ def test_a_constraint_without_its_capability_is_refused_before_loading():
             super().__init__(plant, settings)
             loaded.append(plant.name)
 
-    with pytest.raises(UnsupportedFeatureError,
-                       match="engine 'template_loads' cannot enforce constraint PinPoint.*'pin_point'"):
+    with pytest.raises(
+        UnsupportedFeatureError, match="engine 'template_loads' cannot enforce constraint PinPoint.*'pin_point'"
+    ):
         Loads(plants.get("fourbar"))
-    with pytest.raises(UnsupportedFeatureError,
-                       match="engine 'template_pinning' cannot enforce constraint CoupleJoints"):
+    with pytest.raises(
+        UnsupportedFeatureError, match="engine 'template_pinning' cannot enforce constraint CoupleJoints"
+    ):
         PinningPointMasses(plants.get("pendulum3_coupled"))
     assert loaded == []
 
@@ -270,16 +280,19 @@ def test_simulate_refuses_an_unknown_setting_before_running():
     assert Counting.calls == 0
 
 
-@pytest.mark.parametrize("engine, key, value, match", [
-    ("mujoco", "mujoco_solrf", (0.01, 1.0), "did you mean 'mujoco_solref'"),
-    ("mujoco", "mujoco_iterations", 0, "mujoco_iterations = 0 must be an integer in \\[1, inf\\]"),
-    ("mujoco", "mujoco_solimp", (0.9,), "must be a list of 2 or 3 or 5"),
-    ("pybullet", "pybullet_erp", 1.5, "pybullet_erp = 1.5 must be a number in \\[0, 1\\]"),
-    ("dart", "dart_cfm", 0.0, "dart_cfm = 0.0 must be a number in \\[1e-09, inf\\]"),
-    ("reference", "reference_rtol", 0.0, "reference_rtol = 0.0 must be a number in"),
-    ("reference", "reference_max_step", -1.0, "reference_max_step = -1.0 must be a number in \\(0, inf\\] or none"),
-    ("reference", "reference_baumgarte", "50", "reference_baumgarte = '50' must be a number"),
-])
+@pytest.mark.parametrize(
+    "engine, key, value, match",
+    [
+        ("mujoco", "mujoco_solrf", (0.01, 1.0), "did you mean 'mujoco_solref'"),
+        ("mujoco", "mujoco_iterations", 0, "mujoco_iterations = 0 must be an integer in \\[1, inf\\]"),
+        ("mujoco", "mujoco_solimp", (0.9,), "must be a list of 2 or 3 or 5"),
+        ("pybullet", "pybullet_erp", 1.5, "pybullet_erp = 1.5 must be a number in \\[0, 1\\]"),
+        ("dart", "dart_cfm", 0.0, "dart_cfm = 0.0 must be a number in \\[1e-09, inf\\]"),
+        ("reference", "reference_rtol", 0.0, "reference_rtol = 0.0 must be a number in"),
+        ("reference", "reference_max_step", -1.0, "reference_max_step = -1.0 must be a number in \\(0, inf\\] or none"),
+        ("reference", "reference_baumgarte", "50", "reference_baumgarte = '50' must be a number"),
+    ],
+)
 def test_check_engine_settings_refuses_bad_keys_and_values(engine, key, value, match):
     with pytest.raises(EngineSettingsError, match=match) as info:
         check_engine_settings(engine, {key: value})
@@ -341,10 +354,15 @@ def test_a_short_solimp_is_completed_with_mujocos_defaults(make):
     assert engine.settings_record()["constraints"]["equalities"][0]["solimp"] == [0.9, 0.95, 0.001, 0.5, 2.0]
 
 
-@pytest.mark.parametrize("field, value, match", [
-    ("gravity", (0.0, -9.81), "gravity"), ("integrator", 3, "integrator"), ("max_abs_q", 0, "max_abs_q"),
-    ("options", [("a", 1)], "options"),
-])
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("gravity", (0.0, -9.81), "gravity"),
+        ("integrator", 3, "integrator"),
+        ("max_abs_q", 0, "max_abs_q"),
+        ("options", [("a", 1)], "options"),
+    ],
+)
 def test_engine_settings_fields_are_checked(field, value, match):
     with pytest.raises(EngineSettingsError, match=match):
         EngineSettings(**{field: value})
@@ -406,7 +424,9 @@ def test_a_missing_simulator_names_the_package_to_install():
 
 
 def test_import_harness_imports_no_simulator():
-    code = ("import sys, harness; harness.engine_names(); "
-            "print(sorted(m for m in ('mujoco', 'pybullet', 'dartpy', 'pydrake', 'pinocchio') if m in sys.modules))")
+    code = (
+        "import sys, harness; harness.engine_names(); "
+        "print(sorted(m for m in ('mujoco', 'pybullet', 'dartpy', 'pydrake', 'pinocchio') if m in sys.modules))"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"

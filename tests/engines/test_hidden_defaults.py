@@ -70,7 +70,9 @@ def test_pybullet_link_damping_off(make, pybullet, tol):
     assert one_step_err(engine, Q, QD, np.zeros(3)) <= tol.ONE_STEP_QDD_REL
     # getDynamicsInfo does not report link damping, so probe it: PyBullet's default 0.04 must show
     for link in range(-1, engine.n):
-        pybullet.changeDynamics(engine.body, link, linearDamping=0.04, angularDamping=0.04, physicsClientId=engine.client)
+        pybullet.changeDynamics(
+            engine.body, link, linearDamping=0.04, angularDamping=0.04, physicsClientId=engine.client
+        )
     assert one_step_err(engine, Q, QD, np.zeros(3)) > tol.PROBE_MIN_EFFECT
 
 
@@ -80,7 +82,11 @@ def test_pybullet_velocity_motors_off(make, pybullet, tol):
     assert one_step_err(engine, Q, rest, np.zeros(3)) <= tol.ONE_STEP_QDD_REL
     # the default: a velocity motor with target 0 and PyBullet's default maximum force on every joint
     pybullet.setJointMotorControlArray(
-        engine.body, engine.joint_index, pybullet.VELOCITY_CONTROL, targetVelocities=[0.0] * 3, physicsClientId=engine.client
+        engine.body,
+        engine.joint_index,
+        pybullet.VELOCITY_CONTROL,
+        targetVelocities=[0.0] * 3,
+        physicsClientId=engine.client,
     )
     assert one_step_err(engine, Q, rest, np.zeros(3)) > tol.PROBE_MIN_EFFECT
 
@@ -110,12 +116,18 @@ def test_pybullet_inertia_from_file(make, pybullet, tol):
 def test_pybullet_gravity_set(make, pybullet):
     engine = make("pybullet", "pendulum1")
     params = pybullet.getPhysicsEngineParameters(physicsClientId=engine.client)
-    assert (params["gravityAccelerationX"], params["gravityAccelerationY"], params["gravityAccelerationZ"]) == (0.0, 0.0, -9.81)
+    assert (params["gravityAccelerationX"], params["gravityAccelerationY"], params["gravityAccelerationZ"]) == (
+        0.0,
+        0.0,
+        -9.81,
+    )
     moon = make("pybullet", "pendulum1", EngineSettings(gravity=(0.1, -0.2, -1.62)))
     params = pybullet.getPhysicsEngineParameters(physicsClientId=moon.client)
-    assert (params["gravityAccelerationX"], params["gravityAccelerationY"], params["gravityAccelerationZ"]) == pytest.approx(
-        (0.1, -0.2, -1.62), rel=1e-15
-    )
+    assert (
+        params["gravityAccelerationX"],
+        params["gravityAccelerationY"],
+        params["gravityAccelerationZ"],
+    ) == pytest.approx((0.1, -0.2, -1.62), rel=1e-15)
 
 
 def test_pybullet_time_step_set(make, pybullet):
@@ -222,7 +234,9 @@ def test_dart_masses(make, plant_name, tol):
     skel = engine.skeleton
     original = read_urdf(plant.urdf).links
     root_placeholder = 1.0 if original[plant.prepared.root].mass == 0 else 0.0
-    assert skel.getMass() == pytest.approx(sum(i.mass for i in original.values()) + root_placeholder, rel=tol.READBACK_REL)
+    assert skel.getMass() == pytest.approx(
+        sum(i.mass for i in original.values()) + root_placeholder, rel=tol.READBACK_REL
+    )
     engine_links = engine_urdf_inertials(plant)
     bodies = {skel.getBodyNode(i).getName(): skel.getBodyNode(i) for i in range(skel.getNumBodyNodes())}
     assert set(bodies) == set(engine_links)

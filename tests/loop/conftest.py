@@ -57,7 +57,14 @@ class RunCache:
         key = _key([plant, engine, controller.describe(), kwargs])
         if key not in self._runs:
             trajectory = harness.simulate(plants.get(plant), engine, controller, **kwargs)
-            for arr in (trajectory.t, trajectory.q, trajectory.qd, trajectory.q_ref, trajectory.tau_cmd, trajectory.tau):
+            for arr in (
+                trajectory.t,
+                trajectory.q,
+                trajectory.qd,
+                trajectory.q_ref,
+                trajectory.tau_cmd,
+                trajectory.tau,
+            ):
                 arr.flags.writeable = False
             self._runs[key] = trajectory
         return self._runs[key]

@@ -46,7 +46,9 @@ def _panda_target():
 @pytest.mark.parametrize("pair", PAIRS, ids="-".join)
 @pytest.mark.parametrize("case", PENDULUM3_CASES, ids=str)
 def test_pendulum3_engines_agree(case, pair, runs, ltol):
-    a, b = (runs(e, _pendulum3_controller(case), q_ref=PENDULUM3_STEP, duration=PENDULUM3_DURATION, dt=DT) for e in pair)
+    a, b = (
+        runs(e, _pendulum3_controller(case), q_ref=PENDULUM3_STEP, duration=PENDULUM3_DURATION, dt=DT) for e in pair
+    )
     assert a.ok and b.ok, (a.message, b.message)
     assert a.q.shape == b.q.shape == (5001, 3)
     deviation = np.abs(a.q - b.q).max()
@@ -68,7 +70,10 @@ def test_pendulum3_matches_the_pinocchio_loop(case, engine, runs, ltol):
 
 @pytest.mark.parametrize("pair", PAIRS, ids="-".join)
 def test_panda_computed_torque_engines_agree(pair, runs, ltol):
-    a, b = (runs(e, ComputedTorque(kp=100.0, kd=20.0), plant="panda", q_ref=_panda_target(), duration=PANDA_DURATION, dt=DT) for e in pair)
+    a, b = (
+        runs(e, ComputedTorque(kp=100.0, kd=20.0), plant="panda", q_ref=_panda_target(), duration=PANDA_DURATION, dt=DT)
+        for e in pair
+    )
     assert a.ok and b.ok, (a.message, b.message)
     assert a.q.shape == (3001, 7)
     deviation = np.abs(a.q - b.q).max()

@@ -60,7 +60,9 @@ def test_control_substeps_whole_multiples():
 @pytest.mark.parametrize("control_dt", [2.5e-3, 1.5e-3, 0.5e-3], ids=lambda v: f"control_dt={v:g}")
 def test_control_dt_not_a_multiple_of_dt_raises(engine, control_dt):
     with pytest.raises(LoopError) as info:
-        harness.simulate("pendulum1", engine, PD(kp=10.0, kd=1.0), q_ref=[0.1], duration=0.01, dt=1e-3, control_dt=control_dt)
+        harness.simulate(
+            "pendulum1", engine, PD(kp=10.0, kd=1.0), q_ref=[0.1], duration=0.01, dt=1e-3, control_dt=control_dt
+        )
     message = str(info.value)
     assert "\n" not in message, message
     assert f"control_dt = {control_dt}" in message and "dt = 0.001" in message, message
@@ -194,14 +196,31 @@ def test_to_frame_is_long_format(engine):
     for j, joint in enumerate(plant.joints):
         rows = frame[frame["joint"] == joint].sort_values("t")
         assert np.array_equal(rows["t"].to_numpy(), tr.t)
-        for column, values in (("q", tr.q), ("qd", tr.qd), ("q_ref", tr.q_ref), ("error", tr.q - tr.q_ref), ("tau_cmd", tr.tau_cmd), ("tau", tr.tau)):
+        for column, values in (
+            ("q", tr.q),
+            ("qd", tr.qd),
+            ("q_ref", tr.q_ref),
+            ("error", tr.q - tr.q_ref),
+            ("tau_cmd", tr.tau_cmd),
+            ("tau", tr.tau),
+        ):
             np.testing.assert_array_equal(rows[column].to_numpy(), values[:, j], err_msg=f"{column} of {joint}")
 
 
 @pytest.mark.parametrize("engine", ENGINES, ids=str)
 def test_settings_and_provenance(engine):
     plant = plants.get("pendulum1")
-    tr = harness.simulate(plant, engine, PD(kp=10.0, kd=1.0), q_ref=[0.1], duration=0.01, dt=5e-4, control_dt=1e-3, seed=42, noise_std=1e-5)
+    tr = harness.simulate(
+        plant,
+        engine,
+        PD(kp=10.0, kd=1.0),
+        q_ref=[0.1],
+        duration=0.01,
+        dt=5e-4,
+        control_dt=1e-3,
+        seed=42,
+        noise_std=1e-5,
+    )
     record = tr.settings["engine"]
     assert record["engine"] == engine
     assert isinstance(record["version"], str) and record["version"]
@@ -245,7 +264,13 @@ def test_a_start_away_from_the_plant_q0_primes_the_estimator():
 
     plant = plants.get("pendulum3")
     gamma = 5.0
-    trajectory = harness.simulate(plant, "mujoco", controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0),
-                                  q_ref=[0.2, 0.1, 0.0], q0=[0.3, 0.0, 0.0], duration=2e-3)
+    trajectory = harness.simulate(
+        plant,
+        "mujoco",
+        controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0),
+        q_ref=[0.2, 0.1, 0.0],
+        q0=[0.3, 0.0, 0.0],
+        duration=2e-3,
+    )
     expected = -1e-3 * gamma * 25.0 * (np.array([0.3, 0.0, 0.0]) - np.array([0.2, 0.1, 0.0]))  # at rest: no kick
     assert np.allclose(trajectory.tau[0], expected, rtol=0, atol=1e-12)

@@ -52,13 +52,23 @@ class Recorder:
 
 
 def _model_free():
-    return ModelFree(gamma=0.75 * gamma_bound(plants.get("pendulum3"), 1e-3), kp=25.0, kd=10.0, estimator="finite_difference")
+    return ModelFree(
+        gamma=0.75 * gamma_bound(plants.get("pendulum3"), 1e-3), kp=25.0, kd=10.0, estimator="finite_difference"
+    )
 
 
 def _static_noise(engine: str, seed: int) -> np.ndarray:
     recorder = Recorder()
     tr = harness.simulate(
-        "pendulum3", engine, recorder, q_ref=STATIC_Q0, duration=0.5, q0=STATIC_Q0, noise_std=NOISE_STD, seed=seed, gravity=(0.0, 0.0, 0.0)
+        "pendulum3",
+        engine,
+        recorder,
+        q_ref=STATIC_Q0,
+        duration=0.5,
+        q0=STATIC_Q0,
+        noise_std=NOISE_STD,
+        seed=seed,
+        gravity=(0.0, 0.0, 0.0),
     )
     assert np.all(tr.q == np.array(STATIC_Q0)), f"{engine}: the plant moved; the bitwise noise check needs a static q"
     return recorder.noise(tr)
@@ -117,7 +127,11 @@ def test_engines_agree_under_identical_noise(pair, moving, ltol):
 @pytest.mark.parametrize("engine", ENGINES, ids=str)
 def test_same_seed_same_run(engine, moving):
     tr, _ = moving[engine]
-    again = harness.simulate("pendulum3", engine, _model_free(), q_ref=STEP, duration=1.0, noise_std=NOISE_STD, seed=SEED)
+    again = harness.simulate(
+        "pendulum3", engine, _model_free(), q_ref=STEP, duration=1.0, noise_std=NOISE_STD, seed=SEED
+    )
     np.testing.assert_array_equal(again.q, tr.q[: len(again.q)])
-    other = harness.simulate("pendulum3", engine, _model_free(), q_ref=STEP, duration=1.0, noise_std=NOISE_STD, seed=SEED + 1)
+    other = harness.simulate(
+        "pendulum3", engine, _model_free(), q_ref=STEP, duration=1.0, noise_std=NOISE_STD, seed=SEED + 1
+    )
     assert not np.array_equal(other.q, again.q)

@@ -127,18 +127,30 @@ def test_d_does_not_hold_for_every_gamma(engine, runs):
 @pytest.mark.parametrize("engine", ENGINES, ids=str)
 def test_e_error_under_noise_is_bounded_and_grows_with_noise(engine, runs, ltol):
     clean = _tail_error(_run(runs, engine, _model_free(CONVERGED)))
-    tails = [_tail_error(_run(runs, engine, _model_free(CONVERGED), noise_std=s, seed=NOISE_SEED)) for s in NOISE_LEVELS]
+    tails = [
+        _tail_error(_run(runs, engine, _model_free(CONVERGED), noise_std=s, seed=NOISE_SEED)) for s in NOISE_LEVELS
+    ]
     levels = [clean, *tails]
-    assert all(a < b for a, b in zip(levels, levels[1:])), f"{engine}: tail error over noise (0, {NOISE_LEVELS}): {levels}"
+    assert all(a < b for a, b in zip(levels, levels[1:])), (
+        f"{engine}: tail error over noise (0, {NOISE_LEVELS}): {levels}"
+    )
     for s, tail in zip(NOISE_LEVELS, tails):
-        assert tail - clean <= ltol.NOISE_TAIL_GAIN * s, f"{engine}: noise {s:g} rad raised the tail error by {tail - clean:.3g} rad"
+        assert tail - clean <= ltol.NOISE_TAIL_GAIN * s, (
+            f"{engine}: noise {s:g} rad raised the tail error by {tail - clean:.3g} rad"
+        )
 
 
-SMOOTHERS_CT = {"savgol-31-2": {"name": "savgol", "window": 31, "order": 2}, "kalman-1e4": {"name": "kalman", "jerk_psd": 1e4, "noise_std": 1e-3}}
+SMOOTHERS_CT = {
+    "savgol-31-2": {"name": "savgol", "window": 31, "order": 2},
+    "kalman-1e4": {"name": "kalman", "jerk_psd": 1e4, "noise_std": 1e-3},
+}
 #: Smoothers that keep model-free stable at MF_SMOOTHING_FRACTION: a lagging estimator lowers the usable gamma
 #: far below the bound (controllers.model_free; kalman(1e7) and savgol(7, 2) still settle at 0.5 of the bound
 #: without noise but not at 0.75; levant(L = 1000) diverges under noise at every fraction tried, 0.1 to 0.75).
-SMOOTHERS_MF = {"savgol-7-2": {"name": "savgol", "window": 7, "order": 2}, "kalman-1e7": {"name": "kalman", "jerk_psd": 1e7}}
+SMOOTHERS_MF = {
+    "savgol-7-2": {"name": "savgol", "window": 7, "order": 2},
+    "kalman-1e7": {"name": "kalman", "jerk_psd": 1e7},
+}
 MF_SMOOTHING_FRACTION = 0.2
 SMOOTHING_NOISE = 1e-3  # rad
 
@@ -163,7 +175,9 @@ def test_e_smoothing_in_model_free_cuts_torque_noise_not_position_noise(engine, 
 
     def noise_effect(estimator):
         clean = _run(runs, engine, _model_free(MF_SMOOTHING_FRACTION, estimator))
-        noisy = _run(runs, engine, _model_free(MF_SMOOTHING_FRACTION, estimator), noise_std=SMOOTHING_NOISE, seed=NOISE_SEED)
+        noisy = _run(
+            runs, engine, _model_free(MF_SMOOTHING_FRACTION, estimator), noise_std=SMOOTHING_NOISE, seed=NOISE_SEED
+        )
         k = int(round(TAIL / DT))
         torque_rms = float(np.sqrt(np.mean((noisy.tau[:-1] - clean.tau[:-1]) ** 2)))
         position = float(np.mean(np.abs(noisy.q[-k:] - clean.q[-k:])))
@@ -171,5 +185,9 @@ def test_e_smoothing_in_model_free_cuts_torque_noise_not_position_noise(engine, 
 
     raw_torque, raw_position = noise_effect("finite_difference")
     smooth_torque, smooth_position = noise_effect(SMOOTHERS_MF[smoother])
-    assert raw_torque > ltol.SMOOTHING_GAIN_MF_TORQUE * smooth_torque, f"{engine}: torque noise FD {raw_torque:.3g} vs {smoother} {smooth_torque:.3g} N m"
-    assert smooth_position <= ltol.SMOOTHING_POSITION_RATIO_MAX * raw_position, f"{engine}: position noise FD {raw_position:.3g} vs {smoother} {smooth_position:.3g} rad"
+    assert raw_torque > ltol.SMOOTHING_GAIN_MF_TORQUE * smooth_torque, (
+        f"{engine}: torque noise FD {raw_torque:.3g} vs {smoother} {smooth_torque:.3g} N m"
+    )
+    assert smooth_position <= ltol.SMOOTHING_POSITION_RATIO_MAX * raw_position, (
+        f"{engine}: position noise FD {raw_position:.3g} vs {smoother} {smooth_position:.3g} rad"
+    )

@@ -7,8 +7,6 @@ normalised files are now written one element per line (``plants.urdf.PYBULLET_MA
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 

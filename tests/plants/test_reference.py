@@ -7,9 +7,8 @@ the built-in plants) with finite-difference steps where a derivative is involved
 from pathlib import Path
 
 import numpy as np
-import pytest
-
 import pinocchio as pin
+import pytest
 
 import plants
 
@@ -76,13 +75,20 @@ def test_point_jacobian_and_drift_match_finite_differences(name):
     point = (0.01, -0.02, 0.05)
     q, qd = _state(plant, 3)
     jac = ref.point_jacobian(frame, q, point)
-    numeric = np.column_stack([
-        (ref.point_position(frame, q + FD_STEP * e, point) - ref.point_position(frame, q - FD_STEP * e, point)) / (2 * FD_STEP)
-        for e in np.eye(plant.n)
-    ])
+    numeric = np.column_stack(
+        [
+            (ref.point_position(frame, q + FD_STEP * e, point) - ref.point_position(frame, q - FD_STEP * e, point))
+            / (2 * FD_STEP)
+            for e in np.eye(plant.n)
+        ]
+    )
     assert np.allclose(jac, numeric, atol=FD_RTOL)
     drift = ref.point_acceleration_drift(frame, q, qd, point)
-    jdot_qd = (ref.point_jacobian(frame, q + FD_STEP * qd, point) - ref.point_jacobian(frame, q - FD_STEP * qd, point)) @ qd / (2 * FD_STEP)
+    jdot_qd = (
+        (ref.point_jacobian(frame, q + FD_STEP * qd, point) - ref.point_jacobian(frame, q - FD_STEP * qd, point))
+        @ qd
+        / (2 * FD_STEP)
+    )
     assert np.allclose(drift, jdot_qd, atol=FD_RTOL * max(np.abs(jdot_qd).max(), 1.0))
 
 

@@ -174,7 +174,15 @@ def test_wrong_joints_list(joints):
         ({"q0": (0.0, 0.0, 0.0)}, "q0 = (0.0, 0.0, 0.0) has 3 values"),
         ({"qd0": (math.inf, 0.0)}, "qd0"),
     ],
-    ids=["torque_limits_length", "torque_limit_zero", "torque_limit_nan", "torque_limits_word", "q0_nan", "q0_length", "qd0_inf"],
+    ids=[
+        "torque_limits_length",
+        "torque_limit_zero",
+        "torque_limit_nan",
+        "torque_limits_word",
+        "q0_nan",
+        "q0_length",
+        "qd0_inf",
+    ],
 )
 def test_bad_spec(kwargs, fragment):
     with pytest.raises(PlantError) as info:

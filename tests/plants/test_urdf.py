@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import harness
 import plants
 from plants import Plant, URDFError
 from plants.urdf import read_urdf
@@ -28,8 +27,15 @@ def link(name: str, mass: float | None = 1.0, inertia: str = INERTIA, extra: str
     )
 
 
-def joint(name: str, parent: str, child: str, jtype: str = "revolute", axis: str | None = "0 1 0", extra: str = "",
-          limit: str = '<limit lower="-3" upper="3" effort="50" velocity="20"/>') -> str:
+def joint(
+    name: str,
+    parent: str,
+    child: str,
+    jtype: str = "revolute",
+    axis: str | None = "0 1 0",
+    extra: str = "",
+    limit: str = '<limit lower="-3" upper="3" effort="50" velocity="20"/>',
+) -> str:
     axis_elem = f'<axis xyz="{axis}"/>' if axis is not None else ""
     return (
         f'<joint name="{name}" type="{jtype}"><origin xyz="0 0 -0.5" rpy="0 0 0"/><parent link="{parent}"/>'
@@ -45,8 +51,13 @@ def write(tmp_path: Path, *parts: str, name: str = "robot.urdf") -> Path:
 
 def two_link(**second_joint) -> tuple[str, ...]:
     """base -> (joint1) -> link1 -> (joint2, customisable) -> link2."""
-    return (link("base", None), joint("joint1", "base", "link1"), link("link1"),
-            joint("joint2", "link1", "link2", **second_joint), link("link2", 0.5))
+    return (
+        link("base", None),
+        joint("joint1", "base", "link1"),
+        link("link1"),
+        joint("joint2", "link1", "link2", **second_joint),
+        link("link2", 0.5),
+    )
 
 
 def assert_one_line_error(info, path: Path, *fragments: str) -> None:
@@ -87,54 +98,106 @@ def test_root_element_not_robot(tmp_path):
 
 # (parts of the URDF, fragments the message must contain)
 BAD = {
-    "negative_mass": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm", -1.0)), ["'arm'", "negative mass"]),
-    "non_numeric_mass": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm", "heavy")), ["'arm'", "mass"]),
+    "negative_mass": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm", -1.0)),
+        ["'arm'", "negative mass"],
+    ),
+    "non_numeric_mass": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm", "heavy")),
+        ["'arm'", "mass"],
+    ),
     "triangle_inequality": (
-        lambda: (link("base", None), joint("j", "base", "arm"),
-                 link("arm", 1.0, 'ixx="1" iyy="1" izz="3" ixy="0" ixz="0" iyz="0"')),
+        lambda: (
+            link("base", None),
+            joint("j", "base", "arm"),
+            link("arm", 1.0, 'ixx="1" iyy="1" izz="3" ixy="0" ixz="0" iyz="0"'),
+        ),
         ["'arm'", "triangle inequality"],
     ),
     "not_psd": (  # eigenvalues -1, 1, 3
-        lambda: (link("base", None), joint("j", "base", "arm"),
-                 link("arm", 1.0, 'ixx="1" iyy="1" izz="1" ixy="2" ixz="0" iyz="0"')),
+        lambda: (
+            link("base", None),
+            joint("j", "base", "arm"),
+            link("arm", 1.0, 'ixx="1" iyy="1" izz="1" ixy="2" ixz="0" iyz="0"'),
+        ),
         ["'arm'", "negative principal moment"],
     ),
     "zero_axis": (lambda: two_link(axis="0 0 0"), ["'joint2'", "zero axis"]),
     "floating_joint": (lambda: two_link(jtype="floating"), ["'joint2'", "'floating'"]),
     "planar_joint": (lambda: two_link(jtype="planar"), ["'joint2'", "'planar'"]),
-    "mimic_not_locked": (lambda: two_link(extra='<mimic joint="joint1" multiplier="1"/>'), ["'joint2'", "mimic", "locked_joints"]),
-    "coulomb_friction": (lambda: two_link(extra='<dynamics damping="0" friction="0.1"/>'),
-                         ["'joint2'", "Coulomb friction", "friction='drop'"]),
+    "mimic_not_locked": (
+        lambda: two_link(extra='<mimic joint="joint1" multiplier="1"/>'),
+        ["'joint2'", "mimic", "locked_joints"],
+    ),
+    "coulomb_friction": (
+        lambda: two_link(extra='<dynamics damping="0" friction="0.1"/>'),
+        ["'joint2'", "Coulomb friction", "friction='drop'"],
+    ),
     "negative_damping": (lambda: two_link(extra='<dynamics damping="-0.1"/>'), ["'joint2'", "negative damping"]),
     "child_of_two_joints": (
         lambda: (link("base", None), joint("j1", "base", "arm"), joint("j2", "base", "arm"), link("arm")),
         ["'arm'", "child of two joints"],
     ),
-    "undefined_link": (lambda: (link("base", None), joint("j", "base", "ghost"), link("arm")), ["'j'", "'ghost'", "not defined"]),
-    "link_defined_twice": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), link("arm")), ["'arm'", "twice"]),
-    "two_roots": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), link("stray")), ["root link", "stray"]),
+    "undefined_link": (
+        lambda: (link("base", None), joint("j", "base", "ghost"), link("arm")),
+        ["'j'", "'ghost'", "not defined"],
+    ),
+    "link_defined_twice": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), link("arm")),
+        ["'arm'", "twice"],
+    ),
+    "two_roots": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), link("stray")),
+        ["root link", "stray"],
+    ),
     # tree shapes that once ended in a bare KeyError ("simxval: error: b") or a message naming no joint
     "loop_of_two_links": (
-        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("ab", "a", "b"), joint("ba", "b", "a"),
-                 link("a"), link("b")),
+        lambda: (
+            link("base", None),
+            joint("j", "base", "arm"),
+            link("arm"),
+            joint("ab", "a", "b"),
+            joint("ba", "b", "a"),
+            link("a"),
+            link("b"),
+        ),
         ["loop", "'ab' (a -> b)", "'ba' (b -> a)", "'a'", "'b'"],
     ),
     "loop_of_three_links": (
-        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("ab", "a", "b"), joint("bc", "b", "c"),
-                 joint("ca", "c", "a"), link("a"), link("b"), link("c")),
+        lambda: (
+            link("base", None),
+            joint("j", "base", "arm"),
+            link("arm"),
+            joint("ab", "a", "b"),
+            joint("bc", "b", "c"),
+            joint("ca", "c", "a"),
+            link("a"),
+            link("b"),
+            link("c"),
+        ),
         ["loop", "'ab'", "'bc'", "'ca'", "'a', 'b', 'c'"],
     ),
     "root_is_a_child": (
         lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("back", "arm", "base")),
         ["loop", "'j' (base -> arm)", "'back' (arm -> base)", "no link is left as the root"],
     ),
-    "joint_to_itself": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("self", "arm", "arm")),
-                        ["'self'", "both parent and child"]),
-    "joint_defined_twice": (lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("j", "arm", "hand"),
-                                     link("hand")), ["'j'", "twice"]),
+    "joint_to_itself": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("self", "arm", "arm")),
+        ["'self'", "both parent and child"],
+    ),
+    "joint_defined_twice": (
+        lambda: (link("base", None), joint("j", "base", "arm"), link("arm"), joint("j", "arm", "hand"), link("hand")),
+        ["'j'", "twice"],
+    ),
     "no_links": (lambda: (), ["no <link>"]),
-    "no_moving_joint": (lambda: (link("base"), joint("j", "base", "arm", jtype="fixed"), link("arm")), ["no moving joints"]),
-    "only_massless_links_move": (lambda: (link("base"), joint("j", "base", "arm"), link("arm", None)), ["'j'", "massless"]),
+    "no_moving_joint": (
+        lambda: (link("base"), joint("j", "base", "arm", jtype="fixed"), link("arm")),
+        ["no moving joints"],
+    ),
+    "only_massless_links_move": (
+        lambda: (link("base"), joint("j", "base", "arm"), link("arm", None)),
+        ["'j'", "massless"],
+    ),
     "bad_origin": (
         lambda: (link("base", None), joint("j", "base", "arm").replace('xyz="0 0 -0.5"', 'xyz="0 0"'), link("arm")),
         ["'j'", "origin xyz"],
@@ -260,7 +323,11 @@ def test_unnormalised_axis_audit(axis_variants, engine_name, tol):
 
     unit, scaled = axis_variants
     a, b = audit(unit, engine_name, samples=10), audit(scaled, engine_name, samples=10)
-    for field, bound in (("mass_rel_err", tol.AUDIT_MASS_REL), ("bias_rel_err", tol.AUDIT_BIAS_REL), ("qdd_rel_err", tol.AUDIT_QDD_REL)):
+    for field, bound in (
+        ("mass_rel_err", tol.AUDIT_MASS_REL),
+        ("bias_rel_err", tol.AUDIT_BIAS_REL),
+        ("qdd_rel_err", tol.AUDIT_QDD_REL),
+    ):
         assert getattr(b, field) <= bound
         assert abs(getattr(a, field) - getattr(b, field)) <= bound
 
@@ -271,7 +338,9 @@ def continuous_pendulum(tmp_path_factory):
     revolute = '<joint name="joint1" type="revolute">'
     assert revolute in text
     text = text.replace(revolute, '<joint name="joint1" type="continuous">')
-    text = text.replace('<limit lower="-3.14" upper="3.14" effort="50" velocity="20"/>', '<limit effort="50" velocity="20"/>')
+    text = text.replace(
+        '<limit lower="-3.14" upper="3.14" effort="50" velocity="20"/>', '<limit effort="50" velocity="20"/>'
+    )
     path = tmp_path_factory.mktemp("continuous") / "continuous.urdf"
     path.write_text(text)
     return Plant.from_urdf(path, name="continuous")
@@ -327,13 +396,18 @@ def test_fixed_joint_mass_merged(tol):
     original = read_urdf(plant.urdf).links
     assert "sensor" not in engine_links and "tool" not in engine_links
     assert engine_links["forearm"].mass == pytest.approx(original["forearm"].mass + original["sensor"].mass, rel=1e-15)
-    assert sum(i.mass for i in engine_links.values()) == pytest.approx(sum(i.mass for i in original.values()), rel=1e-15)
+    assert sum(i.mass for i in engine_links.values()) == pytest.approx(
+        sum(i.mass for i in original.values()), rel=1e-15
+    )
     ref = plant.reference()
     rng = np.random.default_rng(1)
     for _ in range(10):
         q = rng.uniform(-np.pi, np.pi, plant.n)
         m_ref = ref.mass_matrix(q)
-        assert np.linalg.norm(_pin_mass_matrix_from_engine_urdf(plant, q) - m_ref) / np.linalg.norm(m_ref) <= tol.SAME_MODEL_REL
+        assert (
+            np.linalg.norm(_pin_mass_matrix_from_engine_urdf(plant, q) - m_ref) / np.linalg.norm(m_ref)
+            <= tol.SAME_MODEL_REL
+        )
 
 
 def test_massless_fixed_frame_kept_in_reference():

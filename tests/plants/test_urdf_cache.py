@@ -48,8 +48,12 @@ def _tamper(path: Path) -> str:
 
 def _run(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)], cwd=REPO, env={**os.environ, **env},
-        capture_output=True, text=True, timeout=300,
+        [sys.executable, "-c", textwrap.dedent(code)],
+        cwd=REPO,
+        env={**os.environ, **env},
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
 
 
@@ -95,7 +99,7 @@ def test_intact_files_are_not_rewritten(cache, tmp_path):
     paths = (plant.prepared.engine_path, plant.prepared.reference_path)
     before = [os.stat(p) for p in paths]
     for _ in range(3):
-        plant.prepared
+        _ = plant.prepared
     again = Plant.from_urdf(plant.urdf, name="again")  # another plant with the same content: same folder
     assert again.prepared.engine_path == paths[0]
     after = [os.stat(p) for p in paths]

@@ -31,8 +31,9 @@ def link(name: str, mass: float | None = 1.0, inertia: str = FULL, com: str = "0
     )
 
 
-def joint(name: str, parent: str, child: str, jtype: str = "revolute", xyz: str = "0 0 -0.5",
-          axis: str = "0 1 0") -> str:
+def joint(
+    name: str, parent: str, child: str, jtype: str = "revolute", xyz: str = "0 0 -0.5", axis: str = "0 1 0"
+) -> str:
     limit = '<limit lower="-3" upper="3" effort="50" velocity="20"/>' if jtype != "fixed" else ""
     return (
         f'<joint name="{name}" type="{jtype}"><origin xyz="{xyz}" rpy="0 0 0"/><parent link="{parent}"/>'
@@ -48,8 +49,14 @@ def write(tmp_path: Path, *parts: str) -> Path:
 
 def arm(second_link: str, *extra: str) -> tuple[str, ...]:
     """base -> (j1) upper -> (j2) <second_link's name must be 'lower'> [+ extra parts]."""
-    return (link("base", None), joint("j1", "base", "upper"), link("upper"), joint("j2", "upper", "lower"), second_link,
-            *extra)
+    return (
+        link("base", None),
+        joint("j1", "base", "upper"),
+        link("upper"),
+        joint("j2", "upper", "lower"),
+        second_link,
+        *extra,
+    )
 
 
 def refused(tmp_path: Path, *parts: str) -> str:
@@ -72,8 +79,10 @@ def test_massless_link_with_inertia(tmp_path):
 
 
 def test_massless_link_with_tiny_inertia(tmp_path):
-    message = refused(tmp_path, *arm(link("lower"), joint("tool_joint", "lower", "tool", "fixed"),
-                                     link("tool", 0.0, isotropic(1e-20))))
+    message = refused(
+        tmp_path,
+        *arm(link("lower"), joint("tool_joint", "lower", "tool", "fixed"), link("tool", 0.0, isotropic(1e-20))),
+    )
     assert "'tool'" in message and "mass 0" in message
 
 
@@ -84,15 +93,27 @@ def test_moving_point_mass_at_the_end(tmp_path):
 
 def test_moving_point_mass_in_the_middle(tmp_path):
     # its child has inertia, but the body that joint j1 moves is a point mass all the same
-    message = refused(tmp_path, link("base", None), joint("j1", "base", "upper"), link("upper", 1.0, ZERO),
-                      joint("j2", "upper", "lower"), link("lower"))
+    message = refused(
+        tmp_path,
+        link("base", None),
+        joint("j1", "base", "upper"),
+        link("upper", 1.0, ZERO),
+        joint("j2", "upper", "lower"),
+        link("lower"),
+    )
     assert "'upper'" in message and "'j1'" in message and "point mass" in message
 
 
 def test_two_welded_point_masses_make_a_rod(tmp_path):
     # judged after merging: two point masses on a fixed joint are a rod with no inertia about its axis
-    message = refused(tmp_path, *arm(link("lower", 1.0, ZERO, com="0 0 0"), joint("weld", "lower", "weight", "fixed"),
-                                     link("weight", 1.0, ZERO, com="0 0 0")))
+    message = refused(
+        tmp_path,
+        *arm(
+            link("lower", 1.0, ZERO, com="0 0 0"),
+            joint("weld", "lower", "weight", "fixed"),
+            link("weight", 1.0, ZERO, com="0 0 0"),
+        ),
+    )
     assert "'lower'" in message and "'weight' welded to it" in message and "thin rod" in message
 
 
@@ -108,8 +129,14 @@ def test_mass_below_the_floor(tmp_path, mass):
 
 
 def test_light_link_in_the_middle(tmp_path):
-    message = refused(tmp_path, link("base", None), joint("j1", "base", "upper"), link("upper", 1e-12),
-                      joint("j2", "upper", "lower"), link("lower"))
+    message = refused(
+        tmp_path,
+        link("base", None),
+        joint("j1", "base", "upper"),
+        link("upper", 1e-12),
+        joint("j2", "upper", "lower"),
+        link("lower"),
+    )
     assert "'upper'" in message and "'j1'" in message
 
 
@@ -126,8 +153,10 @@ def audit_everywhere(plant, engine_name, tol) -> None:
 
 @pytest.mark.engines
 def test_point_mass_welded_to_a_body_with_inertia(tmp_path, engine_name, tol):
-    path = write(tmp_path, *arm(link("lower"), joint("weld", "lower", "weight", "fixed", xyz="0.05 0 -0.4"),
-                                link("weight", 0.3, ZERO)))
+    path = write(
+        tmp_path,
+        *arm(link("lower"), joint("weld", "lower", "weight", "fixed", xyz="0.05 0 -0.4"), link("weight", 0.3, ZERO)),
+    )
     plant = Plant.from_urdf(path)
     assert "weight" not in read_urdf(plant.prepared.engine_path).links
     audit_everywhere(plant, engine_name, tol)
@@ -143,17 +172,28 @@ def test_light_link_welded_to_a_heavy_one(tmp_path, engine_name, tol):
 def test_bodies_at_the_floors(tmp_path, engine_name, tol):
     # a moving body of exactly MIN_BODY_MASS and MIN_PRINCIPAL_INERTIA (with a heavy child, so M(q) stays
     # well conditioned) loads in every engine, MuJoCo included, and matches Pinocchio
-    path = write(tmp_path, link("base", None), joint("j1", "base", "upper"),
-                 link("upper", MIN_BODY_MASS, isotropic(MIN_PRINCIPAL_INERTIA)),
-                 joint("j2", "upper", "lower", axis="1 0 0"), link("lower"))
+    path = write(
+        tmp_path,
+        link("base", None),
+        joint("j1", "base", "upper"),
+        link("upper", MIN_BODY_MASS, isotropic(MIN_PRINCIPAL_INERTIA)),
+        joint("j2", "upper", "lower", axis="1 0 0"),
+        link("lower"),
+    )
     audit_everywhere(Plant.from_urdf(path), engine_name, tol)
 
 
 @pytest.mark.engines
 def test_massless_moving_link_gets_the_placeholder(tmp_path, engine_name, tol):
     # a two-axis joint written as two joints with a massless link between them: the harness's placeholder
-    path = write(tmp_path, link("base", None), joint("yaw", "base", "gimbal", axis="0 0 1"), link("gimbal", None),
-                 joint("pitch", "gimbal", "arm", xyz="0 0 0"), link("arm"))
+    path = write(
+        tmp_path,
+        link("base", None),
+        joint("yaw", "base", "gimbal", axis="0 0 1"),
+        link("gimbal", None),
+        joint("pitch", "gimbal", "arm", xyz="0 0 0"),
+        link("arm"),
+    )
     plant = Plant.from_urdf(path)
     assert any("massless moving link 'gimbal'" in change for change in plant.prepared.changes)
     gimbal = read_urdf(plant.prepared.engine_path).links["gimbal"]
@@ -169,8 +209,14 @@ def test_placeholder_clears_the_floors():
 @pytest.mark.engines
 def test_degenerate_root_is_replaced_for_the_engines(tmp_path, engine_name, tol):
     # a heavy base with a numerically zero tensor: MuJoCo refused the root (static, but its tensor is checked)
-    path = write(tmp_path, link("base", 5.0, isotropic(1e-16)), joint("j1", "base", "upper"), link("upper"),
-                 joint("j2", "upper", "lower"), link("lower"))
+    path = write(
+        tmp_path,
+        link("base", 5.0, isotropic(1e-16)),
+        joint("j1", "base", "upper"),
+        link("upper"),
+        joint("j2", "upper", "lower"),
+        link("lower"),
+    )
     plant = Plant.from_urdf(path)
     assert any("root link 'base'" in change and "welded to the world" in change for change in plant.prepared.changes)
     audit_everywhere(plant, engine_name, tol)

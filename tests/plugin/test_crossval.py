@@ -11,11 +11,12 @@ import math
 
 import numpy as np
 import pytest
+from damped_engine import register as register_damped
+from damped_engine import unregister as unregister_damped
 
 import controllers
 import harness
 import plants
-from damped_engine import register as register_damped, unregister as unregister_damped
 from harness.crossval import CrossValidation, CrossValidationError
 from harness.engines import CAP_PIN_POINT, get_engine_class, register_engine, unregister_engine
 from harness.metrics import Tolerances

@@ -19,11 +19,11 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import pytest
+from stopping import Gate
 
 import controllers
 import harness
 from controllers.pd import PD
-from stopping import Gate
 
 #: The simulators under test, as a TOML array.
 ENGINES_TOML = json.dumps(harness.engine_names(builtin_only=True))
@@ -92,10 +92,12 @@ def gate_plugin_dir(tmp_path_factory) -> Path:
     info = folder / "simxval_test_gate-0.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: simxval-test-gate\nVersion: 0\n")
-    (info / "entry_points.txt").write_text(textwrap.dedent("""
+    (info / "entry_points.txt").write_text(
+        textwrap.dedent("""
         [simxval.controllers]
         test_gate = gate_plugin:GatedPD
-    """))
+    """)
+    )
     return folder
 
 

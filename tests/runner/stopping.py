@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Iterator
 
 import pytest
+from gate_plugin import GATE_ENV, GatedPD
 
 import controllers
-from gate_plugin import GATE_ENV, GatedPD
 
 #: This folder, where gate_plugin.py lives (importable in subprocesses through PYTHONPATH).
 RUNNER_TESTS = Path(__file__).resolve().parent
@@ -85,7 +85,8 @@ class Gate:
             if proc is not None and proc.poll() is not None:
                 out, err = proc.communicate()
                 raise AssertionError(
-                    f"the run ended (code {proc.returncode}) before {count} cases reached the gate:\n{out}\n{err}")
+                    f"the run ended (code {proc.returncode}) before {count} cases reached the gate:\n{out}\n{err}"
+                )
             if time.monotonic() > end:
                 raise AssertionError(f"{count} cases did not reach the gate in {EVENT_DEADLINE:g} s: {self.blocked()}")
             time.sleep(0.02)

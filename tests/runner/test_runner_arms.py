@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,8 +37,12 @@ HIGH_RUN = 1.0  # s
 #: At 0.95 x high a 1 s run ends below this fraction of the step [0.20 pendulum3 scalar-ideal .. 0.04 kinova].
 CONVERGED = 0.25
 
-WINDOWS = [(plant, shape, estimator) for plant, shapes in (("pendulum3", (None, "inertia")), ("kinova", ("inertia",)))
-           for shape in shapes for estimator in ("ideal", "finite_difference")]
+WINDOWS = [
+    (plant, shape, estimator)
+    for plant, shapes in (("pendulum3", (None, "inertia")), ("kinova", ("inertia",)))
+    for shape in shapes
+    for estimator in ("ideal", "finite_difference")
+]
 
 
 def _id(value):
@@ -54,8 +57,9 @@ def _run(plant: plants.Plant, gamma, estimator: str, duration: float, engine: st
     controller = ModelFree(gamma, KP, KD, estimator=estimator, u0=plant.reference().gravity(q0))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GammaWarning)
-        return harness.simulate(start, engine, controller, q_ref=target, duration=duration, dt=DT,
-                                control_dt=CONTROL_DT)
+        return harness.simulate(
+            start, engine, controller, q_ref=target, duration=duration, dt=DT, control_dt=CONTROL_DT
+        )
 
 
 def _loop(plant, shape, estimator):
@@ -144,8 +148,12 @@ def test_the_kinova_urdf_with_package_dirs_tracks_on_every_engine(tmp_path):
     scenario = builtin.scenarios[0]
     kinova = plants.get("kinova")
     text = KINOVA_URDF.format(
-        engines=json.dumps(ENGINES), urdf=share / "example-robot-data/robots/kinova_description/robots/kinova.urdf",
-        share=share, q0=json.dumps(list(kinova.q0)), target=json.dumps(scenario["target"]))
+        engines=json.dumps(ENGINES),
+        urdf=share / "example-robot-data/robots/kinova_description/robots/kinova.urdf",
+        share=share,
+        q0=json.dumps(list(kinova.q0)),
+        target=json.dumps(scenario["target"]),
+    )
     experiment = parse(text, source="kinova_urdf.toml", base_dir=tmp_path)
     cases = experiment.cases()
     assert not gamma_warnings(cases, experiment.plants())
@@ -160,8 +168,9 @@ def test_the_kinova_urdf_with_package_dirs_tracks_on_every_engine(tmp_path):
     assert verdicts["engine_independent"].all() and (verdicts["worst_q_dev"] <= 1e-8).all()  # measured 1.1e-15 rad
     # the gain is the best of the inertia shape at the target, the same as the built-in file's plant = "kinova"
     gamma = np.asarray(cases[0].controller.params["gamma"])
-    expected = closed_loop(kinova, 1e-3, kp=KP, kd=KD, estimator="finite_difference", shape="inertia",
-                           q=scenario["target"])
+    expected = closed_loop(
+        kinova, 1e-3, kp=KP, kd=KD, estimator="finite_difference", shape="inertia", q=scenario["target"]
+    )
     assert np.allclose(gamma, expected.gain(expected.best()), rtol=1e-9)
 
 
@@ -243,9 +252,11 @@ def test_stable_but_not_tracking_shows_as_such(tmp_path):
     # pendulum2, 0.3 rad step, 3 s, tracked = within 1e-3 rad from 2.4 s on (the defaults). Predicted settling of the
     # linearised loop: 9.9 s at 0.05 x gamma_bound (stable: rho = 0.99957), 1.9 s at 0.5 x
     text = GAINS.format(engines=json.dumps(ENGINES[:1]))
-    for old, new in (("duration = 1.5\ntracking_error = 1e-2", "duration = 3.0"),
-                     ("gamma = [90.0, 12.0]", "gamma_fraction = 0.05"),
-                     ("gamma = [[90.0, 10.0], [10.0, 12.0]]", "gamma_fraction = 0.5")):
+    for old, new in (
+        ("duration = 1.5\ntracking_error = 1e-2", "duration = 3.0"),
+        ("gamma = [90.0, 12.0]", "gamma_fraction = 0.05"),
+        ("gamma = [[90.0, 10.0], [10.0, 12.0]]", "gamma_fraction = 0.5"),
+    ):
         text = text.replace(old, new)
     experiment = parse(text, source="gains.toml")
     run_experiment(experiment, tmp_path, executor="serial", progress=False, report=False)

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from stopping import EVENT_DEADLINE, console_script, descendants, wait_until_gone
 
 from harness.executors import DASK_CONNECT_TIMEOUT_S, DASK_NO_WORKERS_GRACE_ENV
-from stopping import EVENT_DEADLINE, console_script, descendants, wait_until_gone
 
 pytestmark = pytest.mark.engines
 
@@ -77,13 +77,25 @@ def sweep_file(tmp_path) -> Path:
 
 
 def _start(sweep_file: Path, out: Path, gate, *extra: str, grace: float | None = None) -> subprocess.Popen:
-    argv = [*console_script(), "run", str(sweep_file), "--out", str(out), "--executor", "dask",
-            "--workers", str(WORKERS), "--no-progress", *extra]
+    argv = [
+        *console_script(),
+        "run",
+        str(sweep_file),
+        "--out",
+        str(out),
+        "--executor",
+        "dask",
+        "--workers",
+        str(WORKERS),
+        "--no-progress",
+        *extra,
+    ]
     env = gate.env()
     if grace is not None:
         env[DASK_NO_WORKERS_GRACE_ENV] = str(grace)
-    return subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    return subprocess.Popen(
+        argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
 
 
 def _finish(proc: subprocess.Popen, deadline: float) -> subprocess.CompletedProcess:
@@ -140,19 +152,51 @@ def external_cluster(tmp_path, gate):
     scheduler_file = tmp_path / "scheduler.json"
     dask = [str(Path(console_script()[0]).with_name("dask"))]
     env = gate.env()
-    started = [subprocess.Popen([*dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                 "--scheduler-file", str(scheduler_file)], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    started = [
+        subprocess.Popen(
+            [
+                *dask,
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(scheduler_file),
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+    ]
     try:
         end = time.monotonic() + EVENT_DEADLINE
         while not scheduler_file.exists():
             assert started[0].poll() is None and time.monotonic() < end, "the dask scheduler did not start"
             time.sleep(0.05)
         for _ in range(WORKERS):
-            started.append(subprocess.Popen(
-                [*dask, "worker", "--scheduler-file", str(scheduler_file), "--nthreads", "1", "--no-nanny",
-                 "--no-dashboard", "--preload", "harness.executors"],
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+            started.append(
+                subprocess.Popen(
+                    [
+                        *dask,
+                        "worker",
+                        "--scheduler-file",
+                        str(scheduler_file),
+                        "--nthreads",
+                        "1",
+                        "--no-nanny",
+                        "--no-dashboard",
+                        "--preload",
+                        "harness.executors",
+                    ],
+                    env=env,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    start_new_session=True,
+                )
+            )
         with distributed.Client(scheduler_file=str(scheduler_file), timeout=EVENT_DEADLINE) as client:
             client.wait_for_workers(WORKERS, timeout=EVENT_DEADLINE)
             address = client.scheduler.address
@@ -201,14 +245,27 @@ def test_unreachable_scheduler_is_one_line(tmp_path, cli, write_experiment):
     with socket.socket() as probe:  # a port nobody listens on
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    path = write_experiment(SWEEP[:SWEEP.index('[[controller]]\nlabel = "gate"')])
-    code, out, err = cli(["run", path, "--out", tmp_path / "out", "--executor", "dask",
-                          "--address", f"tcp://127.0.0.1:{port}", "--no-progress"])
+    path = write_experiment(SWEEP[: SWEEP.index('[[controller]]\nlabel = "gate"')])
+    code, out, err = cli(
+        [
+            "run",
+            path,
+            "--out",
+            tmp_path / "out",
+            "--executor",
+            "dask",
+            "--address",
+            f"tcp://127.0.0.1:{port}",
+            "--no-progress",
+        ]
+    )
     assert code == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert lines[0].startswith(f"simxval: error: cannot reach a Dask scheduler at --address 'tcp://127.0.0.1:{port}' "
-                               f"within {DASK_CONNECT_TIMEOUT_S:g} s")
+    assert lines[0].startswith(
+        f"simxval: error: cannot reach a Dask scheduler at --address 'tcp://127.0.0.1:{port}' "
+        f"within {DASK_CONNECT_TIMEOUT_S:g} s"
+    )
     assert "leave --address out for a local cluster" in lines[0]
 
 

@@ -74,5 +74,8 @@ def test_seeds_differ(runs):
     """The two seeds give different noise, so the identity above is not vacuous."""
     cases = pd.read_parquet(runs["serial"] / "cases.parquet")
     for engine, rows in cases.groupby("engine"):
-        q = [pd.read_parquet(runs["serial"] / "cases" / c / "trajectory.parquet")["q"].to_numpy() for c in rows["case_id"]]
+        q = [
+            pd.read_parquet(runs["serial"] / "cases" / c / "trajectory.parquet")["q"].to_numpy()
+            for c in rows["case_id"]
+        ]
         assert len(q) == 2 and not np.array_equal(q[0], q[1]), engine

@@ -85,11 +85,14 @@ def test_tracking_keys_are_part_of_the_case(line):
     assert (tracking.error, tracking.time) == ((1e-4, None) if "error" in line else (TRACKING_ERROR, 0.5))
 
 
-@pytest.mark.parametrize("line, fragment", [
-    ("tracking_error = 0.0", "tracking_error = 0.0 must be a finite number > 0"),
-    ("tracking_time = -1.0", "tracking_time = -1.0 must be a finite number >= 0"),
-    ('tracking_error = "tight"', "should be integer/float"),
-])
+@pytest.mark.parametrize(
+    "line, fragment",
+    [
+        ("tracking_error = 0.0", "tracking_error = 0.0 must be a finite number > 0"),
+        ("tracking_time = -1.0", "tracking_time = -1.0 must be a finite number >= 0"),
+        ('tracking_error = "tight"', "should be integer/float"),
+    ],
+)
 def test_bad_tracking_keys_are_one_line_errors(line, fragment):
     expect_error(edit("duration = 1.0", f"duration = 1.0\n{line}"), fragment)
 
@@ -112,8 +115,9 @@ def test_an_explicit_u0_passes_through():
 
 
 def _loop(shape, estimator="finite_difference", target=(0.2, 0.1, 0.0)):
-    return controllers.closed_loop(plants.get("pendulum3"), 1e-3, kp=25.0, kd=10.0, estimator=estimator, shape=shape,
-                                   q=list(target))
+    return controllers.closed_loop(
+        plants.get("pendulum3"), 1e-3, kp=25.0, kd=10.0, estimator=estimator, shape=shape, q=list(target)
+    )
 
 
 def test_inertia_shape_with_gamma_fraction_is_a_fraction_of_its_window():
@@ -141,8 +145,10 @@ def test_a_shape_with_a_number_gamma_is_its_scale():
 
 
 def test_gamma_shape_can_be_a_grid():
-    text = edit("params = { kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }",
-                'params = { kp = 25.0, kd = 10.0, gamma = "best" }\ngrid = { gamma_shape = ["scalar", "inertia"] }')
+    text = edit(
+        "params = { kp = 25.0, kd = 10.0, gamma_fraction = 0.5 }",
+        'params = { kp = 25.0, kd = 10.0, gamma = "best" }\ngrid = { gamma_shape = ["scalar", "inertia"] }',
+    )
     found = {case.controller.grid_point["gamma_shape"]: case.controller.params["gamma"] for case in cases(text)}
     assert isinstance(found["scalar"], float) and len(found["inertia"]) == 3
 
@@ -153,29 +159,36 @@ def test_resolve_controller_keeps_the_old_call_working():
     assert params == {"kp": 25.0, "kd": 10.0, "gamma": 0.25 * controllers.gamma_bound(plant, 1e-3)} and knowledge == {}
 
 
-@pytest.mark.parametrize("params, fragments", [
-    ('gamma_fraction = 0.5, gamma_shape = "diagonal"', ["gamma_shape = 'diagonal'", "'scalar', 'inertia'"]),
-    ('gamma_fraction = 0.5, u0 = "zero"', ["u0 = 'zero'", '"gravity"']),
-    ('gamma = "fastest"', ["gamma = 'fastest'", '"best"']),
-    ("gamma_fraction = 0.5, gamma = 3.0", ["give gamma or gamma_fraction, not both"]),
-])
+@pytest.mark.parametrize(
+    "params, fragments",
+    [
+        ('gamma_fraction = 0.5, gamma_shape = "diagonal"', ["gamma_shape = 'diagonal'", "'scalar', 'inertia'"]),
+        ('gamma_fraction = 0.5, u0 = "zero"', ["u0 = 'zero'", '"gravity"']),
+        ('gamma = "fastest"', ["gamma = 'fastest'", '"best"']),
+        ("gamma_fraction = 0.5, gamma = 3.0", ["give gamma or gamma_fraction, not both"]),
+    ],
+)
 def test_bad_shaped_gains_are_one_line_errors_when_parsed(params, fragments):
     with pytest.raises(ExperimentError) as info:
         parse(edit("gamma_fraction = 0.5 }", params + " }"), source="keys.toml")
     assert "\n" not in str(info.value) and all(f in str(info.value) for f in fragments), str(info.value)
 
 
-@pytest.mark.parametrize("params, fragments", [
-    ('gamma = "best", estimator = "levant"', ["controller 'mf'", "estimator 'levant' is a nonlinear"]),
-    ('gamma = "best", gamma_shape = [1.0, 2.0]', ["controller 'mf'", r"shape has shape (2,)"]),
-])
+@pytest.mark.parametrize(
+    "params, fragments",
+    [
+        ('gamma = "best", estimator = "levant"', ["controller 'mf'", "estimator 'levant' is a nonlinear"]),
+        ('gamma = "best", gamma_shape = [1.0, 2.0]', ["controller 'mf'", r"shape has shape (2,)"]),
+    ],
+)
 def test_shaped_gains_that_cannot_be_predicted_fail_at_expansion(params, fragments):
     expect_error(edit("gamma_fraction = 0.5 }", params + " }"), "scenario 's'", *fragments)
 
 
 def test_a_shape_on_the_kinova_with_no_scalar_window_names_it():
-    text = edit('plant = "pendulum3"\ntarget = [0.2, 0.1, 0.0]',
-                'plant = "kinova"\ntarget = [0.0, 2.9, 1.3, -2.07, 1.4, 0.0]')
+    text = edit(
+        'plant = "pendulum3"\ntarget = [0.2, 0.1, 0.0]', 'plant = "kinova"\ntarget = [0.0, 2.9, 1.3, -2.07, 1.4, 0.0]'
+    )
     expect_error(edit("gamma_fraction = 0.5 }", 'gamma = "best" }', text), "no gain of this shape is stable")
 
 
@@ -210,14 +223,21 @@ def test_a_urdf_with_meshes_and_no_package_dirs_says_what_to_give(tmp_path):
 
 def test_a_missing_package_dir_is_named(tmp_path):
     urdf = _robots() / "kinova_description" / "robots" / "kinova.urdf"
-    expect_error(_urdf_scenario(urdf, 'package_dirs = ["nowhere"]'), "package_dirs", "nowhere", "is not a folder",
-                 tmp_path=tmp_path)
+    expect_error(
+        _urdf_scenario(urdf, 'package_dirs = ["nowhere"]'),
+        "package_dirs",
+        "nowhere",
+        "is not a folder",
+        tmp_path=tmp_path,
+    )
 
 
 def test_locked_joints_weld_the_panda_fingers(tmp_path):
     urdf = _robots() / "panda_description" / "urdf" / "panda.urdf"
-    extra = (f'package_dirs = ["{example_robot_data_dir()}"]\n'
-             "locked_joints = { panda_finger_joint1 = 0.0, panda_finger_joint2 = 0.0 }")
+    extra = (
+        f'package_dirs = ["{example_robot_data_dir()}"]\n'
+        "locked_joints = { panda_finger_joint1 = 0.0, panda_finger_joint2 = 0.0 }"
+    )
     experiment = parse(_urdf_scenario(urdf, extra, target=[0.0] * 7), source="keys.toml", base_dir=tmp_path)
     plant = experiment.plants()["s"]
     assert plant.n == 7 and dict(plant.locked_joints) == {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
@@ -236,22 +256,28 @@ def test_friction_drop_loads_a_urdf_with_coulomb_friction(tmp_path):
     assert experiment.cases()[0].scenario.plant == "z1 (urdf)"
 
 
-@pytest.mark.parametrize("line, fragments", [
-    ('package_dirs = ["x"]', ["scenario[0].package_dirs is an option of urdf"]),
-    ("locked_joints = { a = 0.0 }", ["scenario[0].locked_joints is an option of urdf"]),
-    ('friction = "drop"', ["scenario[0].friction is an option of urdf"]),
-])
+@pytest.mark.parametrize(
+    "line, fragments",
+    [
+        ('package_dirs = ["x"]', ["scenario[0].package_dirs is an option of urdf"]),
+        ("locked_joints = { a = 0.0 }", ["scenario[0].locked_joints is an option of urdf"]),
+        ('friction = "drop"', ["scenario[0].friction is an option of urdf"]),
+    ],
+)
 def test_urdf_options_on_a_registered_plant_are_refused(line, fragments):
     with pytest.raises(ExperimentError) as info:
         parse(edit("duration = 1.0", f"duration = 1.0\n{line}"), source="keys.toml")
     assert all(f in str(info.value) for f in fragments), str(info.value)
 
 
-@pytest.mark.parametrize("line, fragment", [
-    ('friction = "keep"', "friction = 'keep'"),
-    ("locked_joints = { j = true }", "locked_joints.j = True must be a finite number"),
-    ("package_dirs = [1]", "package_dirs = [1] must be a list of folder paths"),
-])
+@pytest.mark.parametrize(
+    "line, fragment",
+    [
+        ('friction = "keep"', "friction = 'keep'"),
+        ("locked_joints = { j = true }", "locked_joints.j = True must be a finite number"),
+        ("package_dirs = [1]", "package_dirs = [1] must be a list of folder paths"),
+    ],
+)
 def test_bad_urdf_options_are_one_line_errors(tmp_path, line, fragment):
     urdf = _robots() / "kinova_description" / "robots" / "kinova.urdf"
     with pytest.raises(ExperimentError, match="^keys.toml") as info:

@@ -162,12 +162,21 @@ def test_builtin_experiments_parse():
 
 INVALID = {
     "unknown top-level key": (BASE + "\n[bogus]\nx = 1\n", ["'bogus'", "experiment, tolerances, scenario, controller"]),
-    "unknown experiment key": (edit('name = "base"', 'name = "base"\ncolour = "red"'), ["experiment.colour", "valid keys"]),
+    "unknown experiment key": (
+        edit('name = "base"', 'name = "base"\ncolour = "red"'),
+        ["experiment.colour", "valid keys"],
+    ),
     "unknown scenario key": (edit("duration = 0.2", "duration = 0.2\nspeed = 2"), ["scenario[0].speed", "duration"]),
     "unknown controller key": (BASE + "gains = 1\n", ["controller[0].gains", "params"]),
     "unknown tolerance key": (edit("q_max_dev = 1e-8", "q_max = 1e-8"), ["tolerances.q_max", "q_max_dev"]),
-    "unknown scenario tolerance key": (edit("duration = 0.2", "duration = 0.2\ntolerances = { rel = 1 }"), ["scenario[0].tolerances.rel"]),
-    "duration is a string": (edit("duration = 0.2", 'duration = "5"'), ["scenario[0].duration", "'5'", "integer/float"]),
+    "unknown scenario tolerance key": (
+        edit("duration = 0.2", "duration = 0.2\ntolerances = { rel = 1 }"),
+        ["scenario[0].tolerances.rel"],
+    ),
+    "duration is a string": (
+        edit("duration = 0.2", 'duration = "5"'),
+        ["scenario[0].duration", "'5'", "integer/float"],
+    ),
     "duration is a bool": (edit("duration = 0.2", "duration = true"), ["scenario[0].duration", "True"]),
     "engines is a string": (edit('engines = ["mujoco"]', 'engines = "mujoco"'), ["experiment.engines", "array"]),
     "params is a list": (edit("params = {", "params = [1]\nxparams = {"), ["controller[0].params", "table"]),
@@ -177,27 +186,60 @@ INVALID = {
     "missing target": (edit("target = [0.3]", ""), ["scenario[0]", "'target'"]),
     "missing controller label": (edit('label = "mf"', ""), ["controller[0]", "'label'"]),
     "missing controller type": (edit('type = "model_free"', ""), ["controller[0]", "'type'"]),
-    "no scenario": (BASE.split("[[scenario]]")[0] + "[[controller]]" + BASE.split("[[controller]]")[1], ["[[scenario]]"]),
+    "no scenario": (
+        BASE.split("[[scenario]]")[0] + "[[controller]]" + BASE.split("[[controller]]")[1],
+        ["[[scenario]]"],
+    ),
     "no controller": (BASE.split("[[controller]]")[0], ["[[controller]]"]),
-    "duplicate scenario name": (edit("[[controller]]", SECOND_SCENARIO + "\n[[controller]]"), ["scenario name 's' is used twice"]),
+    "duplicate scenario name": (
+        edit("[[controller]]", SECOND_SCENARIO + "\n[[controller]]"),
+        ["scenario name 's' is used twice"],
+    ),
     "duplicate controller label": (BASE + SECOND_CONTROLLER, ["controller label 'mf' is used twice"]),
-    "unknown plant": (edit('plant = "pendulum1"', 'plant = "pendulum9"'), ["scenario[0].plant", "'pendulum9'", "pendulum1"]),
-    "unknown engine": (edit('engines = ["mujoco"]', 'engines = ["mujoco", "gazebo"]'), ["experiment.engines", "'gazebo'", "mujoco"]),
-    "unknown controller type": (edit('type = "model_free"', 'type = "lqr"'), ["controller[0].type", "'lqr'", "model_free"]),
-    "unknown scenario reference": (BASE + 'scenarios = ["step"]\n', ["controller[0].scenarios", "'step'", "scenarios: s"]),
-    "bad estimator": (edit('estimator = "finite_difference"', 'estimator = "magic"'), ["controller[0] (mf)", "'magic'", "finite_difference"]),
-    "unknown controller param": (edit("kd = 10.0,", "kd = 10.0, ki = 1.0,"), ["controller[0] (mf)", "ki", "valid params"]),
+    "unknown plant": (
+        edit('plant = "pendulum1"', 'plant = "pendulum9"'),
+        ["scenario[0].plant", "'pendulum9'", "pendulum1"],
+    ),
+    "unknown engine": (
+        edit('engines = ["mujoco"]', 'engines = ["mujoco", "gazebo"]'),
+        ["experiment.engines", "'gazebo'", "mujoco"],
+    ),
+    "unknown controller type": (
+        edit('type = "model_free"', 'type = "lqr"'),
+        ["controller[0].type", "'lqr'", "model_free"],
+    ),
+    "unknown scenario reference": (
+        BASE + 'scenarios = ["step"]\n',
+        ["controller[0].scenarios", "'step'", "scenarios: s"],
+    ),
+    "bad estimator": (
+        edit('estimator = "finite_difference"', 'estimator = "magic"'),
+        ["controller[0] (mf)", "'magic'", "finite_difference"],
+    ),
+    "unknown controller param": (
+        edit("kd = 10.0,", "kd = 10.0, ki = 1.0,"),
+        ["controller[0] (mf)", "ki", "valid params"],
+    ),
     "missing controller param": (edit("gamma_fraction = 0.5, ", ""), ["controller[0] (mf)", "gamma"]),
     "negative gain": (edit("kp = 25.0", "kp = -25.0"), ["controller[0] (mf)", "kp"]),
     "grid value not a list": (BASE + "grid = { kp = 5.0 }\n", ["controller[0].grid.kp", "non-empty list"]),
-    "control_dt not a multiple of dt": (edit("control_dt = 1e-3", "control_dt = 2.5e-3"), ["scenario[0]", "control_dt = 0.0025", "dt = 0.001"]),
+    "control_dt not a multiple of dt": (
+        edit("control_dt = 1e-3", "control_dt = 2.5e-3"),
+        ["scenario[0]", "control_dt = 0.0025", "dt = 0.001"],
+    ),
     "control_dt below dt": (edit("control_dt = 1e-3", "control_dt = 5e-4"), ["scenario[0]", "control_dt"]),
     "zero duration": (edit("duration = 0.2", "duration = 0.0"), ["scenario[0].duration", "> 0"]),
     "negative duration": (edit("duration = 0.2", "duration = -1.0"), ["scenario[0].duration", "> 0"]),
     "infinite duration": (edit("duration = 0.2", "duration = inf"), ["scenario[0].duration"]),
     "negative dt": (edit("dt = 1e-3", "dt = -1e-3"), ["scenario[0].dt"]),
-    "torque_limits bogus": (edit("duration = 0.2", 'duration = 0.2\ntorque_limits = "bogus"'), ["scenario[0].torque_limits", "'bogus'", '"plant"']),
-    "torque_limits grid with bogus": (edit("duration = 0.2", 'duration = 0.2\ntorque_limits = ["none", "max"]'), ["scenario[0].torque_limits", "'max'"]),
+    "torque_limits bogus": (
+        edit("duration = 0.2", 'duration = 0.2\ntorque_limits = "bogus"'),
+        ["scenario[0].torque_limits", "'bogus'", '"plant"'],
+    ),
+    "torque_limits grid with bogus": (
+        edit("duration = 0.2", 'duration = 0.2\ntorque_limits = ["none", "max"]'),
+        ["scenario[0].torque_limits", "'max'"],
+    ),
     "empty seeds": (edit("seeds = [0]", "seeds = []"), ["experiment.seeds"]),
     "fractional seed": (edit("seeds = [0]", "seeds = [0.5]"), ["experiment.seeds", "integers"]),
     "invalid TOML": (edit("target = [0.3]", "target = [0.3"), ["not valid TOML"]),
@@ -211,7 +253,10 @@ def test_invalid_file_raises_naming_file_and_key(text, fragments):
 
 AT_CASES = {
     "nan in q0": (edit("target = [0.3]", "target = [0.3]\nq0 = [nan]"), ["scenario 's'", "q0", "finite"]),
-    "q0 of the wrong length": (edit("target = [0.3]", "target = [0.3]\nq0 = [0.0, 0.0]"), ["scenario 's'", "q0", "1 finite"]),
+    "q0 of the wrong length": (
+        edit("target = [0.3]", "target = [0.3]\nq0 = [0.0, 0.0]"),
+        ["scenario 's'", "q0", "1 finite"],
+    ),
     "nan in target": (edit("target = [0.3]", "target = [nan]"), ["scenario 's'", "target"]),
     "target of the wrong length": (edit("target = [0.3]", "target = [0.3, 0.0]"), ["scenario 's'", "target"]),
     "neither plant nor urdf": (edit('plant = "pendulum1"', ""), ["scenario 's'", "plant", "urdf"]),
@@ -297,7 +342,9 @@ def test_ids_are_stable_across_processes(engines_toml):
         "cases = parse(sys.stdin.read(), source='grid.toml').cases()\n"
         "print(json.dumps([[c.case_id, c.group_id] for c in cases]))\n"
     )
-    done = subprocess.run([sys.executable, "-c", script], input=text, capture_output=True, text=True, timeout=60, check=True)
+    done = subprocess.run(
+        [sys.executable, "-c", script], input=text, capture_output=True, text=True, timeout=60, check=True
+    )
     here = [[c.case_id, c.group_id] for c in parse(text, source="grid.toml").cases()]
     assert json.loads(done.stdout) == here
 
@@ -339,16 +386,24 @@ def test_narrowing_engines_keeps_ids(engines_toml):
 # ---- bugs found while writing these tests, fixed since (each test failed before its fix)
 
 
-@pytest.mark.parametrize("old, new", [('engines = ["mujoco"]', 'engines = ["mujoco", "mujoco"]'), ("seeds = [0]", "seeds = [0, 0]")], ids=["engines", "seeds"])
+@pytest.mark.parametrize(
+    "old, new",
+    [('engines = ["mujoco"]', 'engines = ["mujoco", "mujoco"]'), ("seeds = [0]", "seeds = [0, 0]")],
+    ids=["engines", "seeds"],
+)
 def test_duplicates_are_refused(old, new):
     expect_error(edit(old, new), at_cases=True)
 
 
-@pytest.mark.parametrize("old, new", [
-    ("duration = 0.2", "duration = 0.2\nnoise_std = []"),
-    ("duration = 0.2", "duration = 0.2\ntorque_limits = []"),
-    ('engines = ["mujoco"]', "engines = []"),
-], ids=["noise_std", "torque_limits", "engines"])
+@pytest.mark.parametrize(
+    "old, new",
+    [
+        ("duration = 0.2", "duration = 0.2\nnoise_std = []"),
+        ("duration = 0.2", "duration = 0.2\ntorque_limits = []"),
+        ('engines = ["mujoco"]', "engines = []"),
+    ],
+    ids=["noise_std", "torque_limits", "engines"],
+)
 def test_empty_grids_are_refused(old, new):
     expect_error(edit(old, new), at_cases=True)
 

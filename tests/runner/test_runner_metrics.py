@@ -43,8 +43,18 @@ def trajectory(t, q, q_ref, tau=None, tau_cmd=None, *, status="ok", engine="synt
     tau[-1] = np.nan
     tau_cmd = tau.copy() if tau_cmd is None else np.asarray(tau_cmd, dtype=float).reshape(q.shape).copy()
     tau_cmd[-1] = np.nan
-    return Trajectory(plant="synthetic", engine=engine, joints=tuple(f"joint{i + 1}" for i in range(n)),
-                      t=np.asarray(t, dtype=float), q=q, qd=np.zeros_like(q), q_ref=q_ref, tau_cmd=tau_cmd, tau=tau, status=status)
+    return Trajectory(
+        plant="synthetic",
+        engine=engine,
+        joints=tuple(f"joint{i + 1}" for i in range(n)),
+        t=np.asarray(t, dtype=float),
+        q=q,
+        qd=np.zeros_like(q),
+        q_ref=q_ref,
+        tau_cmd=tau_cmd,
+        tau=tau,
+        status=status,
+    )
 
 
 def grid(duration: float) -> np.ndarray:
@@ -81,7 +91,9 @@ def test_second_order_overshoot(zeta):
     t = grid(3.0)
     y = 0.1 + 0.4 * second_order(t, zeta, wn)
     m = step_metrics(t, y, 0.1, 0.5)
-    assert m["overshoot_pct"] == pytest.approx(100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), abs=TOL["overshoot_pct"])
+    assert m["overshoot_pct"] == pytest.approx(
+        100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), abs=TOL["overshoot_pct"]
+    )
     # 10-90 % rise time: find the crossings of the continuous response on a 1000x finer grid
     fine = np.arange(0, 1.0, DT / 1000)
     yf = second_order(fine, zeta, wn)
@@ -172,9 +184,16 @@ def test_identical_runs_are_engine_independent():
     comparison = compare_group("g", *group(), Tolerances())
     assert comparison.engine_independent is True and comparison.verdict == "engine-independent"
     # the rule that decided is stated for an agreement too
-    assert comparison.reasons[0].startswith("all ok; worst q deviation 0 rad") and "<= q_max_dev 1e-08 rad" in comparison.reasons[0]
+    assert (
+        comparison.reasons[0].startswith("all ok; worst q deviation 0 rad")
+        and "<= q_max_dev 1e-08 rad" in comparison.reasons[0]
+    )
     assert comparison.reasons[1].startswith("metrics agree: ") and "iae 0 <= 1e-06 x |mean|" in comparison.reasons[1]
-    assert [(p["engine_a"], p["engine_b"]) for p in comparison.pairs] == [("dart", "mujoco"), ("dart", "pybullet"), ("mujoco", "pybullet")]
+    assert [(p["engine_a"], p["engine_b"]) for p in comparison.pairs] == [
+        ("dart", "mujoco"),
+        ("dart", "pybullet"),
+        ("mujoco", "pybullet"),
+    ]
     assert all(p["q_max_dev"] == 0.0 and p["samples"] == 1001 for p in comparison.pairs)
 
 
@@ -258,15 +277,18 @@ def test_groups_that_diverge_alike_are_compared_and_agree():
 def test_groups_that_diverge_at_different_times_are_engine_dependent():
     comparison = compare_group("g", diverged_group({"dart": 0.1, "mujoco": 0.1, "pybullet": 0.05}), {}, Tolerances())
     assert comparison.engine_independent is False
-    assert comparison.reasons[0] == ("diverged at different times: pybullet 0.05 s, dart 0.1 s "
-                                     "(differ by 0.05 s > status_time_dev 0.01 s)")
+    assert comparison.reasons[0] == (
+        "diverged at different times: pybullet 0.05 s, dart 0.1 s (differ by 0.05 s > status_time_dev 0.01 s)"
+    )
 
 
 def test_groups_that_diverge_along_different_paths_are_engine_dependent():
     # 1e-6 relative before the blow-up: the scaled deviation is 1e-6 x |q| / max(1, |q|) <= 1e-6 > 1e-8
     comparison = compare_group("g", diverged_group(dict.fromkeys(ENGINES, 0.1), offset=1e-6), {}, Tolerances())
     assert comparison.engine_independent is False
-    assert any(r.startswith("before diverging, q deviation dart-mujoco = 1e-06") for r in comparison.reasons), comparison.reasons
+    assert any(r.startswith("before diverging, q deviation dart-mujoco = 1e-06") for r in comparison.reasons), (
+        comparison.reasons
+    )
 
 
 @pytest.mark.parametrize("field", ["q_max_dev", "metric_rel_spread", "metric_abs_floor", "status_time_dev"])
@@ -284,7 +306,9 @@ def test_metric_near_zero_is_judged_absolutely():
     assert compare_group("g", trajectories, metrics, Tolerances(metric_abs_floor=1e-8)).engine_independent
     strict = compare_group("g", trajectories, metrics, Tolerances(metric_abs_floor=1e-12))
     assert not strict.engine_independent
-    assert any(r.startswith("final_error differs by 2e-10") and "mujoco vs dart" in r for r in strict.reasons), strict.reasons
+    assert any(r.startswith("final_error differs by 2e-10") and "mujoco vs dart" in r for r in strict.reasons), (
+        strict.reasons
+    )
 
 
 def test_sizeable_metric_is_judged_relatively():

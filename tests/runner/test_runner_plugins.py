@@ -100,13 +100,19 @@ def test_modules_are_imported_in_order(tmp_path, lab):
         sys.modules.pop("lab_second", None)
 
 
-@pytest.mark.parametrize("source, fragments", [
-    ("def broken(:\n", ["--import {name}", "syntax error at {stem}.py:1"]),
-    ("raise RuntimeError('no licence for the lab arm')\n",
-     ["--import {name}", "RuntimeError: no licence for the lab arm"]),
-    ("import simxval_no_such_dependency\n", ["--import {name}", "needs the module 'simxval_no_such_dependency'"]),
-    ("import sys\nsys.exit(3)\n", ["--import {name}", "raised SystemExit: 3"]),
-], ids=["syntax", "raises", "dependency", "exit"])
+@pytest.mark.parametrize(
+    "source, fragments",
+    [
+        ("def broken(:\n", ["--import {name}", "syntax error at {stem}.py:1"]),
+        (
+            "raise RuntimeError('no licence for the lab arm')\n",
+            ["--import {name}", "RuntimeError: no licence for the lab arm"],
+        ),
+        ("import simxval_no_such_dependency\n", ["--import {name}", "needs the module 'simxval_no_such_dependency'"]),
+        ("import sys\nsys.exit(3)\n", ["--import {name}", "raised SystemExit: 3"]),
+    ],
+    ids=["syntax", "raises", "dependency", "exit"],
+)
 def test_a_module_that_cannot_be_imported_is_one_line_naming_it(tmp_path, source, fragments):
     stem = "lab_broken"
     path = tmp_path / f"{stem}.py"
@@ -120,11 +126,14 @@ def test_a_module_that_cannot_be_imported_is_one_line_naming_it(tmp_path, source
     assert stem not in sys.modules  # a failed import leaves nothing half-registered behind
 
 
-@pytest.mark.parametrize("name, fragment", [
-    ("simxval_no_such_lab", "no module named 'simxval_no_such_lab' on the Python path or in the current folder"),
-    ("./missing_lab.py", "no such file"),
-    ("", "an empty module name"),
-])
+@pytest.mark.parametrize(
+    "name, fragment",
+    [
+        ("simxval_no_such_lab", "no module named 'simxval_no_such_lab' on the Python path or in the current folder"),
+        ("./missing_lab.py", "no such file"),
+        ("", "an empty module name"),
+    ],
+)
 def test_a_module_that_is_not_there_is_named(tmp_path, monkeypatch, name, fragment):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(PluginError, match=f"--import {name}" if name else "--import") as info:

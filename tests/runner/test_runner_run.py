@@ -20,7 +20,15 @@ from harness.experiments import load
 pytestmark = pytest.mark.engines
 
 #: Figures and files `simxval run quick` writes (one scenario named "step").
-QUICK_FILES = ("report.md", "report.html", "cases.parquet", "verdicts.parquet", "comparisons.parquet", "experiment.json")
+QUICK_FILES = (
+    "report.md",
+    "report.html",
+    "cases.parquet",
+    "verdicts.parquet",
+    "comparisons.parquet",
+    "experiment.json",
+)
+
 
 def _main(argv) -> int:
     from harness.cli import main
@@ -33,7 +41,10 @@ def _main(argv) -> int:
 
 
 def _digests(folder: Path, pattern: str) -> dict[str, str]:
-    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob(pattern))}
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.glob(pattern))
+    }
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +70,10 @@ def test_quick_run_writes_the_report(quick_run):
     verdicts = pd.read_parquet(quick_run / "verdicts.parquet")
     assert len(verdicts) == 2 and verdicts["engine_independent"].all(), verdicts["reasons"].tolist()
     report = (quick_run / "report.md").read_text()
-    assert "2 of 2 case groups engine-independent" in report and "![Step responses: step](step_response_step.png)" in report
+    assert (
+        "2 of 2 case groups engine-independent" in report
+        and "![Step responses: step](step_response_step.png)" in report
+    )
 
 
 @pytest.fixture

@@ -20,11 +20,11 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from stopping import alive, console_script, descendants, wait_until_gone
 
 import harness
 from harness.experiments import load
 from harness.runner import run_experiment
-from stopping import alive, console_script, descendants, wait_until_gone
 
 pytestmark = pytest.mark.engines
 
@@ -83,8 +83,9 @@ def reference_cases(sweep_file, tmp_path_factory, make_gate) -> pd.DataFrame:
     gate.release()
     out = tmp_path_factory.mktemp("reference")
     with gate.active():
-        summary = run_experiment(load(sweep_file), out, executor="process", workers=WORKERS, progress=False,
-                                 report=False)
+        summary = run_experiment(
+            load(sweep_file), out, executor="process", workers=WORKERS, progress=False, report=False
+        )
     assert summary.statuses == {"ok": SWEEP_CASES}, summary.failures
     return pd.read_parquet(out / "cases.parquet")
 
@@ -107,10 +108,21 @@ def stopped(request, sweep_file, tmp_path_factory, make_gate) -> StoppedRun:
     folder = tmp_path_factory.mktemp(f"{executor}-{how}")
     gate = make_gate(folder / "gate")
     out = folder / "out"
-    argv = [*console_script(), "run", str(sweep_file), "--out", str(out), "--workers", str(WORKERS),
-            "--executor", executor, "--no-progress"]
-    proc = subprocess.Popen(argv, env=gate.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    argv = [
+        *console_script(),
+        "run",
+        str(sweep_file),
+        "--out",
+        str(out),
+        "--workers",
+        str(WORKERS),
+        "--executor",
+        executor,
+        "--no-progress",
+    ]
+    proc = subprocess.Popen(
+        argv, env=gate.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         gate.wait_blocked(WORKERS, proc)
         processes = descendants(proc.pid)
@@ -174,8 +186,19 @@ def test_stopped_run_resumes_to_the_uninterrupted_result(stopped, sweep_file, re
     out = tmp_path / "out"
     shutil.copytree(stopped.out, out)
     stopped.gate.release()
-    argv = [*console_script(), "run", str(sweep_file), "--out", str(out), "--workers", str(WORKERS),
-            "--executor", stopped.executor, "--no-progress", "--resume"]
+    argv = [
+        *console_script(),
+        "run",
+        str(sweep_file),
+        "--out",
+        str(out),
+        "--workers",
+        str(WORKERS),
+        "--executor",
+        stopped.executor,
+        "--no-progress",
+        "--resume",
+    ]
     done = subprocess.run(argv, env=stopped.gate.env(), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert f"{SWEEP_CASES} cases ({SWEEP_CASES - NORMAL_CASES} run, {NORMAL_CASES} already done)" in done.stdout

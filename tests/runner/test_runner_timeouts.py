@@ -15,8 +15,8 @@ import os
 
 import pandas as pd
 import pytest
-
 from stopping import alive, wait_until_gone
+
 from harness.executors import (
     DEFAULT_CASE_TIMEOUT_S,
     ExecutorError,
@@ -64,8 +64,9 @@ def test_a_hanging_case_times_out_and_the_sweep_goes_on(executor, tmp_path, gate
     if executor == "dask":
         pytest.importorskip("distributed", reason="the dask executor needs `distributed`")
     experiment = parse(HANGS, source="hangs.toml")
-    summary = run_experiment(experiment, tmp_path / "out", executor=executor, workers=2, case_timeout=TIMEOUT_S,
-                             progress=False, report=False)
+    summary = run_experiment(
+        experiment, tmp_path / "out", executor=executor, workers=2, case_timeout=TIMEOUT_S, progress=False, report=False
+    )
     assert summary.statuses == {"ok": 3, "error": 1}, summary.failures
     cases = pd.read_parquet(tmp_path / "out" / "cases.parquet").set_index("controller")
     assert cases.loc["hangs", "status"] == "error"
@@ -124,8 +125,9 @@ def test_default_and_bad_timeouts():
 def test_cli_case_timeout(tmp_path, cli, gate):
     path = tmp_path / "hangs.toml"
     path.write_text(HANGS)
-    code, out, err = cli(["run", path, "--out", tmp_path / "out", "--no-progress", "--case-timeout", "10",
-                          "--workers", "2"])
+    code, out, err = cli(
+        ["run", path, "--out", tmp_path / "out", "--no-progress", "--case-timeout", "10", "--workers", "2"]
+    )
     assert code == 1, err  # an error case
     assert "error 1, ok 3" in out
     assert "failed: s/hangs/mujoco: timed out after 10 s (case timeout)" in err

@@ -23,9 +23,19 @@ def decay(duration=5.0, tau=0.5, *, status="ok", planned=None, n=2) -> Trajector
     tau_cols = np.zeros_like(q)
     tau_cols[-1] = np.nan
     settings = {"loop": {"duration": duration if planned is None else planned}}
-    return Trajectory(plant="synthetic", engine="synthetic", joints=tuple(f"j{j}" for j in range(n)), t=t, q=q,
-                      qd=np.zeros_like(q), q_ref=np.zeros_like(q), tau_cmd=tau_cols.copy(), tau=tau_cols, status=status,
-                      settings=settings)
+    return Trajectory(
+        plant="synthetic",
+        engine="synthetic",
+        joints=tuple(f"j{j}" for j in range(n)),
+        t=t,
+        q=q,
+        qd=np.zeros_like(q),
+        q_ref=np.zeros_like(q),
+        tau_cmd=tau_cols.copy(),
+        tau=tau_cols,
+        status=status,
+        settings=settings,
+    )
 
 
 def test_settling_time_is_when_the_worst_joint_enters_the_band_for_good():
@@ -49,8 +59,12 @@ def test_tracked_means_ok_and_settled_by_the_deadline():
     assert tracking_metrics(run, Tracking(1e-3, 3.0))["tracked"] == 1.0
     assert tracking_metrics(run, Tracking(1e-3, 2.0))["tracked"] == 0.0
     default = tracking_metrics(run)  # 1e-3 rad from 80 % of the 5 s run (4 s) on
-    assert default == {"tracking_settling_time": pytest.approx(2.303, abs=DT), "tracked": 1.0, "tracking_band": 1e-3,
-                       "tracking_deadline": 4.0}
+    assert default == {
+        "tracking_settling_time": pytest.approx(2.303, abs=DT),
+        "tracked": 1.0,
+        "tracking_band": 1e-3,
+        "tracking_deadline": 4.0,
+    }
     slow = decay(tau=2.0)  # 9.2 s to settle: a stable run that does not track
     assert tracking_metrics(slow)["tracked"] == 0.0 and math.isnan(tracking_metrics(slow)["tracking_settling_time"])
 
@@ -74,13 +88,32 @@ def test_case_metrics_are_floats_with_the_verdict():
 
 
 def _record(metrics=None, status="ok"):
-    scenario = ScenarioSpec(name="s", plant="p", urdf=None, plant_digest="d", q0=(0.0,), target=(0.1,), duration=1.0,
-                            dt=1e-3, control_dt=1e-3, tracking_error=1e-4)
-    controller = ControllerSpec(label="mf", type="model_free", params={"gamma": [[2.0, 0.1], [0.1, 1.0]]},
-                                model_knowledge={"u0": "g(q0) from the reference model (Pinocchio)"})
+    scenario = ScenarioSpec(
+        name="s",
+        plant="p",
+        urdf=None,
+        plant_digest="d",
+        q0=(0.0,),
+        target=(0.1,),
+        duration=1.0,
+        dt=1e-3,
+        control_dt=1e-3,
+        tracking_error=1e-4,
+    )
+    controller = ControllerSpec(
+        label="mf",
+        type="model_free",
+        params={"gamma": [[2.0, 0.1], [0.1, 1.0]]},
+        model_knowledge={"u0": "g(q0) from the reference model (Pinocchio)"},
+    )
     case = CaseSpec(experiment="e", scenario=scenario, controller=controller, seed=0, engine="mujoco")
-    record = {"case_id": case.case_id, "group_id": case.group_id, "spec": case.to_dict(), "status": status,
-              "message": ""}
+    record = {
+        "case_id": case.case_id,
+        "group_id": case.group_id,
+        "spec": case.to_dict(),
+        "status": status,
+        "message": "",
+    }
     if metrics is not None:
         record["metrics"] = metrics
     return record

@@ -47,7 +47,9 @@ params = {{ kp = 25.0, kd = 10.0 }}
 
 
 def small(engines, name="trust", scenario="step", label="ct"):
-    return parse(SMALL.format(engines=json.dumps(engines), name=name, scenario=scenario, label=label), source="trust.toml")
+    return parse(
+        SMALL.format(engines=json.dumps(engines), name=name, scenario=scenario, label=label), source="trust.toml"
+    )
 
 
 # ---- no verdict without a model check
@@ -91,12 +93,16 @@ def test_an_engine_with_another_model_is_not_compared(tmp_path, heavier_engine):
     mismatched = cases[cases["status"] == "model_mismatch"]
     assert set(mismatched["engine"]) == {heavier_engine}
     message = mismatched["message"].iloc[0]
-    assert f"engine {heavier_engine!r} does not hold the reference model of 'pendulum2'" in message and "mass" in message
+    assert (
+        f"engine {heavier_engine!r} does not hold the reference model of 'pendulum2'" in message and "mass" in message
+    )
     record = json.loads((tmp_path / "cases" / mismatched["case_id"].iloc[0] / "case.json").read_text())
     assert record["model_check"]["ok"] is False and record["model_check"]["mass_rel_err"] > 1e-3
     verdicts = pd.read_parquet(tmp_path / "verdicts.parquet")
     assert (verdicts["verdict"] == "unknown").all() and summary.unknown == 2
-    assert verdicts["reasons"].str.startswith(f"could not compare {heavier_engine}=model_mismatch; the others agree").all()
+    assert (
+        verdicts["reasons"].str.startswith(f"could not compare {heavier_engine}=model_mismatch; the others agree").all()
+    )
     checks = json.loads((tmp_path / "model_check.json").read_text())
     assert {(c["engine"], c["ok"]) for c in checks} == {("dart", True), ("mujoco", True), (heavier_engine, False)}
     report = (tmp_path / "report.md").read_text()
@@ -133,7 +139,9 @@ def test_a_missing_or_damaged_trajectory_gives_unknown_not_disagreement(tmp_path
     path.write_bytes(path.read_bytes()[:200])  # truncated
     verdicts = pd.DataFrame(compare_results(tmp_path))
     assert verdicts["engine_independent"].isna().all()
-    assert sorted(verdicts["reasons"].str.startswith("fewer than two engines have a comparable result (dart=unreadable").tolist()) == [True, True]
+    assert sorted(
+        verdicts["reasons"].str.startswith("fewer than two engines have a comparable result (dart=unreadable").tolist()
+    ) == [True, True]
 
 
 # ---- resume that heals
@@ -223,8 +231,9 @@ class _Tags(HTMLParser):
 
 def test_report_html_keeps_no_injected_tag(tmp_path):
     """Before: scenario names and controller labels went into report.html unescaped (a stored XSS)."""
-    experiment = small(["dart", "mujoco"], name="x<script>alert(2)</script>", scenario=PAYLOADS[0] + "/../../up",
-                       label=PAYLOADS[1])
+    experiment = small(
+        ["dart", "mujoco"], name="x<script>alert(2)</script>", scenario=PAYLOADS[0] + "/../../up", label=PAYLOADS[1]
+    )
     run_experiment(experiment, tmp_path / "out", executor="serial", progress=False)
     html = (tmp_path / "out" / "report.html").read_text()
     parser = _Tags()
@@ -250,16 +259,30 @@ def test_default_output_folder_of_an_unsafe_experiment_name_stays_in_reports():
 # ---- silent acceptance
 
 
-@pytest.mark.parametrize("edit, fragment", [
-    ("duration = 0.3", "duration = 0.0005", ),
-    ('plant = "pendulum2"', 'plant = "pendulum3"\nurdf = "x.urdf"'),
-    ("seeds = [0, 1]", "seeds = [100000000000000000000]"),
-    ("seeds = [0, 1]", "seeds = [-1]"),
-    ("target = [0.3, 0.0]", "target = [0.3, 0.0]\nq0 = [[0], [0]]"),
-    ('name = "{scenario}"', 'name = "{scenario}"\ntolerances = {{ q_max_dev = nan }}'),
-    ('name = "{scenario}"', 'name = "{scenario}"\ntolerances = {{ q_max_dev = -1e-3 }}'),
-], ids=["duration below one period", "plant and urdf", "huge seed", "negative seed", "nested q0", "nan tolerance",
-        "negative tolerance"])
+@pytest.mark.parametrize(
+    "edit, fragment",
+    [
+        (
+            "duration = 0.3",
+            "duration = 0.0005",
+        ),
+        ('plant = "pendulum2"', 'plant = "pendulum3"\nurdf = "x.urdf"'),
+        ("seeds = [0, 1]", "seeds = [100000000000000000000]"),
+        ("seeds = [0, 1]", "seeds = [-1]"),
+        ("target = [0.3, 0.0]", "target = [0.3, 0.0]\nq0 = [[0], [0]]"),
+        ('name = "{scenario}"', 'name = "{scenario}"\ntolerances = {{ q_max_dev = nan }}'),
+        ('name = "{scenario}"', 'name = "{scenario}"\ntolerances = {{ q_max_dev = -1e-3 }}'),
+    ],
+    ids=[
+        "duration below one period",
+        "plant and urdf",
+        "huge seed",
+        "negative seed",
+        "nested q0",
+        "nan tolerance",
+        "negative tolerance",
+    ],
+)
 def test_impossible_values_are_one_line_errors(edit, fragment):
     from harness.experiments import ExperimentError
 
@@ -276,8 +299,9 @@ def test_simulate_refuses_a_duration_shorter_than_one_control_period():
 
     with pytest.raises(LoopError, match="shorter than one control period"):
         harness.simulate(plants.get("pendulum1"), "mujoco", harness_controller(), q_ref=[0.1], duration=5e-4)
-    assert np.isfinite(harness.simulate(plants.get("pendulum1"), "mujoco", harness_controller(), q_ref=[0.1],
-                                        duration=1e-3).q).all()
+    assert np.isfinite(
+        harness.simulate(plants.get("pendulum1"), "mujoco", harness_controller(), q_ref=[0.1], duration=1e-3).q
+    ).all()
 
 
 def test_a_full_disk_is_one_line_and_leaves_no_temporary(tmp_path, monkeypatch):
@@ -306,7 +330,13 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary(tmp_path, monkeypatch):
 def test_the_model_check_uses_the_engine_gravity():
     """The check compared an engine under zero gravity with Pinocchio under the default one: every zero-gravity run
     was refused as a model mismatch."""
-    trajectory = harness.simulate(plants.get("pendulum2"), "mujoco", harness_controller(), q_ref=[0.3, 0.0],
-                                  duration=0.01, gravity=(0.0, 0.0, 0.0))
+    trajectory = harness.simulate(
+        plants.get("pendulum2"),
+        "mujoco",
+        harness_controller(),
+        q_ref=[0.3, 0.0],
+        duration=0.01,
+        gravity=(0.0, 0.0, 0.0),
+    )
     assert trajectory.settings["model_check"]["ok"] is True
     assert trajectory.settings["model_check"]["bias_rel_err"] < 1e-12
