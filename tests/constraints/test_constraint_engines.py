@@ -9,7 +9,7 @@ import pytest
 import harness
 import plants
 from harness.engines import CAP_COUPLE_JOINTS, CAP_PIN_POINT, UnsupportedFeatureError, get_engine_class
-from plants.constraints import CoupleJoints, PinPoint
+from plants.constraints import CoupleJoints
 
 pytestmark = pytest.mark.engines
 
@@ -22,7 +22,8 @@ COUPLED_TARGET = (0.5, 0.5, 0.0)
 # CFM that would help (it already removes the whole position error per step). Not widened: xfail.
 _DART_COUPLER = pytest.mark.xfail(
     strict=True,
-    reason="DART CouplerConstraint is inexact: 5 s step 1.17e-3 rad (1 ms), 5.9e-4 rad (0.5 ms); ratio-2 coupling 2.2e-3 rad; bound 1e-5 rad",
+    reason="DART CouplerConstraint is inexact: 5 s step 1.17e-3 rad (1 ms), 5.9e-4 rad (0.5 ms); "
+    "ratio-2 coupling 2.2e-3 rad; bound 1e-5 rad",
 )
 
 _COUPLED_ENGINES = [pytest.param(e, marks=_DART_COUPLER) if e == "dart" else e for e in ENGINES]
@@ -32,6 +33,18 @@ def _run(plant, engine, ctrl, q_ref, dt=1e-3, duration=5.0, **kw):
     traj = harness.simulate(plant, engine, ctrl, q_ref=q_ref, duration=duration, dt=dt, **kw)
     assert traj.ok, traj.message
     return traj
+
+
+def _run_batch(plant, engine, runs, q_ref, dt=1e-3, duration=5.0):
+    """Several runs of one plant in one ``harness.simulate_batch`` (each run's trajectory is the one
+    ``harness.simulate`` gives, bit for bit: tests/batch): ``runs`` is a list of (controller, simulate kwargs)."""
+    from harness.batch import BatchCase
+
+    cases = [BatchCase(controller, q_ref, **kwargs) for controller, kwargs in runs]
+    trajectories = harness.simulate_batch(plant, engine, cases, duration=duration, dt=dt)
+    for traj in trajectories:
+        assert traj.ok, traj.message
+    return trajectories
 
 
 def _needs(engine: str, capability: str) -> None:
@@ -77,7 +90,9 @@ def test_fourbar_cross_engine_and_reference(fourbar, fourbar_target, fourbar_run
     exact = reference_run(fourbar, cmf(), fourbar_target, 5.0, 1e-3)
     names = sorted(fourbar_runs)
     pairwise = {
-        (a, b): float(np.max(np.abs(fourbar_runs[a].q - fourbar_runs[b].q))) for i, a in enumerate(names) for b in names[i + 1 :]
+        (a, b): float(np.max(np.abs(fourbar_runs[a].q - fourbar_runs[b].q)))
+        for i, a in enumerate(names)
+        for b in names[i + 1 :]
     }
     vs_reference = {e: float(np.max(np.abs(fourbar_runs[e].q - exact))) for e in names}
     assert max(pairwise.values()) <= ctol["cross_engine"], pairwise
@@ -89,9 +104,13 @@ def test_rho_removes_constraint_space_torque(engine, fourbar, fourbar_target, cm
     """Eq. 58: without rho the torque the constraint absorbs (P_Phi u) keeps the transient's residue and,
     with noise, drifts; rho > 0 decays it and bounds it, at no cost in tracking."""
     _needs(engine, CAP_PIN_POINT)
+    rhos = (0.0, 50.0)
+    # one batch: per rho, finite differences; the ideal estimator without and with noise 1e-5 rad
+    runs = [(cmf(rho), {}) for rho in rhos]
+    runs += [(cmf(rho, "ideal"), noise) for rho in rhos for noise in ({}, {"noise_std": 1e-5, "seed": 1})]
+    trajectories = _run_batch(fourbar, engine, runs, fourbar_target)
     norms, iae = {}, {}
-    for rho in (0.0, 50.0):
-        traj = _run(fourbar, engine, cmf(rho), fourbar_target)
+    for rho, traj in zip(rhos, trajectories[:2]):
         norms[rho] = np.linalg.norm(constraint_torque(fourbar, traj), axis=1)
         iae[rho] = float(np.abs(traj.error[:-1]).sum() * 1e-3)
     assert norms[0.0][-1] >= ctol["rho0_final_over_peak_min"] * norms[0.0].max(), (norms[0.0][-1], norms[0.0].max())
@@ -101,9 +120,8 @@ def test_rho_removes_constraint_space_torque(engine, fourbar, fourbar_target, cm
     # noise 1e-5 rad with the ideal estimator: the noise integrates through kp into u; compare with the
     # noise-free run of the same controller to isolate the noise-induced constraint-space torque
     drift = {}
-    for rho in (0.0, 50.0):
-        clean = constraint_torque(fourbar, _run(fourbar, engine, cmf(rho, "ideal"), fourbar_target))
-        noisy = constraint_torque(fourbar, _run(fourbar, engine, cmf(rho, "ideal"), fourbar_target, noise_std=1e-5, seed=1))
+    for i, rho in enumerate(rhos):
+        clean, noisy = (constraint_torque(fourbar, traj) for traj in trajectories[2 + 2 * i : 4 + 2 * i])
         drift[rho] = float(np.linalg.norm(noisy[-1] - clean[-1]))
     assert drift[0.0] >= ctol["noise_rho_ratio_min"] * drift[50.0], drift
     assert drift[50.0] <= ctol["noise_rho_bound"], drift
@@ -129,7 +147,9 @@ def test_set_state_keeps_anchor_world_fixed(engine, fourbar, ctol):
 def test_couple_joints_convention(engine, ctol):
     """q_b = ratio q_a + offset with ratio != 1 and an offset: the engine holds the same phi as Pinocchio."""
     _needs(engine, CAP_COUPLE_JOINTS)
-    plant = plants.get("pendulum3").with_(name="coupled_2x", constraints=(CoupleJoints("joint1", "joint3", ratio=2.0, offset=0.1),))
+    plant = plants.get("pendulum3").with_(
+        name="coupled_2x", constraints=(CoupleJoints("joint1", "joint3", ratio=2.0, offset=0.1),)
+    )
     model = plant.constraint_model()
     q0 = model.project([0.2, 0.1, 0.0])
     sim = harness.make_engine(engine, plant)
