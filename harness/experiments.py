@@ -924,7 +924,15 @@ def experiment_names() -> list[str]:
 def load(name_or_path: str | Path) -> Experiment:
     """A built-in experiment by name, or an experiment file by path."""
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
+    names = experiment_names()
+    # a folder named like a built-in experiment (say reports/paper, seen from reports/) does not hide it
+    is_builtin = str(name_or_path) in names and candidate.suffix != ".toml" and not candidate.is_file()
+    if not is_builtin and (candidate.suffix == ".toml" or candidate.exists()):
+        if candidate.is_dir():
+            raise ExperimentError(
+                f"{candidate}: a folder, not an experiment file; give a .toml file or one of the "
+                f"built-in experiments: {', '.join(names)}"
+            )
         if not candidate.is_file():
             raise ExperimentError(f"{candidate}: experiment file not found")
         try:
@@ -932,7 +940,6 @@ def load(name_or_path: str | Path) -> Experiment:
         except (OSError, UnicodeDecodeError) as exc:
             raise ExperimentError(f"{candidate}: cannot read the experiment file ({exc})") from None
         return parse(text, source=str(candidate), base_dir=candidate.resolve().parent)
-    names = experiment_names()
     if str(name_or_path) not in names:
         raise ExperimentError(
             f"unknown experiment {str(name_or_path)!r}; built-in experiments: {', '.join(names)} (or give a .toml path)"

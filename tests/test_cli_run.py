@@ -70,6 +70,19 @@ def test_unknown_experiment_name(cli, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_a_folder_named_like_a_builtin_experiment_does_not_hide_it(tmp_path, monkeypatch):
+    """Before: `simxval run paper` from a folder holding a folder `paper` (reports/ after a run) said
+    "paper: experiment file not found"."""
+    from harness.experiments import ExperimentError, load
+
+    (tmp_path / "paper").mkdir()
+    (tmp_path / "mine").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load("paper").name == "paper"
+    with pytest.raises(ExperimentError, match="mine: a folder, not an experiment file; give a .toml file or one of"):
+        load("mine")
+
+
 def test_missing_experiment_file(cli, tmp_path):
     missing = tmp_path / "nothere.toml"
     assert_user_error(cli, ["run", missing, "--out", tmp_path / "out"], str(missing), "not found")
