@@ -89,7 +89,7 @@ class BatchMeasurement:
         )
 
     def take(self, rows) -> "BatchMeasurement":
-        """The measurement of the cases ``rows`` (an index array into the batch), in that order."""
+        """The measurement of the cases ``rows`` (an index array into the batch, or a slice: views), in order."""
         return BatchMeasurement(
             t=self.t,
             q=self.q[rows],

@@ -127,7 +127,7 @@ class _Grouped:
     ``_groups`` holds (current row indices in this batch, group object) with increasing indices."""
 
     def __init__(self, groups: list[tuple[np.ndarray, Any]], size: int) -> None:
-        self._groups = groups
+        self._groups = [(_selector(indices), group) for indices, group in groups]
         self._size = size
 
     @property
@@ -137,15 +137,25 @@ class _Grouped:
     def keep(self, rows: np.ndarray) -> None:
         rows = np.asarray(rows)
         groups = []
-        for indices, group in self._groups:
+        for selector, group in self._groups:
+            indices = np.arange(self._size)[selector]
             kept = np.isin(indices, rows)
             if not kept.any():
                 continue
             if not kept.all():
                 group.keep(np.flatnonzero(kept))
-            groups.append((np.searchsorted(rows, indices[kept]), group))
+            groups.append((_selector(np.searchsorted(rows, indices[kept])), group))
         self._groups = groups
         self._size = len(rows)
+
+
+def _selector(indices: np.ndarray) -> slice | np.ndarray:
+    """``indices`` (increasing) as a slice when they are consecutive: a group's rows are then views of the
+    batch's arrays instead of copies made every tick."""
+    indices = np.asarray(indices, dtype=int)
+    if len(indices) and indices[-1] - indices[0] + 1 == len(indices):
+        return slice(int(indices[0]), int(indices[-1]) + 1)
+    return indices
 
 
 class GroupedControllers(_Grouped):

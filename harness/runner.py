@@ -70,6 +70,11 @@ def _record(case: CaseSpec) -> dict[str, Any]:
 #: below a tenth of an engine step, while the engines' memory keeps growing (and caches cool: 64 DART worlds step
 #: about 20 % slower each than 16 do, on this kind of machine).
 MAX_BATCH = 64
+#: The smallest group of compatible cases ``--batch auto`` runs as a batch: the batched loop's own cost per tick
+#: is about that of two cases alone (pendulum3, MuJoCo: a batch of 2 takes 0.95 of the time of 2 cases alone, a
+#: batch of 10 0.52). Constrained plants run alone under auto: their controller's Jacobians are per case either
+#: way (fourbar on DART: a batch of 2 took 5.1 s, the 2 cases alone 2.9 s).
+AUTO_MIN_BATCH = 4
 #: Bytes the logs of one automatic batch may take (``--batch auto`` makes smaller batches of long cases).
 BATCH_LOG_BUDGET = 256e6
 #: settings["loop"]["batch"] of a case run alone, through ``harness.simulate`` (the path before batching).
@@ -264,7 +269,8 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
     ``batch = 1``: one case per batch (today's path: ``harness.simulate``). ``batch = N``: every compatible case
     in batches of at most N (a controller without a vectorised form runs case by case inside its batch).
     ``"auto"``: the cases whose controller and estimator are vectorised, in batches of near-equal size with at most
-    min(MAX_BATCH, ceil(cases / workers)) cases and BATCH_LOG_BUDGET bytes of logs; the others alone.
+    min(MAX_BATCH, ceil(cases / workers)) cases and BATCH_LOG_BUDGET bytes of logs; the others alone, and so are
+    the cases of a constrained plant and groups of fewer than AUTO_MIN_BATCH cases, which a batch would slow down.
     """
     if batch == 1:
         return [BatchTask((task,)) for task in tasks]
@@ -273,11 +279,14 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
     groups: dict[str, list[CaseTask]] = {}
     out: list[BatchTask] = []
     for task in tasks:
-        if auto and not _vectorised(task.case):
+        if auto and (not _vectorised(task.case) or task.plant.constraints):
             out.append(BatchTask((task,)))
             continue
         groups.setdefault(_batch_key(task), []).append(task)
     for members in groups.values():
+        if auto and len(members) < AUTO_MIN_BATCH:
+            out += [BatchTask((task,)) for task in members]
+            continue
         size = limit
         if auto:
             size = max(1, min(size, int(BATCH_LOG_BUDGET // max(_log_bytes(t) for t in members))))

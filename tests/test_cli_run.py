@@ -6,6 +6,7 @@ A gamma above the stability bound is a warning, not an error.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -286,75 +287,48 @@ params = { kp = 20.0, kd = 5.0 }
 """
 
 
-@pytest.mark.engines
-@pytest.mark.parametrize("form", ["file", "module"])
-def test_import_a_user_module_that_registers_a_plant_and_a_controller(cli, tmp_path, monkeypatch, form):
-    """Before: plants and controllers registered in Python were invisible to the CLI without an installed package."""
+@pytest.fixture
+def lab(tmp_path, monkeypatch):
+    """A user's module (my_lab.py: a plant and a controller) and an experiment using them, in the current folder;
+    their registrations and the module are removed afterwards. Yields the experiment file."""
     (tmp_path / "my_lab.py").write_text(LAB_MODULE)
     path = tmp_path / "lab.toml"
     path.write_text(LAB_EXPERIMENT)
     monkeypatch.chdir(tmp_path)  # a module name is looked up in the current folder too, as python -m does
-    target = str(tmp_path / "my_lab.py") if form == "file" else "my_lab"
-    try:
-        code, out, err = cli(
-            ["run", path, "--import", target, "--out", tmp_path / "out", "--no-progress", "--no-report"]
-        )
-        assert code == 0, err
-        assert "2 cases (2 run" in out and "report:" not in out
-        cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
-        assert set(cases["controller_type"]) == {"lab_pd"} and set(cases["status"]) == {"ok"}
-        assert not (tmp_path / "out" / "report.html").exists()
-        code, out, _ = cli(["list", "--import", target])
-        assert code == 0 and "lab_pendulum" in out and "lab_pd" in out
-    finally:
-        for name, unregister in (("lab_pendulum", plants.unregister), ("lab_pd", controllers.unregister_controller)):
-            try:
-                unregister(name)
-            except KeyError:
-                pass
-        import sys
-
-        sys.modules.pop("my_lab", None)
+    yield path
+    for name, unregister in (("lab_pendulum", plants.unregister), ("lab_pd", controllers.unregister_controller)):
+        try:
+            unregister(name)
+        except KeyError:
+            pass
+    sys.modules.pop("my_lab", None)
 
 
 @pytest.mark.engines
-def test_dask_workers_import_the_user_module_themselves(cli, tmp_path, monkeypatch):
+@pytest.mark.parametrize("form", ["file", "module"])
+def test_import_a_user_module_that_registers_a_plant_and_a_controller(cli, tmp_path, lab, form):
+    """Before: plants and controllers registered in Python were invisible to the CLI without an installed package."""
+    target = str(tmp_path / "my_lab.py") if form == "file" else "my_lab"
+    code, out, err = cli(["run", lab, "--import", target, "--out", tmp_path / "out", "--no-progress", "--no-report"])
+    assert code == 0, err
+    assert "2 cases (2 run" in out and "report:" not in out
+    cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
+    assert set(cases["controller_type"]) == {"lab_pd"} and set(cases["status"]) == {"ok"}
+    assert not (tmp_path / "out" / "report.html").exists()
+    code, out, _ = cli(["list", "--import", target])
+    assert code == 0 and "lab_pendulum" in out and "lab_pd" in out
+
+
+@pytest.mark.engines
+def test_dask_workers_import_the_user_module_themselves(cli, tmp_path, lab):
     """A Dask worker is its own process (not a fork of the CLI): each case carries the --import modules and the
     worker imports them before it runs, so a user's plant and controller are found there too."""
     pytest.importorskip("distributed", reason="the dask executor needs `distributed`")
-    (tmp_path / "my_lab.py").write_text(LAB_MODULE)
-    path = tmp_path / "lab.toml"
-    path.write_text(LAB_EXPERIMENT)
-    monkeypatch.chdir(tmp_path)
-    try:
-        code, out, err = cli(
-            [
-                "run",
-                path,
-                "--import",
-                str(tmp_path / "my_lab.py"),
-                "--out",
-                tmp_path / "out",
-                "--executor",
-                "dask",
-                "--workers",
-                "1",
-                "--no-progress",
-                "--no-report",
-            ]
-        )
-        assert code == 0, err
-        cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
-        assert set(cases["status"]) == {"ok"}, cases["message"].tolist()
-    finally:
-        for name, unregister in (("lab_pendulum", plants.unregister), ("lab_pd", controllers.unregister_controller)):
-            try:
-                unregister(name)
-            except KeyError:
-                pass
-        import sys
-
-        sys.modules.pop("my_lab", None)
+    argv = ["run", lab, "--import", str(tmp_path / "my_lab.py"), "--out", tmp_path / "out", "--executor", "dask"]
+    code, out, err = cli([*argv, "--workers", "1", "--no-progress", "--no-report"])
+    assert code == 0, err
+    cases = pd.read_parquet(tmp_path / "out" / "cases.parquet")
+    assert set(cases["status"]) == {"ok"}, cases["message"].tolist()
 
 
 def test_import_of_a_missing_module_is_one_line(cli, tmp_path):

@@ -60,9 +60,18 @@ def _status(cases: pd.DataFrame, controller: str, point: dict) -> set[str]:
     return set(rows["status"])
 
 
-def test_raising_and_diverging_cases_are_isolated(tmp_path, engines_toml, faulty_controller):
+# batch: "auto" runs the faulty (not vectorised) cases alone and the two model-free ones of an engine alone too
+# (fewer than AUTO_MIN_BATCH); 4 puts the four cases of an engine in one batch, which the raise or crash of the
+# faulty case ends: its cases are then rerun one by one, so only the culprit keeps its error
+BATCHES = ["auto", 4]
+
+
+@pytest.mark.parametrize("batch", BATCHES)
+def test_raising_and_diverging_cases_are_isolated(tmp_path, engines_toml, faulty_controller, batch):
     experiment = _experiment(engines_toml)
-    summary = run_experiment(experiment, tmp_path, executor="process", workers=2, progress=False, report=False)
+    summary = run_experiment(
+        experiment, tmp_path, executor="process", workers=2, progress=False, report=False, batch=batch
+    )
     engines = len(experiment.engines)
     assert summary.statuses == {"ok": 2 * engines, "diverged": engines, "error": engines}
     cases = pd.read_parquet(tmp_path / "cases.parquet")
@@ -88,6 +97,21 @@ def test_raising_and_diverging_cases_are_isolated(tmp_path, engines_toml, faulty
     assert len(diverged_group) == 1 and diverged_group["engine_independent"].all()
     assert diverged_group["reasons"].iloc[0].startswith("every engine diverged, within 0 s")
     assert len(summary.failures) == engines and all("test_faulty raises" in f for f in summary.failures)
+    _check_reruns(tmp_path, cases, batch, "its batch: RuntimeError: test_faulty raises for fail=1")
+
+
+def _check_reruns(out, cases, batch, why: str) -> None:
+    """With batch = 4 every case that ran was rerun alone after its batch failed, and says so; with auto none."""
+    for case_id, status in zip(cases["case_id"], cases["status"]):
+        record = json.loads((out / "cases" / case_id / "case.json").read_text())
+        if status == "error":
+            continue
+        loop = record["settings"]["loop"]["batch"]
+        assert loop["size"] == 1 and loop["path"] == "per-case", loop
+        if batch == 4:
+            assert loop["rerun_after"].startswith(why), loop
+        else:
+            assert "rerun_after" not in loop, loop
 
 
 def test_cli_exit_code_is_0_when_cases_only_diverge(tmp_path, cli, engines_toml, faulty_controller):
@@ -148,9 +172,12 @@ def test_unsupported_feature_is_its_own_status(tmp_path, cli, engines_toml):
 
 
 @pytest.mark.parametrize("mode", ["exit", "segv"])
-def test_crashing_worker_is_recorded_and_the_sweep_completes(tmp_path, engines_toml, faulty_controller, mode):
+@pytest.mark.parametrize("batch", BATCHES)
+def test_crashing_worker_is_recorded_and_the_sweep_completes(tmp_path, engines_toml, faulty_controller, mode, batch):
     experiment = _experiment(engines_toml, mode=mode, duration=0.5)
-    summary = run_experiment(experiment, tmp_path, executor="process", workers=2, progress=False, report=False)
+    summary = run_experiment(
+        experiment, tmp_path, executor="process", workers=2, progress=False, report=False, batch=batch
+    )
     engines = len(experiment.engines)
     assert summary.statuses == {"ok": 2 * engines, "diverged": engines, "error": engines}
     cases = pd.read_parquet(tmp_path / "cases.parquet")
@@ -162,6 +189,7 @@ def test_crashing_worker_is_recorded_and_the_sweep_completes(tmp_path, engines_t
         assert record["status"] == cases.set_index("case_id").loc[case_id, "status"]
         if record["status"] != "error":
             assert (tmp_path / "cases" / case_id / "trajectory.parquet").is_file()
+    _check_reruns(tmp_path, cases, batch, f"its batch: {CRASH_MESSAGE}")
 
 
 def _square_or_crash(x: int) -> int:
