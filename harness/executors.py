@@ -53,6 +53,9 @@ DASK_NO_WORKERS_GRACE_S = 30.0
 #: The environment variable that overrides DASK_NO_WORKERS_GRACE_S (seconds > 0), for a cluster whose workers
 #: take longer to come back, or a test that need not wait for a nanny that does not exist.
 DASK_NO_WORKERS_GRACE_ENV = "SIMXVAL_DASK_NO_WORKERS_GRACE_S"
+#: Seconds a finished run gives its client and local cluster to close cleanly (under three concurrent test
+#: suites on a 2-core machine a clean close took over 5 s) before the workers are stopped at once.
+DASK_CLOSE_TIMEOUT_S = 30.0
 #: Seconds a local Dask worker gets to stop after an interruption before it is killed.
 DASK_STOP_TIMEOUT_S = 0.5
 #: Seconds between health checks of a Dask cluster while no case finishes.
@@ -623,20 +626,24 @@ class DaskExecutor:
             warnings.filterwarnings("ignore", module="distributed")
             for name in ("distributed", "tornado", "asyncio"):
                 logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+        # the cases are stored by now: a shutdown that is slow or fails is not the run's failure, but it must
+        # not leave the cluster's processes behind
         try:
-            client.close(timeout=DASK_CONNECT_TIMEOUT_S)
-        except Exception:
-            if not quietly:
-                raise
+            client.close(timeout=DASK_CLOSE_TIMEOUT_S)
+        except Exception:  # noqa: BLE001 - any failure to close a client of a finished run
+            pass
         if cluster is None:
             return
         try:
             if quietly:  # stop the workers at once: a busy worker would otherwise get 4 s to finish its case
                 cluster.sync(_close_nannies, list(cluster.workers.values()), DASK_STOP_TIMEOUT_S)
-            cluster.close(timeout=DASK_CONNECT_TIMEOUT_S)
-        except Exception:
-            if not quietly:
-                raise
+            cluster.close(timeout=DASK_CONNECT_TIMEOUT_S if quietly else DASK_CLOSE_TIMEOUT_S)
+        except Exception:  # noqa: BLE001 - too slow (a loaded machine) or broken: stop the workers at once
+            try:
+                cluster.sync(_close_nannies, list(cluster.workers.values()), DASK_STOP_TIMEOUT_S)
+                cluster.close(timeout=DASK_CONNECT_TIMEOUT_S)
+            except Exception:  # noqa: BLE001
+                pass
 
     def describe(self) -> dict[str, Any]:
         return {

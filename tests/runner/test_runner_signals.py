@@ -54,8 +54,10 @@ ENGINES = len(harness.engine_names(builtin_only=True))  # the sweep's engines (c
 NORMAL_CASES = 2 * ENGINES
 SWEEP_CASES = NORMAL_CASES + ENGINES
 WORKERS = 2
-#: Failure guard (s) for a stopped run to exit; it exits in about a second.
-EXIT_DEADLINE = 60
+#: Failure guard (s) for a stopped run to exit; it exits in about a second. Under three concurrent copies of the
+#: suite, each on two xdist workers (load 13-18 on 2 cores), the first Ctrl-C run of each executor twice printed
+#: nothing within 60 s, so a hang is told from a crawl only after longer.
+EXIT_DEADLINE = 240
 
 INTERRUPTED = "simxval: interrupted; finished cases are kept (use --resume)"
 TERMINATED = "simxval: terminated (SIGTERM); finished cases are kept (use --resume)"
