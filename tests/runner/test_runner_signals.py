@@ -54,10 +54,8 @@ ENGINES = len(harness.engine_names(builtin_only=True))  # the sweep's engines (c
 NORMAL_CASES = 2 * ENGINES
 SWEEP_CASES = NORMAL_CASES + ENGINES
 WORKERS = 2
-#: Failure guard (s) for a stopped run to exit; it exits in about a second. Under three concurrent copies of the
-#: suite, each on two xdist workers (load 13-18 on 2 cores), the first Ctrl-C run of each executor twice printed
-#: nothing within 60 s, so a hang is told from a crawl only after longer.
-EXIT_DEADLINE = 240
+#: Failure guard (s) for a stopped run to exit; it exits in about a second.
+EXIT_DEADLINE = 60
 
 INTERRUPTED = "simxval: interrupted; finished cases are kept (use --resume)"
 TERMINATED = "simxval: terminated (SIGTERM); finished cases are kept (use --resume)"
@@ -101,6 +99,14 @@ class StoppedRun:
         self.done, self.processes = done, processes
 
 
+def _as_from_a_terminal() -> None:
+    """In the CLI's child before exec: SIGINT at its default, as a shell gives a command it runs in the
+    foreground. A suite started in the background of a script (`make test & make test & make test`) ignores
+    SIGINT, every process it starts inherits that, and Python then installs no KeyboardInterrupt handler: the
+    CLI rightly ignores Ctrl-C there, and these runs would never stop."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.fixture(scope="module", params=RUNS, ids=[f"{e}-{h}" for e, h in RUNS])
 def stopped(request, sweep_file, tmp_path_factory, make_gate) -> StoppedRun:
     executor, how = request.param
@@ -123,7 +129,13 @@ def stopped(request, sweep_file, tmp_path_factory, make_gate) -> StoppedRun:
         "--no-progress",
     ]
     proc = subprocess.Popen(
-        argv, env=gate.env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+        argv,
+        env=gate.env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_as_from_a_terminal,
     )
     try:
         gate.wait_blocked(WORKERS, proc)
