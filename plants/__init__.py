@@ -20,7 +20,7 @@ from plants.registry import (
     registry,
     unregister,
 )
-from plants.spec import Plant, PlantError
+from plants.spec import DampingError, Plant, PlantError, check_damping, urdf_torque_limits
 from plants.urdf import URDFError
 
 _register_builtins()
@@ -29,6 +29,7 @@ PLANTS.mark_builtin()
 __all__ = [
     "ConstraintError",
     "CoupleJoints",
+    "DampingError",
     "PLANTS",
     "PinPoint",
     "Plant",
@@ -37,9 +38,11 @@ __all__ = [
     "URDFError",
     "UnknownNameError",
     "UnknownPlantError",
+    "check_damping",
     "get",
     "names",
     "register",
     "registry",
     "unregister",
+    "urdf_torque_limits",
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 import os
 from dataclasses import dataclass, replace
@@ -11,7 +12,15 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
-from plants.urdf import FRICTION_POLICIES, PreparedURDF, URDFError, _cache_dir, prepare, read_urdf
+from plants.urdf import (
+    DAMPING_POLICIES,
+    FRICTION_POLICIES,
+    PreparedURDF,
+    URDFError,
+    _cache_dir,
+    prepare,
+    read_urdf,
+)
 from plants.validate import joint_vector
 
 if TYPE_CHECKING:
@@ -21,6 +30,10 @@ if TYPE_CHECKING:
 
 class PlantError(ValueError):
     """A plant specification that cannot be used (bad names, shapes or values)."""
+
+
+class DampingError(PlantError):
+    """A plant whose explicit joint damping diverges at the chosen time step (see :func:`check_damping`)."""
 
 
 def _vector(values, n: int, what: str, plant: str, *, positive: bool = False) -> tuple[float, ...] | None:
@@ -57,6 +70,10 @@ class Plant:
             ``"refuse"`` (the default: engines model it differently) or ``"drop"`` (removed for every engine and
             the reference; listed in ``prepared.changes`` and so in every result's provenance).
         description: one line for listings and reports.
+        damping_policy: what to do with the URDF's viscous joint damping, one of
+            ``plants.urdf.DAMPING_POLICIES``: ``"keep"`` (the default: applied by the harness as
+            -damping * q' on every engine and in the reference, see :attr:`damping` and :func:`check_damping`)
+            or ``"drop"`` (removed everywhere, listed in ``prepared.changes``). ``from_urdf(damping=...)``.
     """
 
     name: str
@@ -70,6 +87,7 @@ class Plant:
     locked_joints: tuple[tuple[str, float], ...] = ()
     friction: str = "refuse"
     description: str = ""
+    damping_policy: str = "keep"
 
     @classmethod
     def from_urdf(
@@ -86,19 +104,26 @@ class Plant:
         locked_joints: dict[str, float] | None = None,
         friction: str = "refuse",
         description: str = "",
+        damping: str = "keep",
     ) -> "Plant":
         """Read, check and describe a URDF; raise ``URDFError``/``PlantError`` with a one-line reason.
 
         ``joints`` defaults to every moving joint in file order; ``torque_limits="urdf"`` takes the URDF's
-        ``effort`` limits; ``friction="drop"`` removes Coulomb friction instead of refusing the URDF. The URDF is
-        parsed and normalised here, so a bad file fails now, not in a worker.
+        ``effort`` limits (N m, or N): a joint without one is unlimited (inf), and one written as ``effort="0"``
+        is an error naming the joint (many URDFs write 0 for "not given": give the limits as numbers);
+        ``friction="drop"`` removes Coulomb friction instead of refusing the URDF; ``damping="drop"`` removes
+        the URDF's viscous damping (``"keep"``, the default, applies it: see :func:`check_damping`).
+        ``locked_joints`` positions must lie within each joint's limits. The URDF is parsed and normalised here,
+        so a bad file fails now, not in a worker; files above ``plants.urdf.MAX_URDF_BYTES`` and plants above
+        ``plants.urdf.MAX_JOINTS`` moving joints are refused before any engine sees them.
         """
         path = Path(path).expanduser().resolve()
         dirs = tuple(Path(d).expanduser().resolve() for d in package_dirs)
         model = read_urdf(path, dirs)
         locked = _locked_joints(locked_joints or {}, name or model.robot_name)
         _check_friction(friction, name or model.robot_name)
-        prepared = _prepare(path, dirs, locked, friction, _mtime(path), _cache_dir())
+        _check_damping_policy(damping, name or model.robot_name)
+        prepared = _prepare(path, dirs, locked, friction, damping, _mtime(path), _cache_dir())
         name = name or model.robot_name
         if joints is None:
             joints = prepared.joints
@@ -115,8 +140,7 @@ class Plant:
                 raise PlantError(
                     f"plant {name!r}: torque_limits={torque_limits!r}; use 'urdf', a number or {n} numbers"
                 )
-            order = [prepared.joints.index(j) for j in joints]
-            torque_limits = prepared.effort[order]
+            torque_limits = _urdf_limits(prepared, joints, name)
         plant = cls(
             name=name,
             urdf=path,
@@ -129,9 +153,51 @@ class Plant:
             locked_joints=locked,
             friction=friction,
             description=description,
+            damping_policy=damping,
         )
         plant.validate()
         return plant
+
+    @classmethod
+    def from_source(cls, source: dict[str, Any], *, check_digest: bool = True) -> "Plant":
+        """The plant :meth:`source` describes, rebuilt with :meth:`from_urdf`.
+
+        With ``check_digest`` a URDF whose bytes no longer have ``source["urdf_sha256"]`` is a PlantError (the
+        stored results belong to another model). Constraints are rebuilt from their ``describe()`` records.
+        """
+        from plants.constraints import CoupleJoints, PinPoint
+
+        where = f"plant {source.get('name')!r}"
+        path = Path(source["urdf"])
+        if not path.is_file():
+            raise PlantError(f"{where}: its URDF {path} does not exist any more")
+        if check_digest and source.get("urdf_sha256") and urdf_sha256(path) != source["urdf_sha256"]:
+            raise PlantError(
+                f"{where}: {path} has changed since it was recorded (sha256 {urdf_sha256(path)[:16]}..., recorded "
+                f"{source['urdf_sha256'][:16]}...)"
+            )
+        kinds = {"PinPoint": PinPoint, "CoupleJoints": CoupleJoints}
+        constraints = []
+        for record in source.get("constraints", ()):
+            fields = dict(record)
+            kind = fields.pop("type", None)
+            if kind not in kinds:
+                raise PlantError(f"{where}: unknown constraint type {kind!r}; known: {', '.join(kinds)}")
+            constraints.append(kinds[kind](**fields))
+        return cls.from_urdf(
+            path,
+            name=source["name"],
+            joints=source.get("joints"),
+            torque_limits=source.get("torque_limits"),
+            q0=source.get("q0"),
+            qd0=source.get("qd0"),
+            constraints=constraints,
+            package_dirs=source.get("package_dirs", ()),
+            locked_joints=source.get("locked_joints") or {},
+            friction=source.get("friction", "refuse"),
+            damping=source.get("damping", "keep"),
+            description=source.get("description", ""),
+        )
 
     # -- derived data (cached per process; the dataclass itself stays a frozen, hashable value)
     @property
@@ -143,12 +209,13 @@ class Plant:
     def prepared(self) -> PreparedURDF:
         """The normalised reference and engine URDFs (see ``plants.urdf.prepare``), their cached files checked
         on every access (``PreparedURDF.verified``: rewritten if someone edited them)."""
-        key = (self.urdf, self.package_dirs, self.locked_joints, self.friction, _mtime(self.urdf), _cache_dir())
-        return _prepare(*key).verified()
+        key = (self.urdf, self.package_dirs, self.locked_joints, self.friction, self.damping_policy)
+        return _prepare(*key, _mtime(self.urdf), _cache_dir()).verified()
 
     @property
     def damping(self) -> np.ndarray:
-        """Viscous joint damping (n,) in N m s/rad, applied by the harness on every engine."""
+        """Viscous joint damping (n,) in N m s/rad, applied by the harness on every engine (zeros with
+        ``damping_policy == "drop"``)."""
         prepared = self.prepared
         return prepared.damping[[prepared.joints.index(j) for j in self.joints]]
 
@@ -176,6 +243,7 @@ class Plant:
             joint_vector(values, self.n, what, error=PlantError, where=f"plant {self.name!r}")
         _locked_joints(dict(self.locked_joints), self.name)
         _check_friction(self.friction, self.name)
+        _check_damping_policy(self.damping_policy, self.name)
         for constraint in self.constraints:
             constraint.check(self)
 
@@ -197,9 +265,149 @@ class Plant:
             "constraints": [c.describe() for c in self.constraints],
             "locked_joints": dict(self.locked_joints),
             "friction": self.friction,
+            "damping_policy": self.damping_policy,
             "damping": self.damping.tolist(),
             "normalisation": list(self.prepared.changes),
         }
+
+    def source(self) -> dict[str, Any]:
+        """Everything :meth:`from_source` (so :meth:`from_urdf`) needs to rebuild this plant, JSON-friendly.
+
+        Keys: ``name``, ``urdf`` (absolute path of the user's file), ``urdf_sha256`` (64 hex digits of the file's
+        bytes, to tell a stored case's model from an edited file), ``package_dirs`` (absolute paths),
+        ``locked_joints`` ({joint: rad or m}), ``friction`` and ``damping`` (the policies), ``torque_limits``
+        (``"urdf"`` when they are the URDF's effort limits, else (n,) N m or None), ``joints``, ``q0`` (rad),
+        ``qd0`` (rad/s), ``constraints`` (their ``describe()`` records) and ``description``. Unlike
+        :meth:`describe`, nothing here enters a plant's digest: paths and policies name the inputs, the digest
+        hashes what they produce.
+        """
+        limits: Any = None if self.torque_limits is None else list(self.torque_limits)
+        if limits is not None:
+            order = [self.prepared.joints.index(j) for j in self.joints]
+            if not self.prepared.zero_effort and list(self.prepared.effort[order]) == limits:
+                limits = "urdf"
+        return {
+            "name": self.name,
+            "urdf": str(self.urdf),
+            "urdf_sha256": urdf_sha256(self.urdf),
+            "package_dirs": [str(d) for d in self.package_dirs],
+            "locked_joints": dict(self.locked_joints),
+            "friction": self.friction,
+            "damping": self.damping_policy,
+            "torque_limits": limits,
+            "joints": list(self.joints),
+            "q0": list(self.q0),
+            "qd0": list(self.qd0),
+            "constraints": [c.describe() for c in self.constraints],
+            "description": self.description,
+        }
+
+
+def urdf_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 (64 hex digits) of a file's bytes; cached per (path, size, mtime)."""
+    path = Path(path)
+    try:
+        stat = path.stat()
+    except OSError:
+        raise PlantError(f"{path}: URDF file not found") from None
+    return _sha256(path, stat.st_size, stat.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=256)
+def _sha256(path: Path, size: int, mtime_ns: int) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _urdf_limits(prepared: PreparedURDF, joints: Sequence[str], plant: str) -> np.ndarray:
+    """The URDF's effort limits (N m, or N) in ``joints`` order; inf where none is given, PlantError for 0."""
+    zero = [j for j in joints if j in prepared.zero_effort]
+    if zero:
+        raise PlantError(
+            f"plant {plant!r}: torque_limits='urdf' but joint {zero[0]!r} has effort=\"0\" in the URDF"
+            + (f" (and {len(zero) - 1} more)" if len(zero) > 1 else "")
+            + "; a zero effort limit is no actuator: give the limits as numbers (N m), or fix the URDF's effort"
+        )
+    return prepared.effort[[prepared.joints.index(j) for j in joints]]
+
+
+def urdf_torque_limits(plant: Plant) -> tuple[float, ...]:
+    """The effort limits written in ``plant``'s URDF, (n,) N m (N for prismatic joints) in plant order.
+
+    A PlantError names the first joint whose effort is 0 or missing: unlike ``from_urdf(torque_limits="urdf")``,
+    which takes a missing effort as no limit, this is for a case that records its limits as finite numbers.
+    """
+    limits = _urdf_limits(plant.prepared, plant.joints, plant.name)
+    missing = [j for j, v in zip(plant.joints, limits) if not np.isfinite(v)]
+    if missing:
+        raise PlantError(
+            f'plant {plant.name!r}: torque_limits = "urdf" but joint {missing[0]!r} has no effort limit in the URDF'
+            + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+            + "; give the limits as numbers (N m)"
+        )
+    return tuple(float(v) for v in limits)
+
+
+#: The largest stable c dt / m of explicit (semi-implicit Euler) damping: q'+ = (1 - c dt / m) q'.
+DAMPING_STABILITY_LIMIT = 2.0
+
+
+def check_damping(plant: Plant, dt: float, q=None) -> None:
+    """Raise :class:`DampingError` if the plant's explicit joint damping diverges at physics time step ``dt``.
+
+    The harness applies tau = -c q' before every physics step of ``dt`` seconds, so over one step a damped
+    joint alone follows q'+ = (1 - c dt / m) q', which grows without bound when c dt / m > 2
+    (``DAMPING_STABILITY_LIMIT``). ``m`` (kg m^2, or kg for a prismatic joint) is the joint's effective inertia
+    from the reference model, 1 / (M^-1)_ii at ``q`` (default ``plant.q0``): the inertia the joint sees with
+    every other joint free, the smallest one it can see, so the test is the strictest single-joint one. Each
+    joint's c (M^-1)_ii is at most the largest eigenvalue of M^-1 C, the exact rate of the coupled system, so
+    the coupled damping is checked too (``dt * lambda_max(M^-1 C) > 2``), naming the joint that dominates the
+    unstable mode. Effective inertias change with q: at another pose the bound is another number.
+
+    Args:
+        plant: the plant; its ``damping`` (n,) N m s/rad (zeros with ``damping="drop"``: nothing to check).
+        dt: the physics time step in s (> 0).
+        q: the configuration (n,) in rad at which M(q) is taken; default ``plant.q0``.
+    """
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise PlantError(f"plant {plant.name!r}: dt = {dt!r}; the time step must be a finite number > 0 (s)")
+    c = plant.damping
+    if not np.any(c):
+        return
+    m_inv = np.linalg.inv(plant.reference().mass_matrix(plant.q0 if q is None else q))
+    mobility = np.diag(m_inv)
+    ratio = c * dt * mobility
+    worst = int(np.argmax(ratio))
+    if ratio[worst] > DAMPING_STABILITY_LIMIT:
+        raise _damping_error(plant, worst, dt, c[worst], 1.0 / mobility[worst], f"c dt / m = {ratio[worst]:.3g}")
+    root = np.sqrt(c)
+    rate, modes = np.linalg.eigh(root[:, None] * m_inv * root[None, :])
+    if rate[-1] * dt > DAMPING_STABILITY_LIMIT:
+        joint = int(np.argmax(np.abs(modes[:, -1])))
+        raise _damping_error(
+            plant,
+            joint,
+            dt,
+            c[joint],
+            1.0 / mobility[joint],
+            f"with the other damped joints dt lambda_max(M^-1 C) = {rate[-1] * dt:.3g}",
+        )
+
+
+def _damping_error(plant: Plant, i: int, dt: float, c: float, m: float, what: str) -> DampingError:
+    unit = "N s/m" if _is_prismatic(plant, plant.joints[i]) else "N m s/rad"
+    inertia = "kg" if unit == "N s/m" else "kg m^2"
+    return DampingError(
+        f"plant {plant.name!r}: joint {plant.joints[i]!r} damping {c:g} {unit} is unstable at dt = {dt:g} s with "
+        f'its inertia {m:.3g} {inertia} ({what} > {DAMPING_STABILITY_LIMIT:g}); use damping = "drop" or a '
+        "smaller dt"
+    )
+
+
+def _is_prismatic(plant: Plant, joint: str) -> bool:
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(plant.prepared.texts[0])
+    return any(j.get("name") == joint and j.get("type") == "prismatic" for j in root.iter("joint"))
 
 
 def _locked_joints(locked: dict[str, float], plant: str) -> tuple[tuple[str, float], ...]:
@@ -227,6 +435,15 @@ def _check_friction(friction: Any, plant: str) -> None:
         )
 
 
+def _check_damping_policy(damping: Any, plant: str) -> None:
+    if damping not in DAMPING_POLICIES:
+        raise PlantError(
+            f"plant {plant!r}: damping={damping!r}; valid values: 'keep' (the URDF's joint damping is applied by the "
+            "harness on every engine, the default) or 'drop' (it is removed for every engine and the reference, "
+            "and recorded)"
+        )
+
+
 def _mtime(path: Path) -> float:
     try:
         return path.stat().st_mtime
@@ -240,11 +457,12 @@ def _prepare(
     package_dirs: tuple[Path, ...],
     locked: tuple[tuple[str, float], ...],
     friction: str,
+    damping: str,
     mtime: float,
     cache: Path,
 ) -> PreparedURDF:
     # keyed by the user's file's mtime and the cache folder: an edited URDF or a new SIMXVAL_CACHE prepares again
-    return prepare(read_urdf(path, package_dirs), dict(locked), friction)
+    return prepare(read_urdf(path, package_dirs), dict(locked), friction, damping)
 
 
 @functools.lru_cache(maxsize=None)
@@ -259,4 +477,12 @@ def _constraint_model(plant: Plant, cls):
     return cls(plant)
 
 
-__all__ = ["Plant", "PlantError", "URDFError"]
+__all__ = [
+    "DampingError",
+    "Plant",
+    "PlantError",
+    "URDFError",
+    "check_damping",
+    "urdf_sha256",
+    "urdf_torque_limits",
+]

@@ -2,12 +2,15 @@
 
 A URDF goes through three steps before anything simulates it:
 
-1. ``read_urdf`` parses it and checks what could make engines disagree or fail silently: negative mass,
-   inertia tensors that are not positive semi-definite or break the triangle inequality, a massless link
-   with an inertia tensor, zero joint axes, unsupported joint types, joints that do not form one tree
-   (loops, several roots), meshes that cannot be found. Each problem raises :class:`URDFError` naming the file.
-2. ``prepare`` refuses ``<mimic>`` (ignored by PyBullet) and Coulomb friction (modelled differently by every
-   engine; ``friction="drop"`` removes it instead), and moving bodies below ``MIN_BODY_MASS`` or
+1. ``read_urdf`` refuses a file above ``MAX_URDF_BYTES`` unread, then parses it and checks what could make
+   engines disagree or fail silently: negative mass, inertia tensors that break the triangle inequality, a
+   massless link with an inertia tensor, zero joint axes, unsupported joint types, joints that do not form one
+   tree (loops, several roots), meshes that cannot be found. Each problem raises :class:`URDFError` naming the
+   file.
+2. ``prepare`` refuses plants of more than ``MAX_JOINTS`` moving joints, locked positions outside a joint's
+   limits, ``<mimic>`` (ignored by PyBullet) and Coulomb friction (modelled differently by every engine;
+   ``friction="drop"`` removes it instead), negative principal moments of inertia except where they cannot act
+   (``NEGATIVE_MOMENT_REL``: those are set to 0 and recorded), and moving bodies below ``MIN_BODY_MASS`` or
    ``MIN_PRINCIPAL_INERTIA`` (MuJoCo alone would refuse them). It writes two normalised copies, one element
    per line (``PYBULLET_MAX_LINE``), into a content-addressed cache folder whose files are checked before
    every use (``PreparedURDF.verified``):
@@ -22,8 +25,10 @@ A URDF goes through three steps before anything simulates it:
      each engine resolves differently) and every inertia written as a full tensor in an unrotated frame.
 
 3. Joint damping (``<dynamics damping>``) is not left to the engines (MuJoCo integrates it implicitly,
-   PyBullet and DART explicitly): the plant keeps it and the harness applies tau = -damping * q' before
-   every physics step on every engine, and the reference dynamics subtract the same torque.
+   PyBullet and DART explicitly): the plant keeps it (``damping="keep"``, the default) and the harness applies
+   tau = -damping * q' before every physics step on every engine, and the reference dynamics subtract the same
+   torque; ``damping="drop"`` removes it everywhere instead. Explicit damping c on a joint of effective inertia
+   m diverges when c dt / m > 2: ``plants.check_damping(plant, dt)`` refuses such a plant and time step.
 """
 
 from __future__ import annotations
@@ -80,8 +85,13 @@ class JointInfo:
     axis: np.ndarray
     damping: float
     friction: float
-    effort: float | None
+    effort: float | None  # None when the URDF gives none or writes 0 (see ``zero_effort``)
     mimic: str | None
+    #: position limits (rad or m) of the URDF's ``<limit lower upper>``, None when not given
+    lower: float | None = None
+    upper: float | None = None
+    #: the URDF wrote ``effort="0"`` (many URDFs mean "not given"; ``torque_limits="urdf"`` refuses it)
+    zero_effort: bool = False
 
 
 @dataclass
@@ -94,6 +104,10 @@ class URDFModel:
     joints: list[JointInfo]
     root: str
     meshes: list[str] = field(default_factory=list)
+    #: link -> principal moments (ascending, kg m^2) of each link whose inertia tensor is not physical (a moment
+    #: below ``-_INERTIA_TOL`` or the triangle inequality broken); ``prepare`` repairs or refuses them once it
+    #: knows which links move (see ``NEGATIVE_MOMENT_REL``)
+    bad_inertia: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
 
 def _floats(text: str | None, n: int, default: float, what: str, path: Path) -> np.ndarray:
@@ -120,6 +134,17 @@ def _scalar(elem: ET.Element | None, key: str, default: float | None, what: str,
     if not np.isfinite(value):
         raise URDFError(f"{path}: {what} {key} = {text!r} must be finite")
     return value
+
+
+def _position_limit(limit: ET.Element | None, key: str) -> float | None:
+    """``<limit lower|upper>`` as a float, None when absent, not a number or not finite: simxval only reads
+    position limits to check where a joint is locked (no engine enforces them), so it does not refuse a URDF
+    for them."""
+    try:
+        value = float(limit.get(key)) if limit is not None and limit.get(key) is not None else None
+    except ValueError:
+        return None
+    return value if value is not None and np.isfinite(value) else None
 
 
 def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
@@ -152,19 +177,31 @@ def _origin(elem: ET.Element | None, what: str, path: Path) -> np.ndarray:
     return transform
 
 
-def _check_inertia(inertia: np.ndarray, link: str, path: Path) -> None:
-    moments = np.linalg.eigvalsh(inertia)
-    if moments[0] < -_INERTIA_TOL:
-        raise URDFError(
-            f"{path}: link {link!r} has an inertia tensor with a negative principal moment "
-            f"({moments[0]:.3g} kg m^2); a physical inertia is positive semi-definite"
-        )
+def _breaks_triangle(a: float, b: float, c: float) -> bool:
+    """Principal moments a <= b <= c (kg m^2) with I1 + I2 < I3 beyond rounding."""
+    return a + b < c - 1e-9 * max(c, 1e-300) - _INERTIA_TOL
+
+
+def _check_inertia(inertia: np.ndarray) -> tuple[float, float, float] | None:
+    """The principal moments (ascending, kg m^2) of a tensor that is not physical (a moment below
+    ``-_INERTIA_TOL``, or the triangle inequality broken), else None; ``prepare`` accepts or refuses those once
+    it knows which links move (see ``NEGATIVE_MOMENT_REL``)."""
+    a, b, c = (float(m) for m in np.linalg.eigvalsh(inertia))
+    return (a, b, c) if a < -_INERTIA_TOL or _breaks_triangle(a, b, c) else None
+
+
+def _inertia_error(path: Path, link: str, moments: tuple[float, float, float]) -> URDFError:
+    """The refusal of an unphysical tensor (a negative moment first, then the triangle inequality)."""
     a, b, c = moments
-    if a + b < c - 1e-9 * max(c, 1e-300) - _INERTIA_TOL:
-        raise URDFError(
-            f"{path}: link {link!r} has principal moments {a:.6g}, {b:.6g}, {c:.6g} kg m^2 that violate the "
-            "triangle inequality (I1 + I2 >= I3); no rigid body has such an inertia"
+    if a < -_INERTIA_TOL:
+        return URDFError(
+            f"{path}: link {link!r} has an inertia tensor with a negative principal moment "
+            f"({a:.3g} kg m^2); a physical inertia is positive semi-definite"
         )
+    return URDFError(
+        f"{path}: link {link!r} has principal moments {a:.6g}, {b:.6g}, {c:.6g} kg m^2 that violate the "
+        "triangle inequality (I1 + I2 >= I3); no rigid body has such an inertia"
+    )
 
 
 def _resolve_mesh(filename: str, urdf_dir: Path, package_dirs: tuple[Path, ...]) -> Path | None:
@@ -184,11 +221,44 @@ def _resolve_mesh(filename: str, urdf_dir: Path, package_dirs: tuple[Path, ...])
     return candidate if candidate.exists() else None
 
 
+#: Bounded work: the largest plant simxval builds. A URDF file of more than ``MAX_URDF_BYTES`` bytes is refused
+#: before it is parsed, and a plant of more than ``MAX_JOINTS`` moving joints (locked joints do not count)
+#: before anything is written or compiled; the environment variables ``SIMXVAL_MAX_URDF_BYTES`` and
+#: ``SIMXVAL_MAX_JOINTS`` raise (or lower) them. Measured: a 1000-link chain grew to 24 GB in the engines and a
+#: 10^4-link chain spent over 400 s in MuJoCo's compiler, while the biggest robot of example-robot-data
+#: (tiago_dual, 211 kB) is 20 times below the byte limit and the longest chain the tests audit has 60 joints.
+MAX_URDF_BYTES = 4_000_000
+MAX_JOINTS = 200
+
+
+def size_limit(variable: str, default: int) -> int:
+    """The limit ``default``, or the whole number > 0 in environment variable ``variable``; URDFError if not one."""
+    text = os.environ.get(variable, "").strip()
+    if not text:
+        return default
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise URDFError(f"{variable} = {text!r}; it must be a whole number > 0 (the default is {default})")
+    return value
+
+
 def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> URDFModel:
-    """Parse and check a URDF file; raise :class:`URDFError` naming the file for anything unsupported."""
+    """Parse and check a URDF file; raise :class:`URDFError` naming the file for anything unsupported.
+
+    A file of more than ``MAX_URDF_BYTES`` (or ``$SIMXVAL_MAX_URDF_BYTES``) bytes is refused before it is read.
+    """
     path = Path(path)
     if not path.is_file():
         raise URDFError(f"{path}: URDF file not found")
+    size, limit = path.stat().st_size, size_limit("SIMXVAL_MAX_URDF_BYTES", MAX_URDF_BYTES)
+    if size > limit:
+        raise URDFError(
+            f"{path}: the URDF is {size} bytes, more than the limit of {limit} bytes (plants.urdf.MAX_URDF_BYTES); "
+            "set SIMXVAL_MAX_URDF_BYTES to raise the limit"
+        )
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
@@ -198,6 +268,7 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
 
     links: dict[str, Inertial] = {}
     meshes: list[str] = []
+    bad_inertia: dict[str, tuple[float, float, float]] = {}
     for link in root.findall("link"):
         name = link.get("name")
         if not name:
@@ -238,7 +309,9 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
                 [vals["ixz"], vals["iyz"], vals["izz"]],
             ]
         )
-        _check_inertia(local, name, path)
+        moments = _check_inertia(local)
+        if moments is not None:
+            bad_inertia[name] = moments
         if mass == 0 and np.any(local != 0):
             # the reference drops the inertial of a massless link while the engines would keep its tensor
             raise URDFError(
@@ -297,8 +370,10 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
         effort = _scalar(limit, "effort", None, f"joint {name!r} limit", path)
         if effort is not None and effort < 0:
             raise URDFError(f"{path}: joint {name!r} has effort limit {effort}; it must be >= 0 (N m or N)")
-        if effort == 0:  # many URDFs write 0 for "not given" (fixed joints, xacro defaults)
+        zero_effort = effort == 0
+        if zero_effort:  # many URDFs write 0 for "not given" (fixed joints, xacro defaults)
             effort = None
+        lower, upper = _position_limit(limit, "lower"), _position_limit(limit, "upper")
         mimic = joint.find("mimic")
         joints.append(
             JointInfo(
@@ -312,9 +387,13 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
                 friction=friction,
                 effort=effort,
                 mimic=mimic.get("joint") if mimic is not None else None,
+                lower=lower,
+                upper=upper,
+                zero_effort=zero_effort,
             )
         )
-    return URDFModel(path, root.get("name", path.stem), links, joints, _tree_root(path, links, joints), meshes)
+    root_link = _tree_root(path, links, joints)
+    return URDFModel(path, root.get("name", path.stem), links, joints, root_link, meshes, bad_inertia)
 
 
 def _tree_root(path: Path, links: dict[str, Inertial], joints: list[JointInfo]) -> str:
@@ -383,6 +462,8 @@ class PreparedURDF:
     changes: tuple[str, ...]
     #: (reference URDF text, engine URDF text): what the two files must hold
     texts: tuple[str, str] = field(default=("", ""), repr=False, compare=False)
+    #: moving joints whose URDF effort limit is written as 0 (``effort`` holds inf for them, as for no limit)
+    zero_effort: tuple[str, ...] = ()
 
     def verified(self) -> "PreparedURDF":
         """``self``, after making sure both cached files hold ``texts`` (rewritten if edited or deleted).
@@ -602,27 +683,120 @@ def _check_moving_body(
 #: (MuJoCo frictionloss, PyBullet motors and DART Coulomb friction are different models), or ``"drop"`` it for
 #: every engine and the reference alike, recorded in ``PreparedURDF.changes``.
 FRICTION_POLICIES = ("refuse", "drop")
+#: What ``prepare`` does with viscous damping (``<dynamics damping>``) on a moving joint: ``"keep"`` it (the
+#: default: taken out of the engine models and applied by the harness as -damping * q' on every engine and in
+#: the reference, see the module docstring) or ``"drop"`` it for every engine and the reference alike,
+#: recorded in ``PreparedURDF.changes``. Explicit damping diverges when it is too stiff for the time step:
+#: see ``plants.check_damping``.
+DAMPING_POLICIES = ("keep", "drop")
+
+#: An unphysical inertia tensor is accepted, replaced by the nearest physical one and listed in
+#: ``PreparedURDF.changes``, in two cases only; anything else is refused as before:
+#:
+#: - on a link welded to the world (the root, or joined to it by fixed joints, locked joints included), which
+#:   cannot act on the dynamics: negative principal moments are set to 0 and, if then I1 + I2 < I3, I2 is raised
+#:   to I3 - I1 (TIAGo's base_antenna_left_link has -3.5e-8, 3.5e-8, 9.1e-8 kg m^2);
+#: - on a link that moves, a negative moment no larger than ``NEGATIVE_MOMENT_REL`` times the link's largest
+#:   moment (the exporter's rounding), raised to ``MIN_PRINCIPAL_INERTIA`` (1e-12 kg m^2: 0 would be a thin rod,
+#:   which MuJoCo refuses), provided the moments then satisfy the triangle inequality. The dynamics change by
+#:   at most that moment plus 1e-12 kg m^2, on every engine and in the reference alike.
+NEGATIVE_MOMENT_REL = 1e-6
+
+#: Largest |position| (rad, or m for a prismatic joint) a joint without position limits may be locked at:
+#: the normalised URDFs' own unreachable limits (see ``_joint_element``).
+LOCK_RANGE = 1e6
 
 
-def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None, friction: str = "refuse") -> PreparedURDF:
+def _check_lock(model: URDFModel, joint: JointInfo, value) -> None:
+    """Refuse a locked position that is not finite or lies outside the joint's limits (or +-``LOCK_RANGE``)."""
+    unit = "m" if joint.type == "prismatic" else "rad"
+    limited = joint.lower is not None and joint.upper is not None and joint.lower <= joint.upper
+    lower, upper = (joint.lower, joint.upper) if limited else (-LOCK_RANGE, LOCK_RANGE)
+    slack = 1e-9 * max(1.0, abs(lower), abs(upper))  # a position written from the limit's own decimal text
+    ok = isinstance(value, numbers.Real) and np.isfinite(value) and lower - slack <= value <= upper + slack
+    if not ok:
+        where = "the joint's limits" if limited else "the range of a joint without position limits"
+        raise URDFError(
+            f"{model.path}: locked joint {joint.name!r} = {value!r}; a locked position must be a finite number within "
+            f"{where}, [{lower:g}, {upper:g}] {unit}"
+        )
+
+
+def _welded_to_world(model: URDFModel, joints: list[JointInfo]) -> set[str]:
+    """The links that cannot move: the root and every link joined to it by fixed joints only."""
+    fixed_children: dict[str, list[str]] = {}
+    for joint in joints:
+        if joint.type == "fixed":
+            fixed_children.setdefault(joint.parent, []).append(joint.child)
+    welded, stack = {model.root}, [model.root]
+    while stack:
+        for child in fixed_children.get(stack.pop(), []):
+            welded.add(child)
+            stack.append(child)
+    return welded
+
+
+def _repair_inertia(model: URDFModel, joints: list[JointInfo], links: dict[str, Inertial], changes: list[str]) -> None:
+    """Replace the tensors of ``model.bad_inertia`` in ``links`` where ``NEGATIVE_MOMENT_REL`` allows it, each
+    recorded in ``changes``; refuse the others with the message ``read_urdf`` always gave."""
+    if not model.bad_inertia:
+        return
+    welded = _welded_to_world(model, joints)
+    for name, (a, b, c) in model.bad_inertia.items():
+        raised = sorted(MIN_PRINCIPAL_INERTIA if m < 0 else m for m in (a, b, c))
+        if name in welded:
+            fixed = [max(a, 0.0), max(b, 0.0), max(c, 0.0)]
+            fixed[1] = max(fixed[1], fixed[2] - fixed[0])
+            why = "welded to the world: no effect on the dynamics"
+        elif a >= -NEGATIVE_MOMENT_REL * c and not _breaks_triangle(*raised):
+            fixed = raised
+            why = f"a moving link: within {NEGATIVE_MOMENT_REL:g} of its largest moment, raised to the floor"
+        else:
+            raise _inertia_error(model.path, name, (a, b, c))
+        body = links[name]
+        _, axes = np.linalg.eigh(body.inertia)
+        inertia = (axes * np.array(fixed)) @ axes.T
+        links[name] = Inertial(body.mass, body.com, (inertia + inertia.T) / 2)
+        changes.append(
+            f"link {name!r}: unphysical principal moments {a:.3g}, {b:.3g}, {c:.3g} kg m^2 replaced by "
+            f"{fixed[0]:.3g}, {fixed[1]:.3g}, {fixed[2]:.3g} ({why})"
+        )
+
+
+def prepare(
+    model: URDFModel,
+    locked_joints: dict[str, float] | None = None,
+    friction: str = "refuse",
+    damping: str = "keep",
+) -> PreparedURDF:
     """Write the reference and engine URDFs for ``model`` (see the module docstring) and describe them.
 
-    ``locked_joints`` maps joint names to the position (rad or m) at which they are welded; ``friction`` is
-    one of ``FRICTION_POLICIES``.
+    ``locked_joints`` maps joint names to the position (rad or m) at which they are welded, within the joint's
+    limits (or +-``LOCK_RANGE`` without limits); ``friction`` is one of ``FRICTION_POLICIES``, ``damping`` one
+    of ``DAMPING_POLICIES``.
     """
     if friction not in FRICTION_POLICIES:
         raise URDFError(f"friction={friction!r}; valid values: {', '.join(map(repr, FRICTION_POLICIES))}")
+    if damping not in DAMPING_POLICIES:
+        raise URDFError(f"damping={damping!r}; valid values: {', '.join(map(repr, DAMPING_POLICIES))}")
     locked = dict(locked_joints or {})
     by_name = {j.name: j for j in model.joints}
     for name, value in locked.items():
         if name not in by_name or by_name[name].type not in MOVING_TYPES:
             raise URDFError(f"{model.path}: locked joint {name!r} is not a moving joint of this URDF")
-        if not isinstance(value, numbers.Real) or not np.isfinite(value):
-            raise URDFError(f"{model.path}: locked joint {name!r} = {value!r}; its position must be a finite number")
+        _check_lock(model, by_name[name], value)
+    n_moving = sum(j.type in MOVING_TYPES and j.name not in locked for j in model.joints)
+    limit = size_limit("SIMXVAL_MAX_JOINTS", MAX_JOINTS)
+    if n_moving > limit:
+        raise URDFError(
+            f"{model.path}: {n_moving} moving joints, more than the limit of {limit} (plants.urdf.MAX_JOINTS); "
+            "bigger plants are refused before any engine compiles them: set SIMXVAL_MAX_JOINTS to raise the limit"
+        )
     changes: list[str] = []
     links = dict(model.links)
     joints: list[JointInfo] = []
     dropped_friction: list[str] = []
+    dropped_damping: list[str] = []
     for joint in model.joints:
         if joint.name in locked:
             value = locked[joint.name]
@@ -652,12 +826,21 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None, fri
             if joint.friction != 0:
                 dropped_friction.append(f"{joint.name} {joint.friction:g}")
                 joint = replace(joint, friction=0.0)
+            if joint.damping != 0 and damping == "drop":
+                dropped_damping.append(f"{joint.name} {joint.damping:g}")
+                joint = replace(joint, damping=0.0)
         joints.append(joint)
     if dropped_friction:
         changes.append(
             f"Coulomb friction dropped for every engine and the reference (friction='drop'): "
             f"{', '.join(dropped_friction)} (N m, or N for prismatic joints)"
         )
+    if dropped_damping:
+        changes.append(
+            f"joint damping dropped for every engine and the reference (damping='drop'): "
+            f"{', '.join(dropped_damping)} (N m s/rad, or N s/m for prismatic joints)"
+        )
+    _repair_inertia(model, joints, links, changes)
 
     moving = [j for j in joints if j.type in MOVING_TYPES]
     if not moving:
@@ -768,5 +951,6 @@ def prepare(model: URDFModel, locked_joints: dict[str, float] | None = None, fri
         root=model.root,
         changes=tuple(changes),
         texts=(ref_text, eng_text),
+        zero_effort=tuple(j.name for j in moving if j.zero_effort),
     )
     return prepared.verified()
