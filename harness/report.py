@@ -29,7 +29,22 @@ from typing import Any, Sequence
 import numpy as np
 
 from harness.experiments import safe_name
-from harness.store import CASES_TABLE, VERDICTS_TABLE, WITH_TRAJECTORY, RunFolder, StoreError, read_json, write_atomic
+from harness.store import (
+    AUDIT_FILE,
+    CONVERGE_FOLDER,
+    FIGURE_FILES,
+    INTERACTIVE_FILE,
+    MODEL_CHECK_FILE,
+    REPORT_FILES,
+    REPORT_HTML,
+    REPORT_MD,
+    TABLES_FOLDER,
+    VERDICTS_TABLE,
+    WITH_TRAJECTORY,
+    RunFolder,
+    is_regular_file,
+    read_json,
+)
 
 #: Metrics shown in the engines-as-columns table, with their units ("" when the metric is a label).
 TABLE_METRICS = {
@@ -59,7 +74,6 @@ INTERACTIVE_POINTS = 400
 PNG_POINTS = 1200
 #: Deviations are drawn down to this floor (rad): identical runs would otherwise vanish from a log axis.
 DEVIATION_FLOOR = 1e-17
-INTERACTIVE_FILE = "interactive.html"
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -217,16 +231,15 @@ def labelled(cases):
 
 
 def _load(out: Path):
+    """(the labelled cases table, case_id -> _Run of every case whose status has a trajectory). StoreError (one
+    line) if a trajectory is missing, altered or unreadable: a figure never silently leaves out an engine."""
     folder = RunFolder(out)
-    cases = labelled(folder.read_table(CASES_TABLE))
+    cases = labelled(folder.read_cases())
     runs: dict[str, _Run] = {}
     for case_id, status, engine in zip(cases["case_id"], cases["status"], cases["engine"]):
         if status not in WITH_TRAJECTORY:
             continue
-        try:
-            frame = folder.load_trajectory(case_id, columns=["t", "joint", "q", "error"])
-        except StoreError:  # missing or damaged: the verdict table says so; the figures leave it out
-            continue
+        frame = folder.load_trajectory(case_id, columns=["t", "joint", "q", "error"])
         t = frame["t"].to_numpy()
         n = int(np.count_nonzero(t == t[0])) if len(t) else 0  # rows of the first tick: one per joint
         if not n:
@@ -265,9 +278,45 @@ def _figure(width: float, height: float):
     return Figure(figsize=(width, height), layout="constrained")
 
 
-def _save(fig, path: Path) -> Path:
-    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    return path
+def _save(fig, out: Path, pattern: str, scenario: str) -> Path:
+    """The figure as ``out/<pattern with the scenario's safe name>`` (a PNG), through RunFolder.write_file."""
+    return RunFolder(out).write_file(
+        pattern.format(safe_name(scenario)), lambda tmp: fig.savefig(tmp, dpi=110, format="png")
+    )
+
+
+_GLYPHS: frozenset[int] | None = None
+
+
+def _font_glyphs() -> frozenset[int]:
+    """The code points the figures' fonts can draw (matplotlib's default sans-serif family with its fallbacks)."""
+    global _GLYPHS
+    if _GLYPHS is None:
+        from matplotlib import font_manager
+        from matplotlib.ft2font import FT2Font
+
+        props = font_manager.FontProperties()
+        try:  # the fonts matplotlib falls back through, in order (matplotlib >= 3.6)
+            paths = font_manager.fontManager._find_fonts_by_props(props)
+        except Exception:
+            paths = [font_manager.findfont(props)]
+        glyphs: set[int] = set()
+        for path in paths:
+            try:
+                glyphs.update(FT2Font(str(path)).get_charmap())
+            except (OSError, RuntimeError, ValueError):
+                continue
+        _GLYPHS = frozenset(glyphs)
+    return _GLYPHS
+
+
+def _drawable(text: Any) -> str:
+    """Figure text as matplotlib draws it without a warning: characters its fonts lack (say CJK in a joint name)
+    become "?", and "$" is escaped so a user's name is never parsed as mathtext. Tables and captions keep the
+    original text."""
+    glyphs = _font_glyphs()
+    drawn = (ch == "\n" or (ch.isprintable() and ord(ch) in glyphs) for ch in str(text))
+    return "".join("\\$" if ch == "$" else ch if ok else "?" for ch, ok in zip(str(text), drawn))
 
 
 def _legend(fig, handles, labels, title: str) -> None:
@@ -277,11 +326,11 @@ def _legend(fig, handles, labels, title: str) -> None:
     columns = max(1, min(len(labels), int(fig.get_figwidth() // 3.2) or 1))
     fig.legend(
         handles,
-        labels,
+        [_drawable(label) for label in labels],
         loc="outside lower center",
         ncols=columns,
         fontsize=8,
-        title=title,
+        title=_drawable(title),
         title_fontsize=8,
         frameon=False,
     )
@@ -354,14 +403,14 @@ def figure_step_responses(out: Path, scenario: _Scenario, runs: dict[str, _Run])
             ax.axhline(0.0, color="grey", linewidth=0.6)
             ax.grid(True, alpha=0.3)
             if r == 0:
-                ax.set_title(setting, fontsize=9)
+                ax.set_title(_drawable(setting), fontsize=9)
             if c == 0:
-                ax.set_ylabel(f"{joints[j]}: q - q_ref (rad)", fontsize=8)
+                ax.set_ylabel(_drawable(f"{joints[j]}: q - q_ref (rad)"), fontsize=8)
             if r == len(shown) - 1:
                 ax.set_xlabel("time (s)")
     engines = sorted(sub["engine"].unique())
     _legend(fig, _variant_handles(scenario), scenario.legend_labels, "controller and parameters")
-    fig.suptitle(f"{scenario.name}: step response on every engine ({', '.join(engines)})", fontsize=10)
+    fig.suptitle(_drawable(f"{scenario.name}: step response on every engine ({', '.join(engines)})"), fontsize=10)
     caption = (
         f"{scenario.name}: the error q - q_ref of each joint over time; {rows_caption}, columns = settings. "
         f"Colour = controller and parameters (legend; {scenario.seeds_caption()}); {scenario.style_caption()}. "
@@ -370,7 +419,7 @@ def figure_step_responses(out: Path, scenario: _Scenario, runs: dict[str, _Run])
         "agree: the cross-engine deviation figure shows the differences."
         + (" x marks where a run diverged." if diverged else "")
     )
-    path = _save(fig, out / f"step_response_{safe_name(scenario.name)}.png")
+    path = _save(fig, out, FIGURE_FILES[0], scenario.name)
     return FigureOut(f"Step responses: {scenario.name}", path, caption, fig)
 
 
@@ -423,7 +472,8 @@ def figure_deviation(out: Path, scenario: _Scenario, runs: dict[str, _Run]) -> F
             value, joint = worst[(pair, setting)]
             head = f"{setting}\n" if r == 0 else ""
             ax.set_title(
-                f"{head}{pair[0]} vs {pair[1]}: worst {value:.2g} rad" + (f" ({joint})" if joint else ""), fontsize=8
+                _drawable(f"{head}{pair[0]} vs {pair[1]}: worst {value:.2g} rad" + (f" ({joint})" if joint else "")),
+                fontsize=8,
             )
             if scenario.q_max_dev is not None:
                 ax.axhline(scenario.q_max_dev, color="black", linewidth=0.8, linestyle=(0, (4, 2)))
@@ -433,7 +483,7 @@ def figure_deviation(out: Path, scenario: _Scenario, runs: dict[str, _Run]) -> F
             if r == len(pairs) - 1:
                 ax.set_xlabel("time (s)")
     _legend(fig, _variant_handles(scenario), scenario.legend_labels, "controller and parameters")
-    fig.suptitle(f"{scenario.name}: cross-engine deviation, every pair of {', '.join(engines)}", fontsize=10)
+    fig.suptitle(_drawable(f"{scenario.name}: cross-engine deviation, every pair of {', '.join(engines)}"), fontsize=10)
     tolerance = (
         f" The dashed black line is the scenario's q_max_dev = {scenario.q_max_dev:.3g} rad."
         if scenario.q_max_dev is not None
@@ -446,7 +496,7 @@ def figure_deviation(out: Path, scenario: _Scenario, runs: dict[str, _Run]) -> F
         f"{scenario.seeds_caption()}); {scenario.style_caption()}. Each line is drawn through the maximum of every "
         f"short interval, so no peak is lost. Runs that diverged are compared up to the divergence.{tolerance}"
     )
-    path = _save(fig, out / f"deviation_{safe_name(scenario.name)}.png")
+    path = _save(fig, out, FIGURE_FILES[1], scenario.name)
     return FigureOut(f"Cross-engine deviation: {scenario.name}", path, caption, fig)
 
 
@@ -470,10 +520,7 @@ def figure_constraints(out: Path, scenario: _Scenario) -> FigureOut | None:
         for _, row in sub[(sub["case_label"] == label) & (sub["setting"] == setting)].iterrows():
             if row["status"] not in WITH_TRAJECTORY:
                 continue
-            try:
-                frame = folder.load_trajectory(row["case_id"], columns=["t", "joint", "constraint_violation"])
-            except StoreError:
-                continue
+            frame = folder.load_trajectory(row["case_id"], columns=["t", "joint", "constraint_violation"])
             first = frame.drop_duplicates("t")
             i = engines.index(row["engine"])
             ax.plot(
@@ -483,7 +530,7 @@ def figure_constraints(out: Path, scenario: _Scenario) -> FigureOut | None:
                 linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)],
                 linewidth=1.2,
             )
-        ax.set_title(label + (f"\n{setting}" if several_settings else ""), fontsize=8)
+        ax.set_title(_drawable(label + (f"\n{setting}" if several_settings else "")), fontsize=8)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("||phi(q)|| (m or rad)" if k % columns == 0 else "")
         _decades(ax)
@@ -496,12 +543,12 @@ def figure_constraints(out: Path, scenario: _Scenario) -> FigureOut | None:
         for i, e in enumerate(engines)
     ]
     _legend(fig, handles, engines, "engine")
-    fig.suptitle(f"{scenario.name}: constraint violation per engine", fontsize=10)
+    fig.suptitle(_drawable(f"{scenario.name}: constraint violation per engine"), fontsize=10)
     caption = (
         f"{scenario.name}: the constraint violation ||phi(q)|| over time (log scale), one panel per controller, "
         "parameters and seed; colour and line style = engine (legend)."
     )
-    path = _save(fig, out / f"constraints_{safe_name(scenario.name)}.png")
+    path = _save(fig, out, FIGURE_FILES[2], scenario.name)
     return FigureOut(f"Constraint violation: {scenario.name}", path, caption, fig)
 
 
@@ -679,9 +726,7 @@ def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]]) -> 
             "{responsive:true,displaylogo:false});})();</script>",
         ]
     parts.append("</body></html>")
-    path = out / INTERACTIVE_FILE
-    write_atomic(path, lambda tmp: tmp.write_text("\n".join(parts)))
-    return path
+    return RunFolder(out).write_text(INTERACTIVE_FILE, "\n".join(parts))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -693,9 +738,9 @@ def tables(out: Path, cases) -> dict[str, Any]:
     import pandas as pd
 
     result: dict[str, Any] = {}
-    audit_path = out / "audit.json"
-    if audit_path.exists():
-        audit = pd.DataFrame(json.loads(audit_path.read_text()))
+    audit_rows = read_json(out / AUDIT_FILE)
+    if isinstance(audit_rows, list) and audit_rows and all(isinstance(row, dict) for row in audit_rows):
+        audit = pd.DataFrame(audit_rows)
         keep = [
             c
             for c in (
@@ -711,11 +756,11 @@ def tables(out: Path, cases) -> dict[str, Any]:
             if c in audit
         ]
         result["audit"] = audit[keep]
-    checks = read_json(out / "model_check.json")
-    if checks:
-        result["model_check"] = pd.DataFrame(checks)[
-            ["plant", "engine", "ok", "mass_rel_err", "bias_rel_err", "qdd_rel_err"]
-        ]
+    checks = read_json(out / MODEL_CHECK_FILE)
+    if isinstance(checks, list) and checks and all(isinstance(row, dict) for row in checks):
+        frame = pd.DataFrame(checks)
+        columns = [c for c in ("plant", "engine", "ok", "mass_rel_err", "bias_rel_err", "qdd_rel_err") if c in frame]
+        result["model_check"] = frame[columns]
     index = ["scenario", "variant", "setting", "seed"]
     metrics = [m for m in TABLE_METRICS if m in cases and not cases[m].isna().all()]
     if metrics:
@@ -727,28 +772,29 @@ def tables(out: Path, cases) -> dict[str, Any]:
         )
         wide.columns.name = None
         result["metrics"] = wide.reset_index()
-    verdict_path = out / VERDICTS_TABLE
-    if metrics and verdict_path.exists():
-        verdicts = pd.read_parquet(verdict_path)
-        if not verdicts.empty:
+    if metrics and is_regular_file(out / VERDICTS_TABLE):
+        verdicts = RunFolder(out).read_table(VERDICTS_TABLE)
+        if not verdicts.empty and "group_id" in verdicts:
             labels = cases.drop_duplicates("group_id").set_index("group_id")
             verdicts["variant"] = [labels["variant"].get(g, "") for g in verdicts["group_id"]]
             verdicts["setting"] = [labels["setting"].get(g, "") for g in verdicts["group_id"]]
             verdicts = verdicts.rename(columns={"reasons": "decided by"})
-            result["verdicts"] = verdicts[
-                [
-                    "scenario",
-                    "variant",
-                    "setting",
-                    "seed",
-                    "verdict",
-                    "decided by",
-                    "statuses",
-                    "worst_pair",
-                    "worst_q_dev",
-                    "q_tolerance",
-                ]
-            ]
+            shown = [
+                "scenario",
+                "variant",
+                "setting",
+                "seed",
+                "verdict",
+                "outcome",
+                "expected",
+                "decided by",
+                "statuses",
+                "worst_pair",
+                "worst_q_dev",
+                "q_tolerance",
+                "samples",
+            ]  # outcome, expected and samples are absent from verdicts stored before they existed
+            result["verdicts"] = verdicts[[c for c in shown if c in verdicts.columns]]
     result["status"] = cases.groupby(["engine", "status"]).size().unstack(fill_value=0).reset_index()
     return result
 
@@ -807,7 +853,9 @@ _SECTIONS = [
         "does not hold the reference model). *decided by* gives the rules that decided, in order: which deviation or "
         "metric was compared with which tolerance, and whether a relative spread or an absolute floor let a metric "
         "pass. *worst_q_dev* is the largest pairwise max |q_a - q_b| over the run (rad), *q_tolerance* the scenario's "
-        "q_max_dev.",
+        "q_max_dev, *samples* the time samples compared. *outcome* is what the controller did, whether or not the "
+        "engines agree (tracked, not_tracking, diverged, or mixed when the engines differ), *expected* what the "
+        "experiment declared (empty if nothing).",
         "verdicts",
     ),
     (
@@ -854,14 +902,22 @@ _STYLE = (
 
 
 def write_report(out_dir: str | Path) -> Path:
-    """Write report.md, report.html, interactive.html, the figures and tables/*.csv into ``out_dir``; return
-    report.md."""
+    """Write report.md, report.html, interactive.html, the figures and tables/*.csv into ``out_dir`` (and remove
+    those an earlier report wrote that this one does not); return report.md.
+
+    StoreError (one line) if a stored trajectory a figure needs is missing, altered or unreadable (no engine is
+    left out silently), or if a file cannot be written (a symbolic link in its place or on the way to it, a
+    read-only folder, a folder where the file goes). ``simxval report`` checks the trajectories and recompares
+    before it calls this (see harness.cli.report_cmd)."""
     import pandas as pd
 
     out = Path(out_dir)
+    folder = RunFolder(out)
+    folder.refuse_links(REPORT_FILES)  # before anything is written
     cases, runs = _load(out)
-    experiment = read_json(out / "experiment.json") or {}
-    tolerances = experiment.get("scenario_tolerances", {})
+    experiment = folder.experiment_info() or {}
+    tolerances = experiment.get("scenario_tolerances")
+    tolerances = {k: v for k, v in tolerances.items() if isinstance(v, dict)} if isinstance(tolerances, dict) else {}
     figures: list[FigureOut] = []
     interactive: list[tuple[str, Any]] = []
     for name in dict.fromkeys(cases["scenario"]):
@@ -875,16 +931,16 @@ def write_report(out_dir: str | Path) -> Path:
                 figures.append(dataclasses.replace(made, figure=None))  # written: let matplotlib free it
         interactive += interactive_figures(scenario, runs)
     tabs = tables(out, cases)
-    converge_dir = out / "converge"
-    if (converge_dir / "converge.json").exists():
-        study = json.loads((converge_dir / "converge.json").read_text())
+    converge_dir = out / CONVERGE_FOLDER
+    study = read_json(converge_dir / "converge.json")
+    if isinstance(study, dict) and isinstance(study.get("engines"), list):
         keep = ["engine", "integrator", "status", "order", "residual", "residual_romberg", "numerical"]
         rows = pd.DataFrame(study["engines"])
         tabs["convergence"] = rows[[c for c in keep if c in rows]]
         if study.get("pairs"):
             tabs["convergence_pairs"] = pd.DataFrame(study["pairs"])
-        if (converge_dir / "converge.png").exists():
-            label = study.get("case", {}).get("label", "")
+        if is_regular_file(converge_dir / "converge.png"):
+            label = (study.get("case") if isinstance(study.get("case"), dict) else {}).get("label", "")
             figures.append(
                 FigureOut(
                     f"Time-step convergence: {label}".rstrip(": "),
@@ -892,9 +948,9 @@ def write_report(out_dir: str | Path) -> Path:
                     "Each engine's gap to the continuous reference against the time step (log-log).",
                 )
             )
-    (out / "tables").mkdir(exist_ok=True)
+    written = [figure.path for figure in figures]
     for key, frame in tabs.items():
-        frame.to_csv(out / "tables" / f"{key}.csv", index=False)
+        written.append(folder.write_file(f"{TABLES_FOLDER}/{key}.csv", lambda tmp, f=frame: f.to_csv(tmp, index=False)))
     prov = _provenance(out, cases)
     name = experiment.get("name", out.name)
     interactive_path = write_interactive(out, f"simxval report: {name}", interactive)
@@ -985,9 +1041,11 @@ def write_report(out_dir: str | Path) -> Path:
         ]
     md += ["## Provenance", "", "```json", json.dumps(prov, indent=2, default=str), "```", ""]
     html += ["<h2>Provenance</h2>", f"<pre>{escape(json.dumps(prov, indent=2, default=str))}</pre>", "</body></html>"]
-    report_md = out / "report.md"
-    write_atomic(report_md, lambda tmp: tmp.write_text("\n".join(md)))
-    write_atomic(out / "report.html", lambda tmp: tmp.write_text("\n".join(html)))
+    written.append(folder.write_text(REPORT_HTML, "\n".join(html)))
+    report_md = folder.write_text(REPORT_MD, "\n".join(md))
+    if interactive_path is not None:
+        written.append(interactive_path)
+    folder.remove_unlisted(REPORT_FILES, [*written, report_md])
     return report_md
 
 

@@ -10,21 +10,34 @@
     OUT/comparisons.parquet                  one row per engine pair per group (deviations)
     OUT/verdicts.parquet                     one row per group (engine-independent or not, and why)
     OUT/audit.json                           the model audit of every (plant, engine) pair used
-    OUT/report.md, report.html, *.png, tables/*.csv
+    OUT/model_check.json                     each engine's M, bias and q'' against Pinocchio, before any case ran
+    OUT/report.md, report.html, interactive.html, step_response_*.png, deviation_*.png, constraints_*.png,
+    OUT/tables/*.csv                         the report (harness.report.write_report)
+    OUT/converge/                            a convergence study of one case (`simxval converge --out`), if any
+    OUT/.simxval.lock                        while a run or report works in the folder: the holder's pid
 
-Every file is written to a hidden temporary name and renamed (a failed write removes its temporary), so an
-interrupted or crashed run leaves only whole files. A case folder counts as done only when its case.json parses,
-holds the same spec as the case, and its trajectory (if it has one) is there with the recorded hash.
+Every file is written to a hidden temporary name (``.<name>.<pid>.tmp``) and renamed (a failed write removes its
+temporary; ``remove_temporaries`` removes those of killed writers), so an interrupted or crashed run leaves only
+whole files. Nothing is written through a symbolic link: a link anywhere between the folder and a file it writes
+is refused. Reads open regular files only (a FIFO or a device in place of a file reads as missing, never hangs).
+A case folder counts as done only when its case.json parses, holds the same spec as the case, and its trajectory
+(if it has one) is there with the recorded hash.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
+import io
 import json
 import os
+import re
 import shutil
+import stat
+import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterable
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -35,14 +48,38 @@ if TYPE_CHECKING:
 
 EXPERIMENT_FILE = "experiment.json"
 CASES_FOLDER = "cases"
+#: Cases of an earlier version of an extended experiment (``RunFolder.retire_cases``).
+RETIRED_FOLDER = "retired"
 CASE_RECORD = "case.json"
 TRAJECTORY = "trajectory.parquet"
 CASES_TABLE = "cases.parquet"
 COMPARISONS_TABLE = "comparisons.parquet"
 VERDICTS_TABLE = "verdicts.parquet"
 AUDIT_FILE = "audit.json"
-#: Files derived from the cases (rewritten by every run and report; removed with --force).
-DERIVED = (CASES_TABLE, COMPARISONS_TABLE, VERDICTS_TABLE, AUDIT_FILE, "report.md", "report.html")
+MODEL_CHECK_FILE = "model_check.json"
+REPORT_MD = "report.md"
+REPORT_HTML = "report.html"
+INTERACTIVE_FILE = "interactive.html"
+TABLES_FOLDER = "tables"
+#: The report's figures, one of each per scenario ("{}" is the scenario's harness.experiments.safe_name).
+FIGURE_FILES = ("step_response_{}.png", "deviation_{}.png", "constraints_{}.png")
+#: A convergence study stored beside the cases (`simxval converge --out OUT/converge`), read by the report.
+CONVERGE_FOLDER = "converge"
+LOCK_FILE = ".simxval.lock"
+#: What harness.report.write_report writes, as glob patterns relative to the folder (it removes the matches it
+#: did not write this time, so no figure or table of an earlier report outlives it).
+REPORT_FILES = (
+    REPORT_MD,
+    REPORT_HTML,
+    INTERACTIVE_FILE,
+    *(name.format("*") for name in FIGURE_FILES),
+    f"{TABLES_FOLDER}/*.csv",
+)
+#: Every file a run or a report derives from the cases, as glob patterns relative to the folder: the one list of
+#: what ``RunFolder.clear_derived`` removes (so a report or --force never leaves a stale table or figure).
+DERIVED = (CASES_TABLE, COMPARISONS_TABLE, VERDICTS_TABLE, AUDIT_FILE, MODEL_CHECK_FILE, *REPORT_FILES)
+#: A temporary of write_atomic: ``.<name>.<pid>.tmp`` (group 1 is the writer's pid).
+_TEMPORARY = re.compile(r"^\..+\.(\d+)\.tmp$")
 
 #: Statuses a finished case can have that --resume keeps (a case with any other status is run again).
 FINAL_STATUSES = ("ok", "diverged", "model_mismatch")
@@ -56,10 +93,13 @@ class StoreError(ValueError):
 
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
     """``write(tmp)`` to a hidden temporary beside ``path``, then rename it to ``path``; on any failure the
-    temporary is removed and the error raised (so a full disk leaves nothing behind)."""
+    temporary is removed and the error raised (so a full disk leaves nothing behind). Inside an output folder,
+    write through ``RunFolder.write_file``, which also refuses symbolic links."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    if tmp.is_symlink():  # a planted link would make write(tmp) write wherever it points
+        tmp.unlink()
     try:
         write(tmp)
         os.replace(tmp, path)
@@ -80,28 +120,133 @@ def write_json(path: Path, obj: Any) -> None:
     write_atomic(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=True)))
 
 
-def read_json(path: Path) -> Any | None:
-    """The parsed file, or None if it is missing or not whole JSON."""
+class NotARegularFile(OSError):
+    """A path that is there but is not a regular file (a FIFO, a device, a socket or a folder)."""
+
+
+def open_regular(path: str | os.PathLike) -> io.BufferedReader:
+    """``path`` opened for binary reading if it is a regular file (symbolic links followed); NotARegularFile (an
+    OSError) otherwise. Opened non-blocking and checked on the open handle, so a FIFO never blocks the reader and a
+    file swapped after a check is still caught."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise NotARegularFile(f"{path}: not a regular file")
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def is_regular_file(path: str | os.PathLike) -> bool:
+    """True if ``path`` is a regular file (symbolic links followed); False if missing or anything else."""
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
+def read_bytes(path: str | os.PathLike) -> bytes:
+    """The content of a regular file; OSError (NotARegularFile for a FIFO, device or folder) otherwise."""
+    with open_regular(path) as handle:
+        return handle.read()
+
+
+def read_json(path: Path) -> Any | None:
+    """The parsed file, or None if it is missing, not a regular file (never opened: a FIFO does not hang the
+    reader) or not whole JSON."""
+    try:
+        return json.loads(read_bytes(path).decode("utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
         return None
 
 
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
-    with open(path, "rb") as handle:
+    with open_regular(path) as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
 
 
-def _writing(path: Path, write: Callable[[Path], None]) -> None:
-    """write_atomic, with an OSError (a full disk, a vanished or read-only folder) as a one-line StoreError."""
+def pid_alive(pid: int) -> bool:
+    """True if a process ``pid`` exists on this machine (one owned by another user counts)."""
+    if pid <= 0:
+        return False
     try:
-        write_atomic(path, write)
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except (OSError, OverflowError):
+        return False
+    return True
+
+
+def _create_exclusive(path: Path, data: bytes) -> tuple[int, int]:
+    """Create ``path`` holding ``data``, whole from the moment it exists (a hard link to a written temporary);
+    FileExistsError if it exists. Where hard links are not supported it is created with O_EXCL and then written.
+    Returns its (st_dev, st_ino)."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+
+    def create(target: Path) -> None:
+        fd = os.open(target, flags, 0o644)
+        try:
+            os.write(fd, data)
+        finally:
+            os.close(fd)
+
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)
+    create(tmp)
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise
     except OSError as exc:
-        raise StoreError(f"cannot write {path}: {exc.strerror or exc}") from None
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.ENOSYS, errno.EXDEV, errno.EMLINK):
+            raise
+        create(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    created = os.stat(path, follow_symlinks=False)
+    return created.st_dev, created.st_ino
+
+
+def _one_line(exc: OSError) -> str:
+    return str(exc.strerror or exc).splitlines()[0] if str(exc.strerror or exc) else type(exc).__name__
+
+
+#: Columns of cases.parquet that the comparison and the report read.
+CASES_COLUMNS = (
+    "case_id",
+    "group_id",
+    "scenario",
+    "plant",
+    "controller",
+    "params",
+    "grid_point",
+    "torque_limits",
+    "seed",
+    "engine",
+    "status",
+    "status_time",
+    "message",
+)
+
+
+def holds_case(record: dict[str, Any], case: "CaseSpec") -> bool:
+    """Whether a stored record is of ``case``: its spec declares the same case (``CaseSpec.identity_dict``; the
+    resolved values may differ in their last bits when another machine ran it, the declared ones never do)."""
+    from harness.cases import CaseSpec
+
+    try:
+        return CaseSpec.from_dict(record["spec"]).identity_dict() == case.identity_dict()
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return False
 
 
 class RunFolder:
@@ -118,7 +263,7 @@ class RunFolder:
             raise StoreError(f"--out {self.root}: is a file, not a folder; give a folder for the results")
         try:
             self.root.mkdir(parents=True, exist_ok=True)
-            probe = self.root / f".simxval-write-test.{os.getpid()}"
+            probe = self.root / f".simxval-write-test.{os.getpid()}.tmp"  # remove_temporaries' pattern
             probe.write_text("")
             probe.unlink()
         except OSError as exc:
@@ -127,35 +272,294 @@ class RunFolder:
             ) from None
 
     def experiment_info(self) -> dict[str, Any] | None:
-        return read_json(self.root / EXPERIMENT_FILE)
+        """The experiment.json record, or None if it is missing, damaged or not a JSON object."""
+        info = read_json(self.root / EXPERIMENT_FILE)
+        return info if isinstance(info, dict) else None
 
-    def claim(self, experiment_id: str, name: str, *, force: bool = False) -> None:
-        """Make sure this folder holds experiment ``experiment_id`` (or nothing yet).
+    def read_experiment(self) -> dict[str, Any]:
+        """The experiment.json record; StoreError (one line) if it is missing, not a regular file, not JSON or not
+        a JSON object."""
+        path = self.root / EXPERIMENT_FILE
+        if not path.exists() and not path.is_symlink():
+            raise StoreError(f"{self.root}: no {EXPERIMENT_FILE} here; give a folder written by `simxval run`")
+        info = read_json(path)
+        if not isinstance(info, dict):
+            what = "not a regular file" if not is_regular_file(path) else "not a JSON object (an experiment record)"
+            raise StoreError(f"{path}: {what}; give a folder written by `simxval run`, or rerun it there")
+        return info
 
-        A folder holding a different experiment is refused unless ``force``; with ``force`` its earlier
-        results (case folders and derived tables) are removed first, so two experiments never mix.
+    def rerun_hint(self) -> str:
+        """The command that reruns the missing or damaged cases of this folder."""
+        info = self.experiment_info() or {}
+        source = str(info.get("source") or "")
+        name = str(info.get("name") or "EXPERIMENT")
+        experiment = name if not source or source.startswith("experiment ") else source
+        return f"`simxval run {experiment} --out {self.root} --resume` reruns it"
+
+    # -- ownership of the folder
+    def lock(self) -> contextlib.AbstractContextManager[Path]:
+        """A context manager holding ``OUT/.simxval.lock`` while its block runs, so that only one simxval works
+        in the folder at a time; it yields the lock's path.
+
+        The lock file holds the holder's pid, host and command; it is created exclusively (written whole to a
+        temporary, then hard-linked to its name, which fails if it exists; O_EXCL where hard links are not
+        supported). A second holder, in this process or another, gets a one-line StoreError naming the folder and
+        the pid. A lock whose pid is no longer alive on this host (a killed run) is taken over; one from another
+        host, or one that is not a lock simxval wrote, is refused with the way out. The lock is released when the
+        block ends, whether by return, error or KeyboardInterrupt. StoreError (one line) if it cannot be written.
         """
-        info = self.experiment_info()
-        held = None if info is None else info.get("experiment_id")
-        has_cases = (self.root / CASES_FOLDER).is_dir() and any((self.root / CASES_FOLDER).iterdir())
-        if held == experiment_id or (held is None and not has_cases):
+        return self._locked()
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[Path]:
+        path = self._refuse_links(Path(LOCK_FILE))
+        held, owner = self._acquire(path), os.getpid()
+        try:
+            yield path
+        finally:
+            try:
+                now = os.stat(path, follow_symlinks=False)
+                # still ours (not replaced meanwhile), and not a forked child unwinding its parent's block
+                if (now.st_dev, now.st_ino) == held and os.getpid() == owner:
+                    path.unlink()
+            except OSError:
+                pass
+
+    def _acquire(self, path: Path) -> tuple[int, int]:
+        """Create the lock file (taking over one of a dead pid); (st_dev, st_ino) of the lock created."""
+        text = json.dumps({"pid": os.getpid(), "host": os.uname().nodename, "command": " ".join(sys.argv)[:300]})
+        for _ in range(8):  # each round either creates the lock, refuses, or removes a dead holder's lock
+            try:
+                return _create_exclusive(path, text.encode())
+            except FileExistsError:
+                pass
+            except OSError as exc:
+                raise StoreError(
+                    f"--out {self.root}: cannot write there ({_one_line(exc)}); give a writable folder"
+                ) from None
+            try:
+                before = os.stat(path, follow_symlinks=False)
+            except FileNotFoundError:  # released meanwhile: try again
+                continue
+            except OSError as exc:
+                raise StoreError(f"{path}: unreadable lock ({_one_line(exc)})") from None
+            holder = read_json(path) if stat.S_ISREG(before.st_mode) else None
+            pid = holder.get("pid") if isinstance(holder, dict) else None
+            if not isinstance(pid, int) or isinstance(pid, bool):
+                raise StoreError(
+                    f"--out {self.root}: {path} is not a lock simxval wrote; if no simxval is using the folder, "
+                    "remove it"
+                )
+            host = holder.get("host")
+            if host not in (None, os.uname().nodename) or pid_alive(pid):
+                where = f" on {host}" if host not in (None, os.uname().nodename) else ""
+                command = f" ({holder['command']})" if holder.get("command") else ""
+                raise StoreError(
+                    f"--out {self.root} is in use by simxval pid {pid}{where}{command}; wait for it or choose "
+                    "another --out"
+                )
+            self._take_over(path, before)
+        raise StoreError(f"--out {self.root}: could not take its lock {path} (other processes keep replacing it)")
+
+    def _take_over(self, path: Path, dead: os.stat_result) -> None:
+        """Remove the lock file of a dead holder, unless another process replaced it meanwhile."""
+        aside = path.with_name(f"{path.name}.stale.{os.getpid()}.tmp")
+        try:
+            os.rename(path, aside)
+        except FileNotFoundError:  # another process took it over first
             return
-        if not force:
-            what = f"experiment {info.get('name')!r} (id {held})" if info else "results of an unknown experiment"
+        except OSError as exc:
+            raise StoreError(f"--out {self.root}: cannot replace the stale lock {path} ({_one_line(exc)})") from None
+        moved = os.stat(aside, follow_symlinks=False)
+        if (moved.st_dev, moved.st_ino) != (dead.st_dev, dead.st_ino):  # a live lock taken meanwhile: put it back
+            try:
+                os.link(aside, path)
+            except OSError:
+                pass
+        aside.unlink(missing_ok=True)
+
+    def remove_temporaries(self) -> list[Path]:
+        """Remove the temporaries (``.<name>.<pid>.tmp``) that writers killed before their rename left anywhere in
+        the folder (symbolic links are not followed); those of a pid still alive are kept. Returns the removed
+        paths."""
+        removed = []
+        for folder, subfolders, files in os.walk(self.root):
+            for name in files + [d for d in subfolders if os.path.islink(os.path.join(folder, d))]:
+                match = _TEMPORARY.match(name)
+                if match and not pid_alive(int(match.group(1))):
+                    path = Path(folder) / name
+                    try:
+                        path.unlink()
+                        removed.append(path)
+                    except OSError:
+                        pass
+        return removed
+
+    def clear_derived(self) -> list[Path]:
+        """Remove every file a run or a report derives from the cases (``DERIVED``: the tables, the audit and
+        model check, the report, its figures and CSVs), leaving experiment.json, the case folders and a
+        convergence study. A symbolic link in their place is removed, never followed. Returns the removed paths;
+        StoreError (one line) if one cannot be removed."""
+        removed = []
+        tables = self.root / TABLES_FOLDER
+        if tables.is_symlink():
+            self._remove(tables)
+            removed.append(tables)
+        removed += self.remove_unlisted(DERIVED, ())
+        if tables.is_dir() and not tables.is_symlink() and not any(tables.iterdir()):
+            tables.rmdir()
+        return removed
+
+    def clear_results(self) -> list[Path]:
+        """Remove the case folders, a convergence study and every derived file (``clear_derived``): what --force
+        does before it runs another experiment into the folder. experiment.json and the lock stay. Returns the
+        removed paths; StoreError (one line) if one cannot be removed."""
+        removed = self.clear_derived()
+        for name in (CASES_FOLDER, CONVERGE_FOLDER):
+            path = self.root / name
+            if path.exists() or path.is_symlink():
+                self._remove(path)
+                removed.append(path)
+        return removed
+
+    def remove_unlisted(self, patterns: Iterable[str], keep: Iterable[Path]) -> list[Path]:
+        """Remove the files matching ``patterns`` (globs relative to the folder) that are not in ``keep``: what
+        a writer of those files wrote earlier and not this time. A symbolic link is removed itself; nothing is
+        removed through a linked folder. Returns the removed paths."""
+        kept = {Path(path) for path in keep}
+        removed = []
+        for pattern in patterns:
+            for path in sorted(self.root.glob(pattern)):
+                inside = path.relative_to(self.root).parts[:-1]
+                if any((self.root.joinpath(*inside[: i + 1])).is_symlink() for i in range(len(inside))):
+                    continue
+                if path not in kept and (path.is_symlink() or not path.is_dir()):
+                    self._remove(path)
+                    removed.append(path)
+        return removed
+
+    def refuse_links(self, patterns: Iterable[str]) -> None:
+        """StoreError (one line) if a file matching one of ``patterns`` (globs relative to the folder), or a folder
+        on the way to it, is a symbolic link: a writer checks before it writes anything."""
+        for pattern in patterns:
+            parts = Path(pattern).parts
+            for i in range(1, len(parts)):
+                if not any(ch in parts[i - 1] for ch in "*?["):
+                    self._refuse_links(Path(*parts[:i]))
+            for path in self.root.glob(pattern):
+                self._refuse_links(path.relative_to(self.root))
+
+    def _remove(self, path: Path) -> None:
+        try:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink(missing_ok=True)
+        except OSError as exc:
+            raise StoreError(f"cannot remove {path}: {_one_line(exc)}") from None
+
+    # -- writing
+    def _refuse_links(self, name: Path) -> Path:
+        """root / name; StoreError if it, or a folder between the root and it, is a symbolic link."""
+        if name.is_absolute() or ".." in name.parts:
+            raise StoreError(f"{name}: not a name inside --out {self.root}")
+        path = self.root
+        for part in name.parts:
+            path = path / part
+            if path.is_symlink():
+                raise StoreError(f"{path} is a symbolic link; simxval writes only real files inside --out")
+        return path
+
+    def write_file(self, name: str | os.PathLike, write: Callable[[Path], None]) -> Path:
+        """``write(tmp)`` then rename to ``OUT/name`` (``name`` relative to the folder; its folders are created);
+        returns the path. StoreError (one line) if the path or a folder between OUT and it is a symbolic link, or
+        if the write fails (a full disk, a read-only folder, a folder in the file's place)."""
+        path = self._refuse_links(Path(name))
+        try:
+            write_atomic(path, write)
+        except OSError as exc:
+            raise StoreError(f"cannot write {path}: {_one_line(exc)}") from None
+        return path
+
+    def write_text(self, name: str | os.PathLike, text: str) -> Path:
+        """``text`` (UTF-8) as ``OUT/name``, like write_file."""
+        return self.write_file(name, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+    def claim(
+        self, experiment_id: str, name: str, *, force: bool = False, extend: bool = False, legacy_id: str | None = None
+    ) -> str:
+        """Make sure this folder holds experiment ``experiment_id`` (or nothing yet); returns how it does:
+
+        - ``"same"``: it holds this experiment, or nothing;
+        - ``"replaced"``: ``force`` removed whatever results it held first (``clear_results``), so two experiments
+          (or two versions of one) never mix;
+        - ``"legacy"``: it holds this experiment under the id scheme of 0.1 (``legacy_id``): the caller adopts the
+          stored cases (``adopt_cases``);
+        - ``"extended"``: with ``extend`` (``--resume``), it holds an edited version of the experiment (same name,
+          other cases): the caller keeps the cases whose ids are unchanged and retires the rest (``retire_cases``).
+
+        Any other folder holding results is refused with a one-line StoreError."""
+        info = self.experiment_info()
+        if info is not None and not isinstance(info, dict):
+            raise StoreError(f"{self.root / EXPERIMENT_FILE}: not an experiment record; choose another --out")
+        held = None if info is None else info.get("experiment_id")
+        cases = self.root / CASES_FOLDER
+        has_cases = cases.is_dir() and any(cases.iterdir())
+        if force and (info is not None or has_cases):
+            self.clear_results()
+            return "replaced"
+        if held == experiment_id or (held is None and not has_cases):
+            return "same"
+        if legacy_id is not None and held == legacy_id:
+            return "legacy"
+        if extend and info is not None and info.get("name") == name:
+            return "extended"
+        if info is not None and info.get("name") == name:
             raise StoreError(
-                f"--out {self.root} holds {what}, not {name!r} (id {experiment_id}); choose another --out, or pass "
-                "--force to replace those results"
+                f"--out {self.root} holds another version of experiment {name!r} (id {held}, now {experiment_id}); "
+                "pass --resume to keep its unchanged cases and run the new ones, or --force to replace those results"
             )
-        shutil.rmtree(self.root / CASES_FOLDER, ignore_errors=True)
-        for name_ in DERIVED:
-            (self.root / name_).unlink(missing_ok=True)
+        what = f"experiment {info.get('name')!r} (id {held})" if info else "results of an unknown experiment"
+        raise StoreError(
+            f"--out {self.root} holds {what}, not {name!r} (id {experiment_id}); choose another --out, or pass "
+            "--force to replace those results"
+        )
+
+    def stored_case_ids(self) -> list[str]:
+        """The ids of the case folders stored here (whole or not), sorted."""
+        folder = self.root / CASES_FOLDER
+        return sorted(p.name for p in folder.iterdir() if p.is_dir() and not p.is_symlink()) if folder.is_dir() else []
+
+    def adopt_cases(self, renames: dict[str, dict[str, Any]]) -> int:
+        """Rename stored cases: old id -> the record fields that replace theirs (``case_id``, ``group_id``,
+        ``spec``). For folders written under an older id scheme whose cases are the same runs. Returns how many."""
+        adopted = 0
+        for old, fields in renames.items():
+            record = self.load_record(old)
+            target = self.case_dir(fields["case_id"])
+            if record is None or target.exists():
+                continue
+            os.replace(self.case_dir(old), target)
+            self.write_json(f"{CASES_FOLDER}/{fields['case_id']}/{CASE_RECORD}", {**record, **fields})
+            adopted += 1
+        return adopted
+
+    def retire_cases(self, keep: set[str]) -> list[str]:
+        """Move every stored case whose id is not in ``keep`` to ``OUT/retired/<id>`` (out of every table and
+        figure, still on disk); returns their ids."""
+        retired = [case_id for case_id in self.stored_case_ids() if case_id not in keep]
+        for case_id in retired:
+            target = self.root / RETIRED_FOLDER / case_id
+            shutil.rmtree(target, ignore_errors=True)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(self.case_dir(case_id), target)
+        return retired
 
     def write_experiment(self, info: dict[str, Any]) -> None:
         self.write_json(EXPERIMENT_FILE, info)
 
     def write_json(self, name: str, obj: Any) -> None:
-        text = json.dumps(obj, indent=2, default=_json_default, allow_nan=True)
-        _writing(self.root / name, lambda tmp: tmp.write_text(text))
+        self.write_text(name, json.dumps(obj, indent=2, default=_json_default, allow_nan=True))
 
     # -- cases
     def case_dir(self, case_id: str) -> Path:
@@ -163,11 +567,11 @@ class RunFolder:
 
     def save_case(self, record: dict[str, Any], frame: "pd.DataFrame | None" = None) -> None:
         """Store a case: its trajectory first (if any), then case.json with the trajectory's hash."""
-        folder = self.case_dir(record["case_id"])
+        name = Path(CASES_FOLDER) / record["case_id"]
+        folder = self._refuse_links(name / TRAJECTORY).parent  # refused before anything is written or removed
         files: dict[str, Any] = {}
         if frame is not None:
-            path = folder / TRAJECTORY
-            _writing(path, lambda tmp: frame.to_parquet(tmp, index=False))
+            path = self.write_file(name / TRAJECTORY, lambda tmp: frame.to_parquet(tmp, index=False))
             files[TRAJECTORY] = {"sha256": _sha256(path), "rows": int(len(frame))}
         else:
             (folder / TRAJECTORY).unlink(missing_ok=True)  # a stale trajectory of an earlier attempt
@@ -185,21 +589,57 @@ class RunFolder:
         case.json parses and holds the case's spec, its status is final, and its trajectory file is there with
         the recorded hash."""
         record = self.load_record(case.case_id)
-        if record is None or record.get("spec") != case.to_dict() or record.get("status") not in FINAL_STATUSES:
+        if record is None or not holds_case(record, case) or record.get("status") not in FINAL_STATUSES:
             return None
         if record["status"] in WITH_TRAJECTORY and not self._trajectory_intact(record):
             return None
         return record
 
     def _trajectory_intact(self, record: dict[str, Any]) -> bool:
+        return self._trajectory_problem(record) is None
+
+    def _trajectory_problem(self, record: dict[str, Any] | None, case_id: str = "") -> str | None:
+        """None if the case's trajectory file is there (a regular file) with the sha256 its case.json records,
+        else what is wrong with it."""
+        if record is None:
+            return f"its {CASE_RECORD} is missing or damaged"
         expected = (record.get("files") or {}).get(TRAJECTORY)
-        path = self.case_dir(record["case_id"]) / TRAJECTORY
-        if not expected or not path.is_file():
-            return False
+        path = self.case_dir(record.get("case_id", case_id)) / TRAJECTORY
+        if not is_regular_file(path):
+            return f"its {TRAJECTORY} is missing" + ("" if not os.path.lexists(path) else " (not a regular file)")
+        if not isinstance(expected, dict) or not expected.get("sha256"):
+            return f"its {CASE_RECORD} records no sha256 for {TRAJECTORY}"
         try:
-            return _sha256(path) == expected.get("sha256")
-        except OSError:
-            return False
+            same = _sha256(path) == expected.get("sha256")
+        except OSError as exc:
+            return f"its {TRAJECTORY} is unreadable ({_one_line(exc)})"
+        return None if same else f"its {TRAJECTORY} does not match the sha256 in its {CASE_RECORD}"
+
+    def damaged_cases(self) -> list[tuple[dict[str, Any], str]]:
+        """The rows of cases.parquet whose status has a trajectory (WITH_TRAJECTORY) but whose stored trajectory
+        is missing, unreadable or does not match the sha256 in its case.json, each with what is wrong: a report
+        drawn from this folder would show verdicts its data does not support. StoreError if cases.parquet is
+        unusable."""
+        cases = self.read_cases()
+        damaged = []
+        for row in cases[cases["status"].isin(WITH_TRAJECTORY)].to_dict("records"):
+            problem = self._trajectory_problem(self.load_record(str(row["case_id"])), str(row["case_id"]))
+            if problem is not None:
+                damaged.append((row, problem))
+        return damaged
+
+    def check_trajectories(self) -> None:
+        """StoreError (one line) naming the first case of ``damaged_cases`` (scenario/controller/engine and id),
+        how many there are and the command that reruns them; nothing if every stored trajectory is whole."""
+        damaged = self.damaged_cases()
+        if not damaged:
+            return
+        row, problem = damaged[0]
+        more = f" (and {len(damaged) - 1} more case(s))" if len(damaged) > 1 else ""
+        raise StoreError(
+            f"case {row['scenario']}/{row['controller']}/{row['engine']} ({row['case_id']}): {problem}{more}; "
+            f"{self.rerun_hint()}"
+        )
 
     def load_trajectory(self, case_id: str, columns: Iterable[str] = ("t", "joint", "q")) -> "pd.DataFrame":
         """The stored long-format trajectory; StoreError if it is missing, altered or unreadable."""
@@ -207,16 +647,18 @@ class RunFolder:
 
         record = self.load_record(case_id)
         path = self.case_dir(case_id) / TRAJECTORY
-        if record is None or not path.is_file():
+        if record is None or not is_regular_file(path):
             raise StoreError(f"case {case_id}: no trajectory stored")
         if not self._trajectory_intact(record):
             raise StoreError(
                 f"case {case_id}: {TRAJECTORY} does not match the hash in its case.json (altered or truncated)"
             )
         try:
-            return pd.read_parquet(path, columns=list(columns))
+            with open_regular(path) as handle:
+                return pd.read_parquet(handle, columns=list(columns))
         except Exception as exc:  # pyarrow raises several types for a damaged file
-            raise StoreError(f"case {case_id}: {TRAJECTORY} is unreadable ({type(exc).__name__}: {exc})") from None
+            message = str(exc).splitlines()[0] if str(exc) else ""
+            raise StoreError(f"case {case_id}: {TRAJECTORY} is unreadable ({type(exc).__name__}: {message})") from None
 
     def load_positions(self, case_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """(t (K,) s, q (K, n) rad, joint names) of a stored trajectory; StoreError if unavailable."""
@@ -228,17 +670,33 @@ class RunFolder:
 
     # -- tables
     def write_table(self, name: str, frame: "pd.DataFrame") -> None:
-        _writing(self.root / name, lambda tmp: frame.to_parquet(tmp, index=False))
+        self.write_file(name, lambda tmp: frame.to_parquet(tmp, index=False))
 
     def read_table(self, name: str) -> "pd.DataFrame":
+        """A parquet table of the folder; StoreError (one line) if it is missing, not a regular file or
+        unreadable."""
         import pandas as pd
 
         path = self.root / name
-        if not path.is_file():
+        if not is_regular_file(path):
             raise StoreError(f"{self.root}: no {name} here; give a folder written by `simxval run`")
         try:
-            return pd.read_parquet(path)
+            with open_regular(path) as handle:
+                return pd.read_parquet(handle)
         except Exception as exc:
+            message = str(exc).splitlines()[0] if str(exc) else ""
             raise StoreError(
-                f"{path}: unreadable ({type(exc).__name__}: {exc}); rerun `simxval run ... --resume`"
+                f"{path}: unreadable ({type(exc).__name__}: {message}); rerun `simxval run ... --resume`"
             ) from None
+
+    def read_cases(self) -> "pd.DataFrame":
+        """cases.parquet, checked to hold the columns the comparison and the report read (CASES_COLUMNS);
+        StoreError (one line) naming the missing ones otherwise."""
+        cases = self.read_table(CASES_TABLE)
+        missing = [column for column in CASES_COLUMNS if column not in cases.columns]
+        if missing:
+            raise StoreError(
+                f"{self.root / CASES_TABLE}: no column {', '.join(missing)} (not written by this simxval); "
+                f"{self.rerun_hint().replace(' reruns it', ' rewrites it')}"
+            )
+        return cases

@@ -160,7 +160,9 @@ grid = { rho = [0.0, 50.0] }
 
 def test_the_verdict_table_has_the_seed_the_setting_and_the_rule_that_decided(sweep):
     verdicts = pd.read_csv(sweep / "tables" / "verdicts.csv")
-    assert list(verdicts.columns[:6]) == ["scenario", "variant", "setting", "seed", "verdict", "decided by"]
+    first = ["scenario", "variant", "setting", "seed", "verdict", "outcome", "expected", "decided by"]
+    assert list(verdicts.columns[:8]) == first
+    assert set(verdicts["outcome"]) <= {"tracked", "not_tracking", "diverged", "mixed", "unknown"}
     assert not verdicts.duplicated(["variant", "setting", "seed"]).any()  # the seed tells apart rows that looked equal
     assert set(verdicts["seed"]) == {0, 1}
     assert verdicts["decided by"].str.contains("q_max_dev").all()
