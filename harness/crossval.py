@@ -9,7 +9,13 @@
     result.engine_independent        # True / False / None ("could not compare")
     result.reasons                   # which rule decided, also when it passed
     result.worst_pair, result.worst_q_dev      # ("dart", "pybullet"), 1e-12 (rad)
+    result.samples                             # time samples compared (the fewest of any pair)
     result.assert_engine_independent()         # AssertionError with a readable message otherwise
+    result.outcome                             # "tracked", "not_tracking", "diverged", "mixed" (or "unknown")
+    result.assert_tracks()                     # AssertionError unless every engine that ran tracked
+
+Agreement is not success: engines that all diverge at the same tick agree (engine-independent), and
+``outcome`` says "diverged"; :meth:`CrossValidation.assert_tracks` fails for it.
 
 The verdict is :func:`harness.metrics.compare_group`'s: the rules the runner applies to every group of an
 experiment (pairwise max |q_a - q_b| within ``Tolerances.q_max_dev``, the verdict metrics within their spread,
@@ -240,8 +246,21 @@ class CrossValidation:
 
     @property
     def reasons(self) -> list[str]:
-        """The rules that decided, in order (also when the engines agree)."""
+        """The rules that decided, in order (also when the engines agree), ending with the samples compared."""
         return list(self.comparison.reasons)
+
+    @property
+    def outcome(self) -> str:
+        """What the controller did, whether or not the engines agree: ``"tracked"`` (every engine that ran
+        tracked, :func:`harness.metrics.tracking_metrics`), ``"not_tracking"`` (stable but outside the band at the
+        deadline), ``"diverged"``, ``"mixed"`` (the engines differ), or ``"unknown"`` (no engine ran). Engines
+        without a trajectory take no part (see :func:`harness.metrics.group_outcome`)."""
+        return self.comparison.outcome
+
+    @property
+    def samples(self) -> int:
+        """How many time samples the verdict compared (the fewest of any engine pair; 0 without a pair)."""
+        return int(self.comparison.samples)
 
     @property
     def pairs(self) -> list[dict[str, Any]]:
@@ -337,7 +356,7 @@ class CrossValidation:
             f"controller {self.controller.get('name', '?')!r} on plant {self.plant!r}: {self.verdict} "
             f"(engines {', '.join(self.engines)}; q_max_dev {self.tolerances.q_max_dev:.3g} rad)"
         )
-        lines = [head, *(f"  - {reason}" for reason in self.reasons)]
+        lines = [head, *(f"  - {reason}" for reason in self.reasons), f"outcome: {self._outcome_text()}"]
         worst = self.worst_pair
         if worst is not None:
             lines.append(f"worst pair: {self.deviation(*worst).describe()}")
@@ -359,11 +378,31 @@ class CrossValidation:
     def __str__(self) -> str:
         return self.summary()
 
+    def __repr__(self) -> str:
+        worst = "-".join(self.worst_pair) if self.worst_pair else None
+        return (
+            f"CrossValidation(plant={self.plant!r}, controller={self.controller.get('name', '?')!r}, "
+            f"verdict={self.verdict!r}, outcome={self.outcome!r}, worst_pair={worst!r}, "
+            f"worst_q_dev={self.worst_q_dev:.3g}, samples={self.samples}, engines={','.join(self.engines)!r})"
+        )
+
     def assert_engine_independent(self) -> None:
         """Raise AssertionError, with :meth:`summary` as the message, unless the engines agree (a verdict of
-        "unknown" fails too: independence was not shown)."""
+        "unknown" fails too: independence was not shown). It says nothing about whether the controller works
+        (engines that all diverge alike agree): see :meth:`assert_tracks`."""
         if self.engine_independent is not True:
             raise AssertionError(self.summary())
+
+    def assert_tracks(self) -> None:
+        """Raise AssertionError, naming the outcome and each engine's, with :meth:`summary` below, unless the
+        outcome is "tracked" (every engine that ran tracked the reference; "unknown" fails too)."""
+        if self.outcome != "tracked":
+            raise AssertionError(f"the controller does not track: outcome {self._outcome_text()}\n{self.summary()}")
+
+    def _outcome_text(self) -> str:
+        """``"diverged (dart=diverged, mujoco=diverged)"``: the outcome and each engine's (its status if none)."""
+        each = ", ".join(f"{e}={o or self.statuses.get(e, '?')}" for e, o in self.comparison.outcomes.items())
+        return f"{self.outcome} ({each})"
 
     def plot(self, joints: Sequence[str] | None = None) -> "Figure":
         """A matplotlib Figure: top row, each joint's error q - q_ref (rad) on every engine; bottom, max over

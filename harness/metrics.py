@@ -232,6 +232,41 @@ VERDICT_INDEPENDENT = "engine-independent"
 VERDICT_DEPENDENT = "engine-dependent"
 VERDICT_UNKNOWN = "unknown"
 
+#: What the controller did, beside whether the engines agree on it (:func:`case_outcome`, :func:`group_outcome`).
+OUTCOME_TRACKED = "tracked"
+OUTCOME_NOT_TRACKING = "not_tracking"
+OUTCOME_DIVERGED = "diverged"
+OUTCOME_MIXED = "mixed"
+OUTCOME_UNKNOWN = "unknown"
+#: The outcomes a group can have when at least one engine has a result (and that an experiment may declare).
+OUTCOMES = (OUTCOME_TRACKED, OUTCOME_NOT_TRACKING, OUTCOME_DIVERGED, OUTCOME_MIXED)
+
+
+def case_outcome(status: str, tracked: Any) -> str | None:
+    """One engine's outcome: ``"diverged"`` for a diverged run; for an ok run ``"tracked"`` or ``"not_tracking"``
+    from its tracking verdict (``tracked`` 1.0 / 0.0 as :func:`tracking_metrics` gives it, or the labels of
+    :func:`tracking_label`). None for a case without a result (error, unsupported, model_mismatch, unreadable,
+    missing) or an ok run without a tracking verdict."""
+    if status == "diverged":
+        return OUTCOME_DIVERGED
+    if status != "ok":
+        return None
+    if isinstance(tracked, str):
+        return {TRACKED: OUTCOME_TRACKED, NOT_TRACKING: OUTCOME_NOT_TRACKING}.get(tracked)
+    label = tracking_label(tracked)
+    return {TRACKED: OUTCOME_TRACKED, NOT_TRACKING: OUTCOME_NOT_TRACKING}.get(label)
+
+
+def group_outcome(outcomes: Mapping[str, str | None]) -> str:
+    """The outcome of a group (engine -> :func:`case_outcome`): the engines' common outcome, ``"mixed"`` when they
+    differ, ``"unknown"`` when no engine has one. Engines without an outcome (None: a case that did not run, an
+    unsupported engine) take no part, as in the agreement verdict, so one engine's error does not make a group
+    "mixed"; the verdict already says that group is not fully judged."""
+    known = {outcome for outcome in outcomes.values() if outcome}
+    if not known:
+        return OUTCOME_UNKNOWN
+    return known.pop() if len(known) == 1 else OUTCOME_MIXED
+
 
 @dataclass
 class Comparison:
@@ -241,7 +276,9 @@ class Comparison:
     disagreement: a status, a divergence time, a trajectory or a metric) or None ("unknown": the group could not
     be judged, e.g. an engine's result is missing). ``reasons`` always says which rule decided, also for True.
     ``pairs``: rows with engine_a, engine_b, q_max_dev (rad), q_rms_dev (rad), q_max_rel_dev (deviation over
-    max(1 rad, |q|)), samples compared; ``spreads``: metric -> relative spread.
+    max(1 rad, |q|)), samples compared; ``spreads``: metric -> relative spread. ``samples``: the fewest time samples
+    any pair compared (0 without a pair). ``outcome``: what the controller did (:func:`group_outcome` of
+    ``outcomes``, engine -> :func:`case_outcome`), independent of whether the engines agree.
     """
 
     group: str
@@ -253,6 +290,9 @@ class Comparison:
     reasons: list[str] = field(default_factory=list)
     worst_pair: str = ""
     worst_q_dev: float = 0.0
+    samples: int = 0
+    outcome: str = OUTCOME_UNKNOWN
+    outcomes: dict[str, str | None] = field(default_factory=dict)
 
     @property
     def verdict(self) -> str:
@@ -278,10 +318,17 @@ def _pair_deviation(qa: np.ndarray, qb: np.ndarray) -> dict[str, Any]:
 
 
 def compare_group(
-    group: str, trajectories: Mapping[str, Any], metrics: Mapping[str, Mapping[str, float]], tolerances: Tolerances
+    group: str,
+    trajectories: Mapping[str, Any],
+    metrics: Mapping[str, Mapping[str, float]],
+    tolerances: Tolerances,
+    *,
+    tracked: Mapping[str, Any] | None = None,
 ) -> Comparison:
     """Judge the runs of one group (engine name -> trajectory-like ``.status``, ``.q`` (K, n) rad, optional
-    ``.status_time`` s; and engine -> metrics) against ``tolerances``.
+    ``.status_time`` s; and engine -> metrics) against ``tolerances``, and say what the controller did
+    (``outcome``, from the statuses and ``tracked``: engine -> the tracking verdict, 1.0 / 0.0 or its label; by
+    default each engine's ``metrics["tracked"]``). The reasons say how many time samples were compared.
 
     Rules, in order: fewer than two comparable engines -> unknown; comparable statuses differ -> dependent; all
     diverged -> divergence times within ``status_time_dev`` and trajectories up to the first divergence within
@@ -293,6 +340,22 @@ def compare_group(
     engines = sorted(trajectories)
     statuses = {e: str(getattr(trajectories[e], "status", "missing")) for e in engines}
     comparison = Comparison(group=group, engines=engines, statuses=statuses)
+    if tracked is None:
+        tracked = {e: metrics.get(e, {}).get("tracked") for e in engines}
+    comparison.outcomes = {e: case_outcome(statuses[e], tracked.get(e)) for e in engines}
+    comparison.outcome = group_outcome(comparison.outcomes)
+    _judge_group(comparison, trajectories, metrics, tolerances)
+    return comparison
+
+
+def _judge_group(
+    comparison: Comparison,
+    trajectories: Mapping[str, Any],
+    metrics: Mapping[str, Mapping[str, float]],
+    tolerances: Tolerances,
+) -> None:
+    """compare_group's rules: fills the pairs, the verdict and its reasons of ``comparison``."""
+    engines, statuses = comparison.engines, comparison.statuses
     comparable = [e for e in engines if statuses[e] in COMPARABLE_STATUSES]
     excluded = [e for e in engines if statuses[e] in EXCLUDED_STATUSES]
     unavailable = [e for e in engines if e not in comparable and e not in excluded]
@@ -310,7 +373,7 @@ def compare_group(
     if len(comparable) < 2:
         comparison.engine_independent = None
         reasons.append(f"fewer than two engines have a comparable result ({missing_note() or 'one engine ran'})")
-        return comparison
+        return
     verdict: bool = True
     kinds = {statuses[e] for e in comparable}
     tol = tolerances
@@ -350,14 +413,17 @@ def compare_group(
             )
     else:
         verdict = _judge_ok_group(comparison, comparable, metrics, tol) and verdict
+    counts = [int(p["samples"]) for p in comparison.pairs]
+    comparison.samples = min(counts)
+    fewest, most = min(counts), max(counts)  # unequal when a run stopped early (diverged)
+    reasons.append(f"compared on {fewest} samples" if fewest == most else f"compared on {fewest} to {most} samples")
     if unavailable and verdict:
         comparison.engine_independent = None
         reasons.insert(0, f"could not compare {missing_note()}; the others agree")
-        return comparison
+        return
     if excluded or unavailable:
         reasons.append(f"not compared: {missing_note()}")
     comparison.engine_independent = verdict
-    return comparison
 
 
 def _judge_ok_group(
@@ -411,3 +477,100 @@ def _judge_ok_group(
     if passed:
         reasons.append("metrics agree: " + ", ".join(passed))
     return verdict
+
+
+# ---------------------------------------------------------------------------------------------------------
+# declared expectations (an experiment's controller key ``expect``)
+
+#: Keys of an ``expect`` entry besides the controller's grid keys, which go in its ``when`` table.
+EXPECT_ENTRY_KEYS = ("when", "outcome")
+
+
+def check_expect(expect: Any, grid: Mapping[str, Sequence[Any]], scenarios: Sequence[str]) -> None:
+    """Check a controller's ``expect``: one outcome for all its cases, or a list of ``{ when = { KEY = VALUE },
+    outcome = "..." }`` (KEY a key of the controller's ``grid`` or ``scenario``, VALUE one of the values it takes;
+    an entry without ``when`` matches every case). Raises ValueError (one line, without the file) otherwise."""
+    valid = ", ".join(f'"{o}"' for o in OUTCOMES)
+    if isinstance(expect, str):
+        if expect not in OUTCOMES:
+            raise ValueError(f"expect = {expect!r}; give one of {valid}, or a list of {{ when, outcome }} tables")
+        return
+    if not isinstance(expect, list) or not expect:
+        raise ValueError(f"expect = {expect!r}; give one of {valid}, or a non-empty list of {{ when, outcome }} tables")
+    for i, entry in enumerate(expect):
+        where = f"expect[{i}]"
+        if not isinstance(entry, dict):
+            raise ValueError(f'{where} = {entry!r}; give a table {{ when = {{ KEY = VALUE }}, outcome = "..." }}')
+        unknown = sorted(set(entry) - set(EXPECT_ENTRY_KEYS))
+        if unknown:
+            raise ValueError(f"unknown key {where}.{unknown[0]}; valid keys: {', '.join(EXPECT_ENTRY_KEYS)}")
+        if entry.get("outcome") not in OUTCOMES:
+            raise ValueError(f"{where}.outcome = {entry.get('outcome')!r}; give one of {valid}")
+        when = entry.get("when", {})
+        if not isinstance(when, dict):
+            raise ValueError(f"{where}.when = {when!r}; give a table of grid keys and values, e.g. {{ rho = 0.0 }}")
+        choices = {"scenario": sorted(scenarios), **{k: list(v) for k, v in grid.items()}}
+        for key, value in when.items():
+            if key not in choices:
+                keys = ", ".join(sorted(choices))
+                raise ValueError(f"{where}.when.{key}: not a grid key of this controller; valid keys: {keys}")
+            if not any(_same(value, choice) for choice in choices[key]):
+                listed = ", ".join(map(repr, choices[key]))
+                raise ValueError(f"{where}.when.{key} = {value!r} is none of the values it takes ({listed})")
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal as TOML values (1 and 1.0 are; True and 1 are not)."""
+    return isinstance(a, bool) == isinstance(b, bool) and a == b
+
+
+def expected_outcome(expect: Any, scenario: str, grid_point: Mapping[str, Any]) -> str:
+    """The outcome a (checked) ``expect`` declares for a case of ``scenario`` at ``grid_point`` (grid key ->
+    value): the first entry whose ``when`` all match, or ``""`` when none does (or nothing is declared)."""
+    if not expect:
+        return ""
+    if isinstance(expect, str):
+        return expect
+    point = {"scenario": scenario, **dict(grid_point)}
+    for entry in expect:
+        when = entry.get("when", {})
+        if all(key in point and _same(point[key], value) for key, value in when.items()):
+            return str(entry["outcome"])
+    return ""
+
+
+def expectations(controllers: Sequence[Mapping[str, Any]] | None) -> dict[str, Any]:
+    """Controller label -> its ``expect`` (only those that declare one), from an experiment's controller tables
+    (``Experiment.controllers`` or the ``"controllers"`` of a stored experiment.json)."""
+    return {
+        str(c["label"]): c["expect"]
+        for c in controllers or ()
+        if isinstance(c, Mapping) and "label" in c and c.get("expect")
+    }
+
+
+def unexpected_outcomes(verdict_rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """One line per verdict row (``harness.runner.compare_results``) whose ``as_expected`` is False: the group
+    (scenario/controller, its grid point and the settings that are not the defaults), its outcome and what was
+    declared, e.g. ``"fig1/model_free gamma_fraction=0.1 (torque_limits plant): not_tracking, expected tracked"``."""
+    import json
+
+    lines = []
+    for row in verdict_rows:
+        flag = row.get("as_expected")
+        try:
+            if flag is None or bool(flag):
+                continue
+        except TypeError:  # pandas' NA (a table read back): nothing declared
+            continue
+        point = row.get("grid_point") or "{}"
+        point = json.loads(point) if isinstance(point, str) else dict(point)
+        name = f"{row['scenario']}/{row['controller']}" + "".join(f" {k}={v}" for k, v in sorted(point.items()))
+        settings = []
+        if row.get("torque_limits", "none") != "none":
+            settings.append(f"torque_limits {row['torque_limits']}")
+        if row.get("noise_std"):
+            settings.append(f"noise_std {row['noise_std']:g} rad, seed {row.get('seed')}")
+        where = f" ({', '.join(settings)})" if settings else ""
+        lines.append(f"{name}{where}: {row['outcome']}, expected {row['expected']}")
+    return lines
