@@ -39,6 +39,7 @@ from harness.loop import (
     _limits,
     _reference_function,
     _state_vector,
+    check_controller,
     control_substeps,
 )
 
@@ -201,8 +202,18 @@ def simulate_batch(
 
     if isinstance(plant, str):
         plant = plants_pkg.get(plant)
-    if not cases:
-        raise LoopError("simulate_batch needs at least one case")
+    if isinstance(cases, BatchCase) or not isinstance(cases, Sequence) or not cases:
+        raise LoopError(
+            f"cases is {'empty' if isinstance(cases, Sequence) and not cases else f'a {type(cases).__name__}'}; "
+            "simulate_batch needs at least one case: a list of harness.batch.BatchCase(controller, q_ref)"
+        )
+    for i, case in enumerate(cases):
+        if not isinstance(case, BatchCase):
+            raise LoopError(
+                f"cases[{i}] is a {type(case).__name__}, not a BatchCase; wrap each controller as "
+                "harness.batch.BatchCase(controller, q_ref, ...)"
+            )
+        check_controller(case.controller, f"cases[{i}].controller")
     if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or log_every < 1:
         raise LoopError(f"log_every = {log_every!r}; give a whole number of control ticks >= 1")
     if len({id(case.controller) for case in cases}) != len(cases):

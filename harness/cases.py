@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Mapping
 
@@ -27,6 +28,23 @@ if TYPE_CHECKING:
 def digest(obj: Any) -> str:
     """16 hex digits of the SHA-256 of ``obj`` as canonical JSON (sorted keys, no spaces)."""
     return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+#: The version of what a case means (how declared values are resolved, how a plant is normalised), hashed into
+#: every id so a change of semantics never reuses an old id. 2: ids hash the declared inputs, never a derived float.
+ID_SCHEME = 2
+
+
+def rounded(obj: Any, decimals: int = 12) -> Any:
+    """``obj`` (JSON-like) with every float rounded to ``decimals`` decimals: for the few derived numbers an id must
+    still hash (a built-in constraint's anchor from forward kinematics, 8e-19 m where the exact answer is 0)."""
+    if isinstance(obj, float):
+        return round(obj, decimals) + 0.0 if math.isfinite(obj) else obj
+    if isinstance(obj, Mapping):
+        return {key: rounded(value, decimals) for key, value in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [rounded(value, decimals) for value in obj]
+    return obj
 
 
 def _tuple(values) -> tuple[float, ...]:
@@ -56,6 +74,11 @@ class ScenarioSpec:
             :meth:`to_dict` when None, so the ids of cases written before these keys existed do not change.
         log_every: keep every N-th control tick of the trajectory (and the last); 1 (every tick) is left out of
             :meth:`to_dict`, for the same reason.
+        declared_q0, declared_target: the q0 and target the experiment declared, where projecting them onto the
+            plant's constraints changed them (else empty): the ids hash these, never the projection's last bits.
+        plant_source: how to rebuild the plant (``harness.experiments.plant_source``): ``{"registered": name}`` or
+            the URDF's absolute path and the options it was loaded with; not part of the ids (a path is not the
+            model: ``plant_digest`` is). :meth:`build_plant` rebuilds it and checks the digest.
     """
 
     name: str
@@ -75,6 +98,9 @@ class ScenarioSpec:
     tracking_error: float | None = None
     tracking_time: float | None = None
     log_every: int = 1
+    declared_q0: tuple[float, ...] = ()
+    declared_target: tuple[float, ...] = ()
+    plant_source: Mapping[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         limits = self.torque_limits if isinstance(self.torque_limits, str) else list(self.torque_limits)
@@ -100,7 +126,46 @@ class ScenarioSpec:
             out["tracking"] = tracking
         if self.log_every != 1:
             out["log_every"] = self.log_every
+        declared = {k: list(v) for k, v in (("q0", self.declared_q0), ("target", self.declared_target)) if v}
+        if declared:
+            out["declared"] = declared
+        if self.plant_source:
+            out["plant_source"] = dict(self.plant_source)
         return out
+
+    def identity_dict(self) -> dict[str, Any]:
+        """:meth:`to_dict` as the ids hash it: the declared q0 and target in place of their projections."""
+        out = self.to_dict()
+        out.update(out.pop("declared", {}))
+        out.pop("plant_source", None)
+        return out
+
+    def build_plant(self, imports: tuple[str, ...] = ()) -> "Plant":
+        """The plant of this case, rebuilt from :attr:`plant_source` (after importing the user modules ``imports``
+        that register it); ValueError (one line) if it cannot be, or if it is no longer the model the case ran
+        (its URDF or options changed: the digest differs)."""
+        import plants
+        from harness.experiments import plant_digest
+
+        source = dict(self.plant_source) or {"registered": self.plant}
+        if imports:
+            from harness.plugins import import_user_modules
+
+            import_user_modules(list(imports))
+        try:
+            if "registered" in source:
+                plant = plants.get(source["registered"])
+            else:
+                plant = plants.Plant.from_source(source)
+        except (plants.PlantError, plants.URDFError, OSError) as exc:
+            raise ValueError(f"plant {self.plant!r} of scenario {self.name!r} cannot be rebuilt: {exc}") from None
+        now = plant_digest(plant)
+        if self.plant_digest and now != self.plant_digest:
+            raise ValueError(
+                f"plant {self.plant!r} of scenario {self.name!r} is not the model this case ran (digest "
+                f"{self.plant_digest}, now {now}): its URDF or options changed since"
+            )
+        return plant
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ScenarioSpec":
@@ -124,6 +189,9 @@ class ScenarioSpec:
             tracking_error=_optional_float(tracking.get("error")),
             tracking_time=_optional_float(tracking.get("time")),
             log_every=int(data.get("log_every", 1)),
+            declared_q0=_tuple((data.get("declared") or {}).get("q0") or ()),
+            declared_target=_tuple((data.get("declared") or {}).get("target") or ()),
+            plant_source=dict(data.get("plant_source") or {}),
         )
 
     @property
@@ -149,7 +217,9 @@ class ControllerSpec:
     ``gamma_shape``, ``gamma = "best"`` and ``u0 = "gravity"`` already resolved); ``grid_point`` the experiment-grid
     values that picked this case (for labels); ``model_knowledge`` parameter -> how the model gave it, for every
     parameter the experiment computed from the plant's reference model (e.g. ``u0`` from g(q0)): what a model-free
-    controller was told. Empty (and then left out of :meth:`to_dict`, keeping older ids) when none was.
+    controller was told. Empty (and then left out of :meth:`to_dict`) when none was. ``declared``: the parameters
+    as the experiment gave them (``gamma_fraction = 0.5``, ``u0 = "gravity"``) where resolving changed them, else
+    empty; the ids hash these, so a gain computed from an eigenvalue never makes an id depend on the CPU.
     """
 
     label: str
@@ -157,11 +227,23 @@ class ControllerSpec:
     params: Mapping[str, Any] = field(default_factory=dict)
     grid_point: Mapping[str, Any] = field(default_factory=dict)
     model_knowledge: Mapping[str, str] = field(default_factory=dict)
+    declared: Mapping[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         out = {"label": self.label, "type": self.type, "params": dict(self.params), "grid_point": dict(self.grid_point)}
         if self.model_knowledge:
             out["model_knowledge"] = dict(self.model_knowledge)
+        if self.declared:
+            out["declared"] = dict(self.declared)
+        return out
+
+    def identity_dict(self) -> dict[str, Any]:
+        """:meth:`to_dict` as the ids hash it: the declared parameters in place of the resolved ones (which, and
+        the model knowledge that describes them, follow from the declared ones, the plant and :data:`ID_SCHEME`)."""
+        out = self.to_dict()
+        out.pop("model_knowledge", None)
+        if "declared" in out:
+            out["params"] = out.pop("declared")
         return out
 
     @classmethod
@@ -172,6 +254,7 @@ class ControllerSpec:
             params=dict(data.get("params") or {}),
             grid_point=dict(data.get("grid_point") or {}),
             model_knowledge=dict(data.get("model_knowledge") or {}),
+            declared=dict(data.get("declared") or {}),
         )
 
     def build(self) -> "Controller":
@@ -189,8 +272,10 @@ class ControllerSpec:
 class CaseSpec:
     """One run: experiment, scenario, controller, noise seed and engine.
 
-    ``case_id`` hashes the whole spec; ``group_id`` hashes it without the engine, so the cases of a group
-    differ only in the engine and are what a cross-engine verdict compares.
+    ``case_id`` hashes the declared spec (:meth:`identity_dict`); ``group_id`` hashes it without the engine, so the
+    cases of a group differ only in the engine and are what a cross-engine verdict compares. Both are the same on
+    every machine: they hash what the experiment declared, never a float derived from the model (whose last bits
+    depend on the BLAS kernel), plus :data:`ID_SCHEME`.
     """
 
     experiment: str
@@ -201,7 +286,7 @@ class CaseSpec:
 
     # -- identity
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form stored in ``case.json`` and hashed for the ids."""
+        """The JSON form stored in ``case.json`` (the exact resolved values the run used, and the declared ones)."""
         return {**self._group_dict(), "engine": self.engine}
 
     def _group_dict(self) -> dict[str, Any]:
@@ -209,6 +294,19 @@ class CaseSpec:
             "experiment": self.experiment,
             "scenario": self.scenario.to_dict(),
             "controller": self.controller.to_dict(),
+            "seed": self.seed,
+        }
+
+    def identity_dict(self) -> dict[str, Any]:
+        """What :attr:`case_id` hashes: the declared form of :meth:`to_dict` and the id scheme."""
+        return {**self._group_identity(), "engine": self.engine}
+
+    def _group_identity(self) -> dict[str, Any]:
+        return {
+            "id_scheme": ID_SCHEME,
+            "experiment": self.experiment,
+            "scenario": self.scenario.identity_dict(),
+            "controller": self.controller.identity_dict(),
             "seed": self.seed,
         }
 
@@ -224,11 +322,22 @@ class CaseSpec:
 
     @functools.cached_property
     def case_id(self) -> str:
-        return digest(self.to_dict())
+        return digest(self.identity_dict())
 
     @functools.cached_property
     def group_id(self) -> str:
-        return digest(self._group_dict())
+        return digest(self._group_identity())
+
+    def legacy_ids(self, legacy_plant_digest: str) -> tuple[str, str]:
+        """(case id, group id) of id scheme 1 (0.1: a hash of the exact resolved spec, and so of the machine's last
+        bits), given the plant digest of that scheme (``experiments.legacy_plant_digest``): how a folder written then
+        names this case (``RunFolder.adopt_legacy_cases``)."""
+        group = self._group_dict()
+        for key in ("declared", "plant_source"):  # keys scheme 1 did not have
+            group["scenario"].pop(key, None)
+        group["controller"].pop("declared", None)
+        group["scenario"]["plant_digest"] = legacy_plant_digest
+        return digest({**group, "engine": self.engine}), digest(group)
 
     @property
     def spec(self) -> dict[str, Any]:

@@ -193,29 +193,27 @@ def case_from_dict(spec: Mapping[str, Any], label: str = "") -> ConvergeCase:
 
 
 def _simple_spec(spec: Mapping[str, Any]) -> "CaseSpec":
+    """The case of a simple dict, expanded by the experiment's own case builder (``Experiment.scenario_cases``), so
+    it resolves gains and ``u0 = "gravity"`` exactly as ``simxval run`` does (g(q0) at the case's own q0)."""
+    from dataclasses import replace
+
     import plants
-    from harness.cases import CaseSpec, ControllerSpec, ScenarioSpec
-    from harness.experiments import plant_digest, resolve_controller_params
+    from harness.experiments import Experiment, ExperimentError
 
     plant = spec["plant"] if not isinstance(spec["plant"], str) else plants.get(spec["plant"])
-    n = plant.n
 
     def vector(key, default):
         from plants.validate import joint_vector
 
         value = spec.get(key)
-        return joint_vector(default if value is None else value, n, key, error=ConvergeError, where="case spec")
+        return joint_vector(default if value is None else value, plant.n, key, error=ConvergeError, where="case spec")
 
     q0, qd0 = vector("q0", plant.q0), vector("qd0", plant.qd0)
-    if plant.constraints:  # start on the constraint manifold, moving along it
-        model = plant.constraint_model()
-        q0 = model.project(q0)
-        qd0 = model.projector_beta(q0) @ qd0
     controller = spec.get("controller")
-    target = q0
     control_dt = float(spec.get("control_dt") or 1e-3)
     if controller is None:
-        controller_spec = ControllerSpec(label="free swing", type=FREE_SWING_CONTROLLER)
+        table: dict[str, Any] = {"label": "free swing", "type": FREE_SWING_CONTROLLER}
+        target = q0
     else:
         if isinstance(controller, str):
             controller = {"type": controller, "params": {}}
@@ -224,46 +222,53 @@ def _simple_spec(spec: Mapping[str, Any]) -> "CaseSpec":
         if spec.get("target") is None:
             raise ConvergeError("case spec: a closed loop needs a 'target' (rad)")
         target = vector("target", None)
-        if plant.constraints:
-            target = plant.constraint_model().project(target)
-        params = resolve_controller_params(plant, control_dt, controller.get("params", {}))
-        controller_spec = ControllerSpec(label=controller["type"], type=controller["type"], params=params)
+        table = {"label": controller["type"], "type": controller["type"], "params": dict(controller.get("params", {}))}
     limits = spec.get("torque_limits")
-    limits = "none" if limits in (None, "none") else (limits if isinstance(limits, str) else tuple(map(float, limits)))
     duration = float(spec.get("duration") or DEFAULT_DURATION)
     if not (duration > 0 and math.isfinite(duration)):
         raise ConvergeError(f"case spec: duration = {duration!r} s must be > 0")
-    scenario = ScenarioSpec(
+    scenario = {
+        "name": "converge",
+        "plant": plant.name,
+        "q0": [float(v) for v in q0],
+        "target": [float(v) for v in target],
+        "duration": duration,
+        "dt": control_dt,
+        "control_dt": control_dt,
+        "torque_limits": "none"
+        if limits is None
+        else limits
+        if isinstance(limits, str)
+        else [float(v) for v in limits],
+        "noise_std": float(spec.get("noise_std") or 0.0),
+        "quantization": float(spec.get("quantization") or 0.0),
+        "engine_settings": dict(spec.get("engine_settings") or {}),
+    }
+    experiment = Experiment(
         name="converge",
-        plant=plant.name,
-        urdf=None,
-        plant_digest=plant_digest(plant),
-        q0=tuple(q0.tolist()),
-        target=tuple(np.asarray(target, dtype=float).tolist()),
-        duration=duration,
-        dt=control_dt,
-        control_dt=control_dt,
-        torque_limits=limits,
-        noise_std=float(spec.get("noise_std") or 0.0),
-        quantization=float(spec.get("quantization") or 0.0),
-        engine_settings=dict(spec.get("engine_settings") or {}),
-        qd0=tuple(qd0.tolist()),
+        source="case spec",
+        description="",
+        engines=[],
+        seeds=[int(spec.get("seed") or 0)],
+        audit=False,
+        tolerances={},
+        scenarios=[scenario],
+        controllers=[table],
     )
-    return CaseSpec(
-        experiment="converge", scenario=scenario, controller=controller_spec, seed=int(spec.get("seed") or 0), engine=""
-    )
+    try:
+        (case,) = experiment.scenario_cases(scenario, plant)
+    except ExperimentError as exc:
+        raise ConvergeError(str(exc)) from None
+    if plant.constraints:  # moving along the constraint manifold
+        qd0 = plant.constraint_model().projector_beta(np.array(case.scenario.q0)) @ qd0
+    return replace(case, scenario=replace(case.scenario, qd0=tuple(float(v) for v in qd0)))
 
 
 def case_from_spec(spec: "CaseSpec", label: str = "") -> ConvergeCase:
     """A case from an experiment's CaseSpec (its plant from the registry, or its URDF)."""
-    import plants
-
-    scenario = spec.scenario
-    try:
-        plant = (
-            plants.Plant.from_urdf(scenario.urdf, name=scenario.plant) if scenario.urdf else plants.get(scenario.plant)
-        )
-    except (plants.PlantError, plants.URDFError) as exc:
+    try:  # the plant as the case stored it: a registered name, or the URDF with its package_dirs and options
+        plant = spec.scenario.build_plant()
+    except ValueError as exc:
         raise ConvergeError(f"case {label or spec.label}: {exc}") from None
     kind = "free" if spec.controller.type == FREE_SWING_CONTROLLER else spec.controller.type
     return ConvergeCase(plant=plant, spec=spec, label=label or f"{plant.name} {kind}")

@@ -61,6 +61,11 @@ DASK_STOP_TIMEOUT_S = 0.5
 #: Seconds between health checks of a Dask cluster while no case finishes.
 DASK_POLL_S = 0.5
 
+#: The longest single wait (s) of an executor or alarm: a longer timeout is waited for in pieces of it (poll()
+#: takes at most 2^31 ms, about 24.8 days, and setitimer at most a time_t; --case-timeout 86400 on a batch of 64
+#: cases is 64 days).
+MAX_WAIT_S = 3600.0
+
 _OK, _FAILED = "ok", "failed"
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
@@ -103,6 +108,13 @@ def _check_timeout(case_timeout: float | None) -> float:
     return float(case_timeout)
 
 
+def _wait_for(deadline: float) -> float | None:
+    """Seconds to wait now for a ``deadline`` on time.monotonic() (None: forever), at most MAX_WAIT_S."""
+    if math.isinf(deadline):
+        return None
+    return min(MAX_WAIT_S, max(0.0, deadline - time.monotonic()))
+
+
 def task_timeout(case_timeout: float, task: Any) -> float:
     """The timeout of ``task`` in s: ``case_timeout`` for each of the cases it holds (a task with a ``size``
     attribute, such as the runner's batches, holds that many; any other task one)."""
@@ -140,7 +152,7 @@ def _crash_message(exitcode: int | None) -> str:
     return f"worker process crashed: {how} (engine segfault or out of memory?)"
 
 
-def _die_with_parent(parent_pid: int) -> None:
+def die_with_parent(parent_pid: int) -> None:
     """In a new worker process: be SIGKILLed by the kernel when the parent dies (Linux), and leave at
     once if it already has. Linux ties the death signal to the parent THREAD that forked us, so the
     thread that starts workers must outlive them (each executor waits for its workers on that thread)."""
@@ -192,11 +204,22 @@ class SerialExecutor:
             for task in tasks:
                 yield task, fn(task)
             return
-        previous = signal.signal(signal.SIGALRM, _raise_timed_out)
+        deadline = [math.inf]
+
+        def on_alarm(signum, frame):
+            remaining = deadline[0] - time.monotonic()
+            if remaining > 1e-3:  # a timeout longer than one alarm: set the next piece (never a 0 s one: that disarms)
+                signal.setitimer(signal.ITIMER_REAL, min(MAX_WAIT_S, remaining))
+                return
+            raise CaseTimedOut()
+
+        previous = signal.signal(signal.SIGALRM, on_alarm)
         try:
             for task in tasks:
                 try:
-                    signal.setitimer(signal.ITIMER_REAL, task_timeout(self.case_timeout, task))
+                    seconds = task_timeout(self.case_timeout, task)
+                    deadline[0] = time.monotonic() + seconds
+                    signal.setitimer(signal.ITIMER_REAL, min(MAX_WAIT_S, seconds))
                     try:
                         result = fn(task)
                     finally:
@@ -216,16 +239,12 @@ class SerialExecutor:
         }
 
 
-def _raise_timed_out(signum, frame):
-    raise CaseTimedOut()
-
-
 # ---- process
 
 
 def _worker_loop(conn, fn, parent_pid: int, inherited: list) -> None:
     """A worker process: run ``fn`` on each task received, send back ``(status, value)``."""
-    _die_with_parent(parent_pid)
+    die_with_parent(parent_pid)
     _ignore_interrupts()
     for other in inherited:  # copies of the parent's pipe ends, made by fork
         other.close()
@@ -301,9 +320,10 @@ class ProcessExecutor:
                     worker.task = queue.popleft()
                     worker.deadline = time.monotonic() + task_timeout(self.case_timeout, worker.task)
                     busy.append(worker)
-                next_deadline = min(w.deadline for w in busy)
-                timeout = None if math.isinf(next_deadline) else max(0.0, next_deadline - time.monotonic())
-                wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout)
+                wait(
+                    [w.conn for w in busy] + [w.process.sentinel for w in busy],
+                    _wait_for(min(w.deadline for w in busy)),
+                )
                 for worker in list(busy):
                     task, result = worker.task, None
                     if worker.conn.poll():
@@ -403,7 +423,7 @@ def _run_in_child(fn: Callable[[Any], Any], task: Any, timeout: float) -> tuple[
     if pid == 0:  # the child: run, send, leave without running anything of the parent's
         try:
             os.close(read_fd)
-            _die_with_parent(parent_pid)
+            die_with_parent(parent_pid)
             _ignore_interrupts()
             reply = _call(fn, task)
             with Connection(write_fd, readable=False) as conn:

@@ -41,7 +41,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from harness.cases import CaseSpec, ControllerSpec, ScenarioSpec, digest
+from harness.cases import ID_SCHEME, CaseSpec, ControllerSpec, ScenarioSpec, digest, rounded
+from harness.engines.base import MIN_DT
 from harness.metrics import Tolerances
 
 #: The case class the runner works with (a typed, hashed spec).
@@ -79,6 +80,11 @@ class Key:
 
 
 _NUMBER = (int, float)
+#: The fewest logged samples a run with log_every > 1 may keep (the verdict compares positions at those samples).
+MIN_LOGGED_SAMPLES = 100
+#: Keys refused inside a scenario's engine_settings: the scenario's own dt and control_dt are the time steps (an
+#: engine_settings dt would run the engines at another step than the spec, cases.parquet and the report say).
+TIME_STEP_KEYS = ("dt", "control_dt")
 
 SCHEMA: dict[str, tuple[Key, ...]] = {
     "experiment": (
@@ -168,7 +174,8 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key(
             "locked_joints",
             (dict,),
-            "Joints of the urdf welded at a position before anything simulates it (grippers, fingers). Only with urdf.",
+            "Joints of the urdf welded at a position before anything simulates it (grippers, fingers): a finite "
+            "number within the joint's URDF limits (within +-1e6 for a joint without limits). Only with urdf.",
             default="{}",
             unit="rad (m for prismatic)",
             example="{ finger_joint1 = 0.0 }",
@@ -179,6 +186,15 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             '"refuse" (a urdf with Coulomb friction is an error: engines model it differently) '
             'or "drop" (removed on every engine and in the reference, and recorded). Only with urdf.',
             default='"refuse"',
+            example='"drop"',
+        ),
+        Key(
+            "damping",
+            (str,),
+            '"keep" (the urdf\'s joint damping is applied by the harness as -damping * qd on every engine and in '
+            'the reference) or "drop" (removed on every engine and in the reference, and recorded). Kept damping '
+            "c on a joint of effective inertia m diverges when c dt / m > 2 (plants.check_damping). Only with urdf.",
+            default='"keep"',
             example='"drop"',
         ),
         Key(
@@ -205,8 +221,9 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key(
             "torque_limits",
             (str, list),
-            '"none", "plant" (the plant\'s limits) or one limit per joint; a list of '
-            "these is a grid. Applied by the harness, unknown to the controller.",
+            '"none", "plant" (the plant\'s limits), "urdf" (the effort limits written in the plant\'s URDF, '
+            "recorded in each case as numbers; an effort of 0 or none on a joint is an error) or one limit per "
+            "joint; a list of these is a grid. Applied by the harness, unknown to the controller.",
             default='"none"',
             unit="N m",
             example='["none", "plant"]',
@@ -263,8 +280,10 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             "log_every",
             (int,),
             "Keep every N-th control tick (and the last) in a case's stored trajectory and in "
-            "memory while it runs: bounds both for long runs. Metrics are computed from the kept ticks. Recorded as "
-            "the case's settings.loop.log_every.",
+            "memory while it runs: bounds both for long runs. Metrics and the cross-engine verdict are computed from "
+            "the kept ticks, so N may be at most the run's control ticks and must leave at least "
+            f"{MIN_LOGGED_SAMPLES} samples (every tick of a shorter run: N = 1). Recorded as the case's "
+            "settings.loop.log_every.",
             default="1",
             unit="control ticks",
             example="10",
@@ -291,6 +310,18 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             "Parameters to sweep: each combination of the listed values is a case.",
             default="{}",
             example="{ gamma_fraction = [0.25, 0.5] }",
+        ),
+        Key(
+            "expect",
+            (str, list),
+            'The outcome the experiment expects of this controller\'s cases: "tracked", "not_tracking", '
+            '"diverged" or "mixed" (engines differ) for all of them, or a list of { when = { KEY = VALUE }, '
+            "outcome = ... } tables, KEY a grid key of this controller or scenario, the first matching entry "
+            "deciding (one without when matches every case). Compared with each group's outcome (verdicts: "
+            "expected, as_expected; an unexpected one is printed); a case expected not to track or to diverge gets "
+            "no gamma warning. Not part of the case ids.",
+            default="nothing declared",
+            example='[{ when = { gamma_fraction = 0.1 }, outcome = "not_tracking" }]',
         ),
     ),
     # not a table of its own: keys of a controller's params (or grid) that the experiment turns into constructor
@@ -339,7 +370,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
 #: The tables of the file (``[[...]]`` for scenario and controller).
 TABLES = ("experiment", "tolerances", "scenario", "controller")
 #: Scenario keys that only a urdf scenario may give (Plant.from_urdf options).
-URDF_KEYS = ("package_dirs", "locked_joints", "friction")
+URDF_KEYS = ("package_dirs", "locked_joints", "friction", "damping")
 #: Named gain shapes of ``gamma_shape``.
 GAMMA_SHAPES = ("scalar", "inertia")
 #: Largest seed (numpy accepts any integer; the cases table stores int64).
@@ -519,6 +550,12 @@ class Experiment:
         it, nor of its tolerances, which only the verdicts read): an output folder records it."""
         return digest([self.name, sorted({case.group_id for case in self.cases(self.engines[:1])})])
 
+    def legacy_experiment_id(self) -> str:
+        """The id id-scheme 1 gave this experiment (``CaseSpec.legacy_group_id``), for adopting old folders."""
+        digests = {name: legacy_plant_digest(plant) for name, plant in self.plants().items()}
+        groups = {case.legacy_ids(digests[case.scenario.name])[1] for case in self.cases(self.engines[:1])}
+        return digest([self.name, sorted(groups)])
+
     def cases(self, engines: list[str] | None = None) -> list[CaseSpec]:
         """Expand the matrix into cases, in a stable order; ``engines`` narrows the engine list."""
         chosen = list(dict.fromkeys(engines or self.engines))
@@ -526,11 +563,15 @@ class Experiment:
         out: list[CaseSpec] = []
         for scenario in self.scenarios:
             plant = plants_by_scenario[scenario["name"]]
-            for base in self._scenario_cases(scenario, plant):
+            for base in self.scenario_cases(scenario, plant):
                 out.extend(base.with_engine(engine) for engine in chosen)
         return out
 
-    def _scenario_cases(self, scenario: Mapping[str, Any], plant) -> list[CaseSpec]:
+    def scenario_cases(self, scenario: Mapping[str, Any], plant) -> list[CaseSpec]:
+        """The cases of one scenario table on ``plant``, engine left empty: the one case builder (``simxval run``,
+        ``simxval converge`` and replays all build their cases here)."""
+        import plants
+
         where = f"{self.source}: scenario {scenario['name']!r}"
         for key in ("noise_std", "quantization"):
             for value in _grid(scenario, key, 0.0):
@@ -540,7 +581,9 @@ class Experiment:
                     or not (value >= 0 and math.isfinite(value))
                 ):
                     raise ExperimentError(f"{where}: {key} = {value!r}; it must be a number >= 0 (rad)")
-        limit_grid = _grid(scenario, "torque_limits", "none")
+        limit_grid = [
+            _urdf_limits(plant, where) if item == "urdf" else item for item in _grid(scenario, "torque_limits", "none")
+        ]
         for item in limit_grid:
             if isinstance(item, list) and (
                 len(item) != plant.n
@@ -555,8 +598,13 @@ class Experiment:
         control_dt = float(scenario.get("control_dt", dt))
         q0 = _vector(scenario.get("q0", list(plant.q0)), plant.n, "q0", where)
         target = _vector(scenario["target"], plant.n, "target", where)
+        declared_q0, declared_target = tuple(q0), tuple(target)
         if plant.constraints:
             q0, target = self._feasible(plant, q0, target, where)
+        try:
+            plants.check_damping(plant, dt, q0)
+        except plants.PlantError as exc:
+            raise ExperimentError(f"{where}: {exc}") from None
         scenario_spec = dict(
             name=scenario["name"],
             plant=plant.name,
@@ -571,6 +619,9 @@ class Experiment:
             tracking_error=_optional(scenario, "tracking_error"),
             tracking_time=_optional(scenario, "tracking_time"),
             log_every=int(scenario.get("log_every", 1)),
+            plant_source=plant_source(plant, registered="urdf" not in scenario),
+            declared_q0=declared_q0 if declared_q0 != tuple(q0) else (),
+            declared_target=declared_target if declared_target != tuple(target) else (),
         )
         out = []
         for controller in self.controllers:
@@ -580,18 +631,19 @@ class Experiment:
             keys = sorted(grid)
             for values in itertools.product(*(grid[k] for k in keys)):
                 point = dict(zip(keys, values))
+                given = {**controller.get("params", {}), **point}
                 try:
-                    params, knowledge = resolve_controller(
-                        plant, control_dt, {**controller.get("params", {}), **point}, dt=dt, q0=q0, target=target
-                    )
+                    params, knowledge = resolve_controller(plant, control_dt, given, dt=dt, q0=q0, target=target)
                 except ValueError as exc:
                     raise ExperimentError(f"{where}: controller {controller['label']!r}: {exc}") from None
+                _check_gamma_size(params, controller, plant, where)
                 controller_spec = ControllerSpec(
                     label=controller["label"],
                     type=controller["type"],
                     params=params,
                     grid_point=point,
                     model_knowledge=knowledge,
+                    declared=given if given != params else {},
                 )
                 for noise, quantization, limits in itertools.product(
                     _grid(scenario, "noise_std", 0.0), _grid(scenario, "quantization", 0.0), limit_grid
@@ -627,6 +679,30 @@ class Experiment:
         return projected["q0"], projected["target"]
 
 
+def _check_gamma_size(params: Mapping[str, Any], controller: Mapping[str, Any], plant, where: str) -> None:
+    """A model-free controller's gamma: a scalar, one value per joint of ``plant`` or an n x n matrix; otherwise an
+    ExperimentError naming the file, the scenario and the controller."""
+    import numpy as np
+
+    import controllers
+
+    gamma = params.get("gamma")
+    cls = controllers.CONTROLLERS.get(controller["type"])
+    if (
+        gamma is None
+        or isinstance(gamma, str)
+        or not (isinstance(cls, type) and issubclass(cls, controllers.ModelFree))
+    ):
+        return
+    shape = np.shape(gamma)
+    if shape in ((), (plant.n,), (plant.n, plant.n)):
+        return
+    raise ExperimentError(
+        f"{where}: controller {controller['label']!r}: gamma = {gamma!r} has shape {shape}; plant {plant.name!r} has "
+        f"{plant.n} joints: give a scalar, {plant.n} values (one per joint) or a {plant.n} x {plant.n} matrix"
+    )
+
+
 def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
     import plants
 
@@ -637,6 +713,7 @@ def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
             "package_dirs": [_relative(folder, base_dir) for folder in scenario.get("package_dirs", [])],
             "locked_joints": dict(scenario.get("locked_joints", {})),
             "friction": scenario.get("friction", "refuse"),
+            "damping": scenario.get("damping", "keep"),
         }
         for folder in options["package_dirs"]:
             if not folder.is_dir():
@@ -653,6 +730,16 @@ def _scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
         raise ExperimentError(f"{where}: {exc}") from None
 
 
+def _urdf_limits(plant, where: str) -> list[float]:
+    """``torque_limits = "urdf"``: the effort limits of the plant's URDF (N m), or a one-line error naming a joint."""
+    import plants
+
+    try:
+        return list(plants.urdf_torque_limits(plant))
+    except plants.PlantError as exc:
+        raise ExperimentError(f"{where}: {exc}") from None
+
+
 def _relative(path: str, base_dir: Path) -> Path:
     """A path of the experiment file: relative to the file's folder unless absolute; ``~`` expanded."""
     candidate = Path(path).expanduser()
@@ -665,13 +752,40 @@ def _optional(table: Mapping[str, Any], key: str) -> float | None:
 
 #: Plant fields added after case ids were first published: left out of the digest at their default, so a case
 #: keeps its id (and --resume its results) across versions.
-_LATER_PLANT_FIELDS = {"friction": "refuse"}
+_LATER_PLANT_FIELDS = {"friction": "refuse", "damping_policy": "keep"}
 
 
 def plant_digest(plant) -> str:
-    """A hash of everything that defines a plant's dynamics (normalised URDF content, joints, limits,
-    constraints, initial state), so a case id changes when the model does, not when a path or the layout of
-    the normalised files does (the content is hashed with the whitespace between elements removed)."""
+    """A hash of everything that defines a plant: the content of the user's URDF, the spec's declared fields
+    (joints, torque limits, q0, locked joints, friction policy, constraints) and ``harness.cases.ID_SCHEME`` (the
+    code's version of the normalisation), so a case id changes when the model does, not when a path does.
+
+    The normalised URDFs are NOT hashed: they hold inertias merged and rotated with numpy, whose last bits depend on
+    the BLAS kernel (pendulum3's normalised file differed between OPENBLAS_CORETYPE=Prescott and Haswell). The one
+    derived part of a spec, a constraint's anchor computed by forward kinematics, is hashed rounded to 1e-12 (m)."""
+    import hashlib
+
+    description = plant.describe()
+    for key in ("urdf", "normalisation", "damping"):  # the path, and what the code derives from the file
+        description.pop(key, None)
+    for key, default in _LATER_PLANT_FIELDS.items():
+        if description.get(key) == default:
+            description.pop(key)
+    description["constraints"] = rounded(description.get("constraints", []))
+    source = hashlib.sha256(Path(plant.urdf).read_bytes()).hexdigest()[:16]
+    return digest({"id_scheme": ID_SCHEME, "urdf_sha256": source, **description})
+
+
+def plant_source(plant, *, registered: bool) -> dict[str, Any]:
+    """How to rebuild ``plant`` on any machine that has its files (``ScenarioSpec.build_plant``): a registered
+    plant by name, a URDF plant by ``Plant.source()`` (the file's absolute path and SHA-256 and every option of
+    ``Plant.from_urdf`` it was loaded with)."""
+    return {"registered": plant.name} if registered else plant.source()
+
+
+def legacy_plant_digest(plant) -> str:
+    """The plant digest of id scheme 1 (0.1: the normalised URDF text, exact), by which a folder written then
+    names its cases (``harness.cases.CaseSpec.legacy_ids``)."""
     import hashlib
 
     description = plant.describe()
@@ -679,11 +793,28 @@ def plant_digest(plant) -> str:
     for key, default in _LATER_PLANT_FIELDS.items():
         if description.get(key) == default:
             description.pop(key)
+    for key in [k for k in description if k not in _SCHEME1_PLANT_FIELDS]:
+        description.pop(key)
     prepared = plant.prepared
     texts = [
         re.sub(r">\s+<", "><", path.read_text().strip()) for path in (prepared.reference_path, prepared.engine_path)
     ]
     return digest({"urdf": hashlib.sha256("".join(texts).encode()).hexdigest()[:16], **description})
+
+
+#: The fields of ``Plant.describe()`` in 0.1 (id scheme 1).
+_SCHEME1_PLANT_FIELDS = (
+    "name",
+    "joints",
+    "torque_limits",
+    "q0",
+    "qd0",
+    "constraints",
+    "locked_joints",
+    "friction",
+    "damping",
+    "normalisation",
+)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -770,6 +901,10 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
     for key in ("duration", "dt", "control_dt"):
         if key in scenario and not (scenario[key] > 0 and math.isfinite(scenario[key])):
             raise ExperimentError(f"{source}: {where}.{key} = {scenario[key]!r} must be > 0")
+        if key != "duration" and key in scenario and scenario[key] < MIN_DT:
+            raise ExperimentError(
+                f"{source}: {where}.{key} = {scenario[key]!r} s is below the smallest time step, {MIN_DT:g} s"
+            )
     if "plant" in scenario and "urdf" in scenario:
         raise ExperimentError(
             f"{source}: {where} names both plant = {scenario['plant']!r} and urdf = {scenario['urdf']!r}; give one"
@@ -805,12 +940,10 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
         except plants.PlantError as exc:
             raise ExperimentError(f"{source}: {where}.plant: {exc}") from None
     for item in _grid(scenario, "torque_limits", "none"):
-        if isinstance(item, str) and item not in ("none", "plant"):
-            raise ExperimentError(f'{source}: {where}.torque_limits = {item!r}; use "none", "plant" or a list of N m')
-    if "log_every" in scenario and not scenario["log_every"] >= 1:
-        raise ExperimentError(
-            f"{source}: {where}.log_every = {scenario['log_every']!r} must be a whole number of control ticks >= 1"
-        )
+        if isinstance(item, str) and item not in ("none", "plant", "urdf"):
+            raise ExperimentError(
+                f'{source}: {where}.torque_limits = {item!r}; use "none", "plant", "urdf" or a list of N m'
+            )
     dt = float(scenario.get("dt", 1e-3))
     control_dt = float(scenario.get("control_dt", dt))
     try:
@@ -823,7 +956,32 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
             f"{source}: {where}.duration = {duration!r} s is shorter than one control period "
             f"({control_dt:g} s): nothing would be simulated"
         )
+    _check_log_every(scenario, duration, control_dt, f"{source}: {where}")
     _check_engine_settings(scenario.get("engine_settings", {}), engines, f"{source}: {where}.engine_settings")
+
+
+def _check_log_every(scenario: Mapping[str, Any], duration: float, control_dt: float, where: str) -> None:
+    """log_every: at most the run's control ticks, and at least MIN_LOGGED_SAMPLES samples kept (the loop keeps
+    ticks 0, N, 2N, ... and the last: ``harness.batch.simulate_batch``)."""
+    if "log_every" not in scenario:
+        return
+    every = scenario["log_every"]
+    name = f"{where}.log_every = {every!r} (scenario {scenario['name']!r})"
+    if not every >= 1:
+        raise ExperimentError(f"{name} must be a whole number of control ticks >= 1")
+    ticks = int(math.floor(duration / control_dt + 1e-9))
+    if every > ticks:
+        raise ExperimentError(
+            f"{name} is more than the run's {ticks} control ticks ({duration:g} s at control_dt {control_dt:g} s)"
+        )
+    kept = -(-(ticks + 1) // every) + (1 if ticks % every else 0)
+    needed = min(MIN_LOGGED_SAMPLES, ticks + 1)
+    if kept < needed:
+        least = str(needed) if needed == MIN_LOGGED_SAMPLES else f"all {needed} (a run of < {MIN_LOGGED_SAMPLES})"
+        raise ExperimentError(
+            f"{name} keeps {kept} of the run's {ticks + 1} samples; the verdict needs at least {least}: "
+            f"log_every <= {max(1, ticks // (needed - 1))} here"
+        )
 
 
 def _check_engine_settings(settings: Mapping[str, Any], engines: list[str], where: str) -> None:
@@ -831,6 +989,12 @@ def _check_engine_settings(settings: Mapping[str, Any], engines: list[str], wher
     ``harness.engines.check_engine_settings``)."""
     from harness import engines as engines_pkg
 
+    for key in TIME_STEP_KEYS:
+        if key in settings:
+            raise ExperimentError(
+                f"{where}.{key} = {settings[key]!r}: the time steps are the scenario's, not an engine setting; set "
+                f"{key} = {settings[key]!r} in the scenario itself (engine_settings would override it unrecorded)"
+            )
     check = getattr(engines_pkg, "check_engine_settings", None)
     if check is None or not settings:
         return
@@ -866,6 +1030,13 @@ def _check_controller(controller: Any, i: int, labels: set[str], scenario_names:
             raise ExperimentError(f"{source}: {where}.grid.{key} must be a non-empty list")
         if len(set(map(repr, values))) != len(values):
             raise ExperimentError(f"{source}: {where}.grid.{key} = {values!r} lists a value twice")
+    if "expect" in controller:
+        from harness.metrics import check_expect
+
+        try:
+            check_expect(controller["expect"], controller.get("grid", {}), controller.get("scenarios", scenario_names))
+        except ValueError as exc:
+            raise ExperimentError(f"{source}: {where} ({controller['label']}): {exc}") from None
     combined = {**controller.get("params", {}), **controller.get("grid", {})}
     for shape in _as_grid(combined, "gamma_shape", controller.get("grid", {})):
         if not (

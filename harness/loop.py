@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence, Union
 import numpy as np
 
 from controllers.base import Measurement
-from harness.engines import EngineSettings, PhysicsError, make_engine, settings_from
+from harness.engines import MIN_DT, EngineSettings, PhysicsError, make_engine, settings_from
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -41,16 +41,28 @@ class LoopError(ValueError):
 
 
 def control_substeps(dt: float, control_dt: float) -> int:
-    """How many physics steps of ``dt`` make one control period; raises LoopError unless it divides."""
-    if not (dt > 0 and math.isfinite(dt)):
-        raise LoopError(f"dt = {dt!r} s; the physics time step must be a positive number")
-    if not (control_dt > 0 and math.isfinite(control_dt)):
-        raise LoopError(f"control_dt = {control_dt!r} s; the control period must be a positive number")
+    """How many physics steps of ``dt`` make one control period; raises LoopError unless it divides, or for a time
+    step that is not finite or below ``harness.engines.MIN_DT`` s."""
+    if not (dt >= MIN_DT and math.isfinite(dt)):
+        raise LoopError(f"dt = {dt!r} s; the physics time step must be a finite number of seconds >= {MIN_DT:g}")
+    if not (control_dt >= MIN_DT and math.isfinite(control_dt)):
+        raise LoopError(
+            f"control_dt = {control_dt!r} s; the control period must be a finite number of seconds >= {MIN_DT:g}"
+        )
     ratio = control_dt / dt
     steps = round(ratio)
     if steps < 1 or abs(ratio - steps) > 1e-9 * max(ratio, 1.0):
         raise LoopError(f"control_dt = {control_dt} s is not a whole multiple of dt = {dt} s (ratio {ratio:.6g})")
     return steps
+
+
+def check_controller(controller: Any, what: str = "controller") -> None:
+    """LoopError (one line) unless ``controller`` is a controller: an object with ``reset`` and ``compute``."""
+    if not all(callable(getattr(controller, name, None)) for name in ("reset", "compute")):
+        raise LoopError(
+            f"{what} = {controller!r} ({type(controller).__name__}); give a controller with reset() and compute(), "
+            "such as controllers.PD(kp=25.0, kd=10.0) or controllers.make_controller(name, ...)"
+        )
 
 
 @dataclass
@@ -213,6 +225,7 @@ def simulate(
 
     if isinstance(plant, str):
         plant = plants_pkg.get(plant)
+    check_controller(controller)
     n = plant.n
     control_dt = dt if control_dt is None else control_dt
     substeps = control_substeps(dt, control_dt)

@@ -34,6 +34,7 @@ from harness.store import (
     VERDICTS_TABLE,
     RunFolder,
     StoreError,
+    holds_case,
 )
 
 STATUS_UNSUPPORTED = "unsupported"
@@ -62,6 +63,19 @@ def _import_user_modules(task: CaseTask) -> None:
         import_user_modules(list(task.imports))
 
 
+def simulate_task(task: CaseTask):
+    """The trajectory of one case, run exactly as the runner runs a case alone (``simxval replay`` uses it): the
+    per-case loop, or the batched loop for a decimated log; model-free gain warnings stay quiet."""
+    import warnings
+
+    import controllers
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", controllers.GammaWarning)
+        _import_user_modules(task)
+        return _simulate(task)
+
+
 def _record(case: CaseSpec) -> dict[str, Any]:
     return {"case_id": case.case_id, "group_id": case.group_id, "spec": case.to_dict(), "metrics": {}}
 
@@ -77,6 +91,17 @@ MAX_BATCH = 64
 AUTO_MIN_BATCH = 4
 #: Bytes the logs of one automatic batch may take (``--batch auto`` makes smaller batches of long cases).
 BATCH_LOG_BUDGET = 256e6
+#: Seconds of work one automatic batch may hold (estimated, ``estimated_case_s``). The cases of a lock-step batch all
+#: finish, and are stored, at its end, so an interrupt (Ctrl-C, SIGTERM) loses at most this much work per worker.
+#: (Unsized, Ctrl-C 20 s into a sweep of 192 cases kept none of them: all were in running batches, issue 19.)
+BATCH_WORK_BUDGET_S = 2.0
+#: Estimated wall time (s) of one case's physics step inside a batch: CASE_STEP_S + JOINT_STEP_S x joints.
+#: Measured with 16 cases a batch on a 2-core machine (this version): 4-18 us a case-step on pendulum3 (3 joints,
+#: MuJoCo fastest, Drake slowest), 7-16 us on pendulum1, 10-42 us on kinova (6 joints, computed torque); the
+#: estimate (34, 18 and 58 us) is above each, so a batch rarely holds more than BATCH_WORK_BUDGET_S. Outlier:
+#: arm4 on Drake, model-free, 95 us (twice the estimate).
+CASE_STEP_S = 10e-6
+JOINT_STEP_S = 8e-6
 #: settings["loop"]["batch"] of a case run alone, through ``harness.simulate`` (the path before batching).
 SINGLE_RUN = {"size": 1, "path": "per-case", "stepping": "Engine.step"}
 
@@ -257,6 +282,13 @@ def _vectorised(case: CaseSpec) -> bool:
     return isinstance(cls, type) and vectorises(cls) and (estimator_cls is None or vectorises(estimator_cls))
 
 
+def estimated_case_s(task: CaseTask) -> float:
+    """Estimated wall time (s) of one case inside an automatic batch: its physics steps x the per-step cost."""
+    s = task.case.scenario
+    steps = s.duration / s.dt
+    return steps * (CASE_STEP_S + JOINT_STEP_S * max(1, len(s.q0)))
+
+
 def _log_bytes(task: CaseTask) -> float:
     s = task.case.scenario
     ticks = int(s.duration / s.control_dt + 1e-9) // s.log_every + 2
@@ -269,7 +301,8 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
     ``batch = 1``: one case per batch (today's path: ``harness.simulate``). ``batch = N``: every compatible case
     in batches of at most N (a controller without a vectorised form runs case by case inside its batch).
     ``"auto"``: the cases whose controller and estimator are vectorised, in batches of near-equal size with at most
-    min(MAX_BATCH, ceil(cases / workers)) cases and BATCH_LOG_BUDGET bytes of logs; the others alone, and so are
+    min(MAX_BATCH, ceil(cases / workers)) cases, BATCH_LOG_BUDGET bytes of logs and BATCH_WORK_BUDGET_S seconds of
+    estimated work (``estimated_case_s``: an interrupt loses at most that per worker); the others alone, and so are
     the cases of a constrained plant and groups of fewer than AUTO_MIN_BATCH cases, which a batch would slow down.
     """
     if batch == 1:
@@ -290,6 +323,7 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
         size = limit
         if auto:
             size = max(1, min(size, int(BATCH_LOG_BUDGET // max(_log_bytes(t) for t in members))))
+            size = max(1, min(size, int(BATCH_WORK_BUDGET_S // max(estimated_case_s(t) for t in members))))
         count = math.ceil(len(members) / size)
         for i in range(count):  # near-equal parts, in the experiment's order
             part = members[i * len(members) // count : (i + 1) * len(members) // count]
@@ -372,6 +406,10 @@ class RunSummary:
     warnings: list[str] = field(default_factory=list)
     dependent: int = 0
     unknown: int = 0
+    #: groups whose outcome differs from what the experiment declared (``harness.metrics.unexpected_outcomes``)
+    unexpected: list[str] = field(default_factory=list)
+    #: ids of stored cases an edited experiment no longer has, moved to OUT/retired by --resume
+    retired: list[str] = field(default_factory=list)
 
 
 def run_experiment(
@@ -400,25 +438,94 @@ def run_experiment(
     this process (Dask) imports them before it runs a case.
 
     ``resume`` keeps every stored case that is finished and whole (see ``RunFolder.finished_record``) and runs
-    the rest; ``force`` replaces the results of a different experiment held in ``out_dir`` (refused otherwise).
-    Raises StoreError (one line) for an output folder that cannot be used.
+    the rest; on an edited experiment (same name, other cases) it keeps the cases whose ids are unchanged, runs the
+    new ones and moves the others to ``OUT/retired`` (``RunSummary.retired``). ``force`` removes every result the
+    folder held first. A folder in use by another run is refused (``RunFolder.lock``), and so is one holding a
+    different experiment. Raises StoreError (one line) for an output folder that cannot be used.
     """
-    from harness.executors import ExecutorError, make_executor
-
-    started = time.perf_counter()
     batch = check_batch_size(batch)
     folder = RunFolder(out_dir)
     folder.check_usable()
+    with folder.lock():
+        return _run_experiment(
+            experiment,
+            folder,
+            engines=engines,
+            executor=executor,
+            workers=workers,
+            address=address,
+            resume=resume,
+            force=force,
+            progress=progress,
+            report=report,
+            case_timeout=case_timeout,
+            batch=batch,
+            imports=imports,
+        )
+
+
+def _claim(folder: RunFolder, experiment: Experiment, cases: list[CaseSpec], *, force: bool, resume: bool) -> list[str]:
+    """Make ``folder`` hold ``experiment`` (``RunFolder.claim``): adopt the cases of a folder written under the id
+    scheme of 0.1, and with ``resume`` on an edited experiment retire the stored cases it no longer has. Returns
+    the retired case ids."""
+    from harness.experiments import legacy_plant_digest
+
+    info = folder.experiment_info()
+    old_scheme = isinstance(info, dict) and "id_scheme" not in info
+    how = folder.claim(
+        experiment.experiment_id(),
+        experiment.name,
+        force=force,
+        extend=resume,
+        legacy_id=experiment.legacy_experiment_id() if old_scheme else None,
+    )
+    if how in ("legacy", "extended") and old_scheme:
+        plants = experiment.plants()
+        digests = {name: legacy_plant_digest(plant) for name, plant in plants.items()}
+        renames = {}
+        for case in cases:
+            legacy_case, legacy_group = case.legacy_ids(digests[case.scenario.name])
+            if legacy_case != case.case_id:
+                renames[legacy_case] = {"case_id": case.case_id, "group_id": case.group_id, "spec": case.to_dict()}
+        folder.adopt_cases(renames)
+    if how == "extended":
+        return folder.retire_cases({case.case_id for case in experiment.cases()})
+    return []
+
+
+def _run_experiment(
+    experiment: Experiment,
+    folder: RunFolder,
+    *,
+    engines: list[str] | None,
+    executor: str,
+    workers: int | None,
+    address: str | None,
+    resume: bool,
+    force: bool,
+    progress: bool,
+    report: bool,
+    case_timeout: float | None,
+    batch: int | str,
+    imports: Sequence[str],
+) -> RunSummary:
+    from harness.cases import ID_SCHEME
+    from harness.executors import ExecutorError, make_executor
+    from harness.metrics import unexpected_outcomes
+
+    started = time.perf_counter()
     out = folder.root
+    folder.remove_temporaries()
     cases = experiment.cases(engines)
     plants_by_scenario = experiment.plants()
     experiment_id = experiment.experiment_id()
-    folder.claim(experiment_id, experiment.name, force=force)
-    warnings = gamma_warnings(cases, plants_by_scenario)
+    retired = _claim(folder, experiment, cases, force=force, resume=resume)
+    warnings = gamma_warnings(cases, plants_by_scenario, experiment.controllers)
     chosen_engines = list(dict.fromkeys(engines or experiment.engines))
     folder.write_experiment(
         {
             "experiment_id": experiment_id,
+            "id_scheme": ID_SCHEME,
             "name": experiment.name,
             "source": experiment.source,
             "description": experiment.description,
@@ -499,7 +606,7 @@ def run_experiment(
         for case in cases:
             if case.case_id not in rows:
                 record = folder.load_record(case.case_id)
-                if record is not None and record.get("spec") == case.to_dict():
+                if record is not None and holds_case(record, case):
                     rows[case.case_id] = summary_row(record)
         _write_cases_table(folder, [rows[c.case_id] for c in cases if c.case_id in rows])
     if experiment.audit:
@@ -534,6 +641,8 @@ def run_experiment(
         wall_time_s=time.perf_counter() - started,
         failures=failures,
         warnings=warnings,
+        retired=retired,
+        unexpected=unexpected_outcomes(verdicts),
     )
 
 
@@ -554,8 +663,8 @@ def check_batch_size(batch: Any) -> int | str:
 
 def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> dict[tuple[str, str], Any]:
     """(plant name, engine) -> ModelCheck for every pair the cases use. A pair whose engine cannot even be
-    built for the plant is left out: its cases run and report their own status (unsupported or error)."""
-    from harness.engines import EngineError
+    built for the plant (whatever it raises: an EngineError, Drake's RuntimeError, ...) is left out: its cases
+    run and report their own status (unsupported or error, naming the engine); the other engines go on."""
     from harness.model_check import check_model
 
     out = {}
@@ -567,8 +676,8 @@ def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> d
         gravity = tuple(case.scenario.engine_settings.get("gravity", (0.0, 0.0, -9.81)))
         try:
             out[key] = check_model(plant, case.engine, gravity)
-        except (EngineError, ValueError):
-            continue
+        except Exception:  # fault isolation: one engine's failure stays its own (its cases say what it was)
+            out[key] = None
     return {k: v for k, v in out.items() if v is not None}
 
 
@@ -587,40 +696,53 @@ def _store_mismatch(folder: RunFolder, case: CaseSpec, check) -> dict[str, Any]:
     return summary_row(record)
 
 
-def gamma_warnings(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> list[str]:
-    """One line per distinct model-free controller whose gain the linearised closed loop predicts unstable (the run
-    goes ahead: a diverging case is a finding, reported with status 'diverged').
+def gamma_warnings(
+    cases: list[CaseSpec], plants_by_scenario: dict[str, Any], controllers: Sequence[dict[str, Any]] | None = None
+) -> list[str]:
+    """One line per distinct model-free case (scenario, controller and grid point) whose gain the linearised closed
+    loop predicts unstable (the run goes ahead: a diverging case is a finding, reported with status 'diverged').
+    Each line starts with the case, e.g. ``"fig1/model_free gamma_fraction=0.1: gamma = ..."``.
+
+    ``controllers``: the experiment's controller tables (``Experiment.controllers``); a case whose ``expect``
+    declares it "not_tracking" or "diverged" gets no warning (it is deliberate, and its verdict row says whether it
+    came out so). Without them every case is checked.
 
     The prediction is ``controllers.spectral_radius`` of the whole discrete loop (the controller's own gain in any
-    form, kp, kd and estimator, the scenario's control_dt and dt), linearised at the scenario's target and at q0. A
-    gain above the upper end of its shape's window "exceeds the stability bound"; one below the stable range is
-    reported as drifting instead. Where the loop cannot be linearised (a nonlinear estimator, a constrained plant)
-    the delay-only check ``ModelFree.load`` at q0 decides, as before.
+    form, kp, kd and estimator, the scenario's control_dt and dt), linearised at the scenario's target: the state
+    the gain's window is computed at (``controllers.gamma_window``). A gain above the upper end of its shape's
+    window "exceeds the stability bound"; one below the stable range is reported as drifting instead. Where the
+    loop cannot be linearised (a nonlinear estimator, a constrained plant) the delay-only check ``ModelFree.load``
+    at the target decides.
     """
-    import controllers
+    import controllers as controllers_pkg
+    from harness.metrics import OUTCOME_DIVERGED, OUTCOME_NOT_TRACKING, expectations, expected_outcome
 
+    declared = expectations(controllers)
     seen, out = set(), []
     for case in cases:
         params = case.controller.params
         if "gamma" not in params:
             continue
+        expect = expected_outcome(
+            declared.get(case.controller.label), case.scenario.name, dict(case.controller.grid_point)
+        )
+        if expect in (OUTCOME_NOT_TRACKING, OUTCOME_DIVERGED):
+            continue
         key = (
-            case.scenario.name,
-            case.controller.label,
+            case.label,
             json.dumps(dict(params), sort_keys=True),
             case.scenario.control_dt,
             case.scenario.dt,
-            case.scenario.q0,
             case.scenario.target,
         )
         if key in seen:
             continue
         seen.add(key)
         try:
-            cls = controllers.CONTROLLERS[case.controller.type]
+            cls = controllers_pkg.CONTROLLERS[case.controller.type]
         except KeyError:
             continue
-        if not (isinstance(cls, type) and issubclass(cls, controllers.ModelFree)):
+        if not (isinstance(cls, type) and issubclass(cls, controllers_pkg.ModelFree)):
             continue  # the bound is about the model-free law; another controller's "gamma" means something else
         plant = plants_by_scenario[case.scenario.name]
         line = _gamma_warning(case, plant, params)
@@ -630,44 +752,40 @@ def gamma_warnings(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) ->
 
 
 def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | None:
+    """The warning of one case (None when the loop linearised at the target is stable), named by ``case.label``."""
     import controllers
     from controllers._common import jsonable
 
     s = case.scenario
-    name = f"{s.name}/{case.controller.label}"
+    name = case.label
     gamma = params["gamma"]
     scalar = np.ndim(gamma) == 0
     shown = f"{float(gamma):.4g}" if scalar else json.dumps(jsonable(np.asarray(gamma, dtype=float)))
-    bound = controllers.gamma_bound(plant, s.control_dt, s.q0)
-    bound_text = f"gamma_bound = {bound:.4g} = 2 / (control_dt lambda_max(M^-1)) at q0"
+    bound = controllers.gamma_bound(plant, s.control_dt, s.target)
+    bound_text = f"gamma_bound = {bound:.4g} = 2 / (control_dt lambda_max(M^-1)) at the target"
+    scale = float(gamma) if scalar else 1.0
     try:
-        worst = None
-        for where, q in (("the target", s.target), ("q0", s.q0)):
-            loop = controllers.closed_loop(
-                plant,
-                s.control_dt,
-                kp=params.get("kp", 1.0),
-                kd=params.get("kd", 1.0),
-                estimator=params.get("estimator", "finite_difference"),
-                q=q,
-                dt=s.dt,
-                shape=None if scalar else gamma,
-            )
-            scale = float(gamma) if scalar else 1.0
-            rho = loop.spectral_radius(scale)
-            if rho >= 1.0 and (worst is None or rho > worst[1]):
-                worst = (where, rho, loop, scale)
-    except (ValueError, TypeError):  # no linear model: the delay-only check at q0
-        load = controllers.make_controller(case.controller.type, **params).load(plant, s.control_dt, s.q0)
+        loop = controllers.closed_loop(
+            plant,
+            s.control_dt,
+            kp=params.get("kp", 1.0),
+            kd=params.get("kd", 1.0),
+            estimator=params.get("estimator", "finite_difference"),
+            q=s.target,
+            dt=s.dt,
+            shape=None if scalar else gamma,
+        )
+        rho = loop.spectral_radius(scale)
+    except (ValueError, TypeError):  # no linear model: the delay-only check at the target
+        load = controllers.make_controller(case.controller.type, **params).load(plant, s.control_dt, s.target)
         if load < 1.0:
             return None
         return (
             f"{name}: gamma = {shown} exceeds the stability bound: {load:.3g} x the delay-only bound "
             f"({bound_text}); expect divergence"
         )
-    if worst is None:
+    if rho < 1.0:
         return None
-    where, rho, loop, scale = worst
     rate = -math.log(rho) / s.control_dt
     try:
         high = loop.upper()
@@ -675,20 +793,20 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | 
         high = None
     if high is None:
         return (
-            f"{name}: gamma = {shown} cannot be stable: the closed loop linearised at {where} has spectral radius "
+            f"{name}: gamma = {shown} cannot be stable: the closed loop linearised at the target has spectral radius "
             f"{rho:.6g} >= 1 and no gain of this shape is stable there ({bound_text}); expect drift or "
             'divergence (controllers.gamma_window; try gamma_shape = "inertia")'
         )
     if scale < high:
         return (
-            f"{name}: gamma = {shown} is below the stable range: the closed loop linearised at {where} grows "
+            f"{name}: gamma = {shown} is below the stable range: the closed loop linearised at the target grows "
             f"by {-rate:.3g}/s (spectral radius {rho:.6g} per tick); expect drift, not tracking "
             "(controllers.gamma_window gives the usable range)"
         )
     extra = f"; {bound_text}" if scalar else ""
     upper = f"; the upper end for this gain's shape is {high / scale:.4g} x it"
     return (
-        f"{name}: gamma = {shown} exceeds the stability bound: the closed loop linearised at {where} has "
+        f"{name}: gamma = {shown} exceeds the stability bound: the closed loop linearised at the target has "
         f"spectral radius {rho:.4g} >= 1{upper}{extra}; expect divergence"
     )
 
@@ -750,21 +868,32 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
     """Cross-validate every group of stored cases; writes comparisons.parquet and verdicts.parquet.
 
     A case whose trajectory is missing, altered or unreadable takes part with status ``"unreadable"``, so its
-    group's verdict is "unknown" (never a disagreement made of NaN)."""
+    group's verdict is "unknown" (never a disagreement made of NaN). Each verdict row also says how many time
+    samples were compared (``samples``), what the controller did (``outcome``: ``harness.metrics.group_outcome``),
+    what the experiment declared for it (``expected``: the controller's ``expect`` in experiment.json, "" for none)
+    and whether they match (``as_expected``: True / False, NA without a declaration or an outcome)."""
     import pandas as pd
 
-    from harness.metrics import VERDICT_METRICS, Tolerances, compare_group
+    from harness.metrics import (
+        OUTCOME_UNKNOWN,
+        VERDICT_METRICS,
+        Tolerances,
+        compare_group,
+        expectations,
+        expected_outcome,
+    )
     from harness.store import WITH_TRAJECTORY
 
     folder = RunFolder(out)
     cases = folder.read_table(CASES_TABLE)
     info = folder.experiment_info() or {}
     tolerances = info.get("scenario_tolerances", {})
+    declared = expectations(info.get("controllers"))
     pair_rows, verdict_rows = [], []
     for group_id, group in cases.groupby("group_id", sort=False):
         first = group.iloc[0]
         tol = Tolerances(**tolerances.get(first["scenario"], {}))
-        stored, metrics = {}, {}
+        stored, metrics, tracked = {}, {}, {}
         for _, row in group.iterrows():
             status, t, q, message = row["status"], np.zeros(0), np.zeros((0, 1)), row["message"]
             if status in WITH_TRAJECTORY and len(group) > 1:  # a single-engine group has nothing to compare
@@ -775,7 +904,8 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
             status_time = row["status_time"] if pd.notna(row["status_time"]) else None
             stored[row["engine"]] = StoredRun(status, status_time, t, q, message)
             metrics[row["engine"]] = {k: float(row[k]) for k in VERDICT_METRICS if k in row and pd.notna(row[k])}
-        comparison = compare_group(str(group_id), stored, metrics, tol)
+            tracked[row["engine"]] = row["tracking"] if "tracking" in row and pd.notna(row["tracking"]) else None
+        comparison = compare_group(str(group_id), stored, metrics, tol, tracked=tracked)
         label = {
             "group_id": group_id,
             "scenario": first["scenario"],
@@ -788,6 +918,9 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
         }
         for pair in comparison.pairs:
             pair_rows.append({**label, **pair})
+        expected = expected_outcome(
+            declared.get(str(first["controller"])), str(first["scenario"]), json.loads(first["grid_point"] or "{}")
+        )
         verdict_rows.append(
             {
                 **label,
@@ -796,15 +929,23 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
                 "worst_pair": comparison.worst_pair,
                 "worst_q_dev": comparison.worst_q_dev,
                 "q_tolerance": tol.q_max_dev,
+                "samples": comparison.samples,
                 "worst_metric_spread": max((v for v in comparison.spreads.values() if math.isfinite(v)), default=0.0),
                 "verdict": comparison.verdict,
                 "engine_independent": comparison.engine_independent,
+                "outcome": comparison.outcome,
+                "expected": expected,
+                "as_expected": (
+                    None if not expected or comparison.outcome == OUTCOME_UNKNOWN else comparison.outcome == expected
+                ),
                 "reasons": "; ".join(comparison.reasons),
             }
         )
     verdicts = pd.DataFrame(verdict_rows)
     if not verdicts.empty:
         verdicts["engine_independent"] = verdicts["engine_independent"].astype("boolean")
+        verdicts["as_expected"] = verdicts["as_expected"].astype("boolean")
+        verdicts["samples"] = verdicts["samples"].astype("int64")
     folder.write_table(COMPARISONS_TABLE, pd.DataFrame(pair_rows))
     folder.write_table(VERDICTS_TABLE, verdicts)
     return verdict_rows

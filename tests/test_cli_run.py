@@ -226,10 +226,12 @@ def test_report_of_a_table_without_its_case_folders(cli, tmp_path):
     import shutil
 
     shutil.rmtree(out / "cases")
+    before = (out / "report.md").read_bytes()
     code, stdout, err = cli(["report", out])
-    assert code == 0 and "Traceback" not in err and "report:" in stdout
-    verdicts = pd.read_parquet(out / "verdicts.parquet")
-    assert len(verdicts) == 1  # written by the run; the report reads what is left and skips the lost figures
+    # issue 19: a report is derived from the stored trajectories; without them it refuses, naming a case
+    assert code == 1 and "Traceback" not in err and "report:" not in stdout
+    assert err.count("\n") == 1 and err.startswith("simxval: error: case ") and "--resume` reruns it" in err
+    assert (out / "report.md").read_bytes() == before
 
 
 def write_quick(tmp_path) -> Path:

@@ -69,6 +69,10 @@ class PhysicsError(EngineError):
     """The simulation diverged: non-finite or runaway state, or the engine itself flagged instability."""
 
 
+class EngineBuildError(EngineError):
+    """The simulator raised while an engine was being built for a plant (its error, in one line naming the engine)."""
+
+
 #: Capability names an engine may declare.
 CAP_AUDIT = "audit"  # mass_matrix / bias / forward_dynamics of the engine's own model
 CAP_PIN_POINT = "pin_point"  # plants.PinPoint constraints (hook _add_pin_point)
@@ -90,6 +94,11 @@ _TEMPLATE_METHODS = ("step", "set_state", "get_state")
 
 # ---------------------------------------------------------------------------------------------------------
 # settings and options
+
+#: The smallest physics time step (s) an engine takes. A microsecond-scale step is already far below what any
+#: engine here needs for a stiff plant; at 1e-320 s (a subnormal) 1 / dt overflows to inf and every gain bound
+#: becomes 0 or NaN. 1e-7 s keeps 1 / dt and dt^2 far inside double range and leaves three decades of margin.
+MIN_DT = 1e-7
 
 
 @dataclass(frozen=True)
@@ -115,8 +124,10 @@ class EngineSettings:
     options: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
-        if not _is_number(self.dt) or not (math.isfinite(self.dt) and self.dt > 0):
-            raise EngineSettingsError(f"dt = {self.dt!r} s; the physics time step must be a positive number of seconds")
+        if not _is_number(self.dt) or not (math.isfinite(self.dt) and self.dt >= MIN_DT):
+            raise EngineSettingsError(
+                f"dt = {self.dt!r} s; the physics time step must be a finite number of seconds >= {MIN_DT:g}"
+            )
         if not isinstance(self.integrator, str) or not self.integrator:
             raise EngineSettingsError(
                 f"integrator = {self.integrator!r}; it must be an integrator name such as 'euler'"
@@ -282,13 +293,34 @@ class _EngineMeta(abc.ABCMeta):
     """Runs :meth:`EngineBase._finish_construction` after the outermost ``__init__`` of an engine."""
 
     def __call__(cls, *args: Any, **kwargs: Any) -> Any:
-        engine = super().__call__(*args, **kwargs)
+        try:
+            engine = super().__call__(*args, **kwargs)
+        # a TypeError: a mistake in the engine class (an abstract hook) or call; a ValueError: the harness's own
+        # one-line refusal of the plant or a setting (URDFError, PlantError), already naming what is wrong
+        except (EngineError, TypeError, ValueError):
+            raise
+        except Exception as exc:  # the simulator's own error (Drake's RuntimeError, ...): one line naming the engine
+            raise EngineBuildError(_build_failure(cls, args, exc)) from exc
         try:
             engine._finish_construction()
+        except EngineError:
+            engine.close()
+            raise
+        except Exception as exc:
+            engine.close()
+            raise EngineBuildError(_build_failure(cls, args, exc)) from exc
         except BaseException:
             engine.close()
             raise
         return engine
+
+
+def _build_failure(cls: type, args: tuple, exc: Exception) -> str:
+    """One line: which engine failed to build which plant, and the simulator's own words."""
+    plant = getattr(args[0], "name", None) if args else None
+    what = f" plant {plant!r}" if plant else " the plant"
+    words = " ".join(str(exc).split()) or "(no message)"
+    return f"engine {getattr(cls, 'name', cls.__qualname__)!r} could not build{what}: {type(exc).__name__}: {words}"
 
 
 class EngineBase(metaclass=_EngineMeta):

@@ -22,6 +22,7 @@ The divergence flags are the batch's per-simulation warning counters (``Batch.wa
 from __future__ import annotations
 
 import functools
+import logging
 import time
 from typing import Any, ClassVar
 
@@ -53,6 +54,19 @@ _WARNINGS = tuple(int(w) for w in mujoco.mjtWarning.__members__.values() if w.na
 _BADQPOS, _BADQVEL, _BADQACC = (
     int(getattr(mujoco.mjtWarning, n)) for n in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
 )
+
+
+#: MuJoCo's warnings (a diverging state, ...) go to this logger instead of MuJoCo's own handler, which prints them and
+#: appends them to MUJOCO_LOG.TXT in the current working folder (the user's). The harness reports a divergence as
+#: the case's status from the data's warning counters either way. MuJoCo's errors raise in Python already.
+LOGGER = logging.getLogger(__name__)
+
+
+def _route_warning(message: str) -> None:
+    LOGGER.warning("MuJoCo: %s", " ".join(str(message).split()))
+
+
+mujoco.set_mju_user_warning(_route_warning)
 
 
 def _solimp(value) -> tuple[float, ...]:

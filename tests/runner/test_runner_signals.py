@@ -57,8 +57,13 @@ WORKERS = 2
 #: Failure guard (s) for a stopped run to exit; it exits in about a second.
 EXIT_DEADLINE = 60
 
-INTERRUPTED = "simxval: interrupted; finished cases are kept (use --resume)"
-TERMINATED = "simxval: terminated (SIGTERM); finished cases are kept (use --resume)"
+#: the one line after a stop: the true counts of the cases kept (the NORMAL_CASES before the gate) and not
+KEPT = (
+    f"{NORMAL_CASES} of {SWEEP_CASES} cases finished and are kept, {SWEEP_CASES - NORMAL_CASES} not "
+    "(--resume runs them)"
+)
+INTERRUPTED = f"simxval: interrupted; {KEPT}"
+TERMINATED = f"simxval: terminated (SIGTERM); {KEPT}"
 
 #: how a run is stopped -> (the signal, sent to the process group or the process alone, expected exit code)
 HOW = {
