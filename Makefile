@@ -31,7 +31,7 @@ lint: $(STAMP)
 
 # the documentation site in site/ (open site/index.html; nothing is fetched from the network to build or view it)
 docs: $(STAMP)
-	$(BIN)/python -m harness.schema_doc --check
+	$(BIN)/python -m harness.spec.schema_doc --check
 	$(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python tools/check_offline_site.py site
 

@@ -2,7 +2,7 @@
 
 The paper proves (Theorem 4.1) that the continuous loop is stable for gamma large enough; the discrete loop the
 harness runs is stable only below an upper bound, and a small gain is slow or even unstable. This module predicts both
-sides from the model. About a target q* (at rest, u* = g(q*)) the loop of ``harness.loop.simulate`` is linear in the
+sides from the model. About a target q* (at rest, u* = g(q*)) the loop of ``harness.sim.loop.simulate`` is linear in the
 deviations x = q - q*, v = q', w = u - g(q*):
 
 - the plant, one physics step h (semi-implicit Euler, the rule of every engine; joint damping D explicit, as the
@@ -25,7 +25,8 @@ decays like rho(s)^k, rho the spectral radius (:meth:`LinearLoop.spectral_radius
   a slow u catches it): the smallest s whose response to a step settles within ``settling_time`` into
   ``reduction`` x the step (the response of the linear loop, from rest with u0 = g(q0); a step of any size, only
   its direction matters). It is what a run of that length shows as "tracked" with a band of reduction x step
-  (``harness.metrics.tracking_metrics``). :meth:`LinearLoop.decay_time` is rho's view alone (how long the slowest
+  (``harness.verdict.metrics.tracking_metrics``). :meth:`LinearLoop.decay_time` is rho's view alone (how long the
+  slowest
   mode takes to shrink by the factor): it ignores the transient of the target dynamics and how much of the slowest
   mode a step excites, so it misses a run's settling either way;
 - best (:func:`gamma_best`): the s of smallest rho, the fastest predicted decay, among the gains that keep a gain

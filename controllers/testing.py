@@ -48,9 +48,10 @@ class LoopResult:
     tau: np.ndarray
 
     def iae(self) -> float:
-        """Integrated absolute position error, sum over joints, rad s (``harness.metrics.integrated_absolute_error``,
+        """Integrated absolute position error, sum over joints, rad s
+        (``harness.verdict.metrics.integrated_absolute_error``,
         the definition every report uses)."""
-        from harness.metrics import integrated_absolute_error
+        from harness.verdict.metrics import integrated_absolute_error
 
         return float(integrated_absolute_error(self.t, self.q - self.q_ref).sum())
 

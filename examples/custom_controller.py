@@ -13,8 +13,8 @@ import numpy as np
 
 import controllers
 import harness
-from harness.experiments import parse
-from harness.runner import run_experiment
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 
 class GravityPID:

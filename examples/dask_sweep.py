@@ -11,8 +11,8 @@ import tempfile
 
 import pandas as pd
 
-from harness.experiments import parse
-from harness.runner import run_experiment
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 experiment = parse(
     """

@@ -19,9 +19,9 @@ try:
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
 
-# imported eagerly (it is light): the submodule harness.audit would otherwise shadow the function
+# imported eagerly (it is light): the submodule harness.checks.audit would otherwise shadow the function
 # as soon as anything imports it
-from harness.audit import AuditResult, audit  # noqa: E402
+from harness.checks.audit import AuditResult, audit  # noqa: E402
 from harness.engines import (
     Engine,
     EngineError,
@@ -34,10 +34,10 @@ from harness.engines import (
 )
 
 _LAZY = {
-    "simulate": "harness.loop:simulate",
-    "simulate_batch": "harness.batch:simulate_batch",
-    "BatchCase": "harness.batch:BatchCase",
-    "Trajectory": "harness.loop:Trajectory",
+    "simulate": "harness.sim.loop:simulate",
+    "simulate_batch": "harness.sim.batch:simulate_batch",
+    "BatchCase": "harness.sim.batch:BatchCase",
+    "Trajectory": "harness.sim.loop:Trajectory",
     "cross_validate": "harness.crossval:cross_validate",
     "CrossValidation": "harness.crossval:CrossValidation",
     "compare_trajectories": "harness.crossval:compare_trajectories",

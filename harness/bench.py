@@ -63,7 +63,7 @@ def raw_rate(engine: str, plant, steps: int = 20000, repeats: int = REPEATS) -> 
 
 def harness_rate(engine: str, plant, controller, seconds: float = BENCH_SECONDS, substeps: int = 1) -> float:
     """Physics steps/s of ``harness.simulate`` (best of 3, dt = 1 ms, control_dt = substeps * dt)."""
-    from harness.loop import simulate
+    from harness.sim.loop import simulate
 
     plant = _plant(plant)
     best = 0.0
@@ -88,7 +88,7 @@ def batched_run(
 ) -> dict[str, float]:
     """One ``simulate_batch`` of ``batch`` cases (controller ``make_controller(i)`` for case i), dt = control_dt =
     1 ms: ``case_steps_per_s`` over the ticks and ``case_steps_per_s_with_setup`` over the whole call."""
-    from harness.batch import BatchCase, simulate_batch
+    from harness.sim.batch import BatchCase, simulate_batch
 
     plant = _plant(plant)
     target = _target(plant)
@@ -236,8 +236,8 @@ def sweep_rate(
     """Cases/s of a sweep of ``cases`` model-free cases (2 s each) with ``workers`` processes and ``batch`` cases per
     batch (1: one case at a time, as before batching; "auto": the runner's choice)."""
     import plants as plants_pkg
-    from harness.experiments import parse
-    from harness.runner import run_experiment
+    from harness.run.runner import run_experiment
+    from harness.spec.experiment import parse
 
     target = ", ".join(f"{v:.6g}" for v in _target(plants_pkg.get(plant)))
     fractions = ", ".join(f"{0.1 + 0.8 * i / (cases - 1):.6f}" for i in range(cases))

@@ -12,8 +12,8 @@ from typing import List, Optional
 
 import typer
 
-from harness.converge import TARGET_FORMS
-from harness.executors import DEFAULT_CASE_TIMEOUT_S
+from harness.converge.study import TARGET_FORMS
+from harness.run.executors import DEFAULT_CASE_TIMEOUT_S
 
 app = typer.Typer(
     add_completion=False,
@@ -63,7 +63,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
         FileNotFoundError,
     ]
     try:
-        from harness.experiments import ExperimentError
+        from harness.spec.experiment import ExperimentError
 
         errors.append(ExperimentError)
     except ImportError:  # pragma: no cover
@@ -124,7 +124,7 @@ def list_cmd(imports: Optional[List[str]] = _import_option()) -> None:
     except (ImportError, AttributeError):  # pragma: no cover - controllers package incomplete
         pass
     try:
-        from harness.experiments import experiment_names
+        from harness.spec.experiment import experiment_names
 
         typer.echo("experiments:")
         for name in experiment_names():
@@ -145,7 +145,7 @@ def audit_cmd(
     """Compare each engine's M(q), bias and forward dynamics with Pinocchio's on every plant."""
     _import_user_modules(imports)
     import plants
-    from harness.audit import audit
+    from harness.checks.audit import audit
     from harness.engines import engine_names
 
     plant_names = _check_names("plant", plant, plants.names())
@@ -224,8 +224,8 @@ def run_cmd(
     _start_watchdog()
     _import_user_modules(imports)
     from harness.engines import engine_names
-    from harness.experiments import load
-    from harness.runner import run_experiment
+    from harness.run.runner import run_experiment
+    from harness.spec.experiment import load
 
     spec = load(experiment)
     engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
@@ -242,7 +242,7 @@ def run_cmd(
         if batch_size < 1:
             raise UserError(f"--batch {batch}; give a number of cases per batch >= 1, or auto")
     out_dir = out or f"reports/{spec.folder_name}"
-    from harness.runner import gamma_warnings
+    from harness.run.runner import gamma_warnings
 
     for warning in gamma_warnings(spec.cases(engines), spec.plants(), spec.controllers):
         typer.echo(f"simxval: warning: {warning}", err=True)
@@ -292,9 +292,9 @@ def report_cmd(out: str = typer.Argument(..., help="A folder written by `simxval
     Under the folder's lock: removes the temporaries of killed writers, checks that every stored trajectory is
     there with the sha256 its case.json records (else refuses with exit code 1, naming the case, and writes
     nothing), recompares the cases from their trajectories, then writes the report."""
-    from harness.report import write_report
-    from harness.runner import compare_results
-    from harness.store import CASES_TABLE, RunFolder, StoreError, is_regular_file
+    from harness.report.render import write_report
+    from harness.results.store import CASES_TABLE, RunFolder, StoreError, is_regular_file
+    from harness.run.runner import compare_results
 
     folder = RunFolder(out)
     if not is_regular_file(folder.root / CASES_TABLE):
@@ -428,8 +428,8 @@ def converge_cmd(
     ),
     imports: Optional[List[str]] = _import_option(),
 ) -> None:
-    from harness.converge import converge
-    from harness.converge_report import print_study, study_json, write_study
+    from harness.converge.presentation import print_study, study_json, write_study
+    from harness.converge.study import converge
 
     _import_user_modules(imports)
     if levels < 2:
@@ -494,7 +494,7 @@ _command_line: list[bool] = [False]
 
 def _kept(out_dir: str, case_ids: list[str]) -> int:
     """How many of ``case_ids`` are stored in ``out_dir`` with a final status (what --resume keeps)."""
-    from harness.store import FINAL_STATUSES, RunFolder
+    from harness.results.store import FINAL_STATUSES, RunFolder
 
     try:
         folder = RunFolder(out_dir)

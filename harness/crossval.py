@@ -17,7 +17,7 @@
 Agreement is not success: engines that all diverge at the same tick agree (engine-independent), and
 ``outcome`` says "diverged"; :meth:`CrossValidation.assert_tracks` fails for it.
 
-The verdict is :func:`harness.metrics.compare_group`'s: the rules the runner applies to every group of an
+The verdict is :func:`harness.verdict.metrics.compare_group`'s: the rules the runner applies to every group of an
 experiment (pairwise max |q_a - q_b| within ``Tolerances.q_max_dev``, the verdict metrics within their spread,
 statuses and divergence times equal).
 
@@ -39,14 +39,14 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
-from harness.metrics import COMPARABLE_STATUSES, Comparison, Tolerances, case_metrics, compare_group
+from harness.verdict.metrics import COMPARABLE_STATUSES, Comparison, Tolerances, case_metrics, compare_group
 
 if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
     from controllers.base import Controller
-    from harness.loop import Trajectory
+    from harness.sim.loop import Trajectory
     from plants import Plant
 
 #: Statuses of an engine that produced no trajectory (besides the loop's "ok" and "diverged").
@@ -216,9 +216,9 @@ class CrossValidation:
             ``"model_mismatch"`` or ``"error"`` (with the reason in ``messages``).
         messages: engine -> why it has no trajectory, or the divergence message ("" otherwise).
         trajectories: engine -> :class:`harness.Trajectory`, for the engines that ran.
-        metrics: engine -> :func:`harness.metrics.case_metrics` of its run.
-        tolerances: the :class:`harness.metrics.Tolerances` the verdict used.
-        comparison: the :class:`harness.metrics.Comparison` (pairs, metric spreads, reasons).
+        metrics: engine -> :func:`harness.verdict.metrics.case_metrics` of its run.
+        tolerances: the :class:`harness.verdict.metrics.Tolerances` the verdict used.
+        comparison: the :class:`harness.verdict.metrics.Comparison` (pairs, metric spreads, reasons).
     """
 
     plant: str
@@ -252,9 +252,10 @@ class CrossValidation:
     @property
     def outcome(self) -> str:
         """What the controller did, whether or not the engines agree: ``"tracked"`` (every engine that ran
-        tracked, :func:`harness.metrics.tracking_metrics`), ``"not_tracking"`` (stable but outside the band at the
+        tracked, :func:`harness.verdict.metrics.tracking_metrics`), ``"not_tracking"`` (stable but outside the band at
+        the
         deadline), ``"diverged"``, ``"mixed"`` (the engines differ), or ``"unknown"`` (no engine ran). Engines
-        without a trajectory take no part (see :func:`harness.metrics.group_outcome`)."""
+        without a trajectory take no part (see :func:`harness.verdict.metrics.group_outcome`)."""
         return self.comparison.outcome
 
     @property
@@ -413,7 +414,7 @@ class CrossValidation:
         """
         from matplotlib.figure import Figure
 
-        from harness.report import ENGINE_LINESTYLES, OKABE_ITO
+        from harness.report.render import ENGINE_LINESTYLES, OKABE_ITO
 
         shown = self._joints_to_plot(joints)
         columns = max(len(shown), 1)
@@ -502,10 +503,10 @@ def cross_validate(
         q_ref: the reference (rad), as for :func:`harness.simulate`.
         duration: simulated time (s).
         engines: engine names (default ``harness.engine_names()``: every registered simulator).
-        tolerances: :class:`harness.metrics.Tolerances`, or a mapping of its fields (default ``Tolerances()``:
+        tolerances: :class:`harness.verdict.metrics.Tolerances`, or a mapping of its fields (default ``Tolerances()``:
             1e-8 rad, the agreement of engines set up alike on a contact-free plant).
         executor: None runs the engines one after another in this process; ``"serial"``, ``"process"`` or
-            ``"dask"`` runs them through :func:`harness.executors.make_executor` (``workers`` processes). With
+            ``"dask"`` runs them through :func:`harness.run.executors.make_executor` (``workers`` processes). With
             an executor the controller and ``q_ref`` must be picklable (no lambdas).
         **loop: every other keyword of :func:`harness.simulate` (``dt``, ``control_dt``, ``q0``, ``torque_limits``,
             ``noise_std``, ``seed``, engine settings, ...), the same on every engine.
@@ -513,7 +514,7 @@ def cross_validate(
     An engine that cannot run the case is recorded, not raised: ``"unsupported"`` (a capability it lacks),
     ``"model_mismatch"`` (it does not hold the plant's reference model) or ``"error"`` (it cannot be built);
     the verdict is then "unknown" unless the others already disagree. Settings that are wrong on any engine
-    (``harness.loop.LoopError``) and exceptions of the controller itself are raised.
+    (``harness.sim.loop.LoopError``) and exceptions of the controller itself are raised.
     """
     import plants as plants_pkg
     from harness.engines import engine_names
@@ -527,7 +528,7 @@ def cross_validate(
     if executor is None:
         outcomes = {task.engine: _run_engine(task) for task in tasks}
     else:
-        from harness.executors import make_executor
+        from harness.run.executors import make_executor
 
         runner = make_executor(executor, workers)
         outcomes = {task.engine: outcome for task, outcome in runner.run(_run_engine_caught, tasks, _crashed)}
@@ -558,9 +559,9 @@ class _Outcome:
 
 def _run_engine(task: _EngineRun) -> _Outcome:
     """One engine's run; engine failures become statuses, anything else propagates."""
+    from harness.checks.model_check import ModelMismatchError
     from harness.engines import EngineError, UnsupportedFeatureError
-    from harness.loop import simulate
-    from harness.model_check import ModelMismatchError
+    from harness.sim.loop import simulate
 
     try:
         trajectory = simulate(
@@ -615,7 +616,7 @@ def _tolerances(tolerances) -> Tolerances:
             raise CrossValidationError(f"unknown tolerance {unknown[0]!r}; valid: {', '.join(sorted(valid))}")
         return Tolerances(**tolerances)
     raise CrossValidationError(
-        f"tolerances = {tolerances!r}; give a harness.metrics.Tolerances or a mapping of its fields"
+        f"tolerances = {tolerances!r}; give a harness.verdict.metrics.Tolerances or a mapping of its fields"
     )
 
 

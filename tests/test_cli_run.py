@@ -74,7 +74,7 @@ def test_unknown_experiment_name(cli, tmp_path):
 def test_a_folder_named_like_a_builtin_experiment_does_not_hide_it(tmp_path, monkeypatch):
     """Before: `simxval run paper` from a folder holding a folder `paper` (reports/ after a run) said
     "paper: experiment file not found"."""
-    from harness.experiments import ExperimentError, load
+    from harness.spec.experiment import ExperimentError, load
 
     (tmp_path / "paper").mkdir()
     (tmp_path / "mine").mkdir()

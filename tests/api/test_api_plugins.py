@@ -15,10 +15,10 @@ import pytest
 import controllers
 import harness
 import plants
+from harness.checks.conformance import check_engine
 from harness.engines import EngineBase, EngineSettings, register_engine, unregister_engine
-from harness.experiments import parse
-from harness.runner import run_experiment
-from harness.testing import check_engine
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 from plants.builtin import example_robot_data_dir
 
 REPO = Path(__file__).resolve().parents[2]

@@ -19,7 +19,7 @@ from batch_helpers import NaNAfter, Plain, assert_same_run
 import controllers
 import harness
 import plants
-from harness.batch import BatchCase, simulate_batch
+from harness.sim.batch import BatchCase, simulate_batch
 
 pytestmark = pytest.mark.engines
 

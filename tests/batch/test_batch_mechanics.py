@@ -13,9 +13,9 @@ from batch_helpers import assert_same_run
 import controllers
 import harness
 import plants
-from harness.batch import NOISE_CHUNK_TICKS, BatchCase, simulate_batch
 from harness.engines import BatchStepper, make_engine
-from harness.loop import LoopError
+from harness.sim.batch import NOISE_CHUNK_TICKS, BatchCase, simulate_batch
+from harness.sim.loop import LoopError
 
 pytestmark = pytest.mark.engines
 

@@ -11,7 +11,7 @@ import pytest
 
 import harness
 import plants
-from harness.audit import audit
+from harness.checks.audit import audit
 from harness.engines import (
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,

@@ -1,4 +1,4 @@
-"""harness.converge: observed orders, Richardson residuals and the result API.
+"""harness.converge.study: observed orders, Richardson residuals and the result API.
 
 The order and residual tests run the simulators (``engines`` marker); the API tests at the end use the
 reference engine only, or a custom runner.
@@ -11,7 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from harness.converge import (
+from harness.converge.presentation import converge_figure, converge_table
+from harness.converge.study import (
     ConvergeError,
     ConvergenceResult,
     case_from_experiment,
@@ -23,7 +24,6 @@ from harness.converge import (
     richardson,
     romberg,
 )
-from harness.converge_report import converge_figure, converge_table
 from harness.engines import UnsupportedFeatureError
 
 # --- tolerances (measured with mujoco 4.0.1, pybullet 3.2.7, dartpy 6.20.0, pin 4.1.0) -------------------
@@ -205,7 +205,7 @@ def test_cli_table(tmp_path, cli):
 
 
 def test_cli_help_shows_every_target_form(cli):
-    from harness.converge import TARGET_FORMS
+    from harness.converge.study import TARGET_FORMS
 
     code, out, _ = cli(["converge", "--help"])
     flat = " ".join(out.split())
@@ -270,7 +270,7 @@ def test_noisy_model_free_case_is_not_applicable():
 
 
 def test_stored_case_folder(tmp_path):
-    from harness.experiments import load
+    from harness.spec.experiment import load
 
     case = load("quick").cases(engines=["mujoco"])[0]
     folder = tmp_path / "cases" / case.case_id
@@ -304,7 +304,7 @@ def test_bad_requests():
 
 
 def test_custom_runner_and_unsupported_rows():
-    from harness.converge import _case_runner
+    from harness.converge.study import _case_runner
 
     inner = _case_runner(resolve_case({**FREE_SWING, "duration": 0.1}))
 

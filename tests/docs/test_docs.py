@@ -1,6 +1,6 @@
-"""docs/experiments.md is what harness.experiments.SCHEMA gives, and SCHEMA covers every key the parser accepts.
+"""docs/experiments.md is what harness.spec.experiment.SCHEMA gives, and SCHEMA covers every key the parser accepts.
 
-The parser checks every table against SCHEMA (harness.experiments._check_table), so the keys it accepts are SCHEMA's
+The parser checks every table against SCHEMA (harness.spec.experiment._check_table), so the keys it accepts are SCHEMA's
 as long as (1) it refuses any other key, (2) it accepts each SCHEMA key, and (3) every key it reads from a table is
 in SCHEMA; each is tested here, and the reference is compared with the committed file.
 """
@@ -13,11 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from harness import schema_doc
-from harness.experiments import SCHEMA, TABLES, ExperimentError, parse
+from harness.spec import schema_doc
+from harness.spec.experiment import SCHEMA, TABLES, ExperimentError, parse
 
 REPO = Path(__file__).resolve().parents[2]
-EXPERIMENTS_SOURCE = REPO / "harness" / "experiments.py"
+#: the modules that parse experiment files (harness/spec/)
+EXPERIMENTS_SOURCES = sorted(
+    p for p in (REPO / "harness" / "spec").glob("*.py") if p.name not in ("cases.py", "schema_doc.py")
+)
 
 MINIMAL = {
     "experiment": 'name = "docs_check"\nengines = ["mujoco"]',
@@ -53,7 +56,8 @@ def test_the_minimal_file_parses():
 def test_the_committed_reference_is_the_generated_one():
     committed = schema_doc.DEFAULT_PATH.read_text()
     assert committed == schema_doc.experiment_reference(), (
-        "docs/experiments.md is out of date with harness.experiments.SCHEMA: run `python -m harness.schema_doc`"
+        "docs/experiments.md is out of date with harness.spec.experiment.SCHEMA: "
+        "run `python -m harness.spec.schema_doc`"
     )
 
 
@@ -100,7 +104,7 @@ def test_every_schema_key_is_accepted_and_its_example_has_the_declared_type(tabl
         assert "unknown key" not in str(exc) and "should be" not in str(exc), str(exc)
 
 
-#: variable names of harness/experiments.py that hold a parsed table, and the SCHEMA table they hold
+#: variable names of harness/spec/experiment.py that hold a parsed table, and the SCHEMA table they hold
 TABLE_VARIABLES = {
     "head": "experiment",
     "scenario": "scenario",
@@ -112,7 +116,8 @@ TABLE_VARIABLES = {
 def _keys_read() -> dict[str, set[str]]:
     """Variable -> the string keys experiments.py reads from it (x.get("k"), x["k"], "k" in x)."""
     found: dict[str, set[str]] = {}
-    for node in ast.walk(ast.parse(EXPERIMENTS_SOURCE.read_text())):
+    nodes = [node for path in EXPERIMENTS_SOURCES for node in ast.walk(ast.parse(path.read_text()))]
+    for node in nodes:
         base = key = None
         if (
             isinstance(node, ast.Call)
@@ -137,14 +142,16 @@ def _keys_read() -> dict[str, set[str]]:
 
 def test_every_key_the_parser_reads_from_a_table_is_in_schema():
     found = _keys_read()
-    assert found.get("scenario") and found.get("controller"), "the scan of harness/experiments.py found no table reads"
+    assert found.get("scenario") and found.get("controller"), (
+        "the scan of harness/spec/experiment.py found no table reads"
+    )
     assert found.get("data", set()) <= set(TABLES)
     for variable, table in TABLE_VARIABLES.items():
         if table not in SCHEMA:
             continue
         undocumented = found.get(variable, set()) - {key.name for key in SCHEMA[table]}
         assert not undocumented, (
-            f"harness/experiments.py reads {sorted(undocumented)} from {variable} ({table}), not in SCHEMA"
+            f"harness/spec/experiment.py reads {sorted(undocumented)} from {variable} ({table}), not in SCHEMA"
         )
 
 
@@ -152,5 +159,5 @@ def test_check_mode_reports_a_stale_file(tmp_path, capsys):
     stale = tmp_path / "experiments.md"
     stale.write_text("old\n")
     assert schema_doc.main([str(stale), "--check"]) == 1
-    assert "run `python -m harness.schema_doc`" in capsys.readouterr().err
+    assert "run `python -m harness.spec.schema_doc`" in capsys.readouterr().err
     assert schema_doc.main([str(stale)]) == 0 and schema_doc.main([str(stale), "--check"]) == 0

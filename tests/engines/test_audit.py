@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 import plants
-from harness.audit import audit
+from harness.checks.audit import audit
 from harness.engines import UnsupportedFeatureError
 
 pytestmark = pytest.mark.engines

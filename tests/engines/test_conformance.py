@@ -2,7 +2,7 @@
 
 import pytest
 
-from harness.testing import ConformanceTolerances, EngineConformance, check_engine
+from harness.checks.conformance import ConformanceTolerances, EngineConformance, check_engine
 
 pytestmark = pytest.mark.engines
 

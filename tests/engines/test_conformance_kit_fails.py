@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from harness.checks.conformance import CHECKS, check_audit, check_divergence, check_engine, run_check
 from harness.engines import (
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
@@ -22,7 +23,6 @@ from harness.engines import (
     unregister_engine,
 )
 from harness.engines.reference_engine import ReferenceEngine
-from harness.testing import CHECKS, check_audit, check_divergence, check_engine, run_check
 
 _ENTROPY = np.random.default_rng()  # unseeded on purpose: the nondeterministic engine draws from it
 

@@ -5,7 +5,7 @@ the kit's default tolerances, so none is widened."""
 
 import pytest
 
-from harness.testing import EngineConformance
+from harness.checks.conformance import EngineConformance
 
 pytest.importorskip("pydrake")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from harness.converge import NOMINAL_ORDER, converge, default_engines
+from harness.converge.study import NOMINAL_ORDER, converge, default_engines
 
 pytest.importorskip("pydrake")
 

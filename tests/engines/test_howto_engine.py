@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import plants
+from harness.checks.conformance import check_engine
 from harness.engines import (
     EngineSettingsError,
     UnsupportedFeatureError,
@@ -18,7 +19,6 @@ from harness.engines import (
     register_engine,
     unregister_engine,
 )
-from harness.testing import check_engine
 
 HOWTO = Path(__file__).resolve().parents[2] / "docs" / "howto-engine.md"
 

@@ -9,7 +9,7 @@ import pytest
 
 import controllers
 import harness
-from harness.batch import BatchCase
+from harness.sim.batch import BatchCase
 
 pytestmark = pytest.mark.engines
 

@@ -5,7 +5,7 @@ widen a value to make a test pass without writing the new measurement and its re
 Relative errors are ||engine - reference|| / ||reference|| (Frobenius norm for matrices).
 """
 
-# --- model audit (harness.audit, 20 seeded states per plant) ------------------------------------------
+# --- model audit (harness.checks.audit, 20 seeded states per plant) ------------------------------------------
 #: M(q) vs Pinocchio crba. Measured: MuJoCo <= 2.0e-15, DART <= 6.4e-16 on every built-in plant;
 #: PyBullet 1.1e-11 (pendulums), 8.7e-11 (arm4), 1.1e-10 (panda); PyBullet keeps each inertia as
 #: principal moments plus a frame quaternion (see getDynamicsInfo), which plausibly costs those digits.

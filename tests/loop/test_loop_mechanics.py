@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 import harness
-import harness.loop
+import harness.sim.loop
 import plants
 from controllers import PD
-from harness.loop import LoopError, control_substeps
+from harness.sim.loop import LoopError, control_substeps
 
 pytestmark = pytest.mark.engines
 
@@ -74,8 +74,8 @@ def test_control_period_holds_the_torque_for_its_substeps(engine, monkeypatch, l
     the next tick is what 5 semi-implicit Euler steps of the reference dynamics give with that torque."""
     plant = plants.get("pendulum3")
     calls: list = []
-    real_make_engine = harness.loop.make_engine
-    monkeypatch.setattr(harness.loop, "make_engine", lambda *a, **k: _SpyEngine(real_make_engine(*a, **k), calls))
+    real_make_engine = harness.sim.loop.make_engine
+    monkeypatch.setattr(harness.sim.loop, "make_engine", lambda *a, **k: _SpyEngine(real_make_engine(*a, **k), calls))
     dt, control_dt = 1e-3, 5e-3
     tr = harness.simulate(plant, engine, PD(kp=20.0, kd=2.0), q_ref=STEP, duration=0.2, dt=dt, control_dt=control_dt)
 

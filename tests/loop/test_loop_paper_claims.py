@@ -14,7 +14,7 @@ import pytest
 import harness
 import plants
 from controllers import ComputedTorque, GammaWarning, ModelFree, gamma_bound
-from harness.metrics import case_metrics
+from harness.verdict.metrics import case_metrics
 
 pytestmark = pytest.mark.engines
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.audit import audit
+from harness.checks.audit import audit
 from plants import Plant
 from plants.urdf import PYBULLET_MAX_LINE
 

@@ -12,7 +12,7 @@ import pytest
 
 import harness
 import plants
-from harness.experiments import ExperimentError, parse, plant_digest
+from harness.spec.experiment import ExperimentError, parse, plant_digest
 from plants import DampingError, Plant, PlantError, URDFError, check_damping
 from plants.builtin import example_robot_data_dir
 from plants.urdf import MAX_JOINTS, NEGATIVE_MOMENT_REL

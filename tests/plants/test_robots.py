@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import plants
-from harness.audit import audit
+from harness.checks.audit import audit
 from plants.builtin import EXAMPLE_ROBOTS, example_robot_data_dir
 from plants.urdf import MOVING_TYPES, read_urdf
 

@@ -319,7 +319,7 @@ def test_unnormalised_axis_reference(axis_variants, tol):
 
 @pytest.mark.engines
 def test_unnormalised_axis_audit(axis_variants, engine_name, tol):
-    from harness.audit import audit
+    from harness.checks.audit import audit
 
     unit, scaled = axis_variants
     a, b = audit(unit, engine_name, samples=10), audit(scaled, engine_name, samples=10)
@@ -513,7 +513,7 @@ def test_friction_drop_equals_the_friction_free_model(friction_urdfs, tol):
 
 @pytest.mark.engines
 def test_friction_drop_audit(friction_urdfs, engine_name, tol):
-    from harness.audit import audit
+    from harness.checks.audit import audit
 
     result = audit(Plant.from_urdf(friction_urdfs[0], friction="drop"), engine_name, samples=10)
     assert result.mass_rel_err <= tol.AUDIT_MASS_REL and result.bias_rel_err <= tol.AUDIT_BIAS_REL

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.audit import audit
+from harness.checks.audit import audit
 from plants import Plant, URDFError
 from plants.urdf import MIN_BODY_MASS, MIN_PRINCIPAL_INERTIA, PLACEHOLDER_INERTIA, PLACEHOLDER_MASS, read_urdf
 

@@ -19,7 +19,7 @@ import harness
 import plants
 from harness.crossval import CrossValidation, CrossValidationError
 from harness.engines import CAP_PIN_POINT, get_engine_class, register_engine, unregister_engine
-from harness.metrics import Tolerances
+from harness.verdict.metrics import Tolerances
 
 pytestmark = pytest.mark.engines
 
@@ -58,7 +58,7 @@ def test_engines_set_up_alike_are_engine_independent(agreeing):
 
 
 def test_the_verdict_is_the_runners_compare_group(agreeing):
-    from harness.metrics import case_metrics, compare_group
+    from harness.verdict.metrics import case_metrics, compare_group
 
     metrics = {e: case_metrics(t) for e, t in agreeing.trajectories.items()}
     expected = compare_group(agreeing.comparison.group, agreeing.trajectories, metrics, Tolerances())

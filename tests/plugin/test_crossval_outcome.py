@@ -18,7 +18,7 @@ import pytest
 import controllers
 import harness
 import plants
-from harness.metrics import Tolerances, case_outcome, compare_group, group_outcome
+from harness.verdict.metrics import Tolerances, case_outcome, compare_group, group_outcome
 
 pytestmark = pytest.mark.engines
 

@@ -25,9 +25,9 @@ import pandas as pd
 import pytest
 
 from harness.cli import main
-from harness.experiments import parse
-from harness.runner import run_experiment
-from harness.store import LOCK_FILE, RunFolder, pid_alive
+from harness.results.store import LOCK_FILE, RunFolder, pid_alive
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 pytestmark = pytest.mark.engines
 

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 import plants
-from harness import report
-from harness.experiments import parse
-from harness.runner import run_experiment
+from harness.report import render as report
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 pytestmark = pytest.mark.engines
 

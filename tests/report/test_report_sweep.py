@@ -1,4 +1,4 @@
-"""The report of a sweep (harness/report.py): facets, colours, captions from the data, seeds, every joint,
+"""The report of a sweep (harness/report/render.py): facets, colours, captions from the data, seeds, every joint,
 legends inside the figure, the verdict table's rules, per-joint and matrix gains, the optional tracking column,
 and the offline interactive view.
 
@@ -20,9 +20,9 @@ import pytest
 
 import controllers
 from controllers.pd import PD
-from harness import report
-from harness.experiments import parse
-from harness.runner import run_experiment
+from harness.report import render as report
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 pytestmark = pytest.mark.engines
 

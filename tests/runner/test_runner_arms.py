@@ -23,9 +23,9 @@ import controllers
 import harness
 import plants
 from controllers import GammaWarning, ModelFree, closed_loop
-from harness.experiments import load, parse
-from harness.metrics import Tracking, tracking_metrics
-from harness.runner import gamma_warnings, run_experiment
+from harness.run.runner import gamma_warnings, run_experiment
+from harness.spec.experiment import load, parse
+from harness.verdict.metrics import Tracking, tracking_metrics
 from plants.builtin import example_robot_data_dir
 
 ENGINES = harness.engine_names(builtin_only=True)

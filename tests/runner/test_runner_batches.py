@@ -1,4 +1,4 @@
-"""How the runner groups cases into batches (harness.runner.make_batches), and a batched sweep's results against
+"""How the runner groups cases into batches (harness.run.runner.make_batches), and a batched sweep's results against
 the same sweep run one case at a time."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import json
 import pandas as pd
 import pytest
 
-from harness.experiments import parse
-from harness.runner import AUTO_MIN_BATCH, MAX_BATCH, CaseTask, make_batches, run_experiment
+from harness.run.runner import AUTO_MIN_BATCH, MAX_BATCH, CaseTask, make_batches, run_experiment
+from harness.spec.experiment import parse
 
 SWEEP = """
 [experiment]

@@ -25,7 +25,7 @@ import pandas as pd
 import pytest
 from stopping import EVENT_DEADLINE, console_script, descendants, wait_until_gone
 
-from harness.executors import DASK_CONNECT_TIMEOUT_S, DASK_NO_WORKERS_GRACE_ENV
+from harness.run.executors import DASK_CONNECT_TIMEOUT_S, DASK_NO_WORKERS_GRACE_ENV
 
 pytestmark = pytest.mark.engines
 
@@ -189,7 +189,7 @@ def external_cluster(tmp_path, gate):
                         "--no-nanny",
                         "--no-dashboard",
                         "--preload",
-                        "harness.executors",
+                        "harness.run.executors",
                     ],
                     env=env,
                     stdout=subprocess.DEVNULL,
@@ -270,7 +270,7 @@ def test_unreachable_scheduler_is_one_line(tmp_path, cli, write_experiment):
 
 
 def test_the_no_workers_grace_comes_from_the_environment(monkeypatch):
-    from harness.executors import DASK_NO_WORKERS_GRACE_S, ExecutorError, no_workers_grace
+    from harness.run.executors import DASK_NO_WORKERS_GRACE_S, ExecutorError, no_workers_grace
 
     monkeypatch.delenv(DASK_NO_WORKERS_GRACE_ENV, raising=False)
     assert no_workers_grace() == DASK_NO_WORKERS_GRACE_S == 30.0

@@ -15,8 +15,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness.experiments import parse
-from harness.runner import run_experiment
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 pytestmark = pytest.mark.engines
 

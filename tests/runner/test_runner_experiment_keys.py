@@ -15,9 +15,9 @@ import pytest
 
 import controllers
 import plants
-from harness.cases import CaseSpec
-from harness.experiments import ExperimentError, load, parse, resolve_controller
-from harness.metrics import TRACKING_ERROR
+from harness.spec.cases import CaseSpec
+from harness.spec.experiment import ExperimentError, load, parse, resolve_controller
+from harness.verdict.metrics import TRACKING_ERROR
 from plants.builtin import example_robot_data_dir
 
 BASE = """
@@ -294,13 +294,13 @@ def test_the_paper_declares_its_smallest_gamma_and_warns_only_without_the_declar
     # paper.toml declares the 0.1 cases "not_tracking", so the paper prints no warning; without it, one naming the case
     from pathlib import Path
 
-    from harness import experiments
-    from harness.runner import gamma_warnings
+    from harness.run.runner import gamma_warnings
+    from harness.spec import experiment as experiments
 
     paper = load("paper")
     cases = paper.cases(paper.engines[:1])
     assert gamma_warnings(cases, paper.plants(), paper.controllers) == []
-    path = Path(experiments.__file__).parent / "experiment_files" / "paper.toml"
+    path = Path(experiments.__file__).parents[1] / "experiment_files" / "paper.toml"
     text = path.read_text()
     declaration = 'expect = [{ when = { gamma_fraction = 0.1 }, outcome = "not_tracking" }]\n'
     assert text.count(declaration) == 1

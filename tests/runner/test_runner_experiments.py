@@ -16,7 +16,7 @@ import pytest
 import controllers
 import plants
 import plants.constraints
-from harness.experiments import ExperimentError, experiment_names, load, parse
+from harness.spec.experiment import ExperimentError, experiment_names, load, parse
 
 SOURCE = "bad.toml"
 
@@ -338,7 +338,7 @@ def test_ids_are_stable_within_a_process():
 def test_ids_are_stable_across_processes(engines_toml):
     text = GRID.format(engines=engines_toml)
     script = (
-        "import json, sys\nfrom harness.experiments import parse\n"
+        "import json, sys\nfrom harness.spec.experiment import parse\n"
         "cases = parse(sys.stdin.read(), source='grid.toml').cases()\n"
         "print(json.dumps([[c.case_id, c.group_id] for c in cases]))\n"
     )

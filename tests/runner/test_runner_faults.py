@@ -17,9 +17,9 @@ import pandas as pd
 import pytest
 
 from harness.engines import engine_names, get_engine_class
-from harness.executors import ProcessExecutor
-from harness.experiments import parse
-from harness.runner import run_experiment
+from harness.run.executors import ProcessExecutor
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 pytestmark = pytest.mark.engines
 

@@ -1,7 +1,7 @@
 """Per-case metrics and cross-engine verdicts on synthetic signals whose answers are known in closed form.
 
 Signals are sampled at DT = 1 ms like a real run (``t[k] = k DT``; the last row's torques are NaN, as
-``harness.loop.Trajectory`` records them). No simulator runs here.
+``harness.sim.loop.Trajectory`` records them). No simulator runs here.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from harness.loop import Trajectory
-from harness.metrics import Tolerances, case_metrics, compare_group, step_metrics
+from harness.sim.loop import Trajectory
+from harness.verdict.metrics import Tolerances, case_metrics, compare_group, step_metrics
 
 DT = 1e-3  # s, sample period of every synthetic signal
 

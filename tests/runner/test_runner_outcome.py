@@ -18,9 +18,9 @@ import pytest
 
 import controllers
 import plants
-from harness.experiments import ExperimentError, parse
-from harness.metrics import expectations, expected_outcome, unexpected_outcomes
-from harness.runner import compare_results, gamma_warnings, run_experiment
+from harness.run.runner import compare_results, gamma_warnings, run_experiment
+from harness.spec.experiment import ExperimentError, parse
+from harness.verdict.metrics import expectations, expected_outcome, unexpected_outcomes
 
 pytestmark = pytest.mark.engines
 

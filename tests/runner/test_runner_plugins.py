@@ -11,8 +11,8 @@ import pytest
 
 import controllers
 import plants
-from harness.experiments import parse
 from harness.plugins import PluginError, import_user_modules
+from harness.spec.experiment import parse
 
 LAB = textwrap.dedent('''
     """A user's lab module: one plant and one controller, registered on import."""

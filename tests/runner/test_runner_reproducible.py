@@ -19,12 +19,12 @@ import numpy as np
 import pytest
 
 import plants
-from harness.cases import CaseSpec, digest
-from harness.converge import case_from_dict, resolve_case
-from harness.experiments import load, parse
+from harness.converge.study import case_from_dict, resolve_case
 from harness.replay import ReplayError, replay
-from harness.runner import run_experiment
-from harness.store import CASE_RECORD, RunFolder, StoreError
+from harness.results.store import CASE_RECORD, RunFolder, StoreError
+from harness.run.runner import run_experiment
+from harness.spec.cases import CaseSpec, digest
+from harness.spec.experiment import load, parse
 from plants.builtin import example_robot_data_dir
 
 BUILTIN = ("paper", "quick", "kinova")
@@ -34,7 +34,7 @@ IDS = {"paper": (48, "7d555c852361df13"), "quick": (8, "e41fca2ad01647a5"), "kin
 
 _IDS_SCRIPT = """
 import json
-from harness.experiments import load
+from harness.spec.experiment import load
 print(json.dumps({name: sorted(c.case_id for c in load(name).cases()) for name in %r}))
 """
 
@@ -244,7 +244,7 @@ def test_an_extended_sweep_runs_only_its_new_cases(tmp_path):
 
 
 def test_a_folder_written_by_0_1_is_adopted_without_rerunning(tmp_path):
-    from harness.experiments import legacy_plant_digest
+    from harness.spec.experiment import legacy_plant_digest
 
     experiment = parse(_robot_experiment(["mujoco", "dart"]), source="r.toml")
     out = tmp_path / "out"

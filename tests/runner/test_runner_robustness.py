@@ -22,13 +22,20 @@ from stopping import EVENT_DEADLINE, alive, console_script, descendants, wait_un
 import controllers
 import harness
 import plants
-from harness.batch import BatchCase
 from harness.engines import EngineBase, EngineError
-from harness.executors import ExecutorError, make_executor
-from harness.experiments import ExperimentError, load, parse
-from harness.loop import LoopError
-from harness.runner import BATCH_WORK_BUDGET_S, CaseTask, estimated_case_s, make_batches, model_checks, run_experiment
-from harness.store import FINAL_STATUSES
+from harness.results.store import FINAL_STATUSES
+from harness.run.executors import ExecutorError, make_executor
+from harness.run.runner import (
+    BATCH_WORK_BUDGET_S,
+    CaseTask,
+    estimated_case_s,
+    make_batches,
+    model_checks,
+    run_experiment,
+)
+from harness.sim.batch import BatchCase
+from harness.sim.loop import LoopError
+from harness.spec.experiment import ExperimentError, load, parse
 
 PENDULUM1_URDF = (Path(plants.__file__).parent / "models" / "pendulum1.urdf").read_text()
 #: Failure guard (s) for a stopped run to exit; a run stuck in C code is killed STOP_GRACE_S (10 s) after the signal.

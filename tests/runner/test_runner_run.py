@@ -13,9 +13,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import harness.loop
-import harness.runner
-from harness.experiments import load
+import harness.run.runner
+import harness.sim.loop
+from harness.spec.experiment import load
 
 pytestmark = pytest.mark.engines
 
@@ -83,9 +83,9 @@ def no_simulation(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("the report must not rerun anything")
 
-    monkeypatch.setattr(harness.loop, "simulate", forbidden)
-    monkeypatch.setattr(harness.runner, "run_case", forbidden)
-    monkeypatch.setattr(harness.runner, "run_experiment", forbidden)
+    monkeypatch.setattr(harness.sim.loop, "simulate", forbidden)
+    monkeypatch.setattr(harness.run.runner, "run_case", forbidden)
+    monkeypatch.setattr(harness.run.runner, "run_experiment", forbidden)
 
 
 def test_report_regenerates_from_stored_results(quick_run, tmp_path, cli, no_simulation):

@@ -23,8 +23,8 @@ import pytest
 from stopping import alive, console_script, descendants, wait_until_gone
 
 import harness
-from harness.experiments import load
-from harness.runner import run_experiment
+from harness.run.runner import run_experiment
+from harness.spec.experiment import load
 
 pytestmark = pytest.mark.engines
 

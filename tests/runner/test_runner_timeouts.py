@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 from stopping import alive, wait_until_gone
 
-from harness.executors import (
+from harness.run.executors import (
     DEFAULT_CASE_TIMEOUT_S,
     ExecutorError,
     ProcessExecutor,
@@ -25,8 +25,8 @@ from harness.executors import (
     make_executor,
     timeout_message,
 )
-from harness.experiments import parse
-from harness.runner import run_experiment
+from harness.run.runner import run_experiment
+from harness.spec.experiment import parse
 
 pytestmark = pytest.mark.engines
 

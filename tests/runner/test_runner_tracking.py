@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from harness.cases import CaseSpec, ControllerSpec, ScenarioSpec
-from harness.loop import Trajectory
-from harness.metrics import Tracking, case_metrics, tracking_label, tracking_metrics, tracking_settling_time
-from harness.runner import summary_row
+from harness.run.runner import summary_row
+from harness.sim.loop import Trajectory
+from harness.spec.cases import CaseSpec, ControllerSpec, ScenarioSpec
+from harness.verdict.metrics import Tracking, case_metrics, tracking_label, tracking_metrics, tracking_settling_time
 
 DT = 1e-3
 

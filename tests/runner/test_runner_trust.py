@@ -17,11 +17,11 @@ import pytest
 
 import harness
 import plants
+from harness.checks.model_check import ModelMismatchError
 from harness.engines import get_engine_class, register_engine, unregister_engine
-from harness.experiments import parse
-from harness.model_check import ModelMismatchError
-from harness.runner import compare_results, run_experiment
-from harness.store import StoreError
+from harness.results.store import StoreError
+from harness.run.runner import compare_results, run_experiment
+from harness.spec.experiment import parse
 
 pytestmark = pytest.mark.engines
 
@@ -284,7 +284,7 @@ def test_default_output_folder_of_an_unsafe_experiment_name_stays_in_reports():
     ],
 )
 def test_impossible_values_are_one_line_errors(edit, fragment):
-    from harness.experiments import ExperimentError
+    from harness.spec.experiment import ExperimentError
 
     text = SMALL.replace(edit, fragment).format(engines='["mujoco"]', name="x", scenario="s", label="ct")
     assert text != SMALL.format(engines='["mujoco"]', name="x", scenario="s", label="ct")
@@ -295,7 +295,7 @@ def test_impossible_values_are_one_line_errors(edit, fragment):
 
 def test_simulate_refuses_a_duration_shorter_than_one_control_period():
     """Before: 0 ticks, reported "ok" and engine-independent."""
-    from harness.loop import LoopError
+    from harness.sim.loop import LoopError
 
     with pytest.raises(LoopError, match="shorter than one control period"):
         harness.simulate(plants.get("pendulum1"), "mujoco", harness_controller(), q_ref=[0.1], duration=5e-4)

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from harness.store import (
+from harness.results.store import (
     CASES_FOLDER,
     DERIVED,
     LOCK_FILE,

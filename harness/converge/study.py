@@ -36,12 +36,12 @@ Engines are given as ``"name"`` (its default integrator, ``"euler"``) or ``"name
 
 Cases (see :func:`resolve_case`): a free swing (the ``zero_torque`` controller from q0, q'0) or a closed loop
 with a registered controller, from a simple dict, a stored case (``OUT/cases/<id>`` or its ``case.json``), or
-one case of an experiment (``"paper:fig1:computed_torque:0"``). Every case is a :class:`harness.cases.CaseSpec`,
+one case of an experiment (``"paper:fig1:computed_torque:0"``). Every case is a :class:`harness.spec.cases.CaseSpec`,
 run by :meth:`CaseSpec.run` like any case of a sweep.
 
 A row whose observed order is far from its integrator's (sensor noise or estimator lag that does not shrink with
 dt) gets status ``"not applicable"``: its residual would say nothing about modelling. Tables and figures are in
-:mod:`harness.converge_report`; the command is ``simxval converge`` (``harness.cli``).
+:mod:`harness.converge.presentation`; the command is ``simxval converge`` (``harness.cli``).
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ import numpy as np
 if TYPE_CHECKING:
     import pandas as pd
 
-    from harness.cases import CaseSpec
+    from harness.spec.cases import CaseSpec
     from plants import Plant
 
 #: The continuous reference: engine and integrator.
@@ -85,7 +85,7 @@ class ConvergeError(ValueError):
 class ConvergeCase:
     """One scenario to study: a case spec (a free swing is the ``zero_torque`` controller) on its plant.
 
-    ``spec`` is the same :class:`harness.cases.CaseSpec` an experiment runs (its engine is set per row), so a
+    ``spec`` is the same :class:`harness.spec.cases.CaseSpec` an experiment runs (its engine is set per row), so a
     study reruns exactly what a sweep ran; ``label`` names it in tables and figure titles; ``custom`` marks a
     user-supplied runner, for which only ``plant`` (may be None), ``duration`` and ``label`` mean anything.
     """
@@ -174,7 +174,7 @@ def case_from_dict(spec: Mapping[str, Any], label: str = "") -> ConvergeCase:
     ``torque_limits`` (None, ``"none"``, ``"plant"`` or N m), ``noise_std``, ``quantization``, ``seed``,
     ``control_dt`` (default 1 ms), ``engine_settings``, ``label``.
     """
-    from harness.cases import CaseSpec
+    from harness.spec.cases import CaseSpec
 
     spec = dict(spec)
     if "spec" in spec and isinstance(spec["spec"], Mapping):  # a stored case.json record
@@ -198,7 +198,7 @@ def _simple_spec(spec: Mapping[str, Any]) -> "CaseSpec":
     from dataclasses import replace
 
     import plants
-    from harness.experiments import Experiment, ExperimentError
+    from harness.spec.experiment import Experiment, ExperimentError
 
     plant = spec["plant"] if not isinstance(spec["plant"], str) else plants.get(spec["plant"])
 
@@ -277,7 +277,7 @@ def case_from_spec(spec: "CaseSpec", label: str = "") -> ConvergeCase:
 def experiment_targets(experiment: str | Path) -> list[tuple[str, "CaseSpec"]]:
     """``(selector, case)`` for every case group of an experiment, in its order: the selector is
     ``EXPERIMENT:SCENARIO:CONTROLLER`` when that names one group, else with ``:N`` (0, 1, ...) appended."""
-    from harness.experiments import load
+    from harness.spec.experiment import load
 
     exp = load(experiment)
     head = str(experiment)
@@ -364,7 +364,7 @@ def resolve_case(target: Union[str, Path, Mapping[str, Any], ConvergeCase]) -> C
     if path.is_dir() and (path / "case.json").is_file():
         path = path / "case.json"
     elif not path.exists() and (path.parent / "cases" / path.name / "case.json").is_file():
-        from harness.store import RunFolder
+        from harness.results.store import RunFolder
 
         record = RunFolder(path.parent).load_record(path.name)
         if record is None:
@@ -382,7 +382,7 @@ def resolve_case(target: Union[str, Path, Mapping[str, Any], ConvergeCase]) -> C
     parts = [p for p in re.split(r"[:/]", text) if p]
     if not parts:
         raise ConvergeError(f"{text!r}: name a case; forms: " + "; ".join(TARGET_FORMS))
-    from harness.experiments import ExperimentError
+    from harness.spec.experiment import ExperimentError
 
     try:
         return _experiment_case(parts[0], parts[1:], text)
@@ -705,7 +705,7 @@ def converge(
     from dataclasses import replace
 
     from harness.engines import UnsupportedFeatureError
-    from harness.loop import LoopError, control_substeps
+    from harness.sim.loop import LoopError, control_substeps
 
     started = time.perf_counter()
     if not isinstance(levels, int) or levels < 2:

@@ -10,7 +10,7 @@ with Pinocchio's: :func:`check_model`. An engine that fails is not compared: its
 The thresholds sit between numerical noise and a wrong model: correctly loaded engines agree with Pinocchio to
 <= 1.1e-10 (M), 3.2e-11 (bias) and 2.7e-9 (q'', PyBullet on the Panda) relative on every plant measured, while
 every wrong model seen differed by >= 4e-3 (PyBullet's seam 0.2, inertia recomputed from shapes 4.3e-2, a
-forgotten MuJoCo armature of 0.01 9.7e-3, link damping 6.1e-3). The full audit (``harness.audit``) reports the
+forgotten MuJoCo armature of 0.01 9.7e-3, link damping 6.1e-3). The full audit (``harness.checks.audit``) reports the
 same quantities over 20 states.
 """
 
@@ -41,7 +41,7 @@ class ModelMismatchError(EngineError):
 @dataclass(frozen=True)
 class ModelCheck:
     """The outcome of :func:`check_model`: ``ok`` is True, False (a mismatch) or None (the engine has no
-    audit queries, so it could not be checked); relative errors as in ``harness.audit.AuditResult``."""
+    audit queries, so it could not be checked); relative errors as in ``harness.checks.audit.AuditResult``."""
 
     plant: str
     engine: str
@@ -86,7 +86,7 @@ def check_engine_model(plant: "Plant", sim, samples: int = MODEL_CHECK_SAMPLES, 
         return ModelCheck(
             plant.name, sim.name, None, message=f"engine {sim.name!r} has no audit queries: model not checked"
         )
-    from harness.audit import audit_engine
+    from harness.checks.audit import audit_engine
 
     result = audit_engine(plant, sim, samples=samples, seed=seed, constrained=False)
     return _verdict(

@@ -1,6 +1,6 @@
 """Typed case specs: what one run is, hashed for its id, and turned into ``simulate()`` arguments in one place.
 
-An experiment file (``harness.experiments``) expands into :class:`CaseSpec` values; every later stage (the
+An experiment file (``harness.spec.experiment``) expands into :class:`CaseSpec` values; every later stage (the
 runner, the executors, the store, the report, the convergence study) reads their fields. A case's id is a hash
 of :meth:`CaseSpec.to_dict`, which is also what ``case.json`` stores, so a stored case can be read back with
 :meth:`CaseSpec.from_dict` and rerun exactly.
@@ -20,8 +20,8 @@ from typing import TYPE_CHECKING, Any, Mapping
 
 if TYPE_CHECKING:
     from controllers import Controller
-    from harness.loop import Trajectory
-    from harness.metrics import Tracking
+    from harness.sim.loop import Trajectory
+    from harness.verdict.metrics import Tracking
     from plants import Plant
 
 
@@ -70,13 +70,13 @@ class ScenarioSpec:
         noise_std, quantization: sensor noise std and resolution, rad.
         engine_settings: ``EngineSettings`` fields and engine options, shared by every engine of the case.
         tracking_error (rad), tracking_time (s): the tracking verdict's band and deadline
-            (``harness.metrics.Tracking``); None means the default (1e-3 rad; 80 % of the duration). Left out of
+            (``harness.verdict.metrics.Tracking``); None means the default (1e-3 rad; 80 % of the duration). Left out of
             :meth:`to_dict` when None, so the ids of cases written before these keys existed do not change.
         log_every: keep every N-th control tick of the trajectory (and the last); 1 (every tick) is left out of
             :meth:`to_dict`, for the same reason.
         declared_q0, declared_target: the q0 and target the experiment declared, where projecting them onto the
             plant's constraints changed them (else empty): the ids hash these, never the projection's last bits.
-        plant_source: how to rebuild the plant (``harness.experiments.plant_source``): ``{"registered": name}`` or
+        plant_source: how to rebuild the plant (``harness.spec.experiment.plant_source``): ``{"registered": name}`` or
             the URDF's absolute path and the options it was loaded with; not part of the ids (a path is not the
             model: ``plant_digest`` is). :meth:`build_plant` rebuilds it and checks the digest.
     """
@@ -145,7 +145,7 @@ class ScenarioSpec:
         that register it); ValueError (one line) if it cannot be, or if it is no longer the model the case ran
         (its URDF or options changed: the digest differs)."""
         import plants
-        from harness.experiments import plant_digest
+        from harness.spec.experiment import plant_digest
 
         source = dict(self.plant_source) or {"registered": self.plant}
         if imports:
@@ -196,8 +196,8 @@ class ScenarioSpec:
 
     @property
     def tracking(self) -> "Tracking":
-        """The tracking verdict's tolerances (``harness.metrics.Tracking``)."""
-        from harness.metrics import TRACKING_ERROR, Tracking
+        """The tracking verdict's tolerances (``harness.verdict.metrics.Tracking``)."""
+        from harness.verdict.metrics import TRACKING_ERROR, Tracking
 
         return Tracking(
             error=TRACKING_ERROR if self.tracking_error is None else self.tracking_error, time=self.tracking_time
@@ -375,7 +375,7 @@ class CaseSpec:
     def run(self, plant: "Plant", **overrides: Any) -> "Trajectory":
         """Simulate this case on ``plant`` (the scenario's plant); ``overrides`` replace simulate() arguments
         (a convergence study changes ``dt`` and the integrator)."""
-        from harness.loop import simulate
+        from harness.sim.loop import simulate
 
         kwargs = {**self.simulate_kwargs(), **overrides}
         engine = kwargs.pop("engine", self.engine)

@@ -1,4 +1,4 @@
-"""Presentation of a convergence study (:mod:`harness.converge`): its table, its log-log figure, the files it
+"""Presentation of a convergence study (:mod:`harness.converge.study`): its table, its log-log figure, the files it
 writes with ``--out`` and what ``simxval converge`` prints."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from harness.converge import ConvergenceResult
+from harness.converge.study import ConvergenceResult
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -106,7 +106,7 @@ def converge_figure(result: ConvergenceResult, path: str | Path) -> Path:
 
 def write_study(result: ConvergenceResult, folder: str | Path) -> list[Path]:
     """``converge.png``, ``converge.json`` (the whole result) and ``converge.csv`` (the long frame) in ``folder``."""
-    from harness.store import write_atomic
+    from harness.results.store import write_atomic
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

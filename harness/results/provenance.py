@@ -10,7 +10,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-_REPO = Path(__file__).resolve().parent.parent
+_REPO = Path(__file__).resolve().parents[2]
 _PACKAGES = ("simxval", "mujoco", "pybullet", "dartpy", "pin", "numpy", "scipy", "pandas")
 
 

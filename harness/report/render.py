@@ -28,8 +28,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from harness.experiments import safe_name
-from harness.store import (
+from harness.results.store import (
     AUDIT_FILE,
     CONVERGE_FOLDER,
     FIGURE_FILES,
@@ -45,6 +44,7 @@ from harness.store import (
     is_regular_file,
     read_json,
 )
+from harness.spec.experiment import safe_name
 
 #: Metrics shown in the engines-as-columns table, with their units ("" when the metric is a label).
 TABLE_METRICS = {

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 
 if TYPE_CHECKING:
-    from harness.loop import Trajectory
+    from harness.sim.loop import Trajectory
 
 #: Settling band (fraction of the step) and rise-time limits used with python-control's step_info.
 SETTLING_THRESHOLD = 0.02
@@ -550,7 +550,7 @@ def expectations(controllers: Sequence[Mapping[str, Any]] | None) -> dict[str, A
 
 
 def unexpected_outcomes(verdict_rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """One line per verdict row (``harness.runner.compare_results``) whose ``as_expected`` is False: the group
+    """One line per verdict row (``harness.run.runner.compare_results``) whose ``as_expected`` is False: the group
     (scenario/controller, its grid point and the settings that are not the defaults), its outcome and what was
     declared, e.g. ``"fig1/model_free gamma_fraction=0.1 (torque_limits plant): not_tracking, expected tracked"``."""
     import json

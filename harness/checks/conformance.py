@@ -2,13 +2,13 @@
 
 Authors of a new engine run it from their own tests, either check by check::
 
-    from harness.testing import check_engine
+    from harness.checks.conformance import check_engine
     def test_my_engine_conforms():
         check_engine("my_engine")
 
 or as a test class whose every method is one check (fsspec-style)::
 
-    from harness.testing import EngineConformance
+    from harness.checks.conformance import EngineConformance
     class TestMyEngine(EngineConformance):
         engine = "my_engine"
 
@@ -188,7 +188,7 @@ def check_protocol(engine: str, plant="pendulum3") -> None:
 
 def check_audit(engine: str, plant="pendulum3", tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> None:
     """The engine's own M, bias and forward dynamics equal Pinocchio's (skipped without the audit capability)."""
-    from harness.audit import audit
+    from harness.checks.audit import audit
 
     if CAP_AUDIT not in get_engine_class(engine).capabilities:
         _skip(f"engine {engine!r} does not declare capability {CAP_AUDIT!r}: its own model cannot be audited")

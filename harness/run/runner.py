@@ -1,11 +1,11 @@
 """Running an experiment: a model check per (plant, engine), cases through an executor, stored as they
 finish, then compared and reported.
 
-The output folder's layout belongs to :mod:`harness.store`. A run:
+The output folder's layout belongs to :mod:`harness.results.store`. A run:
 
 1. claims the folder for its experiment (a folder holding another experiment is refused unless ``force``);
 2. checks, once per (plant, engine) pair, that the engine holds the plant's reference model
-   (:mod:`harness.model_check`); the cases of a pair that fails are stored with status ``"model_mismatch"``
+   (:mod:`harness.checks.model_check`); the cases of a pair that fails are stored with status ``"model_mismatch"``
    and its figures, and never compared;
 3. runs every other case (with ``resume``: every case not already finished and whole) and stores it;
 4. writes ``cases.parquet`` (also when interrupted), the audit if asked, the verdicts and the report.
@@ -24,10 +24,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from harness.cases import CaseSpec
-from harness.experiments import Experiment
-from harness.model_check import STATUS_MODEL_MISMATCH
-from harness.store import (
+from harness.checks.model_check import STATUS_MODEL_MISMATCH
+from harness.results.store import (
     AUDIT_FILE,
     CASES_TABLE,
     COMPARISONS_TABLE,
@@ -36,6 +34,8 @@ from harness.store import (
     StoreError,
     holds_case,
 )
+from harness.spec.cases import CaseSpec
+from harness.spec.experiment import Experiment
 
 STATUS_UNSUPPORTED = "unsupported"
 STATUS_ERROR = "error"
@@ -131,7 +131,7 @@ def _simulate(task: CaseTask):
 
 def _simulate_batch(tasks: list[CaseTask]) -> list:
     """The cases of one batch through ``harness.simulate_batch`` (controllers built from their specs)."""
-    from harness.batch import BatchCase, simulate_batch
+    from harness.sim.batch import BatchCase, simulate_batch
 
     first = tasks[0].case
     shared = {
@@ -162,7 +162,7 @@ def _simulate_batch(tasks: list[CaseTask]) -> list:
 
 def _store(task: CaseTask, trajectory, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Store one case's trajectory (or, with ``trajectory`` None, the failure in ``extra``); its cases.parquet row."""
-    from harness.metrics import case_metrics
+    from harness.verdict.metrics import case_metrics
 
     record = _record(task.case)
     frame = None
@@ -192,7 +192,7 @@ def run_case(task: CaseTask, rerun_after: str | None = None) -> dict[str, Any]:
 
     import controllers
     from harness.engines import UnsupportedFeatureError
-    from harness.provenance import provenance
+    from harness.results.provenance import provenance
 
     started = time.perf_counter()
     trajectory, extra = None, None
@@ -335,7 +335,7 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
 
 def crashed_case(task: CaseTask, message: str) -> dict[str, Any]:
     """The record of a case whose worker died or timed out; stored like any other case."""
-    from harness.provenance import provenance
+    from harness.results.provenance import provenance
 
     record = {
         **_record(task.case),
@@ -355,7 +355,7 @@ def summary_row(record: dict[str, Any]) -> dict[str, Any]:
     """The ``cases.parquet`` row of a stored case record."""
     import json
 
-    from harness.metrics import tracking_label
+    from harness.verdict.metrics import tracking_label
 
     case = CaseSpec.from_dict(record["spec"])
     scenario, controller = case.scenario, case.controller
@@ -380,7 +380,7 @@ def summary_row(record: dict[str, Any]) -> dict[str, Any]:
         "status": record.get("status", STATUS_ERROR),
         "status_time": record.get("status_time"),
         "message": record.get("message", ""),
-        # "tracked" / "not tracking" (harness.metrics.tracking_metrics), "" for a case without a run
+        # "tracked" / "not tracking" (harness.verdict.metrics.tracking_metrics), "" for a case without a run
         "tracking": tracking_label(record.get("metrics", {}).get("tracked")),
         "model_knowledge": (
             json.dumps(dict(controller.model_knowledge), sort_keys=True) if controller.model_knowledge else ""
@@ -406,7 +406,7 @@ class RunSummary:
     warnings: list[str] = field(default_factory=list)
     dependent: int = 0
     unknown: int = 0
-    #: groups whose outcome differs from what the experiment declared (``harness.metrics.unexpected_outcomes``)
+    #: groups whose outcome differs from what the experiment declared (``harness.verdict.metrics.unexpected_outcomes``)
     unexpected: list[str] = field(default_factory=list)
     #: ids of stored cases an edited experiment no longer has, moved to OUT/retired by --resume
     retired: list[str] = field(default_factory=list)
@@ -468,7 +468,7 @@ def _claim(folder: RunFolder, experiment: Experiment, cases: list[CaseSpec], *, 
     """Make ``folder`` hold ``experiment`` (``RunFolder.claim``): adopt the cases of a folder written under the id
     scheme of 0.1, and with ``resume`` on an edited experiment retire the stored cases it no longer has. Returns
     the retired case ids."""
-    from harness.experiments import legacy_plant_digest
+    from harness.spec.experiment import legacy_plant_digest
 
     info = folder.experiment_info()
     old_scheme = isinstance(info, dict) and "id_scheme" not in info
@@ -509,9 +509,9 @@ def _run_experiment(
     batch: int | str,
     imports: Sequence[str],
 ) -> RunSummary:
-    from harness.cases import ID_SCHEME
-    from harness.executors import ExecutorError, make_executor
-    from harness.metrics import unexpected_outcomes
+    from harness.run.executors import ExecutorError, make_executor
+    from harness.spec.cases import ID_SCHEME
+    from harness.verdict.metrics import unexpected_outcomes
 
     started = time.perf_counter()
     out = folder.root
@@ -555,7 +555,7 @@ def _run_experiment(
             rows[case.case_id] = summary_row(record)
         else:
             todo.append(CaseTask(case, plant, str(out), imports))
-    from harness.executors import DEFAULT_CASE_TIMEOUT_S
+    from harness.run.executors import DEFAULT_CASE_TIMEOUT_S
 
     per_case_timeout = DEFAULT_CASE_TIMEOUT_S if case_timeout is None else case_timeout
     batches = make_batches(todo, batch, workers or _default_workers(executor))
@@ -615,7 +615,7 @@ def _run_experiment(
         verdicts = compare_results(out)
     report_path = None
     if report:
-        from harness.report import write_report
+        from harness.report.render import write_report
 
         with _phase(progress, "writing the report"):
             report_path = write_report(out)
@@ -647,7 +647,7 @@ def _run_experiment(
 
 
 def _default_workers(executor: str) -> int:
-    from harness.executors import default_workers
+    from harness.run.executors import default_workers
 
     return 1 if executor == "serial" else default_workers()
 
@@ -665,7 +665,7 @@ def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> d
     """(plant name, engine) -> ModelCheck for every pair the cases use. A pair whose engine cannot even be
     built for the plant (whatever it raises: an EngineError, Drake's RuntimeError, ...) is left out: its cases
     run and report their own status (unsupported or error, naming the engine); the other engines go on."""
-    from harness.model_check import check_model
+    from harness.checks.model_check import check_model
 
     out = {}
     for case in cases:
@@ -682,7 +682,7 @@ def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> d
 
 
 def _store_mismatch(folder: RunFolder, case: CaseSpec, check) -> dict[str, Any]:
-    from harness.provenance import provenance
+    from harness.results.provenance import provenance
 
     record = {
         **_record(case),
@@ -715,7 +715,7 @@ def gamma_warnings(
     at the target decides.
     """
     import controllers as controllers_pkg
-    from harness.metrics import OUTCOME_DIVERGED, OUTCOME_NOT_TRACKING, expectations, expected_outcome
+    from harness.verdict.metrics import OUTCOME_DIVERGED, OUTCOME_NOT_TRACKING, expectations, expected_outcome
 
     declared = expectations(controllers)
     seen, out = set(), []
@@ -819,7 +819,7 @@ def preload(engines: list[str]) -> None:
     import pyarrow.parquet  # noqa: F401
 
     from harness.engines import get_engine_class
-    from harness.provenance import git_revision, package_versions
+    from harness.results.provenance import git_revision, package_versions
 
     for engine in engines:
         get_engine_class(engine)
@@ -840,7 +840,7 @@ def _write_cases_table(folder: RunFolder, rows: list[dict[str, Any]]) -> None:
 
 
 def write_audit(out: Path, experiment: Experiment, engines: list[str]) -> None:
-    from harness.audit import audit
+    from harness.checks.audit import audit
     from harness.engines import EngineError
 
     rows = []
@@ -869,12 +869,14 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
 
     A case whose trajectory is missing, altered or unreadable takes part with status ``"unreadable"``, so its
     group's verdict is "unknown" (never a disagreement made of NaN). Each verdict row also says how many time
-    samples were compared (``samples``), what the controller did (``outcome``: ``harness.metrics.group_outcome``),
+    samples were compared (``samples``), what the controller did
+    (``outcome``: ``harness.verdict.metrics.group_outcome``),
     what the experiment declared for it (``expected``: the controller's ``expect`` in experiment.json, "" for none)
     and whether they match (``as_expected``: True / False, NA without a declaration or an outcome)."""
     import pandas as pd
 
-    from harness.metrics import (
+    from harness.results.store import WITH_TRAJECTORY
+    from harness.verdict.metrics import (
         OUTCOME_UNKNOWN,
         VERDICT_METRICS,
         Tolerances,
@@ -882,7 +884,6 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
         expectations,
         expected_outcome,
     )
-    from harness.store import WITH_TRAJECTORY
 
     folder = RunFolder(out)
     cases = folder.read_table(CASES_TABLE)

@@ -41,9 +41,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from harness.cases import ID_SCHEME, CaseSpec, ControllerSpec, ScenarioSpec, digest, rounded
 from harness.engines.base import MIN_DT
-from harness.metrics import Tolerances
+from harness.spec.cases import ID_SCHEME, CaseSpec, ControllerSpec, ScenarioSpec, digest, rounded
+from harness.verdict.metrics import Tolerances
 
 #: The case class the runner works with (a typed, hashed spec).
 Case = CaseSpec
@@ -757,7 +757,7 @@ _LATER_PLANT_FIELDS = {"friction": "refuse", "damping_policy": "keep"}
 
 def plant_digest(plant) -> str:
     """A hash of everything that defines a plant: the content of the user's URDF, the spec's declared fields
-    (joints, torque limits, q0, locked joints, friction policy, constraints) and ``harness.cases.ID_SCHEME`` (the
+    (joints, torque limits, q0, locked joints, friction policy, constraints) and ``harness.spec.cases.ID_SCHEME`` (the
     code's version of the normalisation), so a case id changes when the model does, not when a path does.
 
     The normalised URDFs are NOT hashed: they hold inertias merged and rotated with numpy, whose last bits depend on
@@ -785,7 +785,7 @@ def plant_source(plant, *, registered: bool) -> dict[str, Any]:
 
 def legacy_plant_digest(plant) -> str:
     """The plant digest of id scheme 1 (0.1: the normalised URDF text, exact), by which a folder written then
-    names its cases (``harness.cases.CaseSpec.legacy_ids``)."""
+    names its cases (``harness.spec.cases.CaseSpec.legacy_ids``)."""
     import hashlib
 
     description = plant.describe()
@@ -882,7 +882,7 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
 
 def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], source: str) -> None:
     import plants
-    from harness.loop import LoopError, control_substeps
+    from harness.sim.loop import LoopError, control_substeps
 
     where = f"scenario[{i}]"
     _check_table(scenario, "scenario", where, source)
@@ -962,7 +962,7 @@ def _check_scenario(scenario: Any, i: int, names: set[str], engines: list[str], 
 
 def _check_log_every(scenario: Mapping[str, Any], duration: float, control_dt: float, where: str) -> None:
     """log_every: at most the run's control ticks, and at least MIN_LOGGED_SAMPLES samples kept (the loop keeps
-    ticks 0, N, 2N, ... and the last: ``harness.batch.simulate_batch``)."""
+    ticks 0, N, 2N, ... and the last: ``harness.sim.batch.simulate_batch``)."""
     if "log_every" not in scenario:
         return
     every = scenario["log_every"]
@@ -1031,7 +1031,7 @@ def _check_controller(controller: Any, i: int, labels: set[str], scenario_names:
         if len(set(map(repr, values))) != len(values):
             raise ExperimentError(f"{source}: {where}.grid.{key} = {values!r} lists a value twice")
     if "expect" in controller:
-        from harness.metrics import check_expect
+        from harness.verdict.metrics import check_expect
 
         try:
             check_expect(controller["expect"], controller.get("grid", {}), controller.get("scenarios", scenario_names))

@@ -214,7 +214,7 @@ def simulate(
         noise_std: std of the Gaussian position noise in rad (scalar or (n,)), drawn from
             ``numpy.random.default_rng(seed)``; quantization: sensor resolution in rad (0 = none).
         check_model: before running, check that the engine holds the plant's reference model (a few audit
-            queries against Pinocchio, once per process and plant/engine pair; ``harness.model_check``) and raise
+            queries against Pinocchio, once per process and plant/engine pair; ``harness.checks.model_check``) and raise
             ``ModelMismatchError`` if not. False skips it (the runner checks once in the parent).
         settings / engine_settings: physics settings (``EngineSettings`` fields such as ``integrator``,
             or engine-specific options); ``dt`` given here wins.
@@ -271,8 +271,8 @@ def simulate(
     model_record: dict[str, Any] = {"checked": False}
     try:
         if check_model:
-            from harness.model_check import ModelMismatchError
-            from harness.model_check import check_model as run_model_check
+            from harness.checks.model_check import ModelMismatchError
+            from harness.checks.model_check import check_model as run_model_check
 
             verdict = run_model_check(plant, engine, physics.gravity, sim=sim)
             if verdict.ok is False:
@@ -330,7 +330,7 @@ def simulate(
     finally:
         sim.close()
 
-    from harness.provenance import provenance
+    from harness.results.provenance import provenance
 
     keep = slice(0, recorded)
     return Trajectory(

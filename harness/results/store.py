@@ -12,7 +12,7 @@
     OUT/audit.json                           the model audit of every (plant, engine) pair used
     OUT/model_check.json                     each engine's M, bias and q'' against Pinocchio, before any case ran
     OUT/report.md, report.html, interactive.html, step_response_*.png, deviation_*.png, constraints_*.png,
-    OUT/tables/*.csv                         the report (harness.report.write_report)
+    OUT/tables/*.csv                         the report (harness.report.render.write_report)
     OUT/converge/                            a convergence study of one case (`simxval converge --out`), if any
     OUT/.simxval.lock                        while a run or report works in the folder: the holder's pid
 
@@ -44,7 +44,7 @@ import numpy as np
 if TYPE_CHECKING:
     import pandas as pd
 
-    from harness.cases import CaseSpec
+    from harness.spec.cases import CaseSpec
 
 EXPERIMENT_FILE = "experiment.json"
 CASES_FOLDER = "cases"
@@ -61,12 +61,12 @@ REPORT_MD = "report.md"
 REPORT_HTML = "report.html"
 INTERACTIVE_FILE = "interactive.html"
 TABLES_FOLDER = "tables"
-#: The report's figures, one of each per scenario ("{}" is the scenario's harness.experiments.safe_name).
+#: The report's figures, one of each per scenario ("{}" is the scenario's harness.spec.experiment.safe_name).
 FIGURE_FILES = ("step_response_{}.png", "deviation_{}.png", "constraints_{}.png")
 #: A convergence study stored beside the cases (`simxval converge --out OUT/converge`), read by the report.
 CONVERGE_FOLDER = "converge"
 LOCK_FILE = ".simxval.lock"
-#: What harness.report.write_report writes, as glob patterns relative to the folder (it removes the matches it
+#: What harness.report.render.write_report writes, as glob patterns relative to the folder (it removes the matches it
 #: did not write this time, so no figure or table of an earlier report outlives it).
 REPORT_FILES = (
     REPORT_MD,
@@ -241,7 +241,7 @@ CASES_COLUMNS = (
 def holds_case(record: dict[str, Any], case: "CaseSpec") -> bool:
     """Whether a stored record is of ``case``: its spec declares the same case (``CaseSpec.identity_dict``; the
     resolved values may differ in their last bits when another machine ran it, the declared ones never do)."""
-    from harness.cases import CaseSpec
+    from harness.spec.cases import CaseSpec
 
     try:
         return CaseSpec.from_dict(record["spec"]).identity_dict() == case.identity_dict()

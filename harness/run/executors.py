@@ -364,7 +364,7 @@ class ProcessExecutor:
 
 
 def dask_setup(worker) -> None:  # pragma: no cover - runs inside Dask worker processes
-    """Dask preload hook (``dask worker --preload harness.executors``; the local cluster uses it): Ctrl-C
+    """Dask preload hook (``dask worker --preload harness.run.executors``; the local cluster uses it): Ctrl-C
     is the main process's to handle."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
@@ -395,10 +395,10 @@ def _warm_up() -> None:
             return
         _warmed = True
         try:
-            import harness.loop  # noqa: F401
-            import harness.metrics  # noqa: F401
+            import harness.sim.loop  # noqa: F401
+            import harness.verdict.metrics  # noqa: F401
             from harness.engines import engine_names
-            from harness.runner import preload
+            from harness.run.runner import preload
 
             preload(engine_names())
         except Exception:  # an engine that cannot load fails its own cases, with its own message
@@ -487,7 +487,7 @@ class DaskExecutor:
     handed to the cluster at a time, so a worker that dies takes only its running task with it: on the
     local cluster that task is an error case at once; a scheduler given by address retries it on another
     worker as often as its own ``distributed.scheduler.allowed-failures`` says. Workers of a cluster given
-    by address should preload this module (``dask worker --preload harness.executors``) so that they
+    by address should preload this module (``dask worker --preload harness.run.executors``) so that they
     import the engines once rather than once per case."""
 
     name = "dask"
@@ -526,7 +526,7 @@ class DaskExecutor:
                 # cluster may hold: distributed then warns on stderr)
                 scheduler_kwargs={"dashboard_address": ":0"},
                 silence_logs=logging.CRITICAL,
-                preload=["harness.executors"],
+                preload=["harness.run.executors"],
             )
         return distributed.Client(cluster), cluster
 

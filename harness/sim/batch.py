@@ -1,12 +1,12 @@
 """The batched closed loop: B cases of one plant, engine, dt and control_dt in lock-step (:func:`simulate_batch`).
 
-Every tick is ``harness.loop.simulate``'s tick for all B cases at once: one engine instance per case, their states
+Every tick is ``harness.sim.loop.simulate``'s tick for all B cases at once: one engine instance per case, their states
 gathered into (B, n) arrays, the sensor noise drawn per case from that case's own ``numpy.random.default_rng(seed)``
 (``rng.normal(0, 1, (K, n))`` yields the values of K draws of n, so a case's noise never depends on its batch),
 quantisation, the controller and its estimator evaluated once over the batch (``controllers.batch``), the torque
 limits per case, the engines stepped under the engine template's rules (``BatchStepper``: MuJoCo's batch machinery,
 or each engine's hooks) and logs preallocated as (B, ticks, n). A case that diverges stops alone, with the status,
-time and message ``simulate`` gives it; the others go on. The results are :class:`harness.loop.Trajectory` objects
+time and message ``simulate`` gives it; the others go on. The results are :class:`harness.sim.loop.Trajectory` objects
 identical to ``simulate``'s, plus ``settings["loop"]["batch"]``: the batch size, the path the case's controller ran
 ("vectorised", or "per-case" for a controller class without a ``batch`` form, which keeps its scalar results) and
 how the engines were stepped.
@@ -30,7 +30,7 @@ import numpy as np
 
 from controllers.base import BatchMeasurement
 from harness.engines import EngineSettings, PhysicsError, make_engine, settings_from
-from harness.loop import (
+from harness.sim.loop import (
     STATUS_DIVERGED,
     STATUS_OK,
     LoopError,
@@ -179,7 +179,7 @@ def simulate_batch(
     timings: dict[str, float] | None = None,
     **engine_settings: Any,
 ) -> list[Trajectory]:
-    """Run B cases of ``plant`` on engine ``engine`` in lock-step; one :class:`harness.loop.Trajectory` per case, in
+    """Run B cases of ``plant`` on engine ``engine`` in lock-step; one :class:`harness.sim.loop.Trajectory` per case, in
     order, identical to ``harness.simulate`` with the same arguments (see the module docstring).
 
     Args:
@@ -198,20 +198,20 @@ def simulate_batch(
     """
     import plants as plants_pkg
     from controllers.batch import batch_controllers
-    from harness.provenance import provenance
+    from harness.results.provenance import provenance
 
     if isinstance(plant, str):
         plant = plants_pkg.get(plant)
     if isinstance(cases, BatchCase) or not isinstance(cases, Sequence) or not cases:
         raise LoopError(
             f"cases is {'empty' if isinstance(cases, Sequence) and not cases else f'a {type(cases).__name__}'}; "
-            "simulate_batch needs at least one case: a list of harness.batch.BatchCase(controller, q_ref)"
+            "simulate_batch needs at least one case: a list of harness.sim.batch.BatchCase(controller, q_ref)"
         )
     for i, case in enumerate(cases):
         if not isinstance(case, BatchCase):
             raise LoopError(
                 f"cases[{i}] is a {type(case).__name__}, not a BatchCase; wrap each controller as "
-                "harness.batch.BatchCase(controller, q_ref, ...)"
+                "harness.sim.batch.BatchCase(controller, q_ref, ...)"
             )
         check_controller(case.controller, f"cases[{i}].controller")
     if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or log_every < 1:
@@ -247,8 +247,8 @@ def simulate_batch(
         for _ in cases:
             sims.append(make_engine(engine, plant, physics))
         if check_model:
-            from harness.model_check import ModelMismatchError
-            from harness.model_check import check_model as run_model_check
+            from harness.checks.model_check import ModelMismatchError
+            from harness.checks.model_check import check_model as run_model_check
 
             verdict = run_model_check(plant, engine, physics.gravity, sim=sims[0])
             if verdict.ok is False:
