@@ -41,7 +41,7 @@ from controllers.estimators import (
 from controllers.model_free import GammaWarning, ModelFree, gamma_bound, gamma_bound_over
 from controllers.pd import PD
 from controllers.stability import LinearLoop, closed_loop, gamma_best, gamma_window, spectral_radius
-from plants.registry import Registry, UnknownNameError, accept_class
+from simxval.registry import Registry, UnknownNameError, accept_class
 
 __all__ = [
     "CONTROLLERS",

@@ -36,7 +36,7 @@ import numpy as np
 
 from controllers.base import BatchMeasurement, Estimator, Measurement
 from controllers.batch import check_batch_shape, shared, stacked
-from plants.registry import Registry, UnknownNameError, accept_class
+from simxval.registry import Registry, UnknownNameError, accept_class
 
 __all__ = [
     "ESTIMATORS",

@@ -13,8 +13,7 @@ import numpy as np
 
 import controllers
 import harness
-from harness.run.runner import run_experiment
-from harness.spec.experiment import parse
+from harness import parse, run_experiment
 
 
 class GravityPID:

@@ -11,8 +11,7 @@ import tempfile
 
 import pandas as pd
 
-from harness.run.runner import run_experiment
-from harness.spec.experiment import parse
+from harness import parse, run_experiment
 
 experiment = parse(
     """

@@ -33,7 +33,28 @@ from harness.engines import (
     register_engine,
 )
 
+#: The public API, loaded on first use: name -> "module:attribute". Everything the README, docs/ and examples/ use
+#: is here; the modules behind it are internal and may move.
 _LAZY = {
+    # experiments: files -> cases -> runs -> verdicts -> report
+    "load": "harness.spec.experiment:load",
+    "parse": "harness.spec.experiment:parse",
+    "Experiment": "harness.spec.experiment:Experiment",
+    "ExperimentError": "harness.spec.experiment:ExperimentError",
+    "CaseSpec": "harness.spec.cases:CaseSpec",
+    "run_experiment": "harness.run.experiment:run_experiment",
+    "RunSummary": "harness.run.experiment:RunSummary",
+    "write_report": "harness.report.render:write_report",
+    "replay": "harness.replay:replay",
+    "converge": "harness.converge.study:converge",
+    "Tolerances": "harness.verdict.metrics:Tolerances",
+    # engines and their conformance kit
+    "EngineBase": "harness.engines.base:EngineBase",
+    "get_engine_class": "harness.engines:get_engine_class",
+    "unregister_engine": "harness.engines:unregister_engine",
+    "check_engine": "harness.checks.conformance:check_engine",
+    "EngineConformance": "harness.checks.conformance:EngineConformance",
+    # the closed loop and cross-validation
     "simulate": "harness.sim.loop:simulate",
     "simulate_batch": "harness.sim.batch:simulate_batch",
     "BatchCase": "harness.sim.batch:BatchCase",

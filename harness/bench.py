@@ -236,7 +236,7 @@ def sweep_rate(
     """Cases/s of a sweep of ``cases`` model-free cases (2 s each) with ``workers`` processes and ``batch`` cases per
     batch (1: one case at a time, as before batching; "auto": the runner's choice)."""
     import plants as plants_pkg
-    from harness.run.runner import run_experiment
+    from harness.run.experiment import run_experiment
     from harness.spec.experiment import parse
 
     target = ", ".join(f"{v:.6g}" for v in _target(plants_pkg.get(plant)))

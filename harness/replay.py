@@ -3,7 +3,7 @@
 A case folder holds everything its run needs (``case.json``: the resolved spec the run used, the declared values,
 the plant's source with its URDF digest, package_dirs, locked joints and policies, the engine settings). A replay
 rebuilds the plant from it (refusing if the URDF or its options no longer give the model the case ran), runs the
-case exactly as the runner did (``harness.run.runner.simulate_task``) and compares every column of the new trajectory
+case exactly as the runner did (``harness.run.tasks.simulate_task``) and compares every column of the new trajectory
 with the stored one, bit for bit.
 
 >>> result = replay("reports/paper/cases/0123456789abcdef")    # doctest: +SKIP
@@ -72,7 +72,7 @@ def replay(path: str | Path, imports: Sequence[str] = ()) -> ReplayResult:
     """Rerun the case stored at ``path`` (``OUT/cases/<id>`` or its case.json) and compare it with the stored
     trajectory; ``imports``: user modules that register its plant or controller. ReplayError (one line) for a folder
     that is not a replayable case."""
-    from harness.run.runner import CaseTask, simulate_task
+    from harness.run.tasks import CaseTask, simulate_task
     from harness.spec.cases import CaseSpec
 
     folder, case_id = _locate(path)

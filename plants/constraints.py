@@ -9,12 +9,29 @@ and P_beta (eq. 52) and the constrained dynamics of eq. 32-38.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, Sequence
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from plants.spec import Plant
+
+class Plant(Protocol):
+    """What the constraints read of a :class:`plants.Plant` (a structural type: ``plants.spec`` builds on this
+    module, so this module does not import it back)."""
+
+    name: str
+    joints: tuple[str, ...]
+    q0: Any  # (n,) rad or m
+    constraints: tuple[Any, ...]
+
+    @property
+    def n(self) -> int: ...
+
+    @property
+    def prepared(self) -> Any: ...  # plants.urdf.PreparedURDF
+
+    def reference(self) -> Any: ...  # plants.reference.ReferenceDynamics
+
+    def constraint_model(self) -> "ConstraintModel": ...
 
 
 class ConstraintError(ValueError):

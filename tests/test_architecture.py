@@ -92,10 +92,6 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
-LAYOUT_PENDING = pytest.mark.xfail(reason="issue 20, step 2: the splits that remove these are in progress", strict=False)
-
-
-@LAYOUT_PENDING
 def test_the_import_graph_has_no_cycle():
     found = cycles(import_graph())
     assert not found, "import cycles (function-level imports included): " + "; ".join(" <-> ".join(c) for c in found)
@@ -109,7 +105,6 @@ def test_the_cycle_finder_sees_a_cycle_through_a_function_level_import(tmp_path)
     assert _imports(module, "harness.x", _modules()) == {"harness.crossval"}
 
 
-@LAYOUT_PENDING
 @pytest.mark.parametrize("name", sorted(_modules()))
 def test_no_module_is_over_600_lines(name):
     lines = len(_modules()[name].read_text().splitlines())

@@ -12,7 +12,7 @@ import pytest
 from my_controllers import GravityPD
 
 import harness
-from harness.engines import get_engine_class
+from harness import get_engine_class
 
 URDF = Path(__file__).parent / "robots" / "two_link_arm.urdf"
 STEP = [0.4, -0.3]  # rad, from the plant's q0 = 0 (arm horizontal)

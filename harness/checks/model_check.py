@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
 from harness.engines import CAP_AUDIT, EngineError
+from harness.results.status import Status
 
 if TYPE_CHECKING:
     from plants import Plant
@@ -31,7 +32,7 @@ MODEL_CHECK_QDD_REL = 1e-5
 #: Random states per check (the full audit uses 20).
 MODEL_CHECK_SAMPLES = 4
 
-STATUS_MODEL_MISMATCH = "model_mismatch"
+STATUS_MODEL_MISMATCH = Status.MODEL_MISMATCH
 
 
 class ModelMismatchError(EngineError):

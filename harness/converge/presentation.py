@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from harness.converge.study import ConvergenceResult
+from harness.results.layout import CONVERGE_FIGURE, CONVERGE_RECORD, CONVERGE_TABLE
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -51,7 +52,7 @@ def converge_figure(result: ConvergenceResult, path: str | Path) -> Path:
     path = Path(path)
     if path.suffix == "" or path.is_dir():
         path.mkdir(parents=True, exist_ok=True)
-        path = path / "converge.png"
+        path = path / CONVERGE_FIGURE
     else:
         path.parent.mkdir(parents=True, exist_ok=True)
     h = np.asarray(result.dts)
@@ -110,12 +111,12 @@ def write_study(result: ConvergenceResult, folder: str | Path) -> list[Path]:
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    figure = converge_figure(result, folder / "converge.png")
+    figure = converge_figure(result, folder / CONVERGE_FIGURE)
     text = json.dumps(result.to_dict(), indent=2, default=str)
-    write_atomic(folder / "converge.json", lambda tmp: tmp.write_text(text))
+    write_atomic(folder / CONVERGE_RECORD, lambda tmp: tmp.write_text(text))
     frame = result.to_frame()
-    write_atomic(folder / "converge.csv", lambda tmp: frame.to_csv(tmp, index=False))
-    return [figure, folder / "converge.json", folder / "converge.csv"]
+    write_atomic(folder / CONVERGE_TABLE, lambda tmp: frame.to_csv(tmp, index=False))
+    return [figure, folder / CONVERGE_RECORD, folder / CONVERGE_TABLE]
 
 
 def study_json(result: ConvergenceResult) -> dict[str, Any]:

@@ -4,7 +4,7 @@ An engine simulates one :class:`plants.Plant` from the plant's normalised *engin
 (``plant.prepared.engine_path``; fixed joints merged, geometry dropped, see ``plants.urdf``). State is in
 the plant's joint order: q (n,) in rad, q' (n,) in rad/s; torques (n,) in N m.
 
-Each engine module (``harness/engines/<name>.py``) is the only place that imports its simulator. It switches
+Each engine module (``harness/engines/<name>_engine.py``) is the only place that imports its simulator. It switches
 off every default that would make it disagree with the others and lists what it changed in
 :attr:`EngineBase.neutralised`, so results can carry it (docs/engines.md has the measured facts).
 
@@ -29,11 +29,11 @@ declared capabilities. An engine fills in small hooks only it knows::
     _add_couple_joints(c)        required with CAP_COUPLE_JOINTS
     mass_matrix, bias, forward_dynamics   required with CAP_AUDIT
 
-Batches (``harness.simulate_batch``): :class:`BatchStepper` steps B engines of one class in lock-step under the
-same rules as ``step`` (the torque check, damping before every physics step, the simulator's own flag, the
-state check), row by row: a case whose row fails gets its PhysicsError, the others go on. By default it calls
-each engine's hooks; ``EngineBase.batch_stepper`` may return a subclass that uses the simulator's own batch
-machinery instead (MuJoCo: ``mujoco.batch.Batch``).
+Batches (``harness.simulate_batch``): :class:`harness.engines.stepper.BatchStepper` steps B engines of one class
+in lock-step under the same rules as ``step``; ``EngineBase.batch_stepper`` may return a subclass that uses the
+simulator's own batch machinery (MuJoCo: ``mujoco.batch.Batch``). The settings every engine takes and the
+declaration of its options are in :mod:`harness.engines.settings`, the errors in :mod:`harness.engines.errors`;
+this module re-exports them for the engine modules.
 """
 
 from __future__ import annotations
@@ -43,34 +43,31 @@ import difflib
 import math
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, fields
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from harness.engines.errors import (
+    EngineBuildError,
+    EngineError,
+    EngineSettingsError,
+    PhysicsError,
+    UnsupportedFeatureError,
+)
+from harness.engines.settings import (
+    MIN_DT,
+    SETTINGS_FIELDS,
+    EngineOption,
+    EngineSettings,
+    number,
+    numbers,
+    settings_from,
+)
+from harness.engines.stepper import BatchStepper
+
 if TYPE_CHECKING:
     from plants import Plant
-
-
-class EngineError(RuntimeError):
-    """An engine could not load or simulate a plant."""
-
-
-class EngineSettingsError(EngineError, ValueError):
-    """A setting or engine option that does not exist or has a value the engine cannot take."""
-
-
-class UnsupportedFeatureError(EngineError):
-    """An engine was asked for a capability it does not have."""
-
-
-class PhysicsError(EngineError):
-    """The simulation diverged: non-finite or runaway state, or the engine itself flagged instability."""
-
-
-class EngineBuildError(EngineError):
-    """The simulator raised while an engine was being built for a plant (its error, in one line naming the engine)."""
 
 
 #: Capability names an engine may declare.
@@ -91,154 +88,30 @@ _AUDIT_METHODS = ("mass_matrix", "bias", "forward_dynamics")
 #: the template methods: an engine implements the hooks they call instead
 _TEMPLATE_METHODS = ("step", "set_state", "get_state")
 
-
-# ---------------------------------------------------------------------------------------------------------
-# settings and options
-
-#: The smallest physics time step (s) an engine takes. A microsecond-scale step is already far below what any
-#: engine here needs for a stiff plant; at 1e-320 s (a subnormal) 1 / dt overflows to inf and every gain bound
-#: becomes 0 or NaN. 1e-7 s keeps 1 / dt and dt^2 far inside double range and leaves three decades of margin.
-MIN_DT = 1e-7
-
-
-@dataclass(frozen=True)
-class EngineSettings:
-    """Settings every engine takes. Engine-specific options go into ``options``.
-
-    Attributes:
-        dt: physics time step in s.
-        integrator: ``"euler"`` (semi-implicit Euler, every engine) or an engine-specific name listed in
-            ``EngineBase.integrators`` (MuJoCo: ``"implicitfast"``, ``"rk4"``).
-        gravity: (3,) in m/s^2, world frame.
-        max_abs_q, max_abs_qd: divergence thresholds (rad, rad/s): a state beyond them raises PhysicsError.
-        options: engine options as (name, value) pairs, each named ``"<engine>_<what>"`` and declared by that
-            engine (``EngineBase.options``). An option of another registered engine is ignored, so one set
-            of options can serve every engine of an experiment; any other name is an error.
-    """
-
-    dt: float = 1e-3
-    integrator: str = "euler"
-    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    max_abs_q: float = 1e4
-    max_abs_qd: float = 1e4
-    options: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
-
-    def __post_init__(self) -> None:
-        if not _is_number(self.dt) or not (math.isfinite(self.dt) and self.dt >= MIN_DT):
-            raise EngineSettingsError(
-                f"dt = {self.dt!r} s; the physics time step must be a finite number of seconds >= {MIN_DT:g}"
-            )
-        if not isinstance(self.integrator, str) or not self.integrator:
-            raise EngineSettingsError(
-                f"integrator = {self.integrator!r}; it must be an integrator name such as 'euler'"
-            )
-        gravity = tuple(self.gravity) if isinstance(self.gravity, (list, tuple, np.ndarray)) else None
-        if gravity is None or len(gravity) != 3 or not all(_is_number(g) and math.isfinite(g) for g in gravity):
-            raise EngineSettingsError(f"gravity = {self.gravity!r}; it must be 3 finite numbers (m/s^2)")
-        object.__setattr__(self, "gravity", tuple(float(g) for g in gravity))
-        for name in ("max_abs_q", "max_abs_qd"):
-            value = getattr(self, name)
-            if not _is_number(value) or not value > 0:
-                raise EngineSettingsError(f"{name} = {value!r}; the divergence threshold must be a positive number")
-        options = self.options
-        if isinstance(options, Mapping):
-            options = tuple(sorted(options.items()))
-        pairs = isinstance(options, tuple) and all(
-            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) for p in options
-        )
-        if not pairs:
-            raise EngineSettingsError(f"options = {self.options!r}; give a mapping of option names to values")
-        object.__setattr__(self, "options", options)
-
-    def to_dict(self) -> dict[str, Any]:
-        out = asdict(self)
-        out["options"] = dict(self.options)
-        out["gravity"] = list(self.gravity)
-        return out
-
-
-#: The EngineSettings fields, in declaration order (valid keyword settings besides engine options).
-SETTINGS_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(EngineSettings) if f.name != "options")
-
-
-def settings_from(base: EngineSettings | None = None, **settings: Any) -> EngineSettings:
-    """``EngineSettings`` with fields and engine options taken from keyword arguments: a keyword that is
-    an ``EngineSettings`` field sets it, any other keyword becomes an engine option (checked by the engine)."""
-    from dataclasses import replace
-
-    base = base or EngineSettings()
-    direct = {k: v for k, v in settings.items() if k in SETTINGS_FIELDS}
-    extra = dict(base.options)
-    extra.update({k: v for k, v in settings.items() if k not in SETTINGS_FIELDS and k != "options"})
-    if "options" in settings:
-        extra.update(dict(settings["options"]))
-    return replace(base, **direct, options=tuple(sorted(extra.items())))
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-
-
-@dataclass(frozen=True)
-class EngineOption:
-    """One option an engine accepts (``EngineBase.options`` maps its name, ``"<engine>_<what>"``, to this).
-
-    Attributes:
-        default: the value used when the option is not given, or a function ``default(settings) -> value``
-            of the engine's :class:`EngineSettings` (e.g. MuJoCo's solref time constant 2 dt).
-        check: ``check(value) -> value`` returns the value in its canonical form (float, tuple...) or raises
-            ValueError / TypeError with what would be valid (see :func:`number`, :func:`numbers`).
-        doc: one line: what the option does, its unit, and when it acts.
-    """
-
-    default: Any
-    check: Callable[[Any], Any]
-    doc: str
-
-    def default_for(self, settings: EngineSettings) -> Any:
-        return self.default(settings) if callable(self.default) else self.default
-
-
-def number(
-    low: float = -math.inf,
-    high: float = math.inf,
-    *,
-    low_open: bool = False,
-    high_open: bool = False,
-    integer: bool = False,
-    allow_none: bool = False,
-) -> Callable[[Any], Any]:
-    """An option check: a (finite unless a bound is infinite) number in the interval, as float (or int)."""
-    left, right = "(" if low_open else "[", ")" if high_open else "]"
-    kind = "an integer" if integer else "a number"
-    interval = f" in {left}{low:g}, {high:g}{right}" if (math.isfinite(low) or math.isfinite(high)) else ""
-    valid = f"{kind}{interval}" + (" or none" if allow_none else "")
-
-    def check(value: Any) -> Any:
-        if value is None and allow_none:
-            return None
-        if not _is_number(value) or (integer and float(value) != int(value)) or math.isnan(value):
-            raise ValueError(f"must be {valid}")
-        value = int(value) if integer else float(value)
-        if value < low or value > high or (low_open and value == low) or (high_open and value == high):
-            raise ValueError(f"must be {valid}")
-        return value
-
-    return check
-
-
-def numbers(*lengths: int) -> Callable[[Any], tuple[float, ...]]:
-    """An option check: a sequence of finite numbers whose length is one of ``lengths``, as a tuple of floats."""
-    valid = " or ".join(str(n) for n in lengths)
-
-    def check(value: Any) -> tuple[float, ...]:
-        if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-            raise ValueError(f"must be a list of {valid} numbers")
-        if len(value) not in lengths or not all(_is_number(v) and math.isfinite(v) for v in value):
-            raise ValueError(f"must be a list of {valid} finite numbers")
-        return tuple(float(v) for v in value)
-
-    return check
+#: the names engine modules and ``harness.engines`` import from here (defined in settings, errors and stepper)
+__all__ = [
+    "CAPABILITIES",
+    "CAP_AUDIT",
+    "CAP_COUPLE_JOINTS",
+    "CAP_INTEGRATORS",
+    "CAP_PIN_POINT",
+    "CONSTRAINT_HOOKS",
+    "MIN_DT",
+    "SETTINGS_FIELDS",
+    "BatchStepper",
+    "Engine",
+    "EngineBase",
+    "EngineBuildError",
+    "EngineError",
+    "EngineOption",
+    "EngineSettings",
+    "EngineSettingsError",
+    "PhysicsError",
+    "UnsupportedFeatureError",
+    "number",
+    "numbers",
+    "settings_from",
+]
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -706,160 +579,10 @@ class EngineBase(metaclass=_EngineMeta):
         self.close()
 
 
-class BatchStepper:
-    """B engines of one class, stepped in lock-step with the rules of :meth:`EngineBase.step`, case by case.
-
-    Rows are the engines' positions in ``engines``; every call takes ``rows``, an increasing index array of the
-    cases still running, and (len(rows), n) arrays in the plant's joint order. The engines must share their
-    class, plant dynamics and settings. This base calls each engine's hooks (``_hold_torque``, or
-    ``_apply_torque`` and ``_physics_step`` with damping, ``_read_state``...); an engine with batch machinery
-    overrides the row hooks below (``_hold``, ``_hold_damped``, ``_instability``, ``_read``), which must not check
-    anything (``step`` does). ``close()`` leaves each engine holding its own final state.
-    """
-
-    #: how the batch is stepped, for the record
-    method: ClassVar[str] = "per-engine hooks"
-
-    def __init__(self, engines: Sequence["EngineBase"], threads: int = 1) -> None:
-        engines = list(engines)
-        if not engines:
-            raise ValueError("a batch needs at least one engine")
-        first = engines[0]
-        for engine in engines[1:]:
-            if (
-                type(engine) is not type(first)
-                or engine.n != first.n
-                or engine.settings != first.settings
-                or not np.array_equal(engine._damping, first._damping)
-            ):
-                raise ValueError(f"engine {first.name!r}: a batch needs engines of one class, plant and settings")
-        self.engines = engines
-        self.name = first.name
-        self.n = first.n
-        self.size = len(engines)
-        self.threads = threads
-        self._damping = first._damping
-        self._has_damping = first._has_damping
-        self._integrates_interval = first._integrates_interval
-        self._reports_instability = first._reports_instability
-        self._max_q, self._max_qd = first.settings.max_abs_q, first.settings.max_abs_qd
-        for engine in engines:  # stepped through the hooks from now on: get_state() must read the simulator
-            engine._state_after_step = None
-
-    # -- the template
-    def state(self, rows) -> tuple[np.ndarray, np.ndarray]:
-        """q, q' of the cases ``rows``, fresh (len(rows), n) arrays."""
-        return self._read(np.asarray(rows))
-
-    def step(self, rows, tau, n_steps: int = 1) -> tuple[np.ndarray, np.ndarray, dict[int, "PhysicsError"]]:
-        """Advance the cases ``rows`` by ``n_steps`` physics steps holding torques tau (len(rows), n) N m, plus the
-        plant's damping recomputed before every physics step, as :meth:`EngineBase.step` does for one engine.
-
-        Returns (q, q') after the call, (len(rows), n) each, and {position in rows: PhysicsError} for the cases
-        that failed (a non-finite torque, the simulator's flag, a non-finite or runaway state; the message is the
-        one ``step`` raises). Raises ValueError for a wrong shape or n_steps < 1; any other error of a simulator
-        propagates (the batch is then in an unknown state).
-        """
-        rows = np.asarray(rows)
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (len(rows), self.n):
-            raise ValueError(f"engine {self.name!r}: tau has shape {tau.shape}; expected ({len(rows)}, {self.n})")
-        if not n_steps >= 1:
-            raise ValueError(f"engine {self.name!r}: n_steps = {n_steps!r}; it must be a whole number >= 1")
-        failures: dict[int, PhysicsError] = {}
-        go = None  # positions stepped (None: all)
-        if not math.isfinite(tau.sum()):  # any NaN or inf makes the sum non-finite (or an overflow: look closer)
-            bad = np.flatnonzero(~np.all(np.isfinite(tau), axis=1))
-            for position in bad:
-                failures[int(position)] = PhysicsError(
-                    f"engine {self.name!r}: non-finite torque {tau[position].tolist()}"
-                )
-            if len(bad):
-                go = np.setdiff1d(np.arange(len(rows)), bad)
-        stepped, held = (rows, tau) if go is None else (rows[go], tau[go])
-        try:
-            if len(stepped):
-                if self._integrates_interval:  # the whole zero-order-hold interval at once (the reference's DOP853)
-                    raised = self._each(
-                        stepped, held, lambda engine, torque: engine._integrate_interval(torque, n_steps)
-                    )
-                elif self._has_damping:
-                    raised = self._hold_damped(stepped, held, n_steps)
-                else:
-                    raised = self._hold(stepped, held, n_steps)
-                for position, exc in raised.items():
-                    failures[int(position) if go is None else int(go[position])] = exc
-                if self._reports_instability:
-                    for position, flagged in self._instability(stepped).items():
-                        where = int(position) if go is None else int(go[position])
-                        failures.setdefault(where, PhysicsError(f"engine {self.name!r} {flagged}"))
-        except BaseException:
-            for row in stepped:  # as step(): never hand out a state from before a failed step
-                self.engines[row]._state_after_step = None
-            raise
-        q, qd = self._read(rows)
-        # the common case in two reductions (a NaN makes max NaN and the comparison false); else row by row, where
-        # the engine's own check gives the verdict and the message
-        if not (np.abs(q).max() <= self._max_q and np.abs(qd).max() <= self._max_qd):
-            within = np.all(np.abs(q) <= self._max_q, axis=1) & np.all(np.abs(qd) <= self._max_qd, axis=1)
-            for position in np.flatnonzero(~within):
-                if int(position) not in failures:
-                    try:
-                        self.engines[rows[position]]._check_state(q[position], qd[position])
-                    except PhysicsError as exc:
-                        failures[int(position)] = exc
-        return q, qd, failures
-
-    def close(self) -> None:
-        """Leave every engine holding its own state (engines stepped through their hooks already do)."""
-
-    # -- row hooks (defaults: each engine's own hooks). A PhysicsError of one engine is that row's failure.
-    def _each(self, rows: np.ndarray, tau: np.ndarray, call) -> dict[int, "PhysicsError"]:
-        """``call(engine, torque)`` for each row; {position: PhysicsError} of the engines that raised one."""
-        engines, raised = self.engines, {}
-        for position, (row, torque) in enumerate(zip(rows, tau)):
-            try:
-                call(engines[row], torque)
-            except PhysicsError as exc:
-                raised[position] = exc
-        return raised
-
-    def _hold(self, rows: np.ndarray, tau: np.ndarray, n_steps: int) -> dict[int, "PhysicsError"]:
-        """Undamped interval: tau (len(rows), n) held for n_steps physics steps (each engine's ``_hold_torque``)."""
-        return self._each(rows, tau, lambda engine, torque: engine._hold_torque(torque, n_steps))
-
-    def _hold_damped(self, rows: np.ndarray, tau: np.ndarray, n_steps: int) -> dict[int, "PhysicsError"]:
-        """Damped interval: before each physics step, tau - damping q' (as :meth:`EngineBase.step`)."""
-        damping = self._damping
-
-        def hold(engine, torque):
-            apply, physics_step, velocities = engine._apply_torque, engine._physics_step, engine._joint_velocities
-            for _ in range(n_steps):
-                apply(torque - damping * velocities())  # the damping torque, recomputed before every step
-                physics_step()
-
-        return self._each(rows, tau, hold)
-
-    def _instability(self, rows: np.ndarray) -> dict[int, str]:
-        """{position in rows: the message completing "engine 'name' ..."} for the cases the simulator flagged."""
-        engines = self.engines
-        out = {}
-        for position, row in enumerate(rows):
-            flagged = engines[row]._simulator_instability()
-            if flagged:
-                out[position] = flagged
-        return out
-
-    def _read(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        engines = self.engines
-        states = [engines[row]._read_state() for row in rows]
-        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
-
-
 def _belongs_to_another_engine(key: str, own: str) -> bool:
     """Whether option ``key`` is named after a registered engine other than ``own`` (the longest registered
     name that prefixes it wins, so 'dart_x_gain' belongs to an engine 'dart_x', not to 'dart')."""
-    from harness.engines import ENGINES
+    from harness.engines.registry import ENGINES
 
     owners = [name for name in ENGINES.names() if key.startswith(f"{name}_")]
     return bool(owners) and max(owners, key=len) != own

@@ -10,8 +10,11 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
+from harness.engines.table import engine_packages
+
 _REPO = Path(__file__).resolve().parents[2]
-_PACKAGES = ("simxval", "mujoco", "pybullet", "dartpy", "pin", "numpy", "scipy", "pandas")
+#: the distributions whose versions a result records: simxval, every built-in engine's (drake included), the stack
+_PACKAGES = tuple(dict.fromkeys(("simxval", *engine_packages(), "numpy", "scipy", "pandas")))
 
 
 def _git(*args: str) -> str | None:

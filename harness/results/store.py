@@ -1,20 +1,5 @@
-"""The on-disk layout of a run, and the only code that reads or writes it.
-
-::
-
-    OUT/experiment.json                      which experiment this folder holds (its id), and its settings
-    OUT/cases/<case_id>/trajectory.parquet   long-format trajectory (Trajectory.to_frame())
-    OUT/cases/<case_id>/case.json            spec, status, metrics, settings, provenance, and the trajectory's
-                                             SHA-256 (written last: a case exists once its case.json does)
-    OUT/cases.parquet                        one row per case
-    OUT/comparisons.parquet                  one row per engine pair per group (deviations)
-    OUT/verdicts.parquet                     one row per group (engine-independent or not, and why)
-    OUT/audit.json                           the model audit of every (plant, engine) pair used
-    OUT/model_check.json                     each engine's M, bias and q'' against Pinocchio, before any case ran
-    OUT/report.md, report.html, interactive.html, step_response_*.png, deviation_*.png, constraints_*.png,
-    OUT/tables/*.csv                         the report (harness.report.render.write_report)
-    OUT/converge/                            a convergence study of one case (`simxval converge --out`), if any
-    OUT/.simxval.lock                        while a run or report works in the folder: the holder's pid
+"""The only code that reads or writes a run folder (``--out``): :class:`RunFolder`. The folder's file names are in
+``harness.results.layout`` (re-exported here), the whole-file writes and safe reads in ``harness.results.fileio``.
 
 Every file is written to a hidden temporary name (``.<name>.<pid>.tmp``) and renamed (a failed write removes its
 temporary; ``remove_temporaries`` removes those of killed writers), so an interrupted or crashed run leaves only
@@ -27,12 +12,8 @@ A case folder counts as done only when its case.json parses, holds the same spec
 from __future__ import annotations
 
 import contextlib
-import errno
-import hashlib
-import io
 import json
 import os
-import re
 import shutil
 import stat
 import sys
@@ -41,183 +22,95 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
 
 import numpy as np
 
+from harness.results.fileio import (
+    NotARegularFile,
+    create_exclusive,
+    is_regular_file,
+    json_default,
+    one_line,
+    open_regular,
+    pid_alive,
+    read_bytes,
+    read_json,
+    sha256_file,
+    write_atomic,
+    write_json,
+)
+from harness.results.layout import (
+    AUDIT_FILE,
+    CASE_RECORD,
+    CASES_FOLDER,
+    CASES_TABLE,
+    COMPARISONS_TABLE,
+    CONVERGE_FIGURE,
+    CONVERGE_FOLDER,
+    CONVERGE_RECORD,
+    CONVERGE_TABLE,
+    DERIVED,
+    EXPERIMENT_FILE,
+    FIGURE_FILES,
+    INTERACTIVE_FILE,
+    LOCK_FILE,
+    MODEL_CHECK_FILE,
+    REPORT_FILES,
+    REPORT_HTML,
+    REPORT_MD,
+    RETIRED_FOLDER,
+    TABLES_FOLDER,
+    TEMPORARY,
+    TRAJECTORY,
+    VERDICTS_TABLE,
+)
+from harness.results.status import FINAL_STATUSES, WITH_TRAJECTORY
+
 if TYPE_CHECKING:
     import pandas as pd
 
     from harness.spec.cases import CaseSpec
 
-EXPERIMENT_FILE = "experiment.json"
-CASES_FOLDER = "cases"
-#: Cases of an earlier version of an extended experiment (``RunFolder.retire_cases``).
-RETIRED_FOLDER = "retired"
-CASE_RECORD = "case.json"
-TRAJECTORY = "trajectory.parquet"
-CASES_TABLE = "cases.parquet"
-COMPARISONS_TABLE = "comparisons.parquet"
-VERDICTS_TABLE = "verdicts.parquet"
-AUDIT_FILE = "audit.json"
-MODEL_CHECK_FILE = "model_check.json"
-REPORT_MD = "report.md"
-REPORT_HTML = "report.html"
-INTERACTIVE_FILE = "interactive.html"
-TABLES_FOLDER = "tables"
-#: The report's figures, one of each per scenario ("{}" is the scenario's harness.spec.experiment.safe_name).
-FIGURE_FILES = ("step_response_{}.png", "deviation_{}.png", "constraints_{}.png")
-#: A convergence study stored beside the cases (`simxval converge --out OUT/converge`), read by the report.
-CONVERGE_FOLDER = "converge"
-LOCK_FILE = ".simxval.lock"
-#: What harness.report.render.write_report writes, as glob patterns relative to the folder (it removes the matches it
-#: did not write this time, so no figure or table of an earlier report outlives it).
-REPORT_FILES = (
-    REPORT_MD,
-    REPORT_HTML,
-    INTERACTIVE_FILE,
-    *(name.format("*") for name in FIGURE_FILES),
-    f"{TABLES_FOLDER}/*.csv",
-)
-#: Every file a run or a report derives from the cases, as glob patterns relative to the folder: the one list of
-#: what ``RunFolder.clear_derived`` removes (so a report or --force never leaves a stale table or figure).
-DERIVED = (CASES_TABLE, COMPARISONS_TABLE, VERDICTS_TABLE, AUDIT_FILE, MODEL_CHECK_FILE, *REPORT_FILES)
-#: A temporary of write_atomic: ``.<name>.<pid>.tmp`` (group 1 is the writer's pid).
-_TEMPORARY = re.compile(r"^\..+\.(\d+)\.tmp$")
-
-#: Statuses a finished case can have that --resume keeps (a case with any other status is run again).
-FINAL_STATUSES = ("ok", "diverged", "model_mismatch")
-#: Statuses whose case folder holds a trajectory.
-WITH_TRAJECTORY = ("ok", "diverged")
+#: The names other modules import from here (the layout's, the file helpers', and the store's own).
+__all__ = [
+    "AUDIT_FILE",
+    "CASE_RECORD",
+    "CASES_COLUMNS",
+    "CASES_FOLDER",
+    "CASES_TABLE",
+    "COMPARISONS_TABLE",
+    "CONVERGE_FIGURE",
+    "CONVERGE_FOLDER",
+    "CONVERGE_RECORD",
+    "CONVERGE_TABLE",
+    "DERIVED",
+    "EXPERIMENT_FILE",
+    "FIGURE_FILES",
+    "FINAL_STATUSES",
+    "INTERACTIVE_FILE",
+    "LOCK_FILE",
+    "MODEL_CHECK_FILE",
+    "REPORT_FILES",
+    "REPORT_HTML",
+    "REPORT_MD",
+    "RETIRED_FOLDER",
+    "TABLES_FOLDER",
+    "TRAJECTORY",
+    "VERDICTS_TABLE",
+    "WITH_TRAJECTORY",
+    "NotARegularFile",
+    "RunFolder",
+    "StoreError",
+    "holds_case",
+    "is_regular_file",
+    "open_regular",
+    "pid_alive",
+    "read_bytes",
+    "read_json",
+    "write_atomic",
+    "write_json",
+]
 
 
 class StoreError(ValueError):
     """An output folder that cannot be used (not a folder, not writable, holding another experiment)."""
-
-
-def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """``write(tmp)`` to a hidden temporary beside ``path``, then rename it to ``path``; on any failure the
-    temporary is removed and the error raised (so a full disk leaves nothing behind). Inside an output folder,
-    write through ``RunFolder.write_file``, which also refuses symbolic links."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    if tmp.is_symlink():  # a planted link would make write(tmp) write wherever it points
-        tmp.unlink()
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return str(obj)
-
-
-def write_json(path: Path, obj: Any) -> None:
-    write_atomic(path, lambda tmp: tmp.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=True)))
-
-
-class NotARegularFile(OSError):
-    """A path that is there but is not a regular file (a FIFO, a device, a socket or a folder)."""
-
-
-def open_regular(path: str | os.PathLike) -> io.BufferedReader:
-    """``path`` opened for binary reading if it is a regular file (symbolic links followed); NotARegularFile (an
-    OSError) otherwise. Opened non-blocking and checked on the open handle, so a FIFO never blocks the reader and a
-    file swapped after a check is still caught."""
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise NotARegularFile(f"{path}: not a regular file")
-        if hasattr(os, "set_blocking"):
-            os.set_blocking(fd, True)
-        return os.fdopen(fd, "rb")
-    except BaseException:
-        os.close(fd)
-        raise
-
-
-def is_regular_file(path: str | os.PathLike) -> bool:
-    """True if ``path`` is a regular file (symbolic links followed); False if missing or anything else."""
-    try:
-        return stat.S_ISREG(os.stat(path).st_mode)
-    except (OSError, ValueError):
-        return False
-
-
-def read_bytes(path: str | os.PathLike) -> bytes:
-    """The content of a regular file; OSError (NotARegularFile for a FIFO, device or folder) otherwise."""
-    with open_regular(path) as handle:
-        return handle.read()
-
-
-def read_json(path: Path) -> Any | None:
-    """The parsed file, or None if it is missing, not a regular file (never opened: a FIFO does not hang the
-    reader) or not whole JSON."""
-    try:
-        return json.loads(read_bytes(path).decode("utf-8"))
-    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
-        return None
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open_regular(path) as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def pid_alive(pid: int) -> bool:
-    """True if a process ``pid`` exists on this machine (one owned by another user counts)."""
-    if pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    except (OSError, OverflowError):
-        return False
-    return True
-
-
-def _create_exclusive(path: Path, data: bytes) -> tuple[int, int]:
-    """Create ``path`` holding ``data``, whole from the moment it exists (a hard link to a written temporary);
-    FileExistsError if it exists. Where hard links are not supported it is created with O_EXCL and then written.
-    Returns its (st_dev, st_ino)."""
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
-
-    def create(target: Path) -> None:
-        fd = os.open(target, flags, 0o644)
-        try:
-            os.write(fd, data)
-        finally:
-            os.close(fd)
-
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.unlink(missing_ok=True)
-    create(tmp)
-    try:
-        os.link(tmp, path)
-    except FileExistsError:
-        raise
-    except OSError as exc:
-        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.ENOSYS, errno.EXDEV, errno.EMLINK):
-            raise
-        create(path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    created = os.stat(path, follow_symlinks=False)
-    return created.st_dev, created.st_ino
-
-
-def _one_line(exc: OSError) -> str:
-    return str(exc.strerror or exc).splitlines()[0] if str(exc.strerror or exc) else type(exc).__name__
 
 
 #: Columns of cases.parquet that the comparison and the report read.
@@ -330,19 +223,19 @@ class RunFolder:
         text = json.dumps({"pid": os.getpid(), "host": os.uname().nodename, "command": " ".join(sys.argv)[:300]})
         for _ in range(8):  # each round either creates the lock, refuses, or removes a dead holder's lock
             try:
-                return _create_exclusive(path, text.encode())
+                return create_exclusive(path, text.encode())
             except FileExistsError:
                 pass
             except OSError as exc:
                 raise StoreError(
-                    f"--out {self.root}: cannot write there ({_one_line(exc)}); give a writable folder"
+                    f"--out {self.root}: cannot write there ({one_line(exc)}); give a writable folder"
                 ) from None
             try:
                 before = os.stat(path, follow_symlinks=False)
             except FileNotFoundError:  # released meanwhile: try again
                 continue
             except OSError as exc:
-                raise StoreError(f"{path}: unreadable lock ({_one_line(exc)})") from None
+                raise StoreError(f"{path}: unreadable lock ({one_line(exc)})") from None
             holder = read_json(path) if stat.S_ISREG(before.st_mode) else None
             pid = holder.get("pid") if isinstance(holder, dict) else None
             if not isinstance(pid, int) or isinstance(pid, bool):
@@ -369,7 +262,7 @@ class RunFolder:
         except FileNotFoundError:  # another process took it over first
             return
         except OSError as exc:
-            raise StoreError(f"--out {self.root}: cannot replace the stale lock {path} ({_one_line(exc)})") from None
+            raise StoreError(f"--out {self.root}: cannot replace the stale lock {path} ({one_line(exc)})") from None
         moved = os.stat(aside, follow_symlinks=False)
         if (moved.st_dev, moved.st_ino) != (dead.st_dev, dead.st_ino):  # a live lock taken meanwhile: put it back
             try:
@@ -385,7 +278,7 @@ class RunFolder:
         removed = []
         for folder, subfolders, files in os.walk(self.root):
             for name in files + [d for d in subfolders if os.path.islink(os.path.join(folder, d))]:
-                match = _TEMPORARY.match(name)
+                match = TEMPORARY.match(name)
                 if match and not pid_alive(int(match.group(1))):
                     path = Path(folder) / name
                     try:
@@ -456,7 +349,7 @@ class RunFolder:
             else:
                 path.unlink(missing_ok=True)
         except OSError as exc:
-            raise StoreError(f"cannot remove {path}: {_one_line(exc)}") from None
+            raise StoreError(f"cannot remove {path}: {one_line(exc)}") from None
 
     # -- writing
     def _refuse_links(self, name: Path) -> Path:
@@ -478,7 +371,7 @@ class RunFolder:
         try:
             write_atomic(path, write)
         except OSError as exc:
-            raise StoreError(f"cannot write {path}: {_one_line(exc)}") from None
+            raise StoreError(f"cannot write {path}: {one_line(exc)}") from None
         return path
 
     def write_text(self, name: str | os.PathLike, text: str) -> Path:
@@ -559,7 +452,7 @@ class RunFolder:
         self.write_json(EXPERIMENT_FILE, info)
 
     def write_json(self, name: str, obj: Any) -> None:
-        self.write_text(name, json.dumps(obj, indent=2, default=_json_default, allow_nan=True))
+        self.write_text(name, json.dumps(obj, indent=2, default=json_default, allow_nan=True))
 
     # -- cases
     def case_dir(self, case_id: str) -> Path:
@@ -572,7 +465,7 @@ class RunFolder:
         files: dict[str, Any] = {}
         if frame is not None:
             path = self.write_file(name / TRAJECTORY, lambda tmp: frame.to_parquet(tmp, index=False))
-            files[TRAJECTORY] = {"sha256": _sha256(path), "rows": int(len(frame))}
+            files[TRAJECTORY] = {"sha256": sha256_file(path), "rows": int(len(frame))}
         else:
             (folder / TRAJECTORY).unlink(missing_ok=True)  # a stale trajectory of an earlier attempt
         self.write_json(f"{CASES_FOLDER}/{record['case_id']}/{CASE_RECORD}", {**record, "files": files})
@@ -610,9 +503,9 @@ class RunFolder:
         if not isinstance(expected, dict) or not expected.get("sha256"):
             return f"its {CASE_RECORD} records no sha256 for {TRAJECTORY}"
         try:
-            same = _sha256(path) == expected.get("sha256")
+            same = sha256_file(path) == expected.get("sha256")
         except OSError as exc:
-            return f"its {TRAJECTORY} is unreadable ({_one_line(exc)})"
+            return f"its {TRAJECTORY} is unreadable ({one_line(exc)})"
         return None if same else f"its {TRAJECTORY} does not match the sha256 in its {CASE_RECORD}"
 
     def damaged_cases(self) -> list[tuple[dict[str, Any], str]]:

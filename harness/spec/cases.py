@@ -12,39 +12,19 @@ of :meth:`CaseSpec.to_dict`, which is also what ``case.json`` stores, so a store
 from __future__ import annotations
 
 import functools
-import hashlib
-import json
-import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Mapping
+
+from harness.spec.defaults import SCENARIO_DEFAULTS
+from harness.spec.identity import ID_SCHEME, digest, rounded
+
+__all__ = ["ID_SCHEME", "CaseSpec", "ControllerSpec", "ScenarioSpec", "digest", "rounded"]
 
 if TYPE_CHECKING:
     from controllers import Controller
     from harness.sim.loop import Trajectory
     from harness.verdict.metrics import Tracking
     from plants import Plant
-
-
-def digest(obj: Any) -> str:
-    """16 hex digits of the SHA-256 of ``obj`` as canonical JSON (sorted keys, no spaces)."""
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
-
-
-#: The version of what a case means (how declared values are resolved, how a plant is normalised), hashed into
-#: every id so a change of semantics never reuses an old id. 2: ids hash the declared inputs, never a derived float.
-ID_SCHEME = 2
-
-
-def rounded(obj: Any, decimals: int = 12) -> Any:
-    """``obj`` (JSON-like) with every float rounded to ``decimals`` decimals: for the few derived numbers an id must
-    still hash (a built-in constraint's anchor from forward kinematics, 8e-19 m where the exact answer is 0)."""
-    if isinstance(obj, float):
-        return round(obj, decimals) + 0.0 if math.isfinite(obj) else obj
-    if isinstance(obj, Mapping):
-        return {key: rounded(value, decimals) for key, value in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [rounded(value, decimals) for value in obj]
-    return obj
 
 
 def _tuple(values) -> tuple[float, ...]:
@@ -63,7 +43,7 @@ class ScenarioSpec:
         name: the scenario's name in its experiment file.
         plant: the plant's name (a registered plant, or ``"<stem> (urdf)"`` for a file named by path).
         urdf: the URDF path a scenario named, or None for a registered plant.
-        plant_digest: hash of everything that defines the plant's dynamics (``experiments.plant_digest``).
+        plant_digest: hash of everything that defines the plant's dynamics (``harness.spec.identity.plant_digest``).
         q0, target: (n,) rad, already projected onto the plant's constraints; qd0: (n,) rad/s, () for rest.
         duration, dt, control_dt: s.
         torque_limits: ``"none"``, ``"plant"`` or (n,) N m, applied by the harness.
@@ -76,7 +56,7 @@ class ScenarioSpec:
             :meth:`to_dict`, for the same reason.
         declared_q0, declared_target: the q0 and target the experiment declared, where projecting them onto the
             plant's constraints changed them (else empty): the ids hash these, never the projection's last bits.
-        plant_source: how to rebuild the plant (``harness.spec.experiment.plant_source``): ``{"registered": name}`` or
+        plant_source: how to rebuild the plant (``harness.spec.identity.plant_source``): ``{"registered": name}`` or
             the URDF's absolute path and the options it was loaded with; not part of the ids (a path is not the
             model: ``plant_digest`` is). :meth:`build_plant` rebuilds it and checks the digest.
     """
@@ -90,14 +70,14 @@ class ScenarioSpec:
     duration: float
     dt: float
     control_dt: float
-    torque_limits: str | tuple[float, ...] = "none"
-    noise_std: float = 0.0
-    quantization: float = 0.0
+    torque_limits: str | tuple[float, ...] = SCENARIO_DEFAULTS.torque_limits
+    noise_std: float = SCENARIO_DEFAULTS.noise_std
+    quantization: float = SCENARIO_DEFAULTS.quantization
     engine_settings: Mapping[str, Any] = field(default_factory=dict)
     qd0: tuple[float, ...] = ()
     tracking_error: float | None = None
     tracking_time: float | None = None
-    log_every: int = 1
+    log_every: int = SCENARIO_DEFAULTS.log_every
     declared_q0: tuple[float, ...] = ()
     declared_target: tuple[float, ...] = ()
     plant_source: Mapping[str, Any] = field(default_factory=dict)
@@ -124,7 +104,7 @@ class ScenarioSpec:
         tracking = {k: v for k, v in (("error", self.tracking_error), ("time", self.tracking_time)) if v is not None}
         if tracking:  # at the defaults it is left out, for the same reason
             out["tracking"] = tracking
-        if self.log_every != 1:
+        if self.log_every != SCENARIO_DEFAULTS.log_every:
             out["log_every"] = self.log_every
         declared = {k: list(v) for k, v in (("q0", self.declared_q0), ("target", self.declared_target)) if v}
         if declared:
@@ -145,7 +125,7 @@ class ScenarioSpec:
         that register it); ValueError (one line) if it cannot be, or if it is no longer the model the case ran
         (its URDF or options changed: the digest differs)."""
         import plants
-        from harness.spec.experiment import plant_digest
+        from harness.spec.identity import plant_digest
 
         source = dict(self.plant_source) or {"registered": self.plant}
         if imports:
@@ -169,7 +149,7 @@ class ScenarioSpec:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ScenarioSpec":
-        limits = data.get("torque_limits", "none")
+        limits = data.get("torque_limits", SCENARIO_DEFAULTS.torque_limits)
         tracking = data.get("tracking") or {}
         return cls(
             name=data["name"],
@@ -182,13 +162,13 @@ class ScenarioSpec:
             dt=float(data["dt"]),
             control_dt=float(data["control_dt"]),
             torque_limits="none" if limits is None else (limits if isinstance(limits, str) else _tuple(limits)),
-            noise_std=float(data.get("noise_std", 0.0)),
-            quantization=float(data.get("quantization", 0.0)),
+            noise_std=float(data.get("noise_std", SCENARIO_DEFAULTS.noise_std)),
+            quantization=float(data.get("quantization", SCENARIO_DEFAULTS.quantization)),
             engine_settings=dict(data.get("engine_settings") or {}),
             qd0=_tuple(data.get("qd0") or ()),
             tracking_error=_optional_float(tracking.get("error")),
             tracking_time=_optional_float(tracking.get("time")),
-            log_every=int(data.get("log_every", 1)),
+            log_every=int(data.get("log_every", SCENARIO_DEFAULTS.log_every)),
             declared_q0=_tuple((data.get("declared") or {}).get("q0") or ()),
             declared_target=_tuple((data.get("declared") or {}).get("target") or ()),
             plant_source=dict(data.get("plant_source") or {}),
@@ -330,8 +310,8 @@ class CaseSpec:
 
     def legacy_ids(self, legacy_plant_digest: str) -> tuple[str, str]:
         """(case id, group id) of id scheme 1 (0.1: a hash of the exact resolved spec, and so of the machine's last
-        bits), given the plant digest of that scheme (``experiments.legacy_plant_digest``): how a folder written then
-        names this case (``RunFolder.adopt_legacy_cases``)."""
+        bits), given the plant digest of that scheme (``harness.spec.identity.legacy_plant_digest``): how a folder
+        written then names this case (``RunFolder.adopt_cases``)."""
         group = self._group_dict()
         for key in ("declared", "plant_source"):  # keys scheme 1 did not have
             group["scenario"].pop(key, None)

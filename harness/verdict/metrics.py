@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
+from harness.results.status import WITH_TRAJECTORY, Status
+
 if TYPE_CHECKING:
     from harness.sim.loop import Trajectory
 
@@ -119,7 +121,7 @@ def tracking_metrics(trajectory: "Trajectory", tracking: Tracking | None = None)
     deadline = tracking.deadline(planned)
     settled = tracking_settling_time(t, trajectory.q - trajectory.q_ref, tracking.error) if len(t) else math.nan
     ran_to_the_end = len(t) > 0 and t[-1] - t[0] >= planned * (1 - 1e-9)
-    tracked = trajectory.status == "ok" and ran_to_the_end and settled <= deadline + 1e-12
+    tracked = trajectory.status == Status.OK and ran_to_the_end and settled <= deadline + 1e-12
     return {
         "tracking_settling_time": settled,
         "tracked": 1.0 if tracked else 0.0,
@@ -225,8 +227,8 @@ VERDICT_METRICS = ("iae", "final_error", "peak_torque", "rms_torque", "max_const
 #: Statuses whose trajectories are compared; "unsupported" engines are listed but not judged (the engine cannot
 #: run the case: a capability gap, not a missing result); any other status (error, model_mismatch, missing,
 #: unreadable) means the group cannot be judged on that engine.
-COMPARABLE_STATUSES = ("ok", "diverged")
-EXCLUDED_STATUSES = ("unsupported",)
+COMPARABLE_STATUSES = WITH_TRAJECTORY
+EXCLUDED_STATUSES = (Status.UNSUPPORTED,)
 
 VERDICT_INDEPENDENT = "engine-independent"
 VERDICT_DEPENDENT = "engine-dependent"
@@ -247,9 +249,9 @@ def case_outcome(status: str, tracked: Any) -> str | None:
     from its tracking verdict (``tracked`` 1.0 / 0.0 as :func:`tracking_metrics` gives it, or the labels of
     :func:`tracking_label`). None for a case without a result (error, unsupported, model_mismatch, unreadable,
     missing) or an ok run without a tracking verdict."""
-    if status == "diverged":
+    if status == Status.DIVERGED:
         return OUTCOME_DIVERGED
-    if status != "ok":
+    if status != Status.OK:
         return None
     if isinstance(tracked, str):
         return {TRACKED: OUTCOME_TRACKED, NOT_TRACKING: OUTCOME_NOT_TRACKING}.get(tracked)
@@ -380,7 +382,7 @@ def _judge_group(
     if len(kinds) > 1:
         verdict = False
         reasons.append("status differs: " + ", ".join(f"{e}={statuses[e]}" for e in comparable))
-    elif kinds == {"diverged"}:
+    elif kinds == {Status.DIVERGED}:
         times = {e: getattr(trajectories[e], "status_time", None) for e in comparable}
         known = {e: t for e, t in times.items() if t is not None and math.isfinite(t)}
         if known:
@@ -550,7 +552,7 @@ def expectations(controllers: Sequence[Mapping[str, Any]] | None) -> dict[str, A
 
 
 def unexpected_outcomes(verdict_rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """One line per verdict row (``harness.run.runner.compare_results``) whose ``as_expected`` is False: the group
+    """One line per verdict row (``harness.verdict.compare.compare_results``) whose ``as_expected`` is False: the group
     (scenario/controller, its grid point and the settings that are not the defaults), its outcome and what was
     declared, e.g. ``"fig1/model_free gamma_fraction=0.1 (torque_limits plant): not_tracking, expected tracked"``."""
     import json

@@ -182,8 +182,8 @@ def test_readable_complete_cache_needs_no_write(cache, tmp_path, monkeypatch):
     plant = Plant.from_urdf(_user_urdf(tmp_path))
     folder = plant.prepared.engine_path.parent
     stats = sorted((p.name, os.stat(p).st_mtime_ns) for p in folder.iterdir())
-    monkeypatch.setattr("plants.urdf._write_atomic", _no_write)
-    monkeypatch.setattr("plants.urdf._verified_files", {})  # as in a new process: compare the bytes
+    monkeypatch.setattr("plants.urdf_cache._write_atomic", _no_write)
+    monkeypatch.setattr("plants.urdf_cache._verified_files", {})  # as in a new process: compare the bytes
     assert Plant.from_urdf(plant.urdf, name="again").prepared.engine_path.parent == folder
     assert sorted((p.name, os.stat(p).st_mtime_ns) for p in folder.iterdir()) == stats
 

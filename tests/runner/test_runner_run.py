@@ -13,7 +13,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import harness.run.runner
+import harness.run.experiment
+import harness.run.tasks
 import harness.sim.loop
 from harness.spec.experiment import load
 
@@ -84,8 +85,8 @@ def no_simulation(monkeypatch):
         raise AssertionError("the report must not rerun anything")
 
     monkeypatch.setattr(harness.sim.loop, "simulate", forbidden)
-    monkeypatch.setattr(harness.run.runner, "run_case", forbidden)
-    monkeypatch.setattr(harness.run.runner, "run_experiment", forbidden)
+    monkeypatch.setattr(harness.run.tasks, "run_case", forbidden)
+    monkeypatch.setattr(harness.run.experiment, "run_experiment", forbidden)
 
 
 def test_report_regenerates_from_stored_results(quick_run, tmp_path, cli, no_simulation):

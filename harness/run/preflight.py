@@ -1,0 +1,181 @@
+"""What a run checks and prepares before its cases: the model check of every (plant, engine) pair, the model-free
+gain warnings, the imports every worker needs (``preload``, before workers fork) and the model audit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from harness.results.store import AUDIT_FILE, RunFolder
+from harness.spec.cases import CaseSpec
+from harness.spec.experiment import Experiment
+
+
+def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> dict[tuple[str, str], Any]:
+    """(plant name, engine) -> ModelCheck for every pair the cases use. A pair whose engine cannot even be
+    built for the plant (whatever it raises: an EngineError, Drake's RuntimeError, ...) is left out: its cases
+    run and report their own status (unsupported or error, naming the engine); the other engines go on."""
+    from harness.checks.model_check import check_model
+
+    out = {}
+    for case in cases:
+        plant = plants_by_scenario[case.scenario.name]
+        key = (plant.name, case.engine)
+        if key in out:
+            continue
+        gravity = tuple(case.scenario.engine_settings.get("gravity", (0.0, 0.0, -9.81)))
+        try:
+            out[key] = check_model(plant, case.engine, gravity)
+        except Exception:  # fault isolation: one engine's failure stays its own (its cases say what it was)
+            out[key] = None
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def gamma_warnings(
+    cases: list[CaseSpec], plants_by_scenario: dict[str, Any], controllers: Sequence[dict[str, Any]] | None = None
+) -> list[str]:
+    """One line per distinct model-free case (scenario, controller and grid point) whose gain the linearised closed
+    loop predicts unstable (the run goes ahead: a diverging case is a finding, reported with status 'diverged').
+    Each line starts with the case, e.g. ``"fig1/model_free gamma_fraction=0.1: gamma = ..."``.
+
+    ``controllers``: the experiment's controller tables (``Experiment.controllers``); a case whose ``expect``
+    declares it "not_tracking" or "diverged" gets no warning (it is deliberate, and its verdict row says whether it
+    came out so). Without them every case is checked.
+
+    The prediction is ``controllers.spectral_radius`` of the whole discrete loop (the controller's own gain in any
+    form, kp, kd and estimator, the scenario's control_dt and dt), linearised at the scenario's target: the state
+    the gain's window is computed at (``controllers.gamma_window``). A gain above the upper end of its shape's
+    window "exceeds the stability bound"; one below the stable range is reported as drifting instead. Where the
+    loop cannot be linearised (a nonlinear estimator, a constrained plant) the delay-only check ``ModelFree.load``
+    at the target decides.
+    """
+    import controllers as controllers_pkg
+    from harness.verdict.metrics import OUTCOME_DIVERGED, OUTCOME_NOT_TRACKING, expectations, expected_outcome
+
+    declared = expectations(controllers)
+    seen, out = set(), []
+    for case in cases:
+        params = case.controller.params
+        if "gamma" not in params:
+            continue
+        expect = expected_outcome(
+            declared.get(case.controller.label), case.scenario.name, dict(case.controller.grid_point)
+        )
+        if expect in (OUTCOME_NOT_TRACKING, OUTCOME_DIVERGED):
+            continue
+        key = (
+            case.label,
+            json.dumps(dict(params), sort_keys=True),
+            case.scenario.control_dt,
+            case.scenario.dt,
+            case.scenario.target,
+        )
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            cls = controllers_pkg.CONTROLLERS[case.controller.type]
+        except KeyError:
+            continue
+        if not (isinstance(cls, type) and issubclass(cls, controllers_pkg.ModelFree)):
+            continue  # the bound is about the model-free law; another controller's "gamma" means something else
+        plant = plants_by_scenario[case.scenario.name]
+        line = _gamma_warning(case, plant, params)
+        if line:
+            out.append(line)
+    return sorted(set(out))
+
+
+def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | None:
+    """The warning of one case (None when the loop linearised at the target is stable), named by ``case.label``."""
+    import controllers
+    from controllers._common import jsonable
+
+    s = case.scenario
+    name = case.label
+    gamma = params["gamma"]
+    scalar = np.ndim(gamma) == 0
+    shown = f"{float(gamma):.4g}" if scalar else json.dumps(jsonable(np.asarray(gamma, dtype=float)))
+    bound = controllers.gamma_bound(plant, s.control_dt, s.target)
+    bound_text = f"gamma_bound = {bound:.4g} = 2 / (control_dt lambda_max(M^-1)) at the target"
+    scale = float(gamma) if scalar else 1.0
+    try:
+        loop = controllers.closed_loop(
+            plant,
+            s.control_dt,
+            kp=params.get("kp", 1.0),
+            kd=params.get("kd", 1.0),
+            estimator=params.get("estimator", "finite_difference"),
+            q=s.target,
+            dt=s.dt,
+            shape=None if scalar else gamma,
+        )
+        rho = loop.spectral_radius(scale)
+    except (ValueError, TypeError):  # no linear model: the delay-only check at the target
+        load = controllers.make_controller(case.controller.type, **params).load(plant, s.control_dt, s.target)
+        if load < 1.0:
+            return None
+        return (
+            f"{name}: gamma = {shown} exceeds the stability bound: {load:.3g} x the delay-only bound "
+            f"({bound_text}); expect divergence"
+        )
+    if rho < 1.0:
+        return None
+    rate = -math.log(rho) / s.control_dt
+    try:
+        high = loop.upper()
+    except ValueError:
+        high = None
+    if high is None:
+        return (
+            f"{name}: gamma = {shown} cannot be stable: the closed loop linearised at the target has spectral radius "
+            f"{rho:.6g} >= 1 and no gain of this shape is stable there ({bound_text}); expect drift or "
+            'divergence (controllers.gamma_window; try gamma_shape = "inertia")'
+        )
+    if scale < high:
+        return (
+            f"{name}: gamma = {shown} is below the stable range: the closed loop linearised at the target grows "
+            f"by {-rate:.3g}/s (spectral radius {rho:.6g} per tick); expect drift, not tracking "
+            "(controllers.gamma_window gives the usable range)"
+        )
+    extra = f"; {bound_text}" if scalar else ""
+    upper = f"; the upper end for this gain's shape is {high / scale:.4g} x it"
+    return (
+        f"{name}: gamma = {shown} exceeds the stability bound: the closed loop linearised at the target has "
+        f"spectral radius {rho:.4g} >= 1{upper}{extra}; expect divergence"
+    )
+
+
+def preload(engines: list[str]) -> None:
+    """Import what every case needs before workers are forked, so each worker does not pay for it
+    again (python-control alone takes ~1.8 s to import, about twenty 2-second cases' worth)."""
+    import control  # noqa: F401  (step_info)
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+
+    from harness.engines import get_engine_class
+    from harness.results.provenance import git_revision, package_versions
+
+    for engine in engines:
+        get_engine_class(engine)
+    git_revision()
+    package_versions()
+
+
+def write_audit(out: Path, experiment: Experiment, engines: list[str]) -> None:
+    from harness.checks.audit import audit
+    from harness.engines import EngineError
+
+    rows = []
+    for plant in {p.name: p for p in experiment.plants().values()}.values():
+        for engine in engines:
+            try:
+                rows.append(audit(plant, engine).to_dict())
+            except EngineError as exc:
+                rows.append({"plant": plant.name, "engine": engine, "error": str(exc)})
+    RunFolder(out).write_json(AUDIT_FILE, rows)
