@@ -37,7 +37,7 @@ def _run(plant, engine, ctrl, q_ref, dt=1e-3, duration=5.0, **kw):
 
 def _run_batch(plant, engine, runs, q_ref, dt=1e-3, duration=5.0):
     """Several runs of one plant in one ``harness.simulate_batch`` (each run's trajectory is the one
-    ``harness.simulate`` gives, bit for bit: tests/batch): ``runs`` is a list of (controller, simulate kwargs)."""
+    ``harness.simulate`` gives, bit for bit: tests/sim/batch): ``runs`` is a list of (controller, simulate kwargs)."""
     from harness.sim.batch import BatchCase
 
     cases = [BatchCase(controller, q_ref, **kwargs) for controller, kwargs in runs]

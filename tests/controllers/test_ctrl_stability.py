@@ -1,6 +1,6 @@
 """The linearised discrete closed loop of the model-free controller (controllers.stability) against the engine-free
 reference loop (Pinocchio ABA + semi-implicit Euler, control_dt = dt = 1 ms, controllers.testing.reference_loop).
-The same predictions are confirmed on every engine in tests/runner/test_runner_arms.py."""
+The same predictions are confirmed on every engine in tests/run/test_runner_arms.py."""
 
 from __future__ import annotations
 
@@ -165,7 +165,7 @@ def test_small_gains_are_unstable_on_the_undamped_pendulum(pendulum3):
 
 def test_the_lower_end_is_a_settling_requirement(pendulum3):
     # the lower end is where a step's response stops leaving reduction x step after settling_time; every engine
-    # confirms it in tests/runner/test_runner_arms.py
+    # confirms it in tests/run/test_runner_arms.py
     settling, reduction = 2.0, 0.1
     loop = _loop(pendulum3, "inertia", "finite_difference")
     low, high = loop.window(settling, reduction)

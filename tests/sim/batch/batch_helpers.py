@@ -1,4 +1,4 @@
-"""Helpers of the batched-loop suite (imported by name, as tests/runner does): the comparison of a batched run
+"""Helpers of the batched-loop suite (imported by name, as tests/run does): the comparison of a batched run
 with ``harness.simulate``'s, and controllers without a vectorised form (they must run case by case with the same
 results)."""
 

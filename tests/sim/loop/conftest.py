@@ -33,7 +33,7 @@ LOOP_TOLERANCES = _load_tolerances()
 
 @pytest.fixture(scope="session")
 def ltol():
-    """The closed-loop tolerance table (tests/loop/loop_tolerances.py)."""
+    """The closed-loop tolerance table (tests/sim/loop/loop_tolerances.py)."""
     return LOOP_TOLERANCES
 
 
