@@ -75,7 +75,8 @@ CAP_AUDIT = "audit"  # mass_matrix / bias / forward_dynamics of the engine's own
 CAP_PIN_POINT = "pin_point"  # plants.PinPoint constraints (hook _add_pin_point)
 CAP_COUPLE_JOINTS = "couple_joints"  # plants.CoupleJoints constraints (hook _add_couple_joints)
 CAP_INTEGRATORS = "integrators"  # more than one integrator (see EngineBase.integrators)
-CAPABILITIES = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_INTEGRATORS})
+CAP_JOINT_LIMITS = "joint_limits"  # enforces a plant's kept joint position limits (Plant.limits == "keep")
+CAPABILITIES = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_INTEGRATORS, CAP_JOINT_LIMITS})
 
 #: constraint capability -> (constraint class in plants.constraints, the hook that translates one)
 CONSTRAINT_HOOKS: Mapping[str, tuple[str, str]] = MappingProxyType(
@@ -94,6 +95,7 @@ __all__ = [
     "CAP_AUDIT",
     "CAP_COUPLE_JOINTS",
     "CAP_INTEGRATORS",
+    "CAP_JOINT_LIMITS",
     "CAP_PIN_POINT",
     "CONSTRAINT_HOOKS",
     "MIN_DT",
@@ -274,6 +276,11 @@ class EngineBase(metaclass=_EngineMeta):
             raise UnsupportedFeatureError(
                 f"engine {self.name!r} has no integrator {settings.integrator!r}; "
                 f"it offers {', '.join(self.integrators)}"
+            )
+        if getattr(plant, "limits", "remove") == "keep" and CAP_JOINT_LIMITS not in self.capabilities:
+            raise UnsupportedFeatureError(
+                f"engine {self.name!r} cannot enforce joint position limits (plant {plant.name!r} keeps them); "
+                f"engines that can: those declaring {CAP_JOINT_LIMITS!r}"
             )
         #: every option this engine declares, with the value in use (defaults included)
         self.option_values: Mapping[str, Any] = MappingProxyType(self.resolve_options(settings))

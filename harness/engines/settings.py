@@ -16,6 +16,8 @@ from harness.engines.errors import EngineSettingsError
 #: engine here needs for a stiff plant; at 1e-320 s (a subnormal) 1 / dt overflows to inf and every gain bound
 #: becomes 0 or NaN. 1e-7 s keeps 1 / dt and dt^2 far inside double range and leaves three decades of margin.
 MIN_DT = 1e-7
+#: Values of ``EngineSettings.contact_preset``.
+CONTACT_PRESETS = ("rigid", "default")
 
 
 @dataclass(frozen=True)
@@ -28,6 +30,10 @@ class EngineSettings:
             ``EngineBase.integrators`` (MuJoCo: ``"implicitfast"``, ``"rk4"``).
         gravity: (3,) in m/s^2, world frame.
         max_abs_q, max_abs_qd: divergence thresholds (rad, rad/s): a state beyond them raises PhysicsError.
+        contact_preset: how an engine sets its joint-limit (and contact) constraints: ``"rigid"`` (each engine's
+            stiffest stable setting: MuJoCo solref (2 dt, 1) and solimp 0.9999, PyBullet and DART erp 0.8, Drake
+            SAP's near-rigid regularisation) or ``"default"`` (each engine's own defaults, recorded). Acts only
+            on plants that keep their limits.
         options: engine options as (name, value) pairs, each named ``"<engine>_<what>"`` and declared by that
             engine (``EngineBase.options``). An option of another registered engine is ignored, so one set
             of options can serve every engine of an experiment; any other name is an error.
@@ -38,6 +44,7 @@ class EngineSettings:
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     max_abs_q: float = 1e4
     max_abs_qd: float = 1e4
+    contact_preset: str = "rigid"
     options: tuple[tuple[str, Any], ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
@@ -57,6 +64,10 @@ class EngineSettings:
             value = getattr(self, name)
             if not _is_number(value) or not value > 0:
                 raise EngineSettingsError(f"{name} = {value!r}; the divergence threshold must be a positive number")
+        if self.contact_preset not in CONTACT_PRESETS:
+            raise EngineSettingsError(
+                f"contact_preset = {self.contact_preset!r}; use one of {', '.join(map(repr, CONTACT_PRESETS))}"
+            )
         options = self.options
         if isinstance(options, Mapping):
             options = tuple(sorted(options.items()))
