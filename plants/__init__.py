@@ -20,7 +20,7 @@ from plants.registry import (
     registry,
     unregister,
 )
-from plants.spec import DampingError, Plant, PlantError, check_damping, urdf_torque_limits
+from plants.spec import DampingError, Plant, PlantError, check_damping, check_within_limits, urdf_torque_limits
 from plants.urdf import URDFError
 
 _register_builtins()
@@ -39,6 +39,7 @@ __all__ = [
     "UnknownNameError",
     "UnknownPlantError",
     "check_damping",
+    "check_within_limits",
     "get",
     "names",
     "register",

@@ -7,6 +7,7 @@ import sysconfig
 from dataclasses import dataclass
 from pathlib import Path
 
+from plants.models.generate import LIMIT_PENDULUM_BOUNDS
 from plants.registry import register
 from plants.spec import Plant, PlantError
 
@@ -23,6 +24,16 @@ def pendulum(n: int) -> Plant:
         name=f"pendulum{n}",
         torque_limits=limits,
         description=f"fully actuated planar {n}-link pendulum, 0.5 m links, hanging at q = 0",
+    )
+
+
+def pendulum1_limit() -> Plant:
+    return Plant.from_urdf(
+        MODELS / "pendulum1_limit.urdf",
+        name="pendulum1_limit",
+        limits="keep",
+        description="one-link pendulum, 1 kg at 0.5 m, hanging at q = 0, position limits kept: "
+        "[{:.1f}, {:.1f}] rad".format(*LIMIT_PENDULUM_BOUNDS),
     )
 
 
@@ -232,6 +243,7 @@ def pendulum3_coupled() -> Plant:
 def register_builtins() -> None:
     for n in (1, 2, 3):
         register(lambda n=n: pendulum(n), name=f"pendulum{n}")
+    register(pendulum1_limit, name="pendulum1_limit")
     register(arm4, name="arm4")
     register(panda, name="panda")
     register(fourbar, name="fourbar")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from plants.urdf_limits import unlimited_as_inf
+
 
 class ReferenceDynamics:
     """M(q), C(q, q'), g(q) and friends for one plant, from Pinocchio (``pin``).
@@ -41,6 +43,14 @@ class ReferenceDynamics:
         self.damping = np.asarray(damping, dtype=float)
         self._has_damping = bool(np.any(self.damping))
         self._frame_ids: dict[str, int] = {}
+
+    @property
+    def position_limits(self) -> np.ndarray:
+        """(n, 2) joint position limits (lower, upper) Pinocchio read from the reference URDF, plant order, rad
+        (or m); the normalisation's +-1e6 placeholders (``plants.urdf_limits.UNLIMITED_POSITION``) as -inf / +inf,
+        so this equals ``Plant.position_limits``."""
+        bounds = np.column_stack([self.model.lowerPositionLimit, self.model.upperPositionLimit])
+        return unlimited_as_inf(bounds[self._index])
 
     # -- ordering helpers
     def _to_pin(self, x: np.ndarray) -> np.ndarray:

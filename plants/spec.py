@@ -15,6 +15,7 @@ import numpy as np
 from plants.urdf import (
     DAMPING_POLICIES,
     FRICTION_POLICIES,
+    LIMIT_POLICIES,
     PreparedURDF,
     URDFError,
     _cache_dir,
@@ -74,6 +75,10 @@ class Plant:
             ``plants.urdf.DAMPING_POLICIES``: ``"keep"`` (the default: applied by the harness as
             -damping * q' on every engine and in the reference, see :attr:`damping` and :func:`check_damping`)
             or ``"drop"`` (removed everywhere, listed in ``prepared.changes``). ``from_urdf(damping=...)``.
+        limits: the joint position limits, one of ``plants.urdf.LIMIT_POLICIES``: ``"remove"`` (the default: no
+            engine sees any) or ``"keep"`` (the URDF's revolute and prismatic ``<limit lower upper>`` stay in the
+            engine and reference URDFs; only engines declaring ``CAP_JOINT_LIMITS`` run the plant). See
+            :attr:`position_limits` and ``plants.urdf_limits``.
     """
 
     name: str
@@ -88,6 +93,7 @@ class Plant:
     friction: str = "refuse"
     description: str = ""
     damping_policy: str = "keep"
+    limits: str = "remove"
 
     @classmethod
     def from_urdf(
@@ -105,6 +111,7 @@ class Plant:
         friction: str = "refuse",
         description: str = "",
         damping: str = "keep",
+        limits: str = "remove",
     ) -> "Plant":
         """Read, check and describe a URDF; raise ``URDFError``/``PlantError`` with a one-line reason.
 
@@ -112,7 +119,9 @@ class Plant:
         ``effort`` limits (N m, or N): a joint without one is unlimited (inf), and one written as ``effort="0"``
         is an error naming the joint (many URDFs write 0 for "not given": give the limits as numbers);
         ``friction="drop"`` removes Coulomb friction instead of refusing the URDF; ``damping="drop"`` removes
-        the URDF's viscous damping (``"keep"``, the default, applies it: see :func:`check_damping`).
+        the URDF's viscous damping (``"keep"``, the default, applies it: see :func:`check_damping`);
+        ``limits="keep"`` keeps the URDF's position limits (each revolute and prismatic joint must give finite
+        lower < upper; ``q0`` must lie within them).
         ``locked_joints`` positions must lie within each joint's limits. The URDF is parsed and normalised here,
         so a bad file fails now, not in a worker; files above ``plants.urdf.MAX_URDF_BYTES`` and plants above
         ``plants.urdf.MAX_JOINTS`` moving joints are refused before any engine sees them.
@@ -123,7 +132,8 @@ class Plant:
         locked = _locked_joints(locked_joints or {}, name or model.robot_name)
         _check_friction(friction, name or model.robot_name)
         _check_damping_policy(damping, name or model.robot_name)
-        prepared = _prepare(path, dirs, locked, friction, damping, _mtime(path), _cache_dir())
+        _check_limit_policy(limits, name or model.robot_name)
+        prepared = _prepare(path, dirs, locked, friction, damping, limits, _mtime(path), _cache_dir())
         name = name or model.robot_name
         if joints is None:
             joints = prepared.joints
@@ -154,6 +164,7 @@ class Plant:
             friction=friction,
             description=description,
             damping_policy=damping,
+            limits=limits,
         )
         plant.validate()
         return plant
@@ -196,6 +207,7 @@ class Plant:
             locked_joints=source.get("locked_joints") or {},
             friction=source.get("friction", "refuse"),
             damping=source.get("damping", "keep"),
+            limits=source.get("limits", "remove"),
             description=source.get("description", ""),
         )
 
@@ -209,7 +221,7 @@ class Plant:
     def prepared(self) -> PreparedURDF:
         """The normalised reference and engine URDFs (see ``plants.urdf.prepare``), their cached files checked
         on every access (``PreparedURDF.verified``: rewritten if someone edited them)."""
-        key = (self.urdf, self.package_dirs, self.locked_joints, self.friction, self.damping_policy)
+        key = (self.urdf, self.package_dirs, self.locked_joints, self.friction, self.damping_policy, self.limits)
         return _prepare(*key, _mtime(self.urdf), _cache_dir()).verified()
 
     @property
@@ -218,6 +230,13 @@ class Plant:
         ``damping_policy == "drop"``)."""
         prepared = self.prepared
         return prepared.damping[[prepared.joints.index(j) for j in self.joints]]
+
+    @property
+    def position_limits(self) -> np.ndarray:
+        """(n, 2) joint position limits (lower, upper) in plant order, rad (m for prismatic joints): the URDF's
+        with ``limits == "keep"``, -inf / +inf for a continuous joint and for every joint with ``"remove"``."""
+        prepared = self.prepared
+        return prepared.position_limits[[prepared.joints.index(j) for j in self.joints]]
 
     def reference(self) -> "ReferenceDynamics":
         """The Pinocchio reference dynamics (one instance per process and plant)."""
@@ -244,6 +263,8 @@ class Plant:
         _locked_joints(dict(self.locked_joints), self.name)
         _check_friction(self.friction, self.name)
         _check_damping_policy(self.damping_policy, self.name)
+        _check_limit_policy(self.limits, self.name)
+        check_within_limits(self, self.q0)
         for constraint in self.constraints:
             constraint.check(self)
 
@@ -268,6 +289,7 @@ class Plant:
             "damping_policy": self.damping_policy,
             "damping": self.damping.tolist(),
             "normalisation": list(self.prepared.changes),
+            **_limits_field(self),
         }
 
     def source(self) -> dict[str, Any]:
@@ -277,7 +299,8 @@ class Plant:
         bytes, to tell a stored case's model from an edited file), ``package_dirs`` (absolute paths),
         ``locked_joints`` ({joint: rad or m}), ``friction`` and ``damping`` (the policies), ``torque_limits``
         (``"urdf"`` when they are the URDF's effort limits, else (n,) N m or None), ``joints``, ``q0`` (rad),
-        ``qd0`` (rad/s), ``constraints`` (their ``describe()`` records) and ``description``. Unlike
+        ``qd0`` (rad/s), ``constraints`` (their ``describe()`` records), ``description`` and ``limits`` (only
+        when ``"keep"``, as in :meth:`describe`: a plant at the default reads as it did before the field). Unlike
         :meth:`describe`, nothing here enters a plant's digest: paths and policies name the inputs, the digest
         hashes what they produce.
         """
@@ -300,6 +323,7 @@ class Plant:
             "qd0": list(self.qd0),
             "constraints": [c.describe() for c in self.constraints],
             "description": self.description,
+            **_limits_field(self),
         }
 
 
@@ -444,6 +468,33 @@ def _check_damping_policy(damping: Any, plant: str) -> None:
         )
 
 
+def _check_limit_policy(limits: Any, plant: str) -> None:
+    if limits not in LIMIT_POLICIES:
+        raise PlantError(
+            f"plant {plant!r}: limits={limits!r}; valid values: 'remove' (no engine sees the URDF's position limits, "
+            "the default) or 'keep' (they stay in the model, for engines that enforce joint limits)"
+        )
+
+
+def check_within_limits(plant: Plant, q: Sequence[float], what: str = "q0") -> None:
+    """Raise :class:`PlantError` if a position limit the plant keeps excludes ``q`` (n,) in rad (or m), named
+    ``what`` in the message: a run started there would begin inside a limit. A no-op with ``limits="remove"``."""
+    if plant.limits != "keep":
+        return
+    for joint, value, (lower, upper) in zip(plant.joints, q, plant.position_limits):
+        if not lower <= value <= upper:
+            raise PlantError(
+                f"plant {plant.name!r}: {what}[{joint!r}] = {value:g} lies outside the joint's position limits "
+                f"[{lower:g}, {upper:g}] (limits='keep'); start within them"
+            )
+
+
+def _limits_field(plant: Plant) -> dict[str, str]:
+    """``{"limits": ...}`` when the plant keeps its limits, else nothing: a field added after results were first
+    published, left out at its default so a contact-free plant's records (and digest) stay as they were."""
+    return {} if plant.limits == "remove" else {"limits": plant.limits}
+
+
 def _mtime(path: Path) -> float:
     try:
         return path.stat().st_mtime
@@ -458,11 +509,12 @@ def _prepare(
     locked: tuple[tuple[str, float], ...],
     friction: str,
     damping: str,
+    limits: str,
     mtime: float,
     cache: Path,
 ) -> PreparedURDF:
     # keyed by the user's file's mtime and the cache folder: an edited URDF or a new SIMXVAL_CACHE prepares again
-    return prepare(read_urdf(path, package_dirs), dict(locked), friction, damping)
+    return prepare(read_urdf(path, package_dirs), dict(locked), friction, damping, limits)
 
 
 @functools.lru_cache(maxsize=None)
@@ -483,6 +535,7 @@ __all__ = [
     "PlantError",
     "URDFError",
     "check_damping",
+    "check_within_limits",
     "urdf_sha256",
     "urdf_torque_limits",
 ]

@@ -21,8 +21,10 @@ A URDF goes through three steps before anything simulates it:
    - the *engine* URDF, for MuJoCo, PyBullet and DART: the same, plus every fixed joint merged into its
      parent (composite mass, centre of mass and inertia), so no engine ever sees a massless link or a
      fixed joint (PyBullet and DART would give a link without ``<inertial>`` 1 kg), every moving revolute
-     joint written as ``continuous`` (no engine enforces position limits: they are contact-like events that
-     each engine resolves differently) and every inertia written as a full tensor in an unrotated frame.
+     joint written as ``continuous`` (position limits are contact-like events that each engine resolves
+     differently) and every inertia written as a full tensor in an unrotated frame.
+   - ``limits="keep"`` (:mod:`plants.urdf_limits`) keeps each revolute and prismatic joint's position limits in
+     both copies instead, for the engines that declare they enforce them.
 
 3. Joint damping (``<dynamics damping>``) is not left to the engines (MuJoCo integrates it implicitly,
    PyBullet and DART explicitly): the plant keeps it (``damping="keep"``, the default) and the harness applies
@@ -30,13 +32,15 @@ A URDF goes through three steps before anything simulates it:
    torque; ``damping="drop"`` removes it everywhere instead. Explicit damping c on a joint of effective inertia
    m diverges when c dt / m > 2: ``plants.check_damping(plant, dt)`` refuses such a plant and time step.
 
-The steps live in :mod:`plants.urdf_read` (parsing and checks), :mod:`plants.urdf_prepare` (normalisation) and
-:mod:`plants.urdf_cache` (the cache folder); this module gathers their public names.
+The steps live in :mod:`plants.urdf_read` (parsing and checks), :mod:`plants.urdf_prepare` (normalisation, with
+:mod:`plants.urdf_limits` for position limits) and :mod:`plants.urdf_cache` (the cache folder); this module gathers
+their public names.
 """
 
 from __future__ import annotations
 
 from plants.urdf_cache import _cache_dir
+from plants.urdf_limits import LIMIT_POLICIES
 from plants.urdf_prepare import (
     DAMPING_POLICIES,
     FRICTION_POLICIES,
@@ -70,6 +74,7 @@ from plants.urdf_read import (
 __all__ = [
     "DAMPING_POLICIES",
     "FRICTION_POLICIES",
+    "LIMIT_POLICIES",
     "LOCK_RANGE",
     "MAX_JOINTS",
     "MAX_URDF_BYTES",

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from plants.urdf_cache import _cache_dir, _ensure_file
+from plants.urdf_limits import LIMITED_TYPES, check_limit_policy, kept_bounds, limit_change, position_limits
+from plants.urdf_limits import UNLIMITED_POSITION_TEXT as UNLIMITED
 from plants.urdf_read import (
     MAX_JOINTS,
     MOVING_TYPES,
@@ -48,6 +50,8 @@ class PreparedURDF:
     engine_links: tuple[str, ...]
     root: str
     changes: tuple[str, ...]
+    #: (n, 2) (lower, upper) position limits kept in both URDFs, rad (or m); -inf, +inf where none is kept
+    position_limits: np.ndarray
     #: (reference URDF text, engine URDF text): what the two files must hold
     texts: tuple[str, str] = field(default=("", ""), repr=False, compare=False)
     #: moving joints whose URDF effort limit is written as 0 (``effort`` holds inf for them, as for no limit)
@@ -104,17 +108,24 @@ def _combine(a: Inertial, b: Inertial, b_in_a: np.ndarray) -> Inertial:
     return Inertial(mass, com, shifted(a.mass, a.inertia, a.com) + shifted(b.mass, inertia_b, com_b))
 
 
-def _joint_element(joint: JointInfo, jtype: str, parent: str, origin: np.ndarray, effort: float) -> ET.Element:
+def _joint_element(
+    joint: JointInfo,
+    jtype: str,
+    parent: str,
+    origin: np.ndarray,
+    effort: float,
+    bounds: tuple[float, float] | None = None,
+) -> ET.Element:
+    """A normalised ``<joint>``; ``bounds`` (rad, or m) are the position limits kept, None for the placeholders."""
     elem = ET.Element("joint", name=joint.name, type=jtype)
     ET.SubElement(elem, "origin", xyz=_fmt(origin[:3, 3]), rpy=_fmt(matrix_to_rpy(origin[:3, :3])))
     ET.SubElement(elem, "parent", link=parent)
     ET.SubElement(elem, "child", link=joint.child)
     if jtype != "fixed":
         ET.SubElement(elem, "axis", xyz=_fmt(joint.axis))
-    if jtype in ("revolute", "prismatic"):
-        # Limits far outside any reachable state: Pinocchio needs them for revolute, PyBullet enforces
-        # lower <= upper, and none of them should ever act.
-        ET.SubElement(elem, "limit", lower="-1e6", upper="1e6", effort=repr(effort), velocity="1e6")
+    if jtype in LIMITED_TYPES:
+        lower, upper = (repr(float(b)) for b in bounds) if bounds else ("-" + UNLIMITED, UNLIMITED)
+        ET.SubElement(elem, "limit", lower=lower, upper=upper, effort=repr(effort), velocity="1e6")
     elif jtype == "continuous":
         ET.SubElement(elem, "limit", effort=repr(effort), velocity="1e6")
     return elem
@@ -283,17 +294,19 @@ def prepare(
     locked_joints: dict[str, float] | None = None,
     friction: str = "refuse",
     damping: str = "keep",
+    limits: str = "remove",
 ) -> PreparedURDF:
     """Write the reference and engine URDFs for ``model`` (see the module docstring) and describe them.
 
     ``locked_joints`` maps joint names to the position (rad or m) at which they are welded, within the joint's
     limits (or +-``LOCK_RANGE`` without limits); ``friction`` is one of ``FRICTION_POLICIES``, ``damping`` one
-    of ``DAMPING_POLICIES``.
+    of ``DAMPING_POLICIES``, ``limits`` one of ``plants.urdf_limits.LIMIT_POLICIES``.
     """
     if friction not in FRICTION_POLICIES:
         raise URDFError(f"friction={friction!r}; valid values: {', '.join(map(repr, FRICTION_POLICIES))}")
     if damping not in DAMPING_POLICIES:
         raise URDFError(f"damping={damping!r}; valid values: {', '.join(map(repr, DAMPING_POLICIES))}")
+    check_limit_policy(limits)
     locked = dict(locked_joints or {})
     _check_locks_and_size(model, locked)
     changes: list[str] = []
@@ -304,7 +317,8 @@ def prepare(
     moving = [j for j in joints if j.type in MOVING_TYPES]
     if not moving:
         raise URDFError(f"{model.path}: no moving joints; a plant needs at least one degree of freedom")
-    ref = _reference_robot(model, links, joints)
+    bounds = position_limits(model, moving, limits)
+    ref = _reference_robot(model, links, joints, limits)
     children_of: dict[str, list[JointInfo]] = {}
     for joint in joints:
         children_of.setdefault(joint.parent, []).append(joint)
@@ -321,8 +335,8 @@ def prepare(
         else:
             _check_moving_body(model, joint, merged[joint.child], frame_in_engine)
     _fill_root(model, merged, changes)
-    eng = _engine_robot(model, order, merged, moving, frame_in_engine)
-    changes.extend(_summary_changes(model, moving))
+    eng = _engine_robot(model, order, merged, moving, frame_in_engine, limits)
+    changes.extend(_summary_changes(model, moving, limits))
 
     ref_text, eng_text = _urdf_text(ref), _urdf_text(eng)
     digest = hashlib.sha256((ref_text + eng_text).encode()).hexdigest()[:16]
@@ -337,6 +351,7 @@ def prepare(
         engine_links=tuple(order),
         root=model.root,
         changes=tuple(changes),
+        position_limits=bounds,
         texts=(ref_text, eng_text),
         zero_effort=tuple(j.name for j in moving if j.zero_effort),
     )
@@ -423,8 +438,9 @@ def _refuse_unmodelled(model: URDFModel, joint: JointInfo, friction: str) -> Non
         )
 
 
-def _reference_robot(model: URDFModel, links: dict[str, Inertial], joints: list[JointInfo]) -> ET.Element:
-    """The reference URDF (for Pinocchio): the tree kept, the parts normalised, ``continuous`` as ``revolute``."""
+def _reference_robot(model: URDFModel, links: dict[str, Inertial], joints: list[JointInfo], limits: str) -> ET.Element:
+    """The reference URDF (for Pinocchio): the tree kept, the parts normalised, ``continuous`` as ``revolute``
+    (with the placeholder limits), position limits kept or not by ``limits``."""
     ref = ET.Element("robot", name=model.robot_name)
     for name, inertial in links.items():
         link = ET.SubElement(ref, "link", name=name)
@@ -432,7 +448,8 @@ def _reference_robot(model: URDFModel, links: dict[str, Inertial], joints: list[
             link.append(_inertial_element(inertial))
     for joint in joints:
         jtype = "revolute" if joint.type == "continuous" else joint.type
-        ref.append(_joint_element(joint, jtype, joint.parent, joint.origin, joint.effort or 1e6))
+        bounds = kept_bounds(model, joint, limits)
+        ref.append(_joint_element(joint, jtype, joint.parent, joint.origin, joint.effort or 1e6, bounds))
     return ref
 
 
@@ -520,24 +537,25 @@ def _engine_robot(
     merged: dict[str, Inertial],
     moving: list[JointInfo],
     frame_in_engine: dict[str, tuple[str, np.ndarray]],
+    limits: str,
 ) -> ET.Element:
-    """The engine URDF: one link per engine body (fixed joints merged), every moving revolute ``continuous``."""
+    """The engine URDF: one link per engine body (fixed joints merged); every moving revolute ``continuous``
+    unless ``limits == "keep"`` (then revolute and prismatic joints carry their URDF position limits)."""
     eng = ET.Element("robot", name=model.robot_name)
     for name in order:
         link = ET.SubElement(eng, "link", name=name)
         link.append(_inertial_element(merged[name]))
     for joint in moving:
         host, pose = frame_in_engine[joint.parent]
-        jtype = "continuous" if joint.type in ("revolute", "continuous") else "prismatic"
-        eng.append(_joint_element(joint, jtype, host, pose @ joint.origin, joint.effort or 1e6))
+        bounds = kept_bounds(model, joint, limits)
+        jtype = joint.type if bounds else ("continuous" if joint.type in ("revolute", "continuous") else "prismatic")
+        eng.append(_joint_element(joint, jtype, host, pose @ joint.origin, joint.effort or 1e6, bounds))
     return eng
 
 
-def _summary_changes(model: URDFModel, moving: list[JointInfo]) -> list[str]:
-    """What the normalisation took out for every engine: position limits, damping, meshes."""
-    changes = []
-    if any(j.type == "revolute" for j in moving):
-        changes.append("revolute position limits removed (no engine enforces them alike)")
+def _summary_changes(model: URDFModel, moving: list[JointInfo], limits: str) -> list[str]:
+    """What the normalisation took out (or kept) for every engine: position limits, damping, meshes."""
+    changes = [line] if (line := limit_change(moving, limits)) else []
     if any(j.damping for j in moving):
         changes.append("joint damping taken out of the URDF and applied by the harness as -damping * qd")
     if model.meshes:

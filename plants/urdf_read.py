@@ -107,9 +107,9 @@ def _scalar(elem: ET.Element | None, key: str, default: float | None, what: str,
 
 
 def _position_limit(limit: ET.Element | None, key: str) -> float | None:
-    """``<limit lower|upper>`` as a float, None when absent, not a number or not finite: simxval only reads
-    position limits to check where a joint is locked (no engine enforces them), so it does not refuse a URDF
-    for them."""
+    """``<limit lower|upper>`` as a float, None when absent, not a number or not finite: the URDF is not refused
+    for it here (by default no engine sees position limits: they only bound where a joint may be locked);
+    ``limits="keep"`` refuses such a joint (``plants.urdf_limits.kept_bounds``)."""
     try:
         value = float(limit.get(key)) if limit is not None and limit.get(key) is not None else None
     except ValueError:

@@ -5,8 +5,9 @@ Traps handled here (each measured, see docs/engines.md):
   raising) for a bad file, a relative path or a missing mesh package: turned into EngineError.
 - A link without ``<inertial>`` gets 1 kg: the engine URDF always writes one (``plants.urdf``).
 - ``setPositions`` with a wrong-size vector only logs: sizes are checked here first.
-- URDF limits are not enforced; damping, Coulomb friction and springs are zeroed explicitly; actuators are
-  FORCE type and torques go through ``setForces`` (``setCommands`` would clamp to effort).
+- URDF limits are not enforced (a plant with ``limits == "keep"``: its position limits are, see
+  :meth:`DartEngine._enforce_position_limits`); damping, Coulomb friction and springs are zeroed explicitly;
+  actuators are FORCE type and torques go through ``setForces`` (``setCommands`` would clamp to effort).
 - Forces are cleared by ``world.step()``: they are set before every step. Self-collision is off.
 """
 
@@ -22,6 +23,7 @@ import numpy as np
 from harness.engines.base import (
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
+    CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
     BatchStepper,
     EngineBase,
@@ -31,6 +33,17 @@ from harness.engines.base import (
     UnsupportedFeatureError,
     number,
 )
+
+#: DART's joint-limit constraint (``dart.constraint.JointConstraint``, process-wide statics of the class) per
+#: ``EngineSettings.contact_preset``: error reduction per step (fraction), error allowance (rad), error reduction
+#: velocity cap (rad/s), constraint force mixing. "default" is DART 6.20's own values. The limit is an LCP
+#: constraint on the velocity that keeps q at the limit, so the ERP barely acts: on the one-link pendulum driven
+#: into a 0.5 rad limit ERP 0.01 and 0.8 both stop it within 2e-12 rad of the limit on the step it is reached
+#: (peak penetration 1.7e-12 rad at 1 ms), with no rebound, resting offset <= 1e-14 rad.
+LIMIT_CONSTRAINT = {
+    "rigid": {"erp": 0.8, "error_allowance": 0.0, "max_error_reduction_velocity": 10.0, "cfm": 1e-9},
+    "default": {"erp": 0.01, "error_allowance": 0.0, "max_error_reduction_velocity": 10.0, "cfm": 1e-9},
+}
 
 
 def _load_skeleton(path: Path, package_dirs=()) -> "dart.dynamics.Skeleton":
@@ -51,7 +64,7 @@ class DartEngine(EngineBase):
     """A plant in DART (``dartpy``), stepped with ``World.step``."""
 
     name: ClassVar[str] = "dart"
-    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
+    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS})
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
     # The pin is a BallJointConstraint, a DynamicJointConstraint: its ERP is a process-wide static of that class
     # (default 0.01, which left the pin 0.24 rad off after 3 s, docs/engines.md), NOT of JointConstraint (joint
@@ -103,14 +116,20 @@ class DartEngine(EngineBase):
         self._identity = bool(np.all(self._index == np.arange(self.n)))
         self._set_forces = skel.setForces
         self._physics_step = self.world.step  # the hook below, bound without a Python frame
+        kept_limits = getattr(plant, "limits", "remove") == "keep"
         self.neutralised += [
             f"time step {self.settings.dt} s (DART default 0.001 s)",
             "root joint FIXED (DartLoader default FLOATING)",
-            "joint position limits not enforced, damping 0, Coulomb friction 0, spring stiffness 0",
+            "joint position limits not enforced, damping 0, Coulomb friction 0, spring stiffness 0"
+            if not kept_limits
+            else "damping 0, Coulomb friction 0, spring stiffness 0",
             "FORCE actuators driven by setForces (setCommands would clamp to effort); force limits infinite",
             "self-collision check off",
             "forces re-set before every world.step() (step clears them)",
         ]
+        self._limit_record: dict[str, Any] | None = None
+        if kept_limits:
+            self._enforce_position_limits()
         self._body = {skel.getBodyNode(i).getName(): skel.getBodyNode(i) for i in range(skel.getNumBodyNodes())}
         self._pending_constraints: list = []
         self._constraint_record: list[dict[str, Any]] = []
@@ -119,6 +138,55 @@ class DartEngine(EngineBase):
             # the pin is built at a feasible state projected from q0 (see _add_pin_point): set q0 first
             self.set_state(plant.q0, plant.qd0)
             self._add_constraints()
+
+    def _enforce_position_limits(self) -> None:
+        """Enforce ``plant.position_limits`` ((n, 2) rad or m) with DART's joint-limit constraint at the preset's
+        stabilisation (:data:`LIMIT_CONSTRAINT`); a joint with no finite limit stays unenforced."""
+        preset = self.settings.contact_preset
+        wanted = LIMIT_CONSTRAINT[preset]
+        joint_constraint = dart.constraint.JointConstraint
+        joint_constraint.setErrorReductionParameter(wanted["erp"])
+        joint_constraint.setErrorAllowance(wanted["error_allowance"])
+        joint_constraint.setMaxErrorReductionVelocity(wanted["max_error_reduction_velocity"])
+        joint_constraint.setConstraintForceMixing(wanted["cfm"])
+        applied = {
+            "erp": joint_constraint.getErrorReductionParameter(),
+            "error_allowance": joint_constraint.getErrorAllowance(),
+            "max_error_reduction_velocity": joint_constraint.getMaxErrorReductionVelocity(),
+            "cfm": joint_constraint.getConstraintForceMixing(),
+        }
+        if applied != wanted:
+            raise EngineError(f"engine 'dart': joint-limit stabilisation did not take: asked {wanted}, got {applied}")
+        limits = np.asarray(self.plant.position_limits, dtype=float).reshape(self.n, 2)
+        enforced = []
+        for name, (lower, upper) in zip(self.plant.joints, limits):
+            if not (np.isfinite(lower) or np.isfinite(upper)):
+                continue
+            joint = self.skeleton.getJoint(name)
+            joint.setPositionLowerLimit(0, float(lower))
+            joint.setPositionUpperLimit(0, float(upper))
+            joint.setVelocityLowerLimit(0, -np.inf)  # limit enforcement also enforces the URDF's velocity limit
+            joint.setVelocityUpperLimit(0, np.inf)
+            joint.setLimitEnforcement(True)
+            enforced.append(name)
+        options = self.world.getDeactivationOptions()
+        self._limit_record = {
+            "preset": preset,
+            "joints": enforced,
+            "position_limits": limits.tolist(),
+            "joint_constraint": applied,
+            "deactivation_enabled": bool(options.mEnabled),
+        }
+        self.neutralised += [
+            f"joint position limits enforced on {enforced} (JointConstraint, limit enforcement on), velocity limits "
+            "infinite",
+            f"JointConstraint (joint limits) ERP {applied['erp']} (DART default 0.01), error allowance "
+            f"{applied['error_allowance']} rad (default 0), max error reduction velocity "
+            f"{applied['max_error_reduction_velocity']} rad/s (default 10), CFM {applied['cfm']:g} (default 1e-9): "
+            f"preset {preset!r}, process-wide statics (the last DART engine built sets them)",
+            f"deactivation (sleeping) left {'on' if options.mEnabled else 'off'} (DART default on): measured without "
+            "effect on a fixed-base skeleton, resting at a limit or not",
+        ]
 
     def _add_constraints(self) -> None:
         erp = self.option_values["dart_erp"]
@@ -322,6 +390,8 @@ class DartEngine(EngineBase):
                 "constraints": list(self._constraint_record),
                 "solver": dict(self._constraint_solver),
             }
+        if self._limit_record is not None:
+            record["joint_limits"] = dict(self._limit_record)
         return record
 
     def close(self) -> None:

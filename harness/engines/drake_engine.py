@@ -1,4 +1,5 @@
-"""Drake backend (``pydrake``, ``MultibodyPlant``). The only module that imports ``pydrake``.
+"""Drake backend (``pydrake``, ``MultibodyPlant``). With ``harness.engines.drake_plant`` (its URDF loader,
+``load_plant``, which neutralises the traps below that live in the model), the only module that imports ``pydrake``.
 
 Two modes, chosen by ``EngineSettings.integrator``:
 
@@ -14,7 +15,9 @@ Two modes, chosen by ``EngineSettings.integrator``:
 
 Traps handled here (each measured, see docs/engines.md):
 - URDF joint damping is applied by Drake (a context parameter): set to 0, the harness applies damping.
-- The discrete plant enforces joint position limits (the continuous one does not): set to +-inf.
+- The discrete plant enforces joint position limits (the continuous one does not): set to +-inf, or, for a plant
+  with ``limits == "keep"``, to ``plant.position_limits`` on the discrete SAP plant (the continuous plant and
+  TAMSI are refused for such a plant: see :data:`SAP_LIMIT` and :data:`DISCRETE_APPROXIMATIONS`).
 - A root link not named ``world`` gets a floating joint at ``Finalize``: welded to the world.
 - ``<mimic>`` becomes a coupler constraint: removed (a plant's couplings are ``plants.CoupleJoints``).
 - No SceneGraph is attached: no geometry, no contact (with one, ``.stl`` meshes raise on load).
@@ -33,15 +36,12 @@ Traps handled here (each measured, see docs/engines.md):
 
 from __future__ import annotations
 
-import logging
 import time
-from contextlib import contextmanager
 from importlib.metadata import version as _distribution_version
-from typing import Any, ClassVar, Collection
+from typing import Any, ClassVar
 
 import numpy as np
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import DiscreteContactApproximation, MultibodyPlant
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
@@ -49,6 +49,7 @@ from harness.engines.base import (
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
+    CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
     BatchStepper,
     EngineBase,
@@ -59,6 +60,17 @@ from harness.engines.base import (
     UnsupportedFeatureError,
     number,
 )
+from harness.engines.drake_plant import (  # noqa: F401  (DEFAULT_*, DRAKE_DEFAULTS: re-exported for the tests)
+    DEFAULT_DAMPING,
+    DEFAULT_FLOATING_ROOT,
+    DEFAULT_LIMITS,
+    DEFAULT_MIMIC,
+    DEFAULT_SAMPLED_PORTS,
+    DISCRETE_APPROXIMATIONS,
+    DRAKE_DEFAULTS,
+    SAP_LIMIT,
+    load_plant,
+)
 
 #: simxval integrator name -> Drake integration scheme of the continuous plant (SimulatorConfig)
 CONTINUOUS_SCHEMES = {"rk3": "runge_kutta3", "implicit_euler": "implicit_euler"}
@@ -68,14 +80,6 @@ CONTINUOUS_SCHEMES = {"rk3": "runge_kutta3", "implicit_euler": "implicit_euler"}
 #: averages dt / 25 on pendulum3.
 MIN_STEP_FRACTION = 1e-6
 
-#: Drake's defaults that ``load_plant`` neutralises, by name (``restore`` puts them back, for the tests that
-#: measure what each one does)
-DEFAULT_DAMPING = "damping"  # URDF <dynamics damping> applied by Drake
-DEFAULT_LIMITS = "limits"  # URDF position limits, enforced by the discrete plant
-DEFAULT_FLOATING_ROOT = "floating_root"  # a root link not named 'world' floats
-DEFAULT_MIMIC = "mimic"  # <mimic> parsed into a coupler constraint
-DEFAULT_SAMPLED_PORTS = "sampled_ports"  # a discrete plant samples its output ports (an unrestricted update)
-DRAKE_DEFAULTS = (DEFAULT_DAMPING, DEFAULT_LIMITS, DEFAULT_FLOATING_ROOT, DEFAULT_MIMIC, DEFAULT_SAMPLED_PORTS)
 #: SAP's near-rigid parameter of ball, coupler and weld constraints, hard-coded in Drake (kBeta in
 #: multibody/contact_solvers/sap/sap_{ball,coupler}_constraint.cc); their relaxation time is the time step
 SAP_CONSTRAINT_BETA = 0.1
@@ -90,93 +94,10 @@ def _boolean(value: Any) -> bool:
     return bool(value)
 
 
-@contextmanager
-def _drake_log_collected(messages: list[str]):
-    """Collect what Drake logs (through Python's ``drake`` logger) instead of printing it."""
-    logger = logging.getLogger("drake")
-
-    class _Collect(logging.Handler):
-        def emit(self, record: logging.LogRecord) -> None:
-            messages.append(record.getMessage())
-
-    handler, propagate = _Collect(), logger.propagate
-    logger.addHandler(handler)
-    logger.propagate = False
-    try:
-        yield
-    finally:
-        logger.removeHandler(handler)
-        logger.propagate = propagate
-
-
-def load_plant(
-    path, *, time_step: float, gravity, root: str, restore: Collection[str] = ()
-) -> tuple[MultibodyPlant, list[str], list[str]]:
-    """An unfinalised ``MultibodyPlant`` of the URDF at ``path`` with Drake's hidden defaults neutralised.
-
-    Args:
-        time_step: 0 for the continuous plant, else the discrete plant's period in s (SAP solver, live output
-            ports).
-        gravity: (3,) m/s^2 in the world frame.
-        root: the root link, welded to the world (a link named ``world`` is Drake's world body already).
-        restore: names from :data:`DRAKE_DEFAULTS` to leave as Drake sets them (for tests only).
-
-    Returns ``(plant, neutralised, messages)``: what was changed from Drake's defaults, one line each, and what
-    Drake logged while parsing. No SceneGraph is attached, so no geometry is registered (no contact).
-    """
-    unknown = set(restore) - set(DRAKE_DEFAULTS)
-    if unknown:
-        raise ValueError(f"restore: unknown Drake default(s) {sorted(unknown)}; known: {', '.join(DRAKE_DEFAULTS)}")
-    plant = MultibodyPlant(time_step=float(time_step))
-    messages: list[str] = []
-    neutralised = ["no SceneGraph: no geometry registered, no contact (with one, .stl meshes raise on load)"]
-    try:
-        with _drake_log_collected(messages):
-            models = Parser(plant).AddModels(str(path))
-    except RuntimeError as exc:
-        raise EngineError(f"Drake could not load {path}: {exc}") from None
-    if time_step > 0:
-        plant.set_discrete_contact_approximation(DiscreteContactApproximation.kSap)
-        neutralised += [
-            f"discrete plant, time step {time_step} s (MultibodyPlantConfig default 0.001 s), one step = "
-            "SetDiscreteState(EvalUniquePeriodicDiscreteUpdate): semi-implicit Euler",
-            "discrete contact approximation kSap (Drake default kLagged: the same SAP solver, which differs only for "
-            "contact, of which there is none)",
-        ]
-        if DEFAULT_SAMPLED_PORTS not in restore:
-            plant.SetUseSampledOutputPorts(False)
-            neutralised.append(
-                "output ports live, not sampled (SetUseSampledOutputPorts(False); sampled ports make "
-                "the step an unrestricted update: EvalUniquePeriodicDiscreteUpdate refuses it and "
-                "CalcForcedDiscreteVariableUpdate silently does nothing)"
-            )
-    plant.mutable_gravity_field().set_gravity_vector(np.asarray(gravity, dtype=float))
-    neutralised.append(f"gravity {list(map(float, gravity))} m/s^2 (Drake default [0, 0, -9.81])")
-    if DEFAULT_MIMIC not in restore:
-        parsed = list(plant.GetConstraintIds())
-        for constraint_id in parsed:
-            plant.RemoveConstraint(constraint_id)
-        neutralised.append(
-            f"constraints the parser made from <mimic> removed ({len(parsed)}; couplings are plants.CoupleJoints)"
-        )
-    joints = [plant.get_joint(index) for model in models for index in plant.GetJointIndices(model)]
-    if DEFAULT_DAMPING not in restore:
-        for joint in joints:
-            if joint.num_velocities():
-                joint.set_default_damping_vector(np.zeros(joint.num_velocities()))
-        neutralised.append("joint damping 0 (Drake applies URDF <dynamics damping>; the harness applies the plant's)")
-    if DEFAULT_LIMITS not in restore:
-        for joint in joints:
-            if joint.num_positions():
-                unbounded = np.full(joint.num_positions(), np.inf)
-                joint.set_position_limits(-unbounded, unbounded)
-        neutralised.append("joint position limits +-inf (the discrete plant enforces URDF limits)")
-    if root == "world":
-        neutralised.append("root link 'world' is Drake's world body (its <inertial> is ignored: welded, no effect)")
-    elif DEFAULT_FLOATING_ROOT not in restore:
-        plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(root).body_frame())
-        neutralised.append(f"root link {root!r} welded to the world (Drake default: a floating joint at Finalize)")
-    return plant, neutralised, messages
+def _approximation(value: Any) -> str:
+    if value not in DISCRETE_APPROXIMATIONS:
+        raise ValueError(f"must be one of {', '.join(map(repr, DISCRETE_APPROXIMATIONS))}")
+    return str(value)
 
 
 class DrakeEngine(EngineBase):
@@ -184,7 +105,9 @@ class DrakeEngine(EngineBase):
     Drake's ``Simulator`` (``"rk3"``, ``"implicit_euler"``)."""
 
     name: ClassVar[str] = "drake"
-    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
+    capabilities: ClassVar[frozenset[str]] = frozenset(
+        {CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS}
+    )
     integrators: ClassVar[tuple[str, ...]] = ("euler", *CONTINUOUS_SCHEMES)
     # No constraint option: SAP models the ball and coupler constraints as near-rigid with a regularisation fixed
     # inside Drake (beta = 0.1, relaxation time = the time step; sap_ball_constraint.cc, sap_coupler_constraint.cc).
@@ -201,19 +124,35 @@ class DrakeEngine(EngineBase):
             _boolean,
             "error control of the continuous integrators (false: fixed steps of dt); rk3 and implicit_euler only",
         ),
+        "drake_discrete_approximation": EngineOption(
+            "sap",
+            _approximation,
+            "the discrete plant's contact approximation, 'sap' or 'tamsi' (refused with kept joint limits and "
+            "with constraints); euler only",
+        ),
     }
 
     def __init__(self, plant, settings: EngineSettings | None = None):
         super().__init__(plant, settings)
         s = self.settings
         self.discrete = s.integrator == "euler"
+        self._kept_limits = self._position_limits_to_keep()
         self.mbp, neutralised, self.parser_messages = load_plant(
             plant.prepared.engine_path,
             time_step=s.dt if self.discrete else 0.0,
             gravity=s.gravity,
             root=plant.prepared.root,
+            position_limits=self._kept_limits,
+            approximation=self.option_values["drake_discrete_approximation"],
         )
         self.neutralised += neutralised
+        if self._kept_limits:
+            self.neutralised.append(
+                "joint limits enforced by SAP as near-rigid limit constraints: stiffness "
+                f"{SAP_LIMIT['stiffness']:g}, dissipation time scale dt = {s.dt} s, beta {SAP_LIMIT['near_rigid_beta']}"
+                f", window {SAP_LIMIT['window_factor']:g} |v| dt, all fixed by Drake (contact preset "
+                f"{s.contact_preset!r} changes nothing)"
+            )
         mbp = self.mbp
         self._constraint_record: list[dict[str, Any]] = []
         self._translate_constraints()  # constraints must exist before Finalize
@@ -251,6 +190,30 @@ class DrakeEngine(EngineBase):
             self.neutralised.append(_TORQUE_PORT)
         else:
             self._configure_simulator()
+
+    def _position_limits_to_keep(self) -> dict[str, tuple[float, float]]:
+        """{joint: (lower, upper)} of a plant with ``limits == "keep"`` (joints with a finite bound only; {} for
+        any other plant); UnsupportedFeatureError where this mode would not enforce them."""
+        plant = self.plant
+        if getattr(plant, "limits", "remove") != "keep":
+            return {}
+        if not self.discrete:
+            raise UnsupportedFeatureError(
+                f"engine 'drake' enforces joint position limits only on its discrete SAP plant (integrator 'euler'), "
+                f"not with integrator {self.settings.integrator!r} (plant {plant.name!r} keeps its limits)"
+            )
+        if self.option_values["drake_discrete_approximation"] == "tamsi":
+            raise UnsupportedFeatureError(
+                f"engine 'drake': TAMSI does not hold joint position limits (a pendulum went 0.70 rad past its limit "
+                f"at 1 ms and never settled); plant {plant.name!r} keeps its limits: use drake_discrete_approximation "
+                "'sap'"
+            )
+        limits = np.asarray(plant.position_limits, dtype=float).reshape(self.n, 2)
+        return {
+            name: (float(lower), float(upper))
+            for name, (lower, upper) in zip(plant.joints, limits)
+            if np.isfinite(lower) or np.isfinite(upper)
+        }
 
     # -- the continuous plant's simulator
     def _configure_simulator(self) -> None:
@@ -290,6 +253,11 @@ class DrakeEngine(EngineBase):
             raise UnsupportedFeatureError(
                 f"engine 'drake' enforces constraints only on its discrete SAP plant (integrator 'euler'), not with "
                 f"integrator {self.settings.integrator!r} ({constraint!r})"
+            )
+        if self.option_values["drake_discrete_approximation"] != "sap":
+            raise UnsupportedFeatureError(
+                f"engine 'drake' enforces constraints only with SAP (drake_discrete_approximation 'sap'), not "
+                f"{self.option_values['drake_discrete_approximation']!r} ({constraint!r})"
             )
 
     def _add_pin_point(self, constraint) -> None:
@@ -503,6 +471,14 @@ class DrakeEngine(EngineBase):
         if self.parser_messages:
             native["parser_messages"] = list(self.parser_messages)
         record["native"] = native
+        if self._kept_limits:
+            record["joint_limits"] = {
+                "preset": self.settings.contact_preset,
+                "position_limits": {name: list(bounds) for name, bounds in self._kept_limits.items()},
+                "solver": "SAP",
+                **SAP_LIMIT,
+                "note": "every value fixed by Drake (SapDriver::AddLimitConstraints); the presets do not differ",
+            }
         if self._constraint_record:
             record["constraints"] = {
                 "constraints": list(self._constraint_record),

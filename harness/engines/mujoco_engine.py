@@ -11,6 +11,12 @@ Traps handled here (each measured, see docs/engines.md):
   geometry, but a default contype/conaffinity of 1 would make non-adjacent links collide.
 - The default time step is 2 ms: it is always set from the settings. Armature, damping, frictionloss and
   stiffness are checked to be zero after compilation.
+- Joint position limits (a plant with ``limits == "keep"``): ``jnt_limited`` / ``jnt_range`` are set per joint from
+  ``Plant.position_limits``. MuJoCo's limits are soft: its default solref (0.02, 1) and solimp (0.9, 0.95, ...)
+  let a pendulum driven by 5 N m into a 0.5 rad limit sink 2.4e-2 rad in and rest 3.1e-4 rad past it at 1 ms. The
+  "rigid" preset sets solref (2 dt, 1) (MuJoCo clamps a time constant below 2 dt up to 2 dt) and solimp
+  (0.9999, 0.9999, 0.001, 0.5, 2): peak 1.7e-3 rad, resting offset 3.2e-9 rad at 1 ms; the rebound (0.13 of the
+  impact speed) does not move with either. The "default" preset keeps MuJoCo's own values, recorded.
 
 Batches step on ``mujoco.batch.Batch`` (:class:`MujocoBatchStepper`): one call advances every case's
 mjSTATE_INTEGRATION row, bit-identically to ``mj_step`` on each case's own MjData. Measured on pendulum3 with
@@ -33,6 +39,7 @@ from harness.engines.base import (
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
+    CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
     BatchStepper,
     EngineBase,
@@ -42,6 +49,7 @@ from harness.engines.base import (
     number,
     numbers,
 )
+from plants.urdf import LOCK_RANGE
 
 _INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -75,6 +83,12 @@ def _solimp(value) -> tuple[float, ...]:
     return solimp + (0.001, 0.5, 2.0)[len(solimp) - 2 :]
 
 
+#: The "rigid" preset's joint-limit solimp (d0, dwidth, width, mid, power): impedance 0.9999 at every depth, so the
+#: resting offset is 1e-4 of the default's; its solref is (2 dt, 1), the tightest MuJoCo does not clamp.
+RIGID_LIMIT_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+#: The "rigid" preset's joint-limit solref damping ratio (critical).
+RIGID_LIMIT_DAMPING_RATIO = 1.0
+
 _COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" balanceinertia="false" angle="radian"/></mujoco>'
 
 
@@ -82,7 +96,9 @@ class MujocoEngine(EngineBase):
     """A plant in MuJoCo (``mujoco`` package), stepped with ``mj_step``."""
 
     name: ClassVar[str] = "mujoco"
-    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
+    capabilities: ClassVar[frozenset[str]] = frozenset(
+        {CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS}
+    )
     integrators: ClassVar[tuple[str, ...]] = tuple(_INTEGRATORS)
     # MuJoCo clamps a time constant below 2 dt up to 2 dt, so the tightest usable one is 2 dt (docs/engines.md:
     # the default (0.02, 1) left the connect 0.57 rad off after 3 s)
@@ -119,8 +135,12 @@ class MujocoEngine(EngineBase):
         except ValueError as exc:
             raise EngineError(f"MuJoCo could not load {plant.urdf}: {exc}") from None
         m = self.model
+        self._keeps_limits = getattr(plant, "limits", "remove") == "keep"
+        self._limit_record: list[dict[str, Any]] = []
         if plant.constraints:
             self._configure_constraint_solver()
+        elif self._keeps_limits and self.settings.contact_preset == "rigid":
+            self._configure_solver()
         m.opt.timestep = self.settings.dt
         m.opt.integrator = _INTEGRATORS[self.settings.integrator]
         m.opt.gravity[:] = self.settings.gravity
@@ -136,6 +156,8 @@ class MujocoEngine(EngineBase):
             values = getattr(m, field)
             if np.any(values != 0):
                 raise EngineError(f"MuJoCo model of {plant.name!r} has non-zero {field} {values}; expected zeros")
+        if self._keeps_limits:
+            self._configure_limits()  # after the zero checks: jnt_stiffness etc. stay untouched
         self.data = mujoco.MjData(m)
         qadr, vadr = [], []
         for joint in plant.joints:
@@ -228,15 +250,71 @@ class MujocoEngine(EngineBase):
                 for joint in (constraint.joint_a, constraint.joint_b):
                     if m.qpos0[int(m.joint(joint).qposadr[0])] != 0:
                         raise EngineError(f"MuJoCo joint {joint!r} has qpos0 != 0; the coupling polynomial assumes 0")
-        m.opt.iterations = self.option_values["mujoco_iterations"]
-        m.opt.tolerance = self.option_values["mujoco_tolerance"]
+        self._configure_solver()
         self.neutralised += [
-            f"constraint solver: iterations {m.opt.iterations}, tolerance {m.opt.tolerance:g} (MuJoCo default 100, "
-            f"1e-8)",
             *(
                 f"constraint {c['type']}: {c['mujoco']}, solref {c['solref']}, solimp {c['solimp']} "
                 "(MuJoCo default solref (0.02, 1), solimp (0.9, 0.95, 0.001, 0.5, 2))"
                 for c in self._constraint_record
+            ),
+        ]
+
+    def _configure_solver(self) -> None:
+        """Constraint solver iterations and tolerance from the options (constrained plants, and plants keeping
+        their limits under the "rigid" preset; the others keep MuJoCo's defaults untouched)."""
+        m = self.model
+        m.opt.iterations = self.option_values["mujoco_iterations"]
+        m.opt.tolerance = self.option_values["mujoco_tolerance"]
+        self.neutralised.append(
+            f"constraint solver: iterations {m.opt.iterations}, tolerance {m.opt.tolerance:g} (MuJoCo default 100, "
+            f"1e-8)"
+        )
+
+    def _configure_limits(self) -> None:
+        """Enforce ``plant.position_limits`` ((n, 2) lower, upper in rad or m; +-inf: no limit on that side).
+
+        A joint with both sides infinite gets ``jnt_limited = 0``; one infinite side becomes +-``LOCK_RANGE``
+        (MuJoCo's range is two-sided). Under the "rigid" preset each limited joint gets solref (2 dt, 1) and
+        ``RIGID_LIMIT_SOLIMP``; under "default" MuJoCo's compiled values stay. Every value is recorded.
+        """
+        m = self.model
+        rigid = self.settings.contact_preset == "rigid"
+        limits = np.asarray(self.plant.position_limits, dtype=float).reshape(self.n, 2)
+        for joint, (lower, upper) in zip(self.plant.joints, limits):
+            j = int(m.joint(joint).id)
+            limited = bool(np.isfinite(lower) or np.isfinite(upper))
+            m.jnt_limited[j] = int(limited)
+            if not limited:
+                self._limit_record.append({"joint": joint, "limited": False})
+                continue
+            m.jnt_range[j] = (lower if np.isfinite(lower) else -LOCK_RANGE, upper if np.isfinite(upper) else LOCK_RANGE)
+            if rigid:
+                m.jnt_solref[j] = (2.0 * self.settings.dt, RIGID_LIMIT_DAMPING_RATIO)
+                m.jnt_solimp[j] = RIGID_LIMIT_SOLIMP
+            if m.jnt_margin[j] != 0:
+                raise EngineError(f"MuJoCo joint {joint!r} has margin {m.jnt_margin[j]}; expected 0")
+            self._limit_record.append(
+                {
+                    "joint": joint,
+                    "limited": True,
+                    "range": m.jnt_range[j].tolist(),
+                    "solref": m.jnt_solref[j].tolist(),
+                    "solimp": m.jnt_solimp[j].tolist(),
+                }
+            )
+        source = (
+            "rigid preset: solref (2 dt, 1) (MuJoCo clamps a time constant below 2 dt), solimp 0.9999"
+            if rigid
+            else "default preset: MuJoCo's own solref, solimp"
+        )
+        self.neutralised += [
+            f"joint limits kept ({source})",
+            *(
+                f"joint {r['joint']!r}: jnt_limited 1, jnt_range {r['range']}, jnt_solref {r['solref']}, "
+                f"jnt_solimp {r['solimp']}"
+                if r["limited"]
+                else f"joint {r['joint']!r}: jnt_limited 0 (no position limit)"
+                for r in self._limit_record
             ),
         ]
 
@@ -323,11 +401,14 @@ class MujocoEngine(EngineBase):
         return time.perf_counter() - start
 
     def _forward_dynamics(self, q, qd, tau) -> np.ndarray:
-        if self.plant.constraints:
-            # the audit compares the tree model: equality constraints are switched off for this call only
+        if self.plant.constraints or self._keeps_limits:
+            # the audit compares the tree model: equality constraints and limits are switched off for this call only
             m = self.model
             saved = int(m.opt.disableflags)
-            m.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_EQUALITY)
+            off = int(mujoco.mjtDisableBit.mjDSBL_EQUALITY) if self.plant.constraints else 0
+            if self._keeps_limits:
+                off |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+            m.opt.disableflags = saved | off
             try:
                 self._at(q, qd, tau)
             finally:
@@ -355,6 +436,13 @@ class MujocoEngine(EngineBase):
                 "iterations": int(m.opt.iterations),
                 "tolerance": float(m.opt.tolerance),
                 "solver": mujoco.mjtSolver(m.opt.solver).name,
+            }
+        if self._keeps_limits:
+            record["limits"] = {
+                "contact_preset": self.settings.contact_preset,
+                "joints": list(self._limit_record),
+                "iterations": int(m.opt.iterations),
+                "tolerance": float(m.opt.tolerance),
             }
         return record
 

@@ -8,6 +8,17 @@ Traps handled here (each measured, see docs/engines.md):
 - ``TORQUE_CONTROL`` forces are cleared after every ``stepSimulation``: they are sent before every step.
 - A load failure raises ``pybullet.error``: turned into EngineError naming the file.
 - Each engine owns its own DIRECT physics client, so several engines can live in one process.
+- Joint position limits (a plant with ``limits == "keep"``) are PyBullet's native ones (a multibody joint-limit
+  constraint per joint), set from ``Plant.position_limits`` with ``changeDynamics(jointLowerLimit,
+  jointUpperLimit)`` in a call of their own: passed in the same call as ``maxJointVelocity``, ``linearDamping`` or
+  ``angularDamping`` they are silently dropped (measured on 3.2.7: the pendulum below swings through its limit), as
+  ``lateralFriction`` and ``restitution`` are with ``maxJointVelocity``; lower > upper does not remove a limit.
+  ``getJointInfo`` keeps reporting the URDF's limits, so the values set are recorded here. Under the "rigid"
+  preset the global erp is ``pybullet_global_erp`` (0.8) and the solver options apply; under "default" PyBullet's
+  own (erp 0.2, 50 iterations). Measured on a pendulum driven by 5 N m into a 0.5 rad limit at 1 ms: peak
+  penetration 1.7e-3 rad either way (the last step's travel: erp does not move it), resting offset 0 at erp 0.8
+  and 2.2e-16 (one ulp of 0.5) at 0.2, rebound 0.41 against 0.10 of the impact speed (a band: only erp moves it).
+  Rigid takes the smaller resting offset, and the erp a constrained plant's pin already uses.
 """
 
 from __future__ import annotations
@@ -24,6 +35,7 @@ import numpy as np
 from harness.engines.base import (
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
+    CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
     BatchStepper,
     EngineBase,
@@ -33,6 +45,7 @@ from harness.engines.base import (
     UnsupportedFeatureError,
     number,
 )
+from plants.urdf import LOCK_RANGE
 
 
 @contextmanager
@@ -69,7 +82,7 @@ class PybulletEngine(EngineBase):
     """A plant in PyBullet (Featherstone multibody, ``stepSimulation``)."""
 
     name: ClassVar[str] = "pybullet"
-    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS})
+    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS})
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
     # docs/engines.md: erp 0.8, maxForce 1e6 held the pin to 8.3e-6 m; a constraint's own erp acts on JOINT_GEAR
     # only (changeConstraint(erp=...) has no effect on a multibody point-to-point constraint: measured on PyBullet
@@ -158,9 +171,16 @@ class PybulletEngine(EngineBase):
             ]
             self._constraint_ids: list[int] = []
             self._constraint_record: list[dict[str, Any]] = []
+            self._solver_params: dict[str, Any] = {}
+            self._limit_record: list[dict[str, Any]] = []
+            self._keeps_limits = getattr(plant, "limits", "remove") == "keep"
             if plant.constraints:
                 self._translate_constraints()
                 self._configure_constraint_solver()
+            elif self._keeps_limits and self.settings.contact_preset == "rigid":
+                self._configure_solver()
+            if self._keeps_limits:
+                self._configure_limits()
         except BaseException:
             self.close()
             raise
@@ -241,8 +261,9 @@ class PybulletEngine(EngineBase):
             }
         )
 
-    def _configure_constraint_solver(self) -> None:
-        """Global solver settings, changed only for constrained plants (unconstrained runs keep the defaults)."""
+    def _configure_solver(self) -> None:
+        """Global solver settings from the options, changed only for constrained plants and plants keeping their
+        limits under the "rigid" preset (the others keep PyBullet's defaults)."""
         params = {
             "erp": self.option_values["pybullet_global_erp"],
             "numSolverIterations": self.option_values["pybullet_solver_iterations"],
@@ -250,13 +271,57 @@ class PybulletEngine(EngineBase):
         }
         pybullet.setPhysicsEngineParameter(**params, physicsClientId=self.client)
         self._solver_params = params
-        self.neutralised += [
+        self.neutralised.append(
             f"constraint solver: global erp {params['erp']} (default 0.2), numSolverIterations "
             f"{params['numSolverIterations']} (default 50), solverResidualThreshold "
-            f"{params['solverResidualThreshold']:g} (default 1e-7)",
+            f"{params['solverResidualThreshold']:g} (default 1e-7)"
+        )
+
+    def _configure_constraint_solver(self) -> None:
+        """Global solver settings and the record of every constraint (constrained plants only)."""
+        self._configure_solver()
+        self.neutralised += [
             *(
                 f"constraint {r['type']}: {r['pybullet']}, erp {r['erp']}, maxForce {r['maxForce']:g}"
                 for r in self._constraint_record
+            ),
+        ]
+
+    def _set_joint_limits(self, link: int, lower: float, upper: float) -> None:
+        # a call of its own: with maxJointVelocity or link damping in the same call the limits are silently dropped
+        pybullet.changeDynamics(
+            self.body, link, jointLowerLimit=lower, jointUpperLimit=upper, physicsClientId=self.client
+        )
+
+    def _configure_limits(self) -> None:
+        """Enforce ``plant.position_limits`` ((n, 2) lower, upper in rad or m; +-inf: no limit on that side) with
+        PyBullet's native joint limits; one infinite side becomes +-``LOCK_RANGE``. Every value is recorded."""
+        limits = np.asarray(self.plant.position_limits, dtype=float).reshape(self.n, 2)
+        for joint, link, (lower, upper) in zip(self.plant.joints, self.joint_index, limits):
+            if not (np.isfinite(lower) or np.isfinite(upper)):
+                self._limit_record.append({"joint": joint, "limited": False})
+                continue
+            bounds = (
+                float(lower) if np.isfinite(lower) else -LOCK_RANGE,
+                float(upper) if np.isfinite(upper) else LOCK_RANGE,
+            )
+            self._set_joint_limits(link, *bounds)
+            self._limit_record.append({"joint": joint, "limited": True, "link_index": link, "range": list(bounds)})
+        # getPhysicsEngineParameters does not report erp: the value set is the one recorded
+        erp = self._solver_params.get("erp", "0.2 (PyBullet default)")
+        source = (
+            "rigid preset: pybullet_global_erp and the solver options; resting offset 0 (2.2e-16 rad at erp 0.2)"
+            if self.settings.contact_preset == "rigid"
+            else "default preset: PyBullet's own erp and solver"
+        )
+        self.neutralised += [
+            f"joint limits kept: native joint-limit constraints, global erp {erp} ({source})",
+            *(
+                f"joint {r['joint']!r}: changeDynamics jointLowerLimit {r['range'][0]}, jointUpperLimit "
+                f"{r['range'][1]} (a call of its own: maxJointVelocity in the same call drops them)"
+                if r["limited"]
+                else f"joint {r['joint']!r}: no position limit"
+                for r in self._limit_record
             ),
         ]
 
@@ -335,9 +400,14 @@ class PybulletEngine(EngineBase):
         tau = self._vector(tau, self.n, "tau")
         c = self.client
         saved = pybullet.saveState(physicsClientId=c)
-        # the audit compares the tree model: constraints are relaxed (maxForce 0) for this one step
+        # the audit compares the tree model: constraints are relaxed (maxForce 0) and joint limits widened to
+        # +-LOCK_RANGE for this one step (lower > upper, which the URDF loader reads as "no limit", leaves an
+        # existing limit in force: measured on 3.2.7)
         for uid in self._constraint_ids:
             pybullet.changeConstraint(uid, maxForce=0.0, physicsClientId=c)
+        limited = [r for r in self._limit_record if r["limited"]]
+        for record in limited:
+            self._set_joint_limits(record["link_index"], -LOCK_RANGE, LOCK_RANGE)
         try:
             self._write_state(q, qd)
             self._apply_torque(tau)
@@ -348,6 +418,8 @@ class PybulletEngine(EngineBase):
             pybullet.removeState(saved, physicsClientId=c)
             for uid, record in zip(self._constraint_ids, self._constraint_record):
                 pybullet.changeConstraint(uid, maxForce=record["maxForce"], physicsClientId=c)
+            for record in limited:
+                self._set_joint_limits(record["link_index"], *record["range"])
         return (qd_next - qd) / self.settings.dt
 
     @classmethod
@@ -362,6 +434,12 @@ class PybulletEngine(EngineBase):
         record["native"] = {k: (float(v) if isinstance(v, (int, float)) else str(v)) for k, v in params.items()}
         if self._constraint_record:
             record["constraints"] = {"constraints": list(self._constraint_record), "solver": dict(self._solver_params)}
+        if self._keeps_limits:
+            record["limits"] = {
+                "contact_preset": self.settings.contact_preset,
+                "joints": list(self._limit_record),
+                "solver": dict(self._solver_params) or "PyBullet defaults",
+            }
         return record
 
     def close(self) -> None:

@@ -27,6 +27,7 @@ from html import escape
 from pathlib import Path
 from typing import Any
 
+from harness.report.contact import CONTACT_SECTION, contact_section
 from harness.report.figures import (  # noqa: F401 - re-exported
     FigureOut,
     figure_constraints,
@@ -80,6 +81,7 @@ _SECTIONS = [
         "experiment declared (empty if nothing).",
         "verdicts",
     ),
+    CONTACT_SECTION,
     (
         "Model check",
         "Before any case ran, each engine's own M(q), bias and q'' at 4 random states against Pinocchio "
@@ -152,6 +154,9 @@ def write_report(out_dir: str | Path) -> Path:
     tabs.update(study_tables)
     if study_figure is not None:
         figures.append(study_figure)
+    contact_tables, contact_figures = contact_section(out)  # joint-limit runs only
+    tabs.update(contact_tables)
+    figures += [dataclasses.replace(made, figure=None) for made in contact_figures]
     written = [figure.path for figure in figures]
     for key, frame in tabs.items():
         written.append(folder.write_file(f"{TABLES_FOLDER}/{key}.csv", lambda tmp, f=frame: f.to_csv(tmp, index=False)))

@@ -10,6 +10,7 @@ them, and every other module takes their names from here (or from ``harness.resu
     OUT/cases.parquet                        one row per case
     OUT/comparisons.parquet                  one row per engine pair per group (deviations)
     OUT/verdicts.parquet                     one row per group (engine-independent or not, and why)
+    OUT/contact.parquet                      one row per scenario, engine and quantity of the joint-limit scenarios
     OUT/audit.json                           the model audit of every (plant, engine) pair used
     OUT/model_check.json                     each engine's M, bias and q'' against Pinocchio, before any case ran
     OUT/report.md, report.html, interactive.html, step_response_*.png, deviation_*.png, constraints_*.png,
@@ -33,6 +34,8 @@ TRAJECTORY = "trajectory.parquet"
 CASES_TABLE = "cases.parquet"
 COMPARISONS_TABLE = "comparisons.parquet"
 VERDICTS_TABLE = "verdicts.parquet"
+#: The joint-limit verdicts (harness.verdict.contact), written only for a run with limit scenarios.
+CONTACT_TABLE = "contact.parquet"
 AUDIT_FILE = "audit.json"
 MODEL_CHECK_FILE = "model_check.json"
 REPORT_MD = "report.md"
@@ -41,6 +44,8 @@ INTERACTIVE_FILE = "interactive.html"
 TABLES_FOLDER = "tables"
 #: The report's figures, one of each per scenario ("{}" is the scenario's harness.spec.identity.safe_name).
 FIGURE_FILES = ("step_response_{}.png", "deviation_{}.png", "constraints_{}.png")
+#: The report's contact figure, one per limit scenario (harness.report.contact).
+CONTACT_FIGURE = "contact_{}.png"
 #: A convergence study stored beside the cases (`simxval converge --out OUT/converge`), read by the report.
 CONVERGE_FOLDER = "converge"
 #: The files of a convergence study (``harness.converge.presentation.write_study``), in its folder.
@@ -55,10 +60,11 @@ REPORT_FILES = (
     REPORT_HTML,
     INTERACTIVE_FILE,
     *(name.format("*") for name in FIGURE_FILES),
+    CONTACT_FIGURE.format("*"),
     f"{TABLES_FOLDER}/*.csv",
 )
 #: Every file a run or a report derives from the cases, as glob patterns relative to the folder: the one list of
 #: what ``RunFolder.clear_derived`` removes (so a report or --force never leaves a stale table or figure).
-DERIVED = (CASES_TABLE, COMPARISONS_TABLE, VERDICTS_TABLE, AUDIT_FILE, MODEL_CHECK_FILE, *REPORT_FILES)
+DERIVED = (CASES_TABLE, COMPARISONS_TABLE, VERDICTS_TABLE, CONTACT_TABLE, AUDIT_FILE, MODEL_CHECK_FILE, *REPORT_FILES)
 #: A temporary of write_atomic: ``.<name>.<pid>.tmp`` (group 1 is the writer's pid).
 TEMPORARY = re.compile(r"^\..+\.(\d+)\.tmp$")

@@ -22,6 +22,7 @@ class ScenarioDefaults:
         log_every: control ticks between two logged samples (1: every tick).
         friction: ``"refuse"`` a URDF with Coulomb friction (``"drop"`` removes it).
         damping: ``"keep"`` a URDF's joint damping (``"drop"`` removes it).
+        limits: ``"remove"`` a URDF's joint position limits (``"keep"`` keeps them for engines that enforce them).
     """
 
     duration: float = 5.0
@@ -32,6 +33,7 @@ class ScenarioDefaults:
     log_every: int = 1
     friction: str = "refuse"
     damping: str = "keep"
+    limits: str = "remove"
 
 
 SCENARIO_DEFAULTS = ScenarioDefaults()

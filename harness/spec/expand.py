@@ -185,6 +185,7 @@ def _scenario_fields(scenario: Mapping[str, Any], plant, where: str) -> dict[str
         q0, target = _feasible(plant, q0, target, where)
     try:
         plants.check_damping(plant, dt, q0)
+        plants.check_within_limits(plant, q0)
     except plants.PlantError as exc:
         raise ExperimentError(f"{where}: {exc}") from None
     return dict(
@@ -320,6 +321,7 @@ def scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
             "locked_joints": dict(scenario.get("locked_joints", {})),
             "friction": scenario.get("friction", SCENARIO_DEFAULTS.friction),
             "damping": scenario.get("damping", SCENARIO_DEFAULTS.damping),
+            "limits": scenario.get("limits", SCENARIO_DEFAULTS.limits),
         }
         for folder in options["package_dirs"]:
             if not folder.is_dir():

@@ -182,6 +182,15 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             example='"drop"',
         ),
         Key(
+            "limits",
+            (str,),
+            '"remove" (no engine sees the urdf\'s joint position limits) or "keep" (each revolute and prismatic '
+            "joint keeps its <limit lower upper>, in the reference model too; only engines declaring joint_limits "
+            "run the scenario, and q0 must lie within the limits). Only with urdf.",
+            default=toml_literal(SCENARIO_DEFAULTS.limits),
+            example='"keep"',
+        ),
+        Key(
             "q0",
             (list,),
             "Initial joint positions (projected onto the constraints if any).",
@@ -359,7 +368,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
 #: The tables of the file (``[[...]]`` for scenario and controller).
 TABLES = ("experiment", "tolerances", "scenario", "controller")
 #: Scenario keys that only a urdf scenario may give (Plant.from_urdf options).
-URDF_KEYS = ("package_dirs", "locked_joints", "friction", "damping")
+URDF_KEYS = ("package_dirs", "locked_joints", "friction", "damping", "limits")
 #: Named gain shapes of ``gamma_shape``.
 GAMMA_SHAPES = ("scalar", "inertia")
 #: Largest seed (numpy accepts any integer; the cases table stores int64).

@@ -143,7 +143,10 @@ def _check_time_steps(scenario: Mapping[str, Any], where: str) -> None:
 
 
 def _check_urdf_options(scenario: Mapping[str, Any], where: str) -> None:
-    """plant or urdf (not both), and the urdf's options (only with a urdf): package_dirs, locked_joints, friction."""
+    """plant or urdf (not both), and the urdf's options (only with a urdf): package_dirs, locked_joints, friction,
+    limits."""
+    from plants.urdf_limits import LIMIT_POLICIES
+
     if "plant" in scenario and "urdf" in scenario:
         raise ExperimentError(
             f"{where} names both plant = {scenario['plant']!r} and urdf = {scenario['urdf']!r}; give one"
@@ -164,6 +167,8 @@ def _check_urdf_options(scenario: Mapping[str, Any], where: str) -> None:
             )
     if scenario.get("friction", SCENARIO_DEFAULTS.friction) not in ("refuse", "drop"):
         raise ExperimentError(f'{where}.friction = {scenario["friction"]!r}; use "refuse" (the default) or "drop"')
+    if scenario.get("limits", SCENARIO_DEFAULTS.limits) not in LIMIT_POLICIES:
+        raise ExperimentError(f'{where}.limits = {scenario["limits"]!r}; use "remove" (the default) or "keep"')
 
 
 def _check_registered_plant(scenario: Mapping[str, Any], where: str) -> None:

@@ -15,6 +15,7 @@ import numpy as np
 
 from harness.results.status import WITH_TRAJECTORY, Status
 from harness.results.store import CASES_TABLE, COMPARISONS_TABLE, VERDICTS_TABLE, RunFolder, StoreError
+from harness.verdict.contact import write_contact_table
 
 
 @dataclass
@@ -29,7 +30,9 @@ class StoredRun:
 
 
 def compare_results(out: str | Path) -> list[dict[str, Any]]:
-    """Cross-validate every group of stored cases; writes comparisons.parquet and verdicts.parquet.
+    """Cross-validate every group of stored cases; writes comparisons.parquet, verdicts.parquet and, for a run
+    with joint-limit scenarios, contact.parquet (``harness.verdict.contact``), so ``simxval run`` and ``simxval
+    report`` derive the same verdicts.
 
     A case whose trajectory is missing, altered or unreadable takes part with status ``"unreadable"``, so its
     group's verdict is "unknown" (never a disagreement made of NaN). Each verdict row also says how many time
@@ -112,4 +115,5 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
         verdicts["samples"] = verdicts["samples"].astype("int64")
     folder.write_table(COMPARISONS_TABLE, pd.DataFrame(pair_rows))
     folder.write_table(VERDICTS_TABLE, verdicts)
+    write_contact_table(out)  # the joint-limit verdicts (contact.parquet); nothing for a run without limit scenarios
     return verdict_rows
