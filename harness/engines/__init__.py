@@ -13,8 +13,10 @@ from typing import Any, Mapping
 
 from harness.engines.base import (
     CAP_AUDIT,
+    CAP_CONTACT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
+    CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
     CAPABILITIES,
     MIN_DT,
@@ -81,8 +83,10 @@ __all__ = [
     "BuiltinEngine",
     "CAPABILITIES",
     "CAP_AUDIT",
+    "CAP_CONTACT",
     "CAP_COUPLE_JOINTS",
     "CAP_INTEGRATORS",
+    "CAP_JOINT_LIMITS",
     "CAP_PIN_POINT",
     "ENGINES",
     "MIN_DT",

@@ -76,7 +76,8 @@ CAP_PIN_POINT = "pin_point"  # plants.PinPoint constraints (hook _add_pin_point)
 CAP_COUPLE_JOINTS = "couple_joints"  # plants.CoupleJoints constraints (hook _add_couple_joints)
 CAP_INTEGRATORS = "integrators"  # more than one integrator (see EngineBase.integrators)
 CAP_JOINT_LIMITS = "joint_limits"  # enforces a plant's kept joint position limits (Plant.limits == "keep")
-CAPABILITIES = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_INTEGRATORS, CAP_JOINT_LIMITS})
+CAP_CONTACT = "contact"  # builds a plant's environment and its primitive collision shapes (Plant.environment)
+CAPABILITIES = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_INTEGRATORS, CAP_JOINT_LIMITS, CAP_CONTACT})
 
 #: constraint capability -> (constraint class in plants.constraints, the hook that translates one)
 CONSTRAINT_HOOKS: Mapping[str, tuple[str, str]] = MappingProxyType(
@@ -96,6 +97,7 @@ __all__ = [
     "CAP_COUPLE_JOINTS",
     "CAP_INTEGRATORS",
     "CAP_JOINT_LIMITS",
+    "CAP_CONTACT",
     "CAP_PIN_POINT",
     "CONSTRAINT_HOOKS",
     "MIN_DT",
@@ -281,6 +283,12 @@ class EngineBase(metaclass=_EngineMeta):
             raise UnsupportedFeatureError(
                 f"engine {self.name!r} cannot enforce joint position limits (plant {plant.name!r} keeps them); "
                 f"engines that can: those declaring {CAP_JOINT_LIMITS!r}"
+            )
+        environment = getattr(plant, "environment", None)
+        if environment is not None and not environment.empty and CAP_CONTACT not in self.capabilities:
+            raise UnsupportedFeatureError(
+                f"engine {self.name!r} cannot simulate contact (plant {plant.name!r} has an environment); "
+                f"engines that can: those declaring {CAP_CONTACT!r}"
             )
         #: every option this engine declares, with the value in use (defaults included)
         self.option_values: Mapping[str, Any] = MappingProxyType(self.resolve_options(settings))
