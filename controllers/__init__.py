@@ -2,7 +2,7 @@
 
 >>> import controllers
 >>> controllers.controller_names()
-['computed_torque', 'constrained_model_free', 'model_free', 'pd', 'zero_torque']
+['computed_torque', 'constrained_model_free', 'contact_press', 'model_free', 'pd', 'zero_torque']
 >>> c = controllers.make_controller("model_free", gamma=10.0, kp=25.0, kd=10.0)
 >>> c.describe()["estimator"]
 {'name': 'finite_difference'}
@@ -154,8 +154,9 @@ def make_controller(spec: str | Mapping[str, Any], **params: Any) -> Controller:
 
 
 from controllers.constrained_model_free import ConstrainedModelFree  # noqa: E402  (section V, eq. 58 / 66)
+from controllers.contact_press import ContactPress  # noqa: E402  (issue 21: press and stick/slip ramp)
 from controllers.zero_torque import ZeroTorque  # noqa: E402
 
-__all__ += ["ConstrainedModelFree", "ZeroTorque"]
-for _cls in (ComputedTorque, ModelFree, PD, ConstrainedModelFree, ZeroTorque):
+__all__ += ["ConstrainedModelFree", "ContactPress", "ZeroTorque"]
+for _cls in (ComputedTorque, ModelFree, PD, ConstrainedModelFree, ContactPress, ZeroTorque):
     _REGISTRY.register(_cls.name, _cls, builtin=True)

@@ -9,6 +9,7 @@ True
 
 from plants.builtin import register_builtins as _register_builtins
 from plants.constraints import ConstraintError, CoupleJoints, PinPoint
+from plants.damping import check_damping
 from plants.registry import (
     PLANTS,
     Registry,
@@ -20,7 +21,7 @@ from plants.registry import (
     registry,
     unregister,
 )
-from plants.spec import DampingError, Plant, PlantError, check_damping, check_within_limits, urdf_torque_limits
+from plants.spec import DampingError, Plant, PlantError, check_within_limits, urdf_torque_limits
 from plants.urdf import URDFError
 
 _register_builtins()

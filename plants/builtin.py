@@ -7,7 +7,14 @@ import sysconfig
 from dataclasses import dataclass
 from pathlib import Path
 
-from plants.models.generate import LIMIT_PENDULUM_BOUNDS
+from plants.environment import Box, Environment
+from plants.models.generate import (
+    ARM2_Q0,
+    ARM2_TABLE_SIZE,
+    BALL_DROP_HEIGHT,
+    LIMIT_PENDULUM_BOUNDS,
+    SPHERE_RADIUS,
+)
 from plants.registry import register
 from plants.spec import Plant, PlantError
 
@@ -34,6 +41,38 @@ def pendulum1_limit() -> Plant:
         limits="keep",
         description="one-link pendulum, 1 kg at 0.5 m, hanging at q = 0, position limits kept: "
         "[{:.1f}, {:.1f}] rad".format(*LIMIT_PENDULUM_BOUNDS),
+    )
+
+
+#: The Coulomb coefficient of every contact pair of the built-in contact plants.
+CONTACT_FRICTION = 0.5
+
+
+def ball_drop() -> Plant:
+    return Plant.from_urdf(
+        MODELS / "ball_drop.urdf",
+        name="ball_drop",
+        q0=(BALL_DROP_HEIGHT,),
+        collision="primitives",
+        environment=Environment(ground=True, friction=CONTACT_FRICTION),
+        description=f"1 kg sphere of radius {SPHERE_RADIUS} m on a vertical prismatic joint over the ground, "
+        f"q = height of its centre, dropped from {BALL_DROP_HEIGHT} m",
+    )
+
+
+#: The box ``arm2_press`` presses on: under the base, its top face z = 0 where the tip sphere rests at q0.
+ARM2_TABLE = Box("table", position=(0.0, 0.0, -ARM2_TABLE_SIZE[2] / 2), size=ARM2_TABLE_SIZE)
+
+
+def arm2_press() -> Plant:
+    return Plant.from_urdf(
+        MODELS / "arm2.urdf",
+        name="arm2_press",
+        q0=ARM2_Q0,
+        collision="primitives",
+        environment=Environment(boxes=(ARM2_TABLE,), friction=CONTACT_FRICTION),
+        description=f"planar 2-link arm, 0.5 m links, its {SPHERE_RADIUS} m tip sphere resting on a box's top face "
+        f"at q0 = {ARM2_Q0} rad, mu = {CONTACT_FRICTION}",
     )
 
 
@@ -244,6 +283,8 @@ def register_builtins() -> None:
     for n in (1, 2, 3):
         register(lambda n=n: pendulum(n), name=f"pendulum{n}")
     register(pendulum1_limit, name="pendulum1_limit")
+    register(ball_drop, name="ball_drop")
+    register(arm2_press, name="arm2_press")
     register(arm4, name="arm4")
     register(panda, name="panda")
     register(fourbar, name="fourbar")

@@ -112,6 +112,8 @@ class Environment:
                 f"environment: unknown key(s) {', '.join(unknown)}; valid: ground, boxes, friction, restitution"
             )
         boxes: Sequence[Any] = data.get("boxes") or ()
+        if not isinstance(boxes, (list, tuple)):
+            raise SceneError(f"environment.boxes = {boxes!r}; give an array of {{ name, position, size }} tables")
         built = []
         for i, box in enumerate(boxes):
             if not isinstance(box, Mapping) or set(box) - {"name", "position", "size"}:

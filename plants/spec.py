@@ -1,4 +1,4 @@
-"""The plant specification: a URDF, its actuated joints, limits, initial state and constraints."""
+"""The plant specification: a URDF, its actuated joints, limits, initial state, constraints and what it can touch."""
 
 from __future__ import annotations
 
@@ -8,11 +8,13 @@ import math
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from plants.environment import Environment
 from plants.urdf import (
+    COLLISION_POLICIES,
     DAMPING_POLICIES,
     FRICTION_POLICIES,
     LIMIT_POLICIES,
@@ -22,6 +24,7 @@ from plants.urdf import (
     prepare,
     read_urdf,
 )
+from plants.urdf_collision import sphere_records
 from plants.validate import joint_vector
 
 if TYPE_CHECKING:
@@ -79,6 +82,12 @@ class Plant:
             engine sees any) or ``"keep"`` (the URDF's revolute and prismatic ``<limit lower upper>`` stay in the
             engine and reference URDFs; only engines declaring ``CAP_JOINT_LIMITS`` run the plant). See
             :attr:`position_limits` and ``plants.urdf_limits``.
+        collision: the URDF's collision shapes, one of ``plants.urdf.COLLISION_POLICIES``: ``"none"`` (the default:
+            dropped, the plant is contact-free) or ``"primitives"`` (its sphere, box and cylinder shapes stay in the
+            engine URDF; a collision mesh is refused). See :attr:`collision_spheres` and ``plants.urdf_collision``.
+        environment: what the collision shapes can touch (``plants.environment.Environment``: a ground plane,
+            fixed boxes, the friction of every pair); empty by default. A non-empty environment needs
+            ``collision="primitives"`` and at least one kept shape; a mapping is read by ``Environment.from_dict``.
     """
 
     name: str
@@ -94,6 +103,19 @@ class Plant:
     description: str = ""
     damping_policy: str = "keep"
     limits: str = "remove"
+    collision: str = "none"
+    environment: Environment = Environment()
+
+    def __post_init__(self) -> None:
+        environment = self.environment
+        if isinstance(environment, Mapping) or environment is None:
+            environment = Environment.from_dict(environment)
+        if not isinstance(environment, Environment):
+            raise PlantError(
+                f"plant {self.name!r}: environment = {environment!r}; give a plants.environment.Environment"
+            )
+        # an empty environment is the default whatever its contact parameters: nothing to touch, nothing to record
+        object.__setattr__(self, "environment", Environment() if environment.empty else environment)
 
     @classmethod
     def from_urdf(
@@ -112,6 +134,8 @@ class Plant:
         description: str = "",
         damping: str = "keep",
         limits: str = "remove",
+        collision: str = "none",
+        environment: Environment | Mapping[str, Any] | None = None,
     ) -> "Plant":
         """Read, check and describe a URDF; raise ``URDFError``/``PlantError`` with a one-line reason.
 
@@ -121,7 +145,9 @@ class Plant:
         ``friction="drop"`` removes Coulomb friction instead of refusing the URDF; ``damping="drop"`` removes
         the URDF's viscous damping (``"keep"``, the default, applies it: see :func:`check_damping`);
         ``limits="keep"`` keeps the URDF's position limits (each revolute and prismatic joint must give finite
-        lower < upper; ``q0`` must lie within them).
+        lower < upper; ``q0`` must lie within them); ``collision="primitives"`` keeps the URDF's sphere, box and
+        cylinder collision shapes for the engines (a collision mesh is a URDFError naming its link) and
+        ``environment`` (an ``Environment`` or its ``describe()`` table) is what they can touch.
         ``locked_joints`` positions must lie within each joint's limits. The URDF is parsed and normalised here,
         so a bad file fails now, not in a worker; files above ``plants.urdf.MAX_URDF_BYTES`` and plants above
         ``plants.urdf.MAX_JOINTS`` moving joints are refused before any engine sees them.
@@ -133,7 +159,8 @@ class Plant:
         _check_friction(friction, name or model.robot_name)
         _check_damping_policy(damping, name or model.robot_name)
         _check_limit_policy(limits, name or model.robot_name)
-        prepared = _prepare(path, dirs, locked, friction, damping, limits, _mtime(path), _cache_dir())
+        _check_collision_policy(collision, name or model.robot_name)
+        prepared = _prepare(path, dirs, locked, friction, damping, limits, collision, _mtime(path), _cache_dir())
         name = name or model.robot_name
         if joints is None:
             joints = prepared.joints
@@ -165,6 +192,8 @@ class Plant:
             description=description,
             damping_policy=damping,
             limits=limits,
+            collision=collision,
+            environment=Environment.from_dict(environment) if isinstance(environment, Mapping) else environment,
         )
         plant.validate()
         return plant
@@ -208,6 +237,8 @@ class Plant:
             friction=source.get("friction", "refuse"),
             damping=source.get("damping", "keep"),
             limits=source.get("limits", "remove"),
+            collision=source.get("collision", "none"),
+            environment=source.get("environment"),
             description=source.get("description", ""),
         )
 
@@ -221,7 +252,15 @@ class Plant:
     def prepared(self) -> PreparedURDF:
         """The normalised reference and engine URDFs (see ``plants.urdf.prepare``), their cached files checked
         on every access (``PreparedURDF.verified``: rewritten if someone edited them)."""
-        key = (self.urdf, self.package_dirs, self.locked_joints, self.friction, self.damping_policy, self.limits)
+        key = (
+            self.urdf,
+            self.package_dirs,
+            self.locked_joints,
+            self.friction,
+            self.damping_policy,
+            self.limits,
+            self.collision,
+        )
         return _prepare(*key, _mtime(self.urdf), _cache_dir()).verified()
 
     @property
@@ -237,6 +276,13 @@ class Plant:
         with ``limits == "keep"``, -inf / +inf for a continuous joint and for every joint with ``"remove"``."""
         prepared = self.prepared
         return prepared.position_limits[[prepared.joints.index(j) for j in self.joints]]
+
+    @property
+    def collision_spheres(self) -> tuple[tuple[str, tuple[float, float, float], float], ...]:
+        """(link, centre (3,) m in the link frame, radius m) of each sphere collision shape the engines keep
+        (``collision == "primitives"``; empty otherwise). The links are those of the user's URDF, so frames of
+        the reference model: the centre in the world is ``reference().frame_placement(link, q)`` applied to it."""
+        return sphere_records(self.prepared.collision_shapes)
 
     def reference(self) -> "ReferenceDynamics":
         """The Pinocchio reference dynamics (one instance per process and plant)."""
@@ -264,6 +310,8 @@ class Plant:
         _check_friction(self.friction, self.name)
         _check_damping_policy(self.damping_policy, self.name)
         _check_limit_policy(self.limits, self.name)
+        _check_collision_policy(self.collision, self.name)
+        _check_environment(self)
         check_within_limits(self, self.q0)
         for constraint in self.constraints:
             constraint.check(self)
@@ -290,6 +338,7 @@ class Plant:
             "damping": self.damping.tolist(),
             "normalisation": list(self.prepared.changes),
             **_limits_field(self),
+            **_contact_fields(self),
         }
 
     def source(self) -> dict[str, Any]:
@@ -299,8 +348,9 @@ class Plant:
         bytes, to tell a stored case's model from an edited file), ``package_dirs`` (absolute paths),
         ``locked_joints`` ({joint: rad or m}), ``friction`` and ``damping`` (the policies), ``torque_limits``
         (``"urdf"`` when they are the URDF's effort limits, else (n,) N m or None), ``joints``, ``q0`` (rad),
-        ``qd0`` (rad/s), ``constraints`` (their ``describe()`` records), ``description`` and ``limits`` (only
-        when ``"keep"``, as in :meth:`describe`: a plant at the default reads as it did before the field). Unlike
+        ``qd0`` (rad/s), ``constraints`` (their ``describe()`` records), ``description``, ``limits`` (only
+        when ``"keep"``, as in :meth:`describe`: a plant at the default reads as it did before the field),
+        ``collision`` (only when ``"primitives"``) and ``environment`` (its ``describe()``, only when not empty). Unlike
         :meth:`describe`, nothing here enters a plant's digest: paths and policies name the inputs, the digest
         hashes what they produce.
         """
@@ -324,6 +374,7 @@ class Plant:
             "constraints": [c.describe() for c in self.constraints],
             "description": self.description,
             **_limits_field(self),
+            **_contact_fields(self),
         }
 
 
@@ -369,69 +420,6 @@ def urdf_torque_limits(plant: Plant) -> tuple[float, ...]:
             + "; give the limits as numbers (N m)"
         )
     return tuple(float(v) for v in limits)
-
-
-#: The largest stable c dt / m of explicit (semi-implicit Euler) damping: q'+ = (1 - c dt / m) q'.
-DAMPING_STABILITY_LIMIT = 2.0
-
-
-def check_damping(plant: Plant, dt: float, q=None) -> None:
-    """Raise :class:`DampingError` if the plant's explicit joint damping diverges at physics time step ``dt``.
-
-    The harness applies tau = -c q' before every physics step of ``dt`` seconds, so over one step a damped
-    joint alone follows q'+ = (1 - c dt / m) q', which grows without bound when c dt / m > 2
-    (``DAMPING_STABILITY_LIMIT``). ``m`` (kg m^2, or kg for a prismatic joint) is the joint's effective inertia
-    from the reference model, 1 / (M^-1)_ii at ``q`` (default ``plant.q0``): the inertia the joint sees with
-    every other joint free, the smallest one it can see, so the test is the strictest single-joint one. Each
-    joint's c (M^-1)_ii is at most the largest eigenvalue of M^-1 C, the exact rate of the coupled system, so
-    the coupled damping is checked too (``dt * lambda_max(M^-1 C) > 2``), naming the joint that dominates the
-    unstable mode. Effective inertias change with q: at another pose the bound is another number.
-
-    Args:
-        plant: the plant; its ``damping`` (n,) N m s/rad (zeros with ``damping="drop"``: nothing to check).
-        dt: the physics time step in s (> 0).
-        q: the configuration (n,) in rad at which M(q) is taken; default ``plant.q0``.
-    """
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise PlantError(f"plant {plant.name!r}: dt = {dt!r}; the time step must be a finite number > 0 (s)")
-    c = plant.damping
-    if not np.any(c):
-        return
-    m_inv = np.linalg.inv(plant.reference().mass_matrix(plant.q0 if q is None else q))
-    mobility = np.diag(m_inv)
-    ratio = c * dt * mobility
-    worst = int(np.argmax(ratio))
-    if ratio[worst] > DAMPING_STABILITY_LIMIT:
-        raise _damping_error(plant, worst, dt, c[worst], 1.0 / mobility[worst], f"c dt / m = {ratio[worst]:.3g}")
-    root = np.sqrt(c)
-    rate, modes = np.linalg.eigh(root[:, None] * m_inv * root[None, :])
-    if rate[-1] * dt > DAMPING_STABILITY_LIMIT:
-        joint = int(np.argmax(np.abs(modes[:, -1])))
-        raise _damping_error(
-            plant,
-            joint,
-            dt,
-            c[joint],
-            1.0 / mobility[joint],
-            f"with the other damped joints dt lambda_max(M^-1 C) = {rate[-1] * dt:.3g}",
-        )
-
-
-def _damping_error(plant: Plant, i: int, dt: float, c: float, m: float, what: str) -> DampingError:
-    unit = "N s/m" if _is_prismatic(plant, plant.joints[i]) else "N m s/rad"
-    inertia = "kg" if unit == "N s/m" else "kg m^2"
-    return DampingError(
-        f"plant {plant.name!r}: joint {plant.joints[i]!r} damping {c:g} {unit} is unstable at dt = {dt:g} s with "
-        f'its inertia {m:.3g} {inertia} ({what} > {DAMPING_STABILITY_LIMIT:g}); use damping = "drop" or a '
-        "smaller dt"
-    )
-
-
-def _is_prismatic(plant: Plant, joint: str) -> bool:
-    import xml.etree.ElementTree as ET
-
-    root = ET.fromstring(plant.prepared.texts[0])
-    return any(j.get("name") == joint and j.get("type") == "prismatic" for j in root.iter("joint"))
 
 
 def _locked_joints(locked: dict[str, float], plant: str) -> tuple[tuple[str, float], ...]:
@@ -489,6 +477,41 @@ def check_within_limits(plant: Plant, q: Sequence[float], what: str = "q0") -> N
             )
 
 
+def _check_collision_policy(collision: Any, plant: str) -> None:
+    if collision not in COLLISION_POLICIES:
+        raise PlantError(
+            f"plant {plant!r}: collision={collision!r}; valid values: 'none' (the URDF's collision shapes are dropped, "
+            "the default) or 'primitives' (its sphere, box and cylinder shapes stay, for contact with an environment)"
+        )
+
+
+def _check_environment(plant: Plant) -> None:
+    """A non-empty environment needs collision shapes to touch it: PlantError otherwise."""
+    if plant.environment.empty:
+        return
+    if plant.collision != "primitives":
+        raise PlantError(
+            f"plant {plant.name!r}: an environment is given but collision={plant.collision!r}: nothing of the plant "
+            "could touch it; use collision='primitives'"
+        )
+    if not plant.prepared.collision_shapes:
+        raise PlantError(
+            f"plant {plant.name!r}: an environment is given but its URDF has no sphere, box or cylinder "
+            "<collision> shape to touch it"
+        )
+
+
+def _contact_fields(plant: Plant) -> dict[str, Any]:
+    """``collision`` and ``environment`` when not at their defaults (as :func:`_limits_field`): a contact-free plant's
+    records and digest stay as they were; a non-empty environment is part of the model, so of the digest."""
+    fields: dict[str, Any] = {}
+    if plant.collision != "none":
+        fields["collision"] = plant.collision
+    if not plant.environment.empty:
+        fields["environment"] = plant.environment.describe()
+    return fields
+
+
 def _limits_field(plant: Plant) -> dict[str, str]:
     """``{"limits": ...}`` when the plant keeps its limits, else nothing: a field added after results were first
     published, left out at its default so a contact-free plant's records (and digest) stay as they were."""
@@ -510,11 +533,12 @@ def _prepare(
     friction: str,
     damping: str,
     limits: str,
+    collision: str,
     mtime: float,
     cache: Path,
 ) -> PreparedURDF:
     # keyed by the user's file's mtime and the cache folder: an edited URDF or a new SIMXVAL_CACHE prepares again
-    return prepare(read_urdf(path, package_dirs), dict(locked), friction, damping, limits)
+    return prepare(read_urdf(path, package_dirs), dict(locked), friction, damping, limits, collision)
 
 
 @functools.lru_cache(maxsize=None)
@@ -534,7 +558,6 @@ __all__ = [
     "Plant",
     "PlantError",
     "URDFError",
-    "check_damping",
     "check_within_limits",
     "urdf_sha256",
     "urdf_torque_limits",

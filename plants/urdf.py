@@ -25,6 +25,8 @@ A URDF goes through three steps before anything simulates it:
      differently) and every inertia written as a full tensor in an unrotated frame.
    - ``limits="keep"`` (:mod:`plants.urdf_limits`) keeps each revolute and prismatic joint's position limits in
      both copies instead, for the engines that declare they enforce them.
+   - ``collision="primitives"`` (:mod:`plants.urdf_collision`) keeps the sphere, box and cylinder collision shapes
+     in the engine copy (moved with merged links; a collision mesh is refused), for contact with an environment.
 
 3. Joint damping (``<dynamics damping>``) is not left to the engines (MuJoCo integrates it implicitly,
    PyBullet and DART explicitly): the plant keeps it (``damping="keep"``, the default) and the harness applies
@@ -33,13 +35,14 @@ A URDF goes through three steps before anything simulates it:
    m diverges when c dt / m > 2: ``plants.check_damping(plant, dt)`` refuses such a plant and time step.
 
 The steps live in :mod:`plants.urdf_read` (parsing and checks), :mod:`plants.urdf_prepare` (normalisation, with
-:mod:`plants.urdf_limits` for position limits) and :mod:`plants.urdf_cache` (the cache folder); this module gathers
-their public names.
+:mod:`plants.urdf_limits` for position limits and :mod:`plants.urdf_collision` for collision shapes) and
+:mod:`plants.urdf_cache` (the cache folder); this module gathers their public names.
 """
 
 from __future__ import annotations
 
 from plants.urdf_cache import _cache_dir
+from plants.urdf_collision import COLLISION_POLICIES, PRIMITIVE_SHAPES, CollisionShape
 from plants.urdf_limits import LIMIT_POLICIES
 from plants.urdf_prepare import (
     DAMPING_POLICIES,
@@ -72,6 +75,7 @@ from plants.urdf_read import (
 )
 
 __all__ = [
+    "COLLISION_POLICIES",
     "DAMPING_POLICIES",
     "FRICTION_POLICIES",
     "LIMIT_POLICIES",
@@ -84,10 +88,12 @@ __all__ = [
     "NEGATIVE_MOMENT_REL",
     "PLACEHOLDER_INERTIA",
     "PLACEHOLDER_MASS",
+    "PRIMITIVE_SHAPES",
     "PYBULLET_MAX_LINE",
     "ROOT_PLACEHOLDER_INERTIA",
     "ROOT_PLACEHOLDER_MASS",
     "SUPPORTED_TYPES",
+    "CollisionShape",
     "Inertial",
     "JointInfo",
     "PreparedURDF",

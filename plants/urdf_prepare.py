@@ -13,6 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from plants.urdf_cache import _cache_dir, _ensure_file
+from plants.urdf_collision import (
+    CollisionShape,
+    check_collision_policy,
+    collision_change,
+    collision_element,
+    collision_shapes,
+)
 from plants.urdf_limits import LIMITED_TYPES, check_limit_policy, kept_bounds, limit_change, position_limits
 from plants.urdf_limits import UNLIMITED_POSITION_TEXT as UNLIMITED
 from plants.urdf_read import (
@@ -27,6 +34,7 @@ from plants.urdf_read import (
     matrix_to_rpy,
     size_limit,
 )
+from plants.urdf_read import format_floats as _fmt
 
 
 @dataclass(frozen=True)
@@ -56,6 +64,9 @@ class PreparedURDF:
     texts: tuple[str, str] = field(default=("", ""), repr=False, compare=False)
     #: moving joints whose URDF effort limit is written as 0 (``effort`` holds inf for them, as for no limit)
     zero_effort: tuple[str, ...] = ()
+    #: the primitive collision shapes the engine URDF keeps (``collision="primitives"``, ``plants.urdf_collision``),
+    #: each on its link of the original URDF (a frame of the reference model)
+    collision_shapes: tuple[CollisionShape, ...] = field(default=(), repr=False)
 
     def verified(self) -> "PreparedURDF":
         """``self``, after making sure both cached files hold ``texts`` (rewritten if edited or deleted).
@@ -67,10 +78,6 @@ class PreparedURDF:
         _ensure_file(self.reference_path, self.texts[0])
         _ensure_file(self.engine_path, self.texts[1])
         return self
-
-
-def _fmt(values) -> str:
-    return " ".join(repr(float(v)) for v in np.ravel(values))
 
 
 def _inertial_element(inertial: Inertial) -> ET.Element:
@@ -295,18 +302,22 @@ def prepare(
     friction: str = "refuse",
     damping: str = "keep",
     limits: str = "remove",
+    collision: str = "none",
 ) -> PreparedURDF:
     """Write the reference and engine URDFs for ``model`` (see the module docstring) and describe them.
 
     ``locked_joints`` maps joint names to the position (rad or m) at which they are welded, within the joint's
     limits (or +-``LOCK_RANGE`` without limits); ``friction`` is one of ``FRICTION_POLICIES``, ``damping`` one
-    of ``DAMPING_POLICIES``, ``limits`` one of ``plants.urdf_limits.LIMIT_POLICIES``.
+    of ``DAMPING_POLICIES``, ``limits`` one of ``plants.urdf_limits.LIMIT_POLICIES``, ``collision`` one of
+    ``plants.urdf_collision.COLLISION_POLICIES``.
     """
     if friction not in FRICTION_POLICIES:
         raise URDFError(f"friction={friction!r}; valid values: {', '.join(map(repr, FRICTION_POLICIES))}")
     if damping not in DAMPING_POLICIES:
         raise URDFError(f"damping={damping!r}; valid values: {', '.join(map(repr, DAMPING_POLICIES))}")
     check_limit_policy(limits)
+    check_collision_policy(collision)
+    shapes = collision_shapes(model, collision)
     locked = dict(locked_joints or {})
     _check_locks_and_size(model, locked)
     changes: list[str] = []
@@ -335,8 +346,8 @@ def prepare(
         else:
             _check_moving_body(model, joint, merged[joint.child], frame_in_engine)
     _fill_root(model, merged, changes)
-    eng = _engine_robot(model, order, merged, moving, frame_in_engine, limits)
-    changes.extend(_summary_changes(model, moving, limits))
+    eng = _engine_robot(model, order, merged, moving, frame_in_engine, limits, shapes)
+    changes.extend(_summary_changes(model, moving, limits, shapes, collision))
 
     ref_text, eng_text = _urdf_text(ref), _urdf_text(eng)
     digest = hashlib.sha256((ref_text + eng_text).encode()).hexdigest()[:16]
@@ -354,6 +365,7 @@ def prepare(
         position_limits=bounds,
         texts=(ref_text, eng_text),
         zero_effort=tuple(j.name for j in moving if j.zero_effort),
+        collision_shapes=shapes,
     )
     return prepared.verified()
 
@@ -538,13 +550,19 @@ def _engine_robot(
     moving: list[JointInfo],
     frame_in_engine: dict[str, tuple[str, np.ndarray]],
     limits: str,
+    shapes: tuple[CollisionShape, ...] = (),
 ) -> ET.Element:
-    """The engine URDF: one link per engine body (fixed joints merged); every moving revolute ``continuous``
-    unless ``limits == "keep"`` (then revolute and prismatic joints carry their URDF position limits)."""
+    """The engine URDF: one link per engine body (fixed joints merged) with the collision ``shapes`` of the links
+    merged into it; every moving revolute ``continuous`` unless ``limits == "keep"`` (then revolute and prismatic
+    joints carry their URDF position limits)."""
     eng = ET.Element("robot", name=model.robot_name)
     for name in order:
         link = ET.SubElement(eng, "link", name=name)
         link.append(_inertial_element(merged[name]))
+        for shape in shapes:
+            host, pose = frame_in_engine[shape.link]
+            if host == name:
+                link.append(collision_element(shape, pose @ shape.pose))
     for joint in moving:
         host, pose = frame_in_engine[joint.parent]
         bounds = kept_bounds(model, joint, limits)
@@ -553,11 +571,18 @@ def _engine_robot(
     return eng
 
 
-def _summary_changes(model: URDFModel, moving: list[JointInfo], limits: str) -> list[str]:
-    """What the normalisation took out (or kept) for every engine: position limits, damping, meshes."""
+def _summary_changes(
+    model: URDFModel, moving: list[JointInfo], limits: str, shapes: tuple[CollisionShape, ...], collision: str
+) -> list[str]:
+    """What the normalisation took out (or kept) for every engine: position limits, damping, collision shapes,
+    meshes (only visual ones reach here with ``collision="primitives"``: a collision mesh is refused)."""
     changes = [line] if (line := limit_change(moving, limits)) else []
     if any(j.damping for j in moving):
         changes.append("joint damping taken out of the URDF and applied by the harness as -damping * qd")
-    if model.meshes:
+    if line := collision_change(shapes, collision):
+        changes.append(line)
+    if model.meshes and collision == "none":
         changes.append(f"{len(model.meshes)} visual/collision meshes dropped (simxval plants are contact-free)")
+    elif model.meshes:
+        changes.append(f"{len(model.meshes)} visual meshes dropped")
     return changes

@@ -64,6 +64,22 @@ class JointInfo:
     zero_effort: bool = False
 
 
+@dataclass(frozen=True)
+class CollisionElement:
+    """One ``<collision>`` of a link as written, unchecked: only ``collision="primitives"`` reads it
+    (``plants.urdf_collision``), so a contact-free plant is never refused for its collision geometry.
+
+    ``geometry`` is the tag inside ``<geometry>`` (``"sphere"``, ``"box"``, ``"cylinder"``, ``"mesh"``, ...; ``""``
+    when there is none), ``attributes`` its attributes as (name, text) pairs, ``xyz`` and ``rpy`` the texts of the
+    ``<origin>`` (None when absent).
+    """
+
+    geometry: str
+    attributes: tuple[tuple[str, str], ...]
+    xyz: str | None
+    rpy: str | None
+
+
 @dataclass
 class URDFModel:
     """A parsed, checked URDF: links with their mass properties and joints in document order."""
@@ -78,6 +94,8 @@ class URDFModel:
     #: below ``-_INERTIA_TOL`` or the triangle inequality broken); ``prepare`` repairs or refuses them once it
     #: knows which links move (see ``NEGATIVE_MOMENT_REL``)
     bad_inertia: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    #: link -> its ``<collision>`` elements in file order (links without any are left out)
+    collisions: dict[str, tuple[CollisionElement, ...]] = field(default_factory=dict)
 
 
 def _floats(text: str | None, n: int, default: float, what: str, path: Path) -> np.ndarray:
@@ -130,6 +148,11 @@ def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
     )
 
 
+def format_floats(values) -> str:
+    """Numbers as a normalised URDF writes them: each float's ``repr`` (exact), separated by spaces."""
+    return " ".join(repr(float(v)) for v in np.ravel(values))
+
+
 def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
     """Inverse of :func:`rpy_to_matrix` (rad)."""
     pitch = np.arctan2(-rot[2, 0], np.hypot(rot[0, 0], rot[1, 0]))
@@ -139,11 +162,16 @@ def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
 
 
 def _origin(elem: ET.Element | None, what: str, path: Path) -> np.ndarray:
-    transform = np.eye(4)
     if elem is None:
-        return transform
-    transform[:3, :3] = rpy_to_matrix(_floats(elem.get("rpy"), 3, 0.0, f"{what} origin rpy", path))
-    transform[:3, 3] = _floats(elem.get("xyz"), 3, 0.0, f"{what} origin xyz", path)
+        return np.eye(4)
+    return pose_from_text(elem.get("xyz"), elem.get("rpy"), what, path)
+
+
+def pose_from_text(xyz: str | None, rpy: str | None, what: str, path: Path) -> np.ndarray:
+    """The (4, 4) pose of an ``<origin xyz rpy>`` (m, rad; absent texts are zeros); URDFError naming ``what``."""
+    transform = np.eye(4)
+    transform[:3, :3] = rpy_to_matrix(_floats(rpy, 3, 0.0, f"{what} origin rpy", path))
+    transform[:3, 3] = _floats(xyz, 3, 0.0, f"{what} origin xyz", path)
     return transform
 
 
@@ -201,16 +229,6 @@ MAX_URDF_BYTES = 4_000_000
 MAX_JOINTS = 200
 
 
-#: Bounded work: the largest plant simxval builds. A URDF file of more than ``MAX_URDF_BYTES`` bytes is refused
-#: before it is parsed, and a plant of more than ``MAX_JOINTS`` moving joints (locked joints do not count)
-#: before anything is written or compiled; the environment variables ``SIMXVAL_MAX_URDF_BYTES`` and
-#: ``SIMXVAL_MAX_JOINTS`` raise (or lower) them. Measured: a 1000-link chain grew to 24 GB in the engines and a
-#: 10^4-link chain spent over 400 s in MuJoCo's compiler, while the biggest robot of example-robot-data
-#: (tiago_dual, 211 kB) is 20 times below the byte limit and the longest chain the tests audit has 60 joints.
-MAX_URDF_BYTES = 4_000_000
-MAX_JOINTS = 200
-
-
 def size_limit(variable: str, default: int) -> int:
     """The limit ``default``, or the whole number > 0 in environment variable ``variable``; URDFError if not one."""
     text = os.environ.get(variable, "").strip()
@@ -235,7 +253,26 @@ def read_urdf(path: str | os.PathLike, package_dirs: tuple[Path, ...] = ()) -> U
     links, meshes, bad_inertia = _read_links(root, path, package_dirs)
     joints = _read_joints(root, path, links)
     root_link = _tree_root(path, links, joints)
-    return URDFModel(path, root.get("name", path.stem), links, joints, root_link, meshes, bad_inertia)
+    collisions = {link.get("name"): shapes for link in root.findall("link") if (shapes := _collisions(link))}
+    return URDFModel(path, root.get("name", path.stem), links, joints, root_link, meshes, bad_inertia, collisions)
+
+
+def _collisions(link: ET.Element) -> tuple[CollisionElement, ...]:
+    """The ``<collision>`` elements of one link, as written."""
+    out = []
+    for collision in link.findall("collision"):
+        geometry = collision.find("geometry")
+        shape = None if geometry is None else next(iter(geometry), None)
+        origin = collision.find("origin")
+        out.append(
+            CollisionElement(
+                geometry="" if shape is None else str(shape.tag),
+                attributes=() if shape is None else tuple(sorted(shape.attrib.items())),
+                xyz=None if origin is None else origin.get("xyz"),
+                rpy=None if origin is None else origin.get("rpy"),
+            )
+        )
+    return tuple(out)
 
 
 def _parse(path: Path) -> ET.Element:

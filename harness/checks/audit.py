@@ -97,11 +97,22 @@ def audit(plant, engine: str, samples: int = 20, seed: int = 0, settings: Engine
         plant = plants_pkg.get(plant)
     if samples < 1:
         raise ValueError(f"samples = {samples}; the audit needs at least 1 sample")
-    sim = make_engine(engine, plant, settings)
+    sim = make_engine(engine, without_environment(plant), settings)
     try:
         return audit_engine(plant, sim, samples=samples, seed=seed)
     finally:
         sim.close()
+
+
+def without_environment(plant):
+    """``plant`` with nothing to touch: the audit and the model check compare dynamics (M, bias, q''), which a
+    plant's environment does not change, so every engine can check a contact plant's model."""
+    environment = getattr(plant, "environment", None)
+    if environment is None or environment.empty:
+        return plant
+    from plants.environment import Environment
+
+    return plant.with_(environment=Environment())
 
 
 def _reference_for(plant, gravity):

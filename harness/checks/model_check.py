@@ -111,9 +111,10 @@ def check_model(plant: "Plant", engine: str, gravity=(0.0, 0.0, -9.81), *, sim=N
     if sim is not None:
         result = check_engine_model(plant, sim)
     else:
+        from harness.checks.audit import without_environment
         from harness.engines import EngineSettings, make_engine
 
-        built = make_engine(engine, plant, EngineSettings(gravity=key[2]))
+        built = make_engine(engine, without_environment(plant), EngineSettings(gravity=key[2]))
         try:
             result = check_engine_model(plant, built)
         finally:

@@ -48,6 +48,16 @@ from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, Protocol, Se
 
 import numpy as np
 
+from harness.engines.capabilities import (
+    CAP_AUDIT,
+    CAP_CONTACT,
+    CAP_COUPLE_JOINTS,
+    CAP_INTEGRATORS,
+    CAP_JOINT_LIMITS,
+    CAP_PIN_POINT,
+    CAPABILITIES,
+    missing_for,
+)
 from harness.engines.errors import (
     EngineBuildError,
     EngineError,
@@ -69,15 +79,6 @@ from harness.engines.stepper import BatchStepper
 if TYPE_CHECKING:
     from plants import Plant
 
-
-#: Capability names an engine may declare.
-CAP_AUDIT = "audit"  # mass_matrix / bias / forward_dynamics of the engine's own model
-CAP_PIN_POINT = "pin_point"  # plants.PinPoint constraints (hook _add_pin_point)
-CAP_COUPLE_JOINTS = "couple_joints"  # plants.CoupleJoints constraints (hook _add_couple_joints)
-CAP_INTEGRATORS = "integrators"  # more than one integrator (see EngineBase.integrators)
-CAP_JOINT_LIMITS = "joint_limits"  # enforces a plant's kept joint position limits (Plant.limits == "keep")
-CAP_CONTACT = "contact"  # builds a plant's environment and its primitive collision shapes (Plant.environment)
-CAPABILITIES = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_INTEGRATORS, CAP_JOINT_LIMITS, CAP_CONTACT})
 
 #: constraint capability -> (constraint class in plants.constraints, the hook that translates one)
 CONSTRAINT_HOOKS: Mapping[str, tuple[str, str]] = MappingProxyType(
@@ -279,17 +280,9 @@ class EngineBase(metaclass=_EngineMeta):
                 f"engine {self.name!r} has no integrator {settings.integrator!r}; "
                 f"it offers {', '.join(self.integrators)}"
             )
-        if getattr(plant, "limits", "remove") == "keep" and CAP_JOINT_LIMITS not in self.capabilities:
-            raise UnsupportedFeatureError(
-                f"engine {self.name!r} cannot enforce joint position limits (plant {plant.name!r} keeps them); "
-                f"engines that can: those declaring {CAP_JOINT_LIMITS!r}"
-            )
-        environment = getattr(plant, "environment", None)
-        if environment is not None and not environment.empty and CAP_CONTACT not in self.capabilities:
-            raise UnsupportedFeatureError(
-                f"engine {self.name!r} cannot simulate contact (plant {plant.name!r} has an environment); "
-                f"engines that can: those declaring {CAP_CONTACT!r}"
-            )
+        missing = missing_for(plant, self.capabilities)
+        if missing:
+            raise UnsupportedFeatureError(f"engine {self.name!r} {missing}")
         #: every option this engine declares, with the value in use (defaults included)
         self.option_values: Mapping[str, Any] = MappingProxyType(self.resolve_options(settings))
         self._constraint_hooks = self._hooks_for(plant.constraints)

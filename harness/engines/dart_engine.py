@@ -9,6 +9,8 @@ Traps handled here (each measured, see docs/engines.md):
   :meth:`DartEngine._enforce_position_limits`); damping, Coulomb friction and springs are zeroed explicitly;
   actuators are FORCE type and torques go through ``setForces`` (``setCommands`` would clamp to effort).
 - Forces are cleared by ``world.step()``: they are set before every step. Self-collision is off.
+- Contact with a plant's environment (sleeping off, friction combined as the min, the PGS solver under "rigid"):
+  :mod:`harness.engines.dart_contact`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from harness.engines.base import (
     CAP_AUDIT,
+    CAP_CONTACT,
     CAP_COUPLE_JOINTS,
     CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
@@ -33,6 +36,7 @@ from harness.engines.base import (
     UnsupportedFeatureError,
     number,
 )
+from harness.engines.dart_contact import build_contact
 
 #: DART's joint-limit constraint (``dart.constraint.JointConstraint``, process-wide statics of the class) per
 #: ``EngineSettings.contact_preset``: error reduction per step (fraction), error allowance (rad), error reduction
@@ -64,7 +68,9 @@ class DartEngine(EngineBase):
     """A plant in DART (``dartpy``), stepped with ``World.step``."""
 
     name: ClassVar[str] = "dart"
-    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS})
+    capabilities: ClassVar[frozenset[str]] = frozenset(
+        {CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS, CAP_CONTACT}
+    )
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
     # The pin is a BallJointConstraint, a DynamicJointConstraint: its ERP is a process-wide static of that class
     # (default 0.01, which left the pin 0.24 rad off after 3 s, docs/engines.md), NOT of JointConstraint (joint
@@ -127,6 +133,13 @@ class DartEngine(EngineBase):
             "self-collision check off",
             "forces re-set before every world.step() (step clears them)",
         ]
+        self._contact_record: dict[str, Any] | None = None
+        environment = getattr(plant, "environment", None)
+        if environment is not None and not environment.empty:  # before the limits: it turns sleeping off
+            self._contact_record, lines = build_contact(
+                self.world, skel, plant, environment, self.settings.contact_preset
+            )
+            self.neutralised += lines
         self._limit_record: dict[str, Any] | None = None
         if kept_limits:
             self._enforce_position_limits()
@@ -184,7 +197,8 @@ class DartEngine(EngineBase):
             f"{applied['error_allowance']} rad (default 0), max error reduction velocity "
             f"{applied['max_error_reduction_velocity']} rad/s (default 10), CFM {applied['cfm']:g} (default 1e-9): "
             f"preset {preset!r}, process-wide statics (the last DART engine built sets them)",
-            f"deactivation (sleeping) left {'on' if options.mEnabled else 'off'} (DART default on): measured without "
+            f"deactivation (sleeping) {'left on' if options.mEnabled else 'off (for contact)'} (DART default on): "
+            "measured without "
             "effect on a fixed-base skeleton, resting at a limit or not",
         ]
 
@@ -392,6 +406,8 @@ class DartEngine(EngineBase):
             }
         if self._limit_record is not None:
             record["joint_limits"] = dict(self._limit_record)
+        if self._contact_record is not None:
+            record["contact"] = dict(self._contact_record)
         return record
 
     def close(self) -> None:

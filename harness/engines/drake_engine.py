@@ -1,5 +1,6 @@
 """Drake backend (``pydrake``, ``MultibodyPlant``). With ``harness.engines.drake_plant`` (its URDF loader,
-``load_plant``, which neutralises the traps below that live in the model), the only module that imports ``pydrake``.
+``load_plant``, which neutralises the traps below that live in the model) and ``harness.engines.drake_contact``
+(contact with a plant's environment), the only modules that import ``pydrake``.
 
 Two modes, chosen by ``EngineSettings.integrator``:
 
@@ -20,7 +21,9 @@ Traps handled here (each measured, see docs/engines.md):
   TAMSI are refused for such a plant: see :data:`SAP_LIMIT` and :data:`DISCRETE_APPROXIMATIONS`).
 - A root link not named ``world`` gets a floating joint at ``Finalize``: welded to the world.
 - ``<mimic>`` becomes a coupler constraint: removed (a plant's couplings are ``plants.CoupleJoints``).
-- No SceneGraph is attached: no geometry, no contact (with one, ``.stl`` meshes raise on load).
+- No SceneGraph is attached to a contact-free plant: no geometry, no contact (with one, ``.stl`` meshes raise on
+  load). A plant with an environment gets one, with point contact on the discrete SAP plant only
+  (:mod:`harness.engines.drake_contact`; TAMSI and the continuous modes are refused).
 - ``FixValue`` on an input port replaces its value and frees the previous one (a kept reference dangles and
   segfaults): the torque port is fixed once, and updated through ``GetMutableData()`` (which also invalidates
   Drake's caches; writing into a kept array would not).
@@ -45,8 +48,10 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
+from harness.engines import drake_contact
 from harness.engines.base import (
     CAP_AUDIT,
+    CAP_CONTACT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
     CAP_JOINT_LIMITS,
@@ -106,7 +111,7 @@ class DrakeEngine(EngineBase):
 
     name: ClassVar[str] = "drake"
     capabilities: ClassVar[frozenset[str]] = frozenset(
-        {CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS}
+        {CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS, CAP_CONTACT}
     )
     integrators: ClassVar[tuple[str, ...]] = ("euler", *CONTINUOUS_SCHEMES)
     # No constraint option: SAP models the ball and coupler constraints as near-rigid with a regularisation fixed
@@ -137,6 +142,7 @@ class DrakeEngine(EngineBase):
         s = self.settings
         self.discrete = s.integrator == "euler"
         self._kept_limits = self._position_limits_to_keep()
+        self._scene = self._contact_scene()
         self.mbp, neutralised, self.parser_messages = load_plant(
             plant.prepared.engine_path,
             time_step=s.dt if self.discrete else 0.0,
@@ -144,8 +150,15 @@ class DrakeEngine(EngineBase):
             root=plant.prepared.root,
             position_limits=self._kept_limits,
             approximation=self.option_values["drake_discrete_approximation"],
+            scene_graph=None if self._scene is None else self._scene.scene_graph,
         )
         self.neutralised += neutralised
+        #: what drake_contact set for the plant's environment (None: contact-free)
+        self._contact_record = (
+            None if self._scene is None else self._scene.configure(self.mbp, plant.environment, s.contact_preset)
+        )
+        if self._contact_record is not None:
+            self.neutralised += drake_contact.neutralised_lines(self._contact_record)
         if self._kept_limits:
             self.neutralised.append(
                 "joint limits enforced by SAP as near-rigid limit constraints: stiffness "
@@ -172,7 +185,11 @@ class DrakeEngine(EngineBase):
         self._q_index, self._v_index = np.array(q_index), np.array(v_index)
         in_order = np.arange(self.n)
         self._identity = bool(np.all(self._q_index == in_order) and np.all(self._v_index == in_order))
-        self.context = mbp.CreateDefaultContext()
+        self._root_context = None  # the diagram's context of a plant in contact (its plant context is self.context)
+        if self._scene is None:
+            self.context = mbp.CreateDefaultContext()
+        else:
+            self._root_context, self.context = self._scene.build(mbp)
         for joint in (mbp.get_joint(i) for i in mbp.GetJointIndices()):
             if joint.num_velocities() and np.any(joint.GetDampingVector(self.context)):
                 raise EngineError(
@@ -190,6 +207,17 @@ class DrakeEngine(EngineBase):
             self.neutralised.append(_TORQUE_PORT)
         else:
             self._configure_simulator()
+
+    def _contact_scene(self) -> "drake_contact.ContactScene | None":
+        """A ContactScene (a SceneGraph in a DiagramBuilder) for a plant with an environment, None for a contact-free
+        one; UnsupportedFeatureError where this mode has no contact."""
+        environment = getattr(self.plant, "environment", None)
+        if environment is None or environment.empty:
+            return None
+        drake_contact.check_supported(
+            self.plant.name, self.settings.integrator, self.option_values["drake_discrete_approximation"]
+        )
+        return drake_contact.ContactScene()
 
     def _position_limits_to_keep(self) -> dict[str, tuple[float, float]]:
         """{joint: (lower, upper)} of a plant with ``limits == "keep"`` (joints with a finite bound only; {} for
@@ -471,6 +499,8 @@ class DrakeEngine(EngineBase):
         if self.parser_messages:
             native["parser_messages"] = list(self.parser_messages)
         record["native"] = native
+        if self._contact_record is not None:
+            record["contact"] = dict(self._contact_record)
         if self._kept_limits:
             record["joint_limits"] = {
                 "preset": self.settings.contact_preset,
@@ -496,6 +526,7 @@ class DrakeEngine(EngineBase):
 
     def close(self) -> None:
         self.simulator = self.context = self._scratch = self._twin = None
+        self._root_context = self._scene = None
         self._applied = self._applied_data = None
 
 

@@ -1,7 +1,7 @@
 """Drake's ``MultibodyPlant`` loaded from a URDF with Drake's hidden defaults neutralised (:func:`load_plant`), for
 the Drake engine (``harness.engines.drake_engine``) and the tests that measure each default; with the joint-limit
-facts of Drake's discrete solvers (:data:`SAP_LIMIT`, :data:`DISCRETE_APPROXIMATIONS`). With ``drake_engine``, the
-only module that imports ``pydrake``.
+facts of Drake's discrete solvers (:data:`SAP_LIMIT`, :data:`DISCRETE_APPROXIMATIONS`). With ``drake_engine`` and
+``drake_contact``, the only modules that import ``pydrake``.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ DISCRETE_APPROXIMATIONS = {"sap": DiscreteContactApproximation.kSap, "tamsi": Di
 
 
 @contextmanager
-def _drake_log_collected(messages: list[str]):
+def collect_drake_log(messages: list[str]):
     """Collect what Drake logs (through Python's ``drake`` logger) instead of printing it."""
     logger = logging.getLogger("drake")
 
@@ -66,6 +66,7 @@ def load_plant(
     restore: Collection[str] = (),
     position_limits: Mapping[str, tuple[float, float]] | None = None,
     approximation: str = "sap",
+    scene_graph=None,
 ) -> tuple[MultibodyPlant, list[str], list[str]]:
     """An unfinalised ``MultibodyPlant`` of the URDF at ``path`` with Drake's hidden defaults neutralised.
 
@@ -78,23 +79,30 @@ def load_plant(
         position_limits: {joint: (lower, upper)} in rad (or m) set after every joint's limits are made +-inf
             (None: none); only the discrete plant enforces them.
         approximation: a key of :data:`DISCRETE_APPROXIMATIONS`, the discrete plant's contact approximation.
+        scene_graph: None (contact-free: no SceneGraph, no geometry registered), or the SceneGraph the plant
+            registers with before parsing, so that the parser registers the URDF's collision shapes
+            (``harness.engines.drake_contact``).
 
     Returns ``(plant, neutralised, messages)``: what was changed from Drake's defaults, one line each, and what
-    Drake logged while parsing. No SceneGraph is attached, so no geometry is registered (no contact).
+    Drake logged while parsing.
     """
     unknown = set(restore) - set(DRAKE_DEFAULTS)
     if unknown:
         raise ValueError(f"restore: unknown Drake default(s) {sorted(unknown)}; known: {', '.join(DRAKE_DEFAULTS)}")
     plant = MultibodyPlant(time_step=float(time_step))
     messages: list[str] = []
-    neutralised = ["no SceneGraph: no geometry registered, no contact (with one, .stl meshes raise on load)"]
+    if scene_graph is None:
+        neutralised = ["no SceneGraph: no geometry registered, no contact (with one, .stl meshes raise on load)"]
+    else:
+        plant.RegisterAsSourceForSceneGraph(scene_graph)
+        neutralised = []
     try:
-        with _drake_log_collected(messages):
+        with collect_drake_log(messages):
             models = Parser(plant).AddModels(str(path))
     except RuntimeError as exc:
         raise EngineError(f"Drake could not load {path}: {exc}") from None
     if time_step > 0:
-        neutralised += _discrete_settings(plant, time_step, approximation, restore)
+        neutralised += _discrete_settings(plant, time_step, approximation, restore, contact=scene_graph is not None)
     plant.mutable_gravity_field().set_gravity_vector(np.asarray(gravity, dtype=float))
     neutralised.append(f"gravity {list(map(float, gravity))} m/s^2 (Drake default [0, 0, -9.81])")
     if DEFAULT_MIMIC not in restore:
@@ -115,7 +123,7 @@ def load_plant(
 
 
 def _discrete_settings(
-    plant: MultibodyPlant, time_step: float, approximation: str, restore: Collection[str]
+    plant: MultibodyPlant, time_step: float, approximation: str, restore: Collection[str], contact: bool = False
 ) -> list[str]:
     """Set the discrete plant's contact approximation and live output ports; what was set, one line each."""
     plant.set_discrete_contact_approximation(DISCRETE_APPROXIMATIONS[approximation])
@@ -123,7 +131,11 @@ def _discrete_settings(
         f"discrete plant, time step {time_step} s (MultibodyPlantConfig default 0.001 s), one step = "
         "SetDiscreteState(EvalUniquePeriodicDiscreteUpdate): semi-implicit Euler",
         "discrete contact approximation kSap (Drake default kLagged: the same SAP solver, which differs only for "
-        "contact, of which there is none)"
+        + (
+            "contact: SAP's linear point-contact model, not kLagged's Hunt-Crossley)"
+            if contact
+            else "contact, of which there is none)"
+        )
         if approximation == "sap"
         else f"discrete contact approximation {DISCRETE_APPROXIMATIONS[approximation].name} (option "
         "drake_discrete_approximation; Drake default kLagged)",

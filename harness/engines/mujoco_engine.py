@@ -1,4 +1,5 @@
-"""MuJoCo backend. The only module that imports ``mujoco``.
+"""MuJoCo backend. With :mod:`harness.engines.mujoco_contact` (contact with a plant's environment), the only module
+that imports ``mujoco``.
 
 Traps handled here (each measured, see docs/engines.md):
 - URDF import fuses static bodies and balances inertia unless told not to: a ``<mujoco><compiler>``
@@ -7,8 +8,9 @@ Traps handled here (each measured, see docs/engines.md):
   ``d.warning`` is checked after every step.
 - Torques go through ``qfrc_applied``, which is never clamped (URDF effort limits become actuator
   ``ctrlrange`` clamps, so no actuators are created).
-- Contacts are disabled (``mjDSBL_CONTACT``): simxval plants are contact-free and the engine URDF has no
-  geometry, but a default contype/conaffinity of 1 would make non-adjacent links collide.
+- Contacts are disabled (``mjDSBL_CONTACT``) for a contact-free plant (an empty ``environment``): its engine URDF
+  has no geometry, but a default contype/conaffinity of 1 would make non-adjacent links collide. A plant with an
+  environment keeps its primitive collision shapes, touching the environment only (:mod:`mujoco_contact`).
 - The default time step is 2 ms: it is always set from the settings. Armature, damping, frictionloss and
   stiffness are checked to be zero after compilation.
 - Joint position limits (a plant with ``limits == "keep"``): ``jnt_limited`` / ``jnt_range`` are set per joint from
@@ -37,6 +39,7 @@ import numpy as np
 
 from harness.engines.base import (
     CAP_AUDIT,
+    CAP_CONTACT,
     CAP_COUPLE_JOINTS,
     CAP_INTEGRATORS,
     CAP_JOINT_LIMITS,
@@ -48,6 +51,15 @@ from harness.engines.base import (
     EngineSettings,
     number,
     numbers,
+)
+from harness.engines.mujoco_contact import (
+    COMPILER,
+    CONTACT_COMPILER,
+    RIGID_SOLIMP,
+    add_environment,
+    contact_record,
+    neutralised_lines,
+    rigid_solref,
 )
 from plants.urdf import LOCK_RANGE
 
@@ -83,21 +95,12 @@ def _solimp(value) -> tuple[float, ...]:
     return solimp + (0.001, 0.5, 2.0)[len(solimp) - 2 :]
 
 
-#: The "rigid" preset's joint-limit solimp (d0, dwidth, width, mid, power): impedance 0.9999 at every depth, so the
-#: resting offset is 1e-4 of the default's; its solref is (2 dt, 1), the tightest MuJoCo does not clamp.
-RIGID_LIMIT_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
-#: The "rigid" preset's joint-limit solref damping ratio (critical).
-RIGID_LIMIT_DAMPING_RATIO = 1.0
-
-_COMPILER = '<mujoco><compiler fusestatic="false" discardvisual="true" balanceinertia="false" angle="radian"/></mujoco>'
-
-
 class MujocoEngine(EngineBase):
     """A plant in MuJoCo (``mujoco`` package), stepped with ``mj_step``."""
 
     name: ClassVar[str] = "mujoco"
     capabilities: ClassVar[frozenset[str]] = frozenset(
-        {CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS}
+        {CAP_AUDIT, CAP_INTEGRATORS, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS, CAP_CONTACT}
     )
     integrators: ClassVar[tuple[str, ...]] = tuple(_INTEGRATORS)
     # MuJoCo clamps a time constant below 2 dt up to 2 dt, so the tightest usable one is 2 dt (docs/engines.md:
@@ -127,10 +130,17 @@ class MujocoEngine(EngineBase):
         head, sep, tail = text.partition(">")  # end of the <robot ...> opening tag
         if not head.startswith("<robot"):
             raise EngineError(f"{plant.prepared.engine_path}: not an engine URDF")
+        environment = getattr(plant, "environment", None)
+        #: the plant's environment, or None for a contact-free plant (whose model has no geoms and no contacts)
+        self._environment = None if environment is None or environment.empty else environment
+        keeps_shapes = getattr(plant, "collision", "none") == "primitives"  # the engine URDF has collision elements
+        compiler = CONTACT_COMPILER if keeps_shapes else COMPILER
         try:
-            self.spec = mujoco.MjSpec.from_string(head + sep + _COMPILER + tail)
+            self.spec = mujoco.MjSpec.from_string(head + sep + compiler + tail)
             self._constraint_record: list[dict[str, Any]] = []
             self._translate_constraints()  # into the spec: equalities must exist before compiling
+            if self._environment is not None:
+                add_environment(self.spec, self._environment, self.settings.contact_preset, self.settings.dt)
             self.model = self.spec.compile()
         except ValueError as exc:
             raise EngineError(f"MuJoCo could not load {plant.urdf}: {exc}") from None
@@ -139,19 +149,28 @@ class MujocoEngine(EngineBase):
         self._limit_record: list[dict[str, Any]] = []
         if plant.constraints:
             self._configure_constraint_solver()
-        elif self._keeps_limits and self.settings.contact_preset == "rigid":
+        elif (self._keeps_limits or self._environment is not None) and self.settings.contact_preset == "rigid":
             self._configure_solver()
         m.opt.timestep = self.settings.dt
         m.opt.integrator = _INTEGRATORS[self.settings.integrator]
         m.opt.gravity[:] = self.settings.gravity
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET) | int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        contact_free = self._environment is None
+        if contact_free:
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         self.neutralised += [
             f"time step {self.settings.dt} s (MuJoCo default 0.002 s)",
             "mjDSBL_AUTORESET set: a diverging state is reported, not silently reset",
-            "mjDSBL_CONTACT set: no self-collision (default contype = conaffinity = 1)",
-            "URDF compiler: fusestatic=false, discardvisual=true, balanceinertia=false",
+            *(["mjDSBL_CONTACT set: no self-collision (default contype = conaffinity = 1)"] if contact_free else []),
+            "URDF compiler: fusestatic=false, discardvisual=true, balanceinertia=false"
+            + (", inertiafromgeom=false (collision shapes add no mass)" if keeps_shapes else ""),
             "torques through qfrc_applied (no actuators, so no ctrlrange clamp)",
         ]
+        self._contact_record = (
+            None if contact_free else contact_record(m, self._environment, self.settings.contact_preset)
+        )
+        if self._contact_record is not None:
+            self.neutralised += neutralised_lines(self._contact_record)
         for field in ("dof_armature", "dof_damping", "dof_frictionloss", "jnt_stiffness"):
             values = getattr(m, field)
             if np.any(values != 0):
@@ -261,7 +280,7 @@ class MujocoEngine(EngineBase):
 
     def _configure_solver(self) -> None:
         """Constraint solver iterations and tolerance from the options (constrained plants, and plants keeping
-        their limits under the "rigid" preset; the others keep MuJoCo's defaults untouched)."""
+        their limits or touching an environment under the "rigid" preset; the others keep MuJoCo's defaults)."""
         m = self.model
         m.opt.iterations = self.option_values["mujoco_iterations"]
         m.opt.tolerance = self.option_values["mujoco_tolerance"]
@@ -275,7 +294,7 @@ class MujocoEngine(EngineBase):
 
         A joint with both sides infinite gets ``jnt_limited = 0``; one infinite side becomes +-``LOCK_RANGE``
         (MuJoCo's range is two-sided). Under the "rigid" preset each limited joint gets solref (2 dt, 1) and
-        ``RIGID_LIMIT_SOLIMP``; under "default" MuJoCo's compiled values stay. Every value is recorded.
+        ``RIGID_SOLIMP``; under "default" MuJoCo's compiled values stay. Every value is recorded.
         """
         m = self.model
         rigid = self.settings.contact_preset == "rigid"
@@ -289,8 +308,8 @@ class MujocoEngine(EngineBase):
                 continue
             m.jnt_range[j] = (lower if np.isfinite(lower) else -LOCK_RANGE, upper if np.isfinite(upper) else LOCK_RANGE)
             if rigid:
-                m.jnt_solref[j] = (2.0 * self.settings.dt, RIGID_LIMIT_DAMPING_RATIO)
-                m.jnt_solimp[j] = RIGID_LIMIT_SOLIMP
+                m.jnt_solref[j] = rigid_solref(self.settings.dt)
+                m.jnt_solimp[j] = RIGID_SOLIMP
             if m.jnt_margin[j] != 0:
                 raise EngineError(f"MuJoCo joint {joint!r} has margin {m.jnt_margin[j]}; expected 0")
             self._limit_record.append(
@@ -401,13 +420,16 @@ class MujocoEngine(EngineBase):
         return time.perf_counter() - start
 
     def _forward_dynamics(self, q, qd, tau) -> np.ndarray:
-        if self.plant.constraints or self._keeps_limits:
-            # the audit compares the tree model: equality constraints and limits are switched off for this call only
+        if self.plant.constraints or self._keeps_limits or self._environment is not None:
+            # the audit compares the tree model: equality constraints, limits and contacts are switched off for this
+            # call only
             m = self.model
             saved = int(m.opt.disableflags)
             off = int(mujoco.mjtDisableBit.mjDSBL_EQUALITY) if self.plant.constraints else 0
             if self._keeps_limits:
                 off |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
+            if self._environment is not None:
+                off |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
             m.opt.disableflags = saved | off
             try:
                 self._at(q, qd, tau)
@@ -444,6 +466,8 @@ class MujocoEngine(EngineBase):
                 "iterations": int(m.opt.iterations),
                 "tolerance": float(m.opt.tolerance),
             }
+        if self._contact_record is not None:
+            record["contact"] = dict(self._contact_record)
         return record
 
     def close(self) -> None:

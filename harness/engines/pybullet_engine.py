@@ -1,4 +1,4 @@
-"""PyBullet backend. The only module that imports ``pybullet``.
+"""PyBullet backend. The only module that imports ``pybullet``, with ``harness.engines.pybullet_contact`` (contact).
 
 Traps handled here (each measured, see docs/engines.md):
 - Every joint has a velocity motor by default: switched off with VELOCITY_CONTROL and forces = 0.
@@ -19,6 +19,9 @@ Traps handled here (each measured, see docs/engines.md):
   penetration 1.7e-3 rad either way (the last step's travel: erp does not move it), resting offset 0 at erp 0.8
   and 2.2e-16 (one ulp of 0.5) at 0.2, rebound 0.41 against 0.10 of the impact speed (a band: only erp moves it).
   Rigid takes the smaller resting offset, and the erp a constrained plant's pin already uses.
+- Contact with a plant's environment (ground plane, fixed boxes): ``harness.engines.pybullet_contact`` (its traps:
+  friction dropped beside maxJointVelocity, the product combination rule, contactSlop), imported only then. The
+  "rigid" preset adds the solver options above and contactSlop 0.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import numpy as np
 
 from harness.engines.base import (
     CAP_AUDIT,
+    CAP_CONTACT,
     CAP_COUPLE_JOINTS,
     CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
@@ -82,7 +86,9 @@ class PybulletEngine(EngineBase):
     """A plant in PyBullet (Featherstone multibody, ``stepSimulation``)."""
 
     name: ClassVar[str] = "pybullet"
-    capabilities: ClassVar[frozenset[str]] = frozenset({CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS})
+    capabilities: ClassVar[frozenset[str]] = frozenset(
+        {CAP_AUDIT, CAP_PIN_POINT, CAP_COUPLE_JOINTS, CAP_JOINT_LIMITS, CAP_CONTACT}
+    )
     integrators: ClassVar[tuple[str, ...]] = ("euler",)
     # docs/engines.md: erp 0.8, maxForce 1e6 held the pin to 8.3e-6 m; a constraint's own erp acts on JOINT_GEAR
     # only (changeConstraint(erp=...) has no effect on a multibody point-to-point constraint: measured on PyBullet
@@ -174,13 +180,18 @@ class PybulletEngine(EngineBase):
             self._solver_params: dict[str, Any] = {}
             self._limit_record: list[dict[str, Any]] = []
             self._keeps_limits = getattr(plant, "limits", "remove") == "keep"
+            environment = getattr(plant, "environment", None)
+            self._environment = None if environment is None or environment.empty else environment
+            self._contact_record: dict[str, Any] = {}
             if plant.constraints:
                 self._translate_constraints()
                 self._configure_constraint_solver()
-            elif self._keeps_limits and self.settings.contact_preset == "rigid":
+            elif (self._keeps_limits or self._environment is not None) and self.settings.contact_preset == "rigid":
                 self._configure_solver()
             if self._keeps_limits:
                 self._configure_limits()
+            if self._environment is not None:
+                self._configure_contact()
         except BaseException:
             self.close()
             raise
@@ -325,6 +336,19 @@ class PybulletEngine(EngineBase):
             ),
         ]
 
+    def _configure_contact(self) -> None:
+        """Build ``self._environment`` and set every contact value (``harness.engines.pybullet_contact``)."""
+        from harness.engines import pybullet_contact as contact
+
+        c, environment, preset = self.client, self._environment, self.settings.contact_preset
+        bodies = contact.build_environment(c, environment)
+        contact.robot_contact(c, self.body, range(-1, self.n))
+        params = contact.contact_preset(c, preset)
+        self.neutralised += contact.neutralised_lines(environment, bodies, params, preset)
+        self._contact_record = contact.contact_record(environment, bodies, params, preset)
+        self._contact_record["solver"] = dict(self._solver_params) or "PyBullet defaults"
+        self._robot_collides = functools.partial(contact.robot_collides, c, self.body)
+
     # -- state and stepping (the hooks of EngineBase)
     def _write_state(self, q, qd) -> None:
         pybullet.resetJointStatesMultiDof(
@@ -402,12 +426,13 @@ class PybulletEngine(EngineBase):
         saved = pybullet.saveState(physicsClientId=c)
         # the audit compares the tree model: constraints are relaxed (maxForce 0) and joint limits widened to
         # +-LOCK_RANGE for this one step (lower > upper, which the URDF loader reads as "no limit", leaves an
-        # existing limit in force: measured on 3.2.7)
+        # existing limit in force: measured on 3.2.7), and the robot touches nothing
         for uid in self._constraint_ids:
             pybullet.changeConstraint(uid, maxForce=0.0, physicsClientId=c)
         limited = [r for r in self._limit_record if r["limited"]]
         for record in limited:
             self._set_joint_limits(record["link_index"], -LOCK_RANGE, LOCK_RANGE)
+        self._contact_enabled(False)
         try:
             self._write_state(q, qd)
             self._apply_torque(tau)
@@ -420,7 +445,14 @@ class PybulletEngine(EngineBase):
                 pybullet.changeConstraint(uid, maxForce=record["maxForce"], physicsClientId=c)
             for record in limited:
                 self._set_joint_limits(record["link_index"], *record["range"])
+            self._contact_enabled(True)
         return (qd_next - qd) / self.settings.dt
+
+    def _contact_enabled(self, on: bool) -> None:
+        """Let the robot touch its environment (``on``) or nothing (the audit's one-step tree model)."""
+        if self._environment is not None:
+            for link in range(-1, self.n):
+                self._robot_collides(link, on)
 
     @classmethod
     def version(cls) -> str:
@@ -440,6 +472,8 @@ class PybulletEngine(EngineBase):
                 "joints": list(self._limit_record),
                 "solver": dict(self._solver_params) or "PyBullet defaults",
             }
+        if self._contact_record:
+            record["contact"] = dict(self._contact_record)
         return record
 
     def close(self) -> None:

@@ -1,7 +1,9 @@
-"""The report's contact section, for a run with joint-limit scenarios: the table of ``contact.parquet`` (one row per
-scenario, controller and quantity: its kind, each engine's value, the reference or the band, pass or fail) and, per
-limit scenario, a figure of the penetration and the implied limit torque over time on every engine (recomputed
-from the stored trajectories by :mod:`harness.verdict.contact`). Nothing without ``contact.parquet``.
+"""The report's contact section, for a run with joint-limit or environment-contact scenarios: the table of
+``contact.parquet`` (one row per scenario, controller and quantity: its kind, each engine's value, the reference or
+the band, pass or fail) and, per scenario, a figure over time on every engine of the penetration and the force the
+contact applied: the implied limit torque of a joint limit, the normal force of a collision sphere against the
+environment (recomputed from the stored trajectories by :mod:`harness.verdict.contact` and
+:mod:`harness.verdict.contact_env`). Nothing without ``contact.parquet``.
 """
 
 from __future__ import annotations
@@ -17,20 +19,25 @@ from harness.report.style import DEVIATION_FLOOR, ENGINE_LINESTYLES, OKABE_ITO, 
 from harness.results.layout import CASES_TABLE, CONTACT_FIGURE, CONTACT_TABLE
 from harness.results.status import Status
 from harness.results.store import RunFolder, StoreError, is_regular_file
-from harness.verdict.contact import GROUP_ENGINE, KIND_BAND, case_contact, load_run, stored_plant
+from harness.verdict.contact import GROUP_ENGINE, KIND_BAND, case_contact, limits_kept, load_run, stored_plant
+from harness.verdict.contact_env import has_environment, sphere_contact
 
 #: The report section of the contact table: (title, explanation, table key), as in harness.report.render.
 CONTACT_SECTION = (
-    "Joint limits",
-    "One row per scenario, controller and quantity of the joint-limit scenarios (contact.parquet). *kind* says how "
-    "it is judged: exact (a fixed tolerance: the cross-engine deviation before contact <= 1e-12 rad, the onset "
-    "within 1 tick of the free crossing, the limit torque at rest within 1e-4 relative of statics g(q) - tau), "
-    "convergent (the peak penetration and the resting offset must shrink at least linearly from dt to the finer "
-    "step of the sibling scenario; the deviation after the release must fall to 1e-2 of the largest after it) or "
-    "band (the range across engines, no equality test; *moved by* names the setting that moves it). Each engine's "
-    "value is in *unit*; *reference* is the free crossing (tick), statics (N m), the finer step's value or the "
-    "deviation after release, *band* the range across engines; *result* is pass, fail (naming the engines) or "
-    "band. The limit torque is the implied constraint torque M(q) (q'_next - q') / dt + b(q, q') - tau.",
+    "Contact and joint limits",
+    "One row per scenario, controller and quantity of the joint-limit and contact scenarios (contact.parquet). "
+    "*kind* says how it is judged: exact (a fixed tolerance: the cross-engine deviation before contact and the free "
+    "motion against Pinocchio's semi-implicit Euler <= 1e-12, the onset within 1 tick of the free crossing, the "
+    "limit torque and the resting normal force within 1e-4 relative of statics, the tangential force within 1e-4 "
+    "of the normal force, the slip onset ratio / mu within its window), convergent (the peak penetration and the "
+    "resting offset of a limit, and a sphere's peak penetration beyond the free step's own overshoot, must shrink "
+    "at least linearly from dt to the finer step of the sibling scenario; the deviation after the release must "
+    "fall to 1e-2 of the largest after it) or band (the range across engines, no equality test; *moved by* names "
+    "the setting that moves it). Each engine's value is in *unit*; *reference* is the free crossing (tick), "
+    "statics (N m, N), the finer step's value or the deviation after release, *band* the range across engines (the "
+    "acceptance window of the slip onset); *result* is pass, fail (naming the engines) or band. The forces come "
+    "from the implied constraint torque tau_c = M(q) (q'_next - q') / dt + b(q, q') - tau, a sphere's contact force "
+    "J_p^-T tau_c at its contact point p.",
     "contact",
 )
 
@@ -138,13 +145,25 @@ def _result(group) -> str:
     return "pass" if not failed else "fail: " + ", ".join(failed)
 
 
+def _series(run, plant, reference) -> tuple[np.ndarray, np.ndarray]:
+    """(penetration (K,), contact force (K - 1,)) of one case: the struck joint's penetration and implied limit
+    torque for a plant keeping its limits, else its collision sphere's penetration and normal force."""
+    if limits_kept(plant):
+        found = case_contact(run, plant, reference)
+        return found.penetration, found.limit_torque
+    found = sphere_contact(run, plant, reference)
+    return found.penetration, found.normal_force
+
+
 def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> FigureOut | None:
-    """Penetration (log) and implied limit torque over time, one line per engine (colour and line style), one
-    column per controller of ``scenario``; None when no case of it has a usable trajectory."""
+    """Penetration (log) and the contact's force over time (the implied limit torque, or a sphere's normal force),
+    one line per engine (colour and line style), one column per controller of ``scenario``; None when no case of it
+    has a usable trajectory."""
     plant = stored_plant(folder, cases)
     ok = cases[cases["status"] == Status.OK]
-    if plant is None or ok.empty:
+    if plant is None or ok.empty or not (limits_kept(plant) or has_environment(plant)):
         return None
+    limit = limits_kept(plant)
     reference = plant.reference()
     columns = list(dict.fromkeys(zip(ok["controller"], ok["grid_point"])))
     engines = sorted(ok["engine"].unique())
@@ -154,7 +173,7 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
     for _, row in ok.iterrows():
         try:
             run = load_run(folder, row)
-            found = case_contact(run, plant, reference)
+            depth, force = _series(run, plant, reference)
         except ValueError as exc:  # ticks that are not one physics step: no implied torque to draw
             if isinstance(exc, StoreError):
                 raise
@@ -162,8 +181,8 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
         c = columns.index((row["controller"], row["grid_point"]))
         e = engines.index(run.engine)
         style = dict(color=OKABE_ITO[e % len(OKABE_ITO)], linestyle=ENGINE_LINESTYLES[e % len(ENGINE_LINESTYLES)])
-        (line,) = axes[0][c].plot(run.t, np.maximum(found.penetration, DEVIATION_FLOOR), linewidth=1.2, **style)
-        axes[1][c].plot(run.t[:-1], found.limit_torque, linewidth=1.2, **style)
+        (line,) = axes[0][c].plot(run.t, np.maximum(depth, DEVIATION_FLOOR), linewidth=1.2, **style)
+        axes[1][c].plot(run.t[:-1], force, linewidth=1.2, **style)
         if c == 0:
             handles.append((line, run.engine))
     if not handles:
@@ -174,14 +193,36 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
         axes[0][c].set_title(_drawable(_label(controller, grid_point)), fontsize=9)
         axes[1][c].grid(True, alpha=0.3)
         axes[1][c].set_xlabel("time (s)")
-    axes[0][0].set_ylabel("penetration (rad)", fontsize=8)
-    axes[1][0].set_ylabel("implied limit torque (N m)", fontsize=8)
+    what = _FIGURE_TEXT[limit]
+    axes[0][0].set_ylabel(what["depth_label"], fontsize=8)
+    axes[1][0].set_ylabel(what["force_label"], fontsize=8)
     _legend(fig, [h for h, _ in handles], [name for _, name in handles], "engine")
-    fig.suptitle(_drawable(f"{scenario}: the joint limit on every engine ({', '.join(engines)})"), fontsize=10)
+    fig.suptitle(_drawable(f"{scenario}: {what['title']} on every engine ({', '.join(engines)})"), fontsize=10)
     caption = (
-        f"{scenario}: top, the penetration max(q - upper, lower - q, 0) of the struck joint (log axis, drawn from "
-        f"{DEVIATION_FLOOR:g} rad); bottom, the implied limit torque M(q) (q'_next - q') / dt + b(q, q') - tau of "
-        "each step (zero off the limit). One colour and line style per engine (legend), one column per controller."
+        f"{scenario}: top, {what['depth']} (log axis, drawn from {DEVIATION_FLOOR:g}); bottom, {what['force']}. "
+        "One colour and line style per engine (legend), one column per controller."
     )
     path = _save(fig, out, CONTACT_FIGURE, scenario)
-    return FigureOut(f"Joint limit: {scenario}", path, caption, fig)
+    return FigureOut(f"{what['heading']}: {scenario}", path, caption, fig)
+
+
+#: The words of a contact figure: a joint limit (True) or a collision sphere against the environment (False).
+_FIGURE_TEXT = {
+    True: {
+        "title": "the joint limit",
+        "heading": "Joint limit",
+        "depth_label": "penetration (rad)",
+        "force_label": "implied limit torque (N m)",
+        "depth": "the penetration max(q - upper, lower - q, 0) of the struck joint (rad)",
+        "force": "the implied limit torque M(q) (q'_next - q') / dt + b(q, q') - tau of each step (zero off the limit)",
+    },
+    False: {
+        "title": "the contact with the environment",
+        "heading": "Contact",
+        "depth_label": "penetration (m)",
+        "force_label": "normal force (N)",
+        "depth": "the penetration radius - signed distance of the collision sphere's centre to the nearest surface (m)",
+        "force": "the contact's normal force, J_p^-T tau_c at the sphere's contact point p along the surface normal "
+        "(zero off contact)",
+    },
+}

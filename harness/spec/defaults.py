@@ -23,6 +23,8 @@ class ScenarioDefaults:
         friction: ``"refuse"`` a URDF with Coulomb friction (``"drop"`` removes it).
         damping: ``"keep"`` a URDF's joint damping (``"drop"`` removes it).
         limits: ``"remove"`` a URDF's joint position limits (``"keep"`` keeps them for engines that enforce them).
+        collision: ``"none"``: a URDF's collision shapes are dropped (``"primitives"`` keeps spheres, boxes and
+            cylinders for contact with the scenario's ``environment``, which is empty when not given).
     """
 
     duration: float = 5.0
@@ -34,6 +36,7 @@ class ScenarioDefaults:
     friction: str = "refuse"
     damping: str = "keep"
     limits: str = "remove"
+    collision: str = "none"
 
 
 SCENARIO_DEFAULTS = ScenarioDefaults()

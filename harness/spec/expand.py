@@ -312,6 +312,7 @@ def _optional(table: Mapping[str, Any], key: str) -> float | None:
 def scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
     """The plant a scenario table names: its ``urdf`` (paths relative to ``base_dir``) or its registered ``plant``."""
     import plants
+    from plants.environment import SceneError
 
     where = f"{source}: scenario {scenario.get('name')!r}"
     if "urdf" in scenario:
@@ -322,13 +323,15 @@ def scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
             "friction": scenario.get("friction", SCENARIO_DEFAULTS.friction),
             "damping": scenario.get("damping", SCENARIO_DEFAULTS.damping),
             "limits": scenario.get("limits", SCENARIO_DEFAULTS.limits),
+            "collision": scenario.get("collision", SCENARIO_DEFAULTS.collision),
+            "environment": scenario.get("environment"),
         }
         for folder in options["package_dirs"]:
             if not folder.is_dir():
                 raise ExperimentError(f"{where}: package_dirs: {folder} is not a folder")
         try:  # always the user's file, never a registered plant of the same name
             return plants.Plant.from_urdf(path, name=f"{path.stem} (urdf)", **options)
-        except (plants.URDFError, plants.PlantError) as exc:
+        except (plants.URDFError, plants.PlantError, SceneError) as exc:
             raise ExperimentError(f"{where}: {exc}") from None
     if "plant" not in scenario:
         raise ExperimentError(f'{where} needs plant = "NAME" or urdf = "PATH"')

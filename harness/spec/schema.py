@@ -191,6 +191,25 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             example='"keep"',
         ),
         Key(
+            "collision",
+            (str,),
+            '"none" (the urdf\'s collision shapes are dropped: the plant is contact-free) or "primitives" (its '
+            "sphere, box and cylinder <collision> shapes stay in the engines' model, moved with merged fixed links; "
+            "a collision mesh is an error). Only with urdf.",
+            default=toml_literal(SCENARIO_DEFAULTS.collision),
+            example='"primitives"',
+        ),
+        Key(
+            "environment",
+            (dict,),
+            'What the urdf\'s collision shapes can touch (needs collision = "primitives"): ground (true: the plane '
+            "z = 0), boxes (an array of { name, position, size }: the centre and the full extents along the world "
+            "axes, m), friction (the Coulomb coefficient of every contact pair, each engine's combination rule "
+            "inverted; default 0.5) and restitution (only 0). Only with urdf; a registered plant brings its own.",
+            default="{} (nothing to touch)",
+            example="{ ground = true, friction = 0.5 }",
+        ),
+        Key(
             "q0",
             (list,),
             "Initial joint positions (projected onto the constraints if any).",
@@ -368,7 +387,7 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
 #: The tables of the file (``[[...]]`` for scenario and controller).
 TABLES = ("experiment", "tolerances", "scenario", "controller")
 #: Scenario keys that only a urdf scenario may give (Plant.from_urdf options).
-URDF_KEYS = ("package_dirs", "locked_joints", "friction", "damping", "limits")
+URDF_KEYS = ("package_dirs", "locked_joints", "friction", "damping", "limits", "collision", "environment")
 #: Named gain shapes of ``gamma_shape``.
 GAMMA_SHAPES = ("scalar", "inertia")
 #: Largest seed (numpy accepts any integer; the cases table stores int64).

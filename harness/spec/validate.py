@@ -144,7 +144,9 @@ def _check_time_steps(scenario: Mapping[str, Any], where: str) -> None:
 
 def _check_urdf_options(scenario: Mapping[str, Any], where: str) -> None:
     """plant or urdf (not both), and the urdf's options (only with a urdf): package_dirs, locked_joints, friction,
-    limits."""
+    limits, collision, environment."""
+    from plants.environment import Environment, SceneError
+    from plants.urdf_collision import COLLISION_POLICIES
     from plants.urdf_limits import LIMIT_POLICIES
 
     if "plant" in scenario and "urdf" in scenario:
@@ -169,6 +171,20 @@ def _check_urdf_options(scenario: Mapping[str, Any], where: str) -> None:
         raise ExperimentError(f'{where}.friction = {scenario["friction"]!r}; use "refuse" (the default) or "drop"')
     if scenario.get("limits", SCENARIO_DEFAULTS.limits) not in LIMIT_POLICIES:
         raise ExperimentError(f'{where}.limits = {scenario["limits"]!r}; use "remove" (the default) or "keep"')
+    if scenario.get("collision", SCENARIO_DEFAULTS.collision) not in COLLISION_POLICIES:
+        raise ExperimentError(
+            f'{where}.collision = {scenario["collision"]!r}; use "none" (the default) or "primitives"'
+        )
+    try:
+        environment = Environment.from_dict(scenario.get("environment"))
+    except SceneError as exc:
+        raise ExperimentError(
+            f"{where}.{exc}" if str(exc).startswith("environment") else f"{where}.environment: {exc}"
+        ) from None
+    if not environment.empty and scenario.get("collision", SCENARIO_DEFAULTS.collision) != "primitives":
+        raise ExperimentError(
+            f'{where}.environment needs collision = "primitives": without collision shapes nothing can touch it'
+        )
 
 
 def _check_registered_plant(scenario: Mapping[str, Any], where: str) -> None:

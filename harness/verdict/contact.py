@@ -1,6 +1,7 @@
-"""The joint-limit verdict of a stored run: per case, what the limit did (penetration, onset, the implied limit
-torque, the rest on the limit, the rebound); per group of engines, how far apart they were before, during and after
-contact; each quantity judged by its kind into ``contact.parquet``.
+"""The contact verdict of a stored run, and ``contact.parquet``: for joint limits (here) and for contact with the
+environment (:mod:`harness.verdict.contact_env`, for a plant whose ``environment`` is not empty). The joint limits:
+per case, what the limit did (penetration, onset, the implied limit torque, the rest on the limit, the rebound); per
+group of engines, how far apart they were before, during and after contact; each quantity judged by its kind.
 
 Nothing here reads an engine's own contact API: the limit torque is the engine-free implied constraint torque
 
@@ -28,65 +29,81 @@ The three kinds (issue 21):
 
 from __future__ import annotations
 
-import itertools
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Mapping
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from harness.results.layout import CASES_TABLE, CONTACT_TABLE
 from harness.results.status import Status
 from harness.results.store import RunFolder, StoreError
+from harness.verdict.contact_common import (
+    ACTIVE_TORQUE,
+    BAND_SETTING,
+    CONTACT_COLUMNS,
+    ENGINE_PRECISION,
+    GROUP_ENGINE,
+    KIND_BAND,
+    KIND_CONVERGENT,
+    KIND_EXACT,
+    ONSET_TOLERANCE,
+    REBOUND_WINDOW,
+    RELEASE_DECAY,
+    RESTING_FRACTION,
+    SHRINK_MARGIN,
+    STATICS_RTOL,
+    STEP_KEYS,
+    LimitRun,
+    contact_row,
+    finer_scenarios,
+    group_rows,
+    implied_limit_torque,
+    load_run,
+    pairwise_deviation,
+    stored_plant,
+)
+from harness.verdict.contact_env import SphereContact, environment_rows, has_environment, joint_unit, sphere_contact
 
 if TYPE_CHECKING:
     from plants import Plant
 
-KIND_EXACT, KIND_CONVERGENT, KIND_BAND = "exact", "convergent", "band"
-#: The engine column of a row about the whole group (the onset spread).
-GROUP_ENGINE = "all"
-#: rad: what the engines resolve alike; the pre-contact deviation tolerance, and the floor under which a convergent
-#: value counts as converged already (DART's limit is rigid to 1.7e-12 rad, PyBullet rests at 2e-16 rad).
-ENGINE_PRECISION = 1e-12
-#: N m: an implied torque above this is the limit acting (a free step's is rounding, about 1e-11 N m).
-ACTIVE_TORQUE = 1e-6
-#: ticks: how far the contact onset may be from the free crossing.
-ONSET_TOLERANCE = 1
-#: relative: the resting limit torque against statics g(q) - tau.
-STATICS_RTOL = 1e-4
-#: A convergent value must shrink by at least (dt ratio) / SHRINK_MARGIN from dt to the finer step (at least linear).
-SHRINK_MARGIN = 1.1
-#: The final fraction of a run whose penetration is the resting offset.
-RESTING_FRACTION = 0.1
-#: s: the rebound is the fastest motion away from the limit within this time of the onset (before any release).
-REBOUND_WINDOW = 0.2
-#: The cross-engine deviation at the end of a run must be at most this fraction of the largest after the release.
-RELEASE_DECAY = 1e-2
-#: The setting that moves a band quantity (``EngineSettings.contact_preset``: "rigid" or "default").
-BAND_SETTING = "contact_preset"
-#: Scenario keys that may differ between a scenario and its finer-step sibling (:func:`finer_scenarios`).
-STEP_KEYS = ("name", "description", "dt", "control_dt", "log_every")
-#: The columns of contact.parquet, in order.
-CONTACT_COLUMNS = (
-    "scenario",
-    "controller",
-    "grid_point",
-    "engine",
-    "quantity",
-    "kind",
-    "value",
-    "reference",
-    "band_low",
-    "band_high",
-    "tolerance",
-    "passed",
-    "dt",
-    "unit",
-    "moved_by",
-    "note",
-)
+#: The names other modules and tests import from here (several are defined in contact_common and contact_env).
+__all__ = [
+    "ACTIVE_TORQUE",
+    "BAND_SETTING",
+    "CONTACT_COLUMNS",
+    "ENGINE_PRECISION",
+    "GROUP_ENGINE",
+    "KIND_BAND",
+    "KIND_CONVERGENT",
+    "KIND_EXACT",
+    "ONSET_TOLERANCE",
+    "REBOUND_WINDOW",
+    "RELEASE_DECAY",
+    "RESTING_FRACTION",
+    "SHRINK_MARGIN",
+    "STATICS_RTOL",
+    "STEP_KEYS",
+    "CaseContact",
+    "LimitRun",
+    "SphereContact",
+    "case_contact",
+    "case_rows",
+    "contact_rows",
+    "convergent_rows",
+    "finer_scenarios",
+    "group_rows",
+    "implied_limit_torque",
+    "limits_kept",
+    "load_run",
+    "pairwise_deviation",
+    "penetration",
+    "sphere_contact",
+    "stored_plant",
+    "write_contact_table",
+]
 
 
 def penetration(q: np.ndarray, limits: np.ndarray) -> np.ndarray:
@@ -96,33 +113,6 @@ def penetration(q: np.ndarray, limits: np.ndarray) -> np.ndarray:
     lower, upper = limits[:, 0], limits[:, 1]
     with np.errstate(invalid="ignore"):
         return np.maximum(np.maximum(q - upper, lower - q), 0.0)
-
-
-def implied_limit_torque(reference, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
-    """tau_c (K - 1, n) N m: the torque besides ``tau`` that made each step from tick k to k + 1 (q, qd, tau
-    (K, n) per tick, ``dt`` the step in s); see the module's docstring. ``reference``: ``plant.reference()``."""
-    q, qd, tau = (np.asarray(x, dtype=float) for x in (q, qd, tau))
-    qdd = (qd[1:] - qd[:-1]) / dt
-    return reference.inverse_dynamics_batch(q[:-1], qd[:-1], qdd) - tau[:-1]
-
-
-@dataclass
-class LimitRun:
-    """One case's stored trajectory: t (K,) s, q, qd (K, n) rad and rad/s, tau (K, n) N m applied at each tick
-    (NaN on the last), ``dt`` the physics step in s."""
-
-    engine: str
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    tau: np.ndarray
-    dt: float
-
-    @property
-    def one_step_ticks(self) -> bool:
-        """Whether each logged tick is one physics step (what the implied torque needs)."""
-        spacing = np.diff(self.t)
-        return len(spacing) > 0 and bool(np.allclose(spacing, self.dt, rtol=1e-9, atol=0.0))
 
 
 @dataclass
@@ -223,47 +213,19 @@ def _resting(found: CaseContact, run: LimitRun, reference) -> None:
     found.statics_torque = float(reference.gravity(run.q[last])[found.joint] - run.tau[last, found.joint])
 
 
-def pairwise_deviation(runs: Mapping[str, LimitRun], start: int, stop: int | None) -> dict[tuple[str, str], float]:
-    """max over ticks [start, stop) and joints of |q_a - q_b| (rad) of each engine pair; NaN for an empty window."""
-    found = {}
-    for a, b in itertools.combinations(sorted(runs), 2):
-        ticks = min(len(runs[a].t), len(runs[b].t))
-        end = ticks if stop is None else min(stop, ticks)
-        window = np.abs(runs[a].q[start:end] - runs[b].q[start:end])
-        found[(a, b)] = float(window.max()) if window.size else math.nan
-    return found
-
-
-def _worst_per_engine(pairs: Mapping[tuple[str, str], float], engines: Iterable[str]) -> dict[str, float]:
-    """Each engine's largest value over the pairs it is in (NaN-free; NaN if none)."""
-    return {e: max((v for p, v in pairs.items() if e in p and math.isfinite(v)), default=math.nan) for e in engines}
-
-
-def _row(quantity: str, kind: str, engine: str, value: float | None, unit: str, **fields: Any) -> dict[str, Any]:
-    """One contact.parquet row (the scenario's columns are added by the caller)."""
-    row = {c: None for c in CONTACT_COLUMNS}
-    row.update(engine=engine, quantity=quantity, kind=kind, value=_number(value), unit=unit, note="")
-    row.update(
-        {k: (_number(v) if k in ("reference", "band_low", "band_high", "tolerance") else v) for k, v in fields.items()}
-    )
-    return row
-
-
-def _number(value: Any) -> float:
-    return math.nan if value is None else float(value)
-
-
 def case_rows(found: CaseContact) -> list[dict[str, Any]]:
     """The exact rows of one case: onset against the free crossing, and the resting limit torque against statics."""
     rows = []
     if found.onset is None:
         return [
-            _row("onset_tick", KIND_EXACT, found.engine, None, "tick", passed=False, note="never reached the limit")
+            contact_row(
+                "onset_tick", KIND_EXACT, found.engine, None, "tick", passed=False, note="never reached the limit"
+            )
         ]
     if found.free_crossing is not None:
         passed = abs(found.onset - found.free_crossing) <= ONSET_TOLERANCE
         rows.append(
-            _row(
+            contact_row(
                 "onset_tick",
                 KIND_EXACT,
                 found.engine,
@@ -279,7 +241,7 @@ def case_rows(found: CaseContact) -> list[dict[str, Any]]:
         error = abs(found.resting_torque - found.statics_torque)
         passed = error <= STATICS_RTOL * max(abs(found.statics_torque), ENGINE_PRECISION)
         rows.append(
-            _row(
+            contact_row(
                 "resting_limit_torque",
                 KIND_EXACT,
                 found.engine,
@@ -315,7 +277,7 @@ def convergent_rows(coarse: CaseContact, fine: CaseContact | None, ratio: float)
                 f"shrinks {shrink:.3g}x from dt to dt/{ratio:g} (at least {required:.3g})",
             )
         rows.append(
-            _row(
+            contact_row(
                 quantity,
                 KIND_CONVERGENT,
                 coarse.engine,
@@ -330,190 +292,52 @@ def convergent_rows(coarse: CaseContact, fine: CaseContact | None, ratio: float)
     return rows
 
 
-def group_rows(found: Mapping[str, CaseContact], runs: Mapping[str, LimitRun]) -> list[dict[str, Any]]:
-    """The rows of one group (the engines of one case): rebound band, onset spread, and the cross-engine deviation
-    before contact (exact), during contact (band) and after the last release (decay)."""
-    struck = {e: c for e, c in found.items() if c.onset is not None}
-    rows = _rebound_rows(struck)
-    if len(struck) < 2:
-        return rows
-    onsets = [c.onset for c in struck.values()]
-    rows.append(
-        _row(
-            "onset_spread",
-            KIND_BAND,
-            GROUP_ENGINE,
-            max(onsets) - min(onsets),
-            "tick",
-            band_low=min(onsets),
-            band_high=max(onsets),
-            note="onset ticks across engines",
-        )
-    )
-    first = min(onsets)
-    pre = _worst_per_engine(pairwise_deviation(runs, 0, first), runs)
-    for engine, value in pre.items():
-        rows.append(
-            _row(
-                "pre_contact_deviation",
-                KIND_EXACT,
-                engine,
-                value,
-                "rad",
-                tolerance=ENGINE_PRECISION,
-                passed=bool(value <= ENGINE_PRECISION) if math.isfinite(value) else None,
-                note=f"max |q_a - q_b| over ticks before {first}",
-            )
-        )
-    releases = [c.release for c in struck.values()]
-    last = None if any(r is None for r in releases) else max(releases)
-    during = pairwise_deviation(runs, first, last)
-    worst = _worst_per_engine(during, runs)
-    finite = [v for v in during.values() if math.isfinite(v)]
-    for engine, value in worst.items():
-        rows.append(
-            _row(
-                "contact_deviation",
-                KIND_BAND,
-                engine,
-                value,
-                "rad",
-                band_low=min(finite, default=None),
-                band_high=max(finite, default=None),
-                note="max |q_a - q_b| from the first onset to the last release",
-            )
-        )
-    if last is not None:
-        rows += _release_rows(runs, last)
-    return rows
-
-
-def _rebound_rows(struck: Mapping[str, CaseContact]) -> list[dict[str, Any]]:
-    values = [c.rebound for c in struck.values() if c.rebound is not None]
-    low, high = (min(values), max(values)) if values else (None, None)
-    return [
-        _row(
-            "rebound",
-            KIND_BAND,
-            e,
-            c.rebound,
-            "1",
-            band_low=low,
-            band_high=high,
-            moved_by=BAND_SETTING,
-            note=f"speed away from the limit / speed at impact; moved by {BAND_SETTING}",
-        )
-        for e, c in struck.items()
-        if c.rebound is not None
-    ]
-
-
-def _release_rows(runs: Mapping[str, LimitRun], release: int) -> list[dict[str, Any]]:
-    """Per engine, its worst pair's deviation at the end against the largest the pair reached from ``release`` on
-    (pinned on the limit the engines are close; the release times, a tick apart, set the deviation that must
-    decay: measured 2e-5 rad at 1 ms, 7.5e-8 two seconds later)."""
-    at_release = pairwise_deviation(runs, release, None)
-    at_end = {pair: _last_deviation(runs, *pair) for pair in at_release}
-    rows = []
-    for engine in runs:
-        pairs = [p for p in at_release if engine in p]
-        if not pairs:
-            continue
-        pair = max(pairs, key=lambda p: at_end[p] / at_release[p] if at_release[p] > 0 else math.inf)
-        value, reference = at_end[pair], at_release[pair]
-        passed = value <= RELEASE_DECAY * reference or value <= ENGINE_PRECISION
-        rows.append(
-            _row(
-                "deviation_after_release",
-                KIND_CONVERGENT,
-                engine,
-                value,
-                "rad",
-                reference=reference,
-                tolerance=RELEASE_DECAY,
-                passed=passed,
-                note=f"at the end against the largest after the release (tick {release}); worst pair {'-'.join(pair)}",
-            )
-        )
-    return rows
-
-
-def _last_deviation(runs: Mapping[str, LimitRun], a: str, b: str) -> float:
-    ticks = min(len(runs[a].t), len(runs[b].t))
-    return float(np.abs(runs[a].q[ticks - 1] - runs[b].q[ticks - 1]).max())
-
-
-def finer_scenarios(scenarios: Iterable[Mapping[str, Any]]) -> dict[str, tuple[str, float]]:
-    """scenario name -> (the name of its finer-step sibling, dt ratio > 1): the scenario declared alike but for
-    STEP_KEYS with the largest dt below this one's. The contact experiment declares the fine step as a sibling
-    because dt is not a grid key of a scenario."""
-    declared = [dict(s) for s in scenarios]
-
-    def rest(s: Mapping[str, Any]) -> str:
-        return json.dumps({k: v for k, v in s.items() if k not in STEP_KEYS}, sort_keys=True, default=str)
-
-    found = {}
-    for s in declared:
-        dt = float(s.get("dt", 1e-3))
-        finer = [(float(o.get("dt", 1e-3)), o["name"]) for o in declared if rest(o) == rest(s)]
-        finer = [(o_dt, name) for o_dt, name in finer if o_dt < dt * (1 - 1e-9)]
-        if finer:
-            o_dt, name = max(finer)
-            found[s["name"]] = (name, dt / o_dt)
-    return found
-
-
 def limits_kept(plant: "Plant") -> bool:
     """Whether a plant keeps its joint position limits for the engines (``Plant.limits == "keep"``)."""
     return plant.limits == "keep"
 
 
-def load_run(folder: RunFolder, row: Mapping[str, Any]) -> LimitRun:
-    """The stored trajectory of the cases.parquet ``row`` as a :class:`LimitRun`; StoreError if unavailable."""
-    frame = folder.load_trajectory(row["case_id"], columns=("t", "joint", "q", "qd", "tau"))
-    t = frame["t"].to_numpy()
-    n = int(np.count_nonzero(t == t[0])) if len(t) else 1
-    shape = (-1, max(n, 1))
-    return LimitRun(
-        str(row["engine"]),
-        t[::n],
-        frame["q"].to_numpy().reshape(shape),
-        frame["qd"].to_numpy().reshape(shape),
-        frame["tau"].to_numpy().reshape(shape),
-        float(row["dt"]),
-    )
+def _limit_rows(group: "_Group", fine: "_Group | None", ratio: float | None) -> list[dict[str, Any]]:
+    """The rows of one group of a limit scenario: each case's exact rows, the convergent ones against the finer-step
+    sibling (``ratio`` None without one) and the group's rows."""
+    found = []
+    for engine, contact in group.found.items():
+        found += case_rows(contact)
+        if contact.onset is not None and ratio is not None:
+            found += convergent_rows(contact, None if fine is None else fine.found.get(engine), ratio)
+    return found + group_rows(group.found, group.runs)
 
 
-def stored_plant(folder: RunFolder, cases) -> "Plant | None":
-    """The plant of a scenario's cases, rebuilt from its first stored record; None if it cannot be."""
-    from harness.spec.cases import CaseSpec
+def _environment_rows(plant: "Plant") -> Callable[["_Group", "_Group | None", float | None], list[dict[str, Any]]]:
+    """The rows of one group of a scenario whose plant touches its environment (harness.verdict.contact_env)."""
+    unit = joint_unit(plant.reference())
 
-    for case_id in cases["case_id"]:
-        record = folder.load_record(case_id)
-        if record is not None:
-            try:
-                return CaseSpec.from_dict(record["spec"]).scenario.build_plant()
-            except ValueError:
-                return None
-    return None
+    def rows(group: _Group, fine: _Group | None, ratio: float | None) -> list[dict[str, Any]]:
+        fine_found = {} if fine is None else fine.found
+        return environment_rows(group.found, group.runs, fine_found, ratio, plant.environment.friction, unit)
+
+    return rows
 
 
 @dataclass
 class _Group:
-    """The struck cases of one group (one case on each engine), keyed by engine."""
+    """The judged cases of one group (one case on each engine), keyed by engine."""
 
     label: dict[str, Any]
     runs: dict[str, LimitRun]
-    found: dict[str, CaseContact]
+    found: dict[str, Any]
 
 
 #: The cases.parquet columns that tell the cases of a scenario apart, the engine left out (a group, across dt).
 _CASE_KEY = ("controller", "grid_point", "torque_limits", "noise_std", "seed")
 
 
-def _scenario_groups(folder: RunFolder, cases, plant: "Plant") -> tuple[dict[tuple, _Group], list[dict[str, Any]]]:
-    """Each group of a limit scenario (by _CASE_KEY) with its runs and limit quantities; and the rows of the cases
-    that could not be judged (not ok, unreadable, ticks that are not one physics step)."""
+def _scenario_groups(
+    folder: RunFolder, cases, plant: "Plant", judge: Callable[..., Any]
+) -> tuple[dict[tuple, _Group], list[dict[str, Any]]]:
+    """Each group of a scenario (by _CASE_KEY) with its runs and what ``judge(run, plant, reference)`` found
+    (:func:`case_contact` or :func:`sphere_contact`); and the rows of the cases that could not be judged (not ok,
+    unreadable, ticks that are not one physics step)."""
     reference = plant.reference()
     groups: dict[tuple, _Group] = {}
     problems = []
@@ -526,7 +350,7 @@ def _scenario_groups(folder: RunFolder, cases, plant: "Plant") -> tuple[dict[tup
         if why is None:
             try:
                 run = load_run(folder, row)
-                group.found[run.engine] = case_contact(run, plant, reference)
+                group.found[run.engine] = judge(run, plant, reference)
                 group.runs[run.engine] = run
             except (StoreError, ValueError) as exc:
                 why = str(exc)
@@ -534,45 +358,50 @@ def _scenario_groups(folder: RunFolder, cases, plant: "Plant") -> tuple[dict[tup
             problems.append(
                 {
                     **group.label,
-                    **_row("judged", KIND_EXACT, str(row["engine"]), None, "", passed=False, note=why),
+                    **contact_row("judged", KIND_EXACT, str(row["engine"]), None, "", passed=False, note=why),
                     "dt": float(row["dt"]),
                 }
             )
     return groups, problems
 
 
+def _verdicts(plant: "Plant") -> list[tuple[str, Callable[..., Any], Callable[..., list[dict[str, Any]]]]]:
+    """(kind, judge, rows of a group) of each contact verdict that applies to ``plant``: its joint limits, if kept,
+    and its environment, if not empty."""
+    found = []
+    if limits_kept(plant):
+        found.append(("limits", case_contact, _limit_rows))
+    if has_environment(plant):
+        found.append(("environment", sphere_contact, _environment_rows(plant)))
+    return found
+
+
 def contact_rows(folder: RunFolder) -> list[dict[str, Any]]:
-    """The rows of contact.parquet for every scenario of the stored run whose plant keeps its limits ([] if none)."""
+    """The rows of contact.parquet for every scenario of the stored run whose plant keeps its limits or touches its
+    environment ([] if none)."""
     cases = folder.read_table(CASES_TABLE)
     info = folder.experiment_info() or {}
     finer = finer_scenarios(info.get("scenarios") or [])
-    by_scenario: dict[str, dict[tuple, _Group]] = {}
+    by_scenario: dict[tuple[str, str], tuple[dict[tuple, _Group], Callable[..., list]]] = {}
     rows: list[dict[str, Any]] = []
     for name, scenario_cases in cases.groupby("scenario", sort=False):
         plant = stored_plant(folder, scenario_cases)
-        if plant is None or not limits_kept(plant):
-            continue
-        groups, problems = _scenario_groups(folder, scenario_cases, plant)
-        by_scenario[str(name)] = groups
-        rows += [{**row, "scenario": str(name)} for row in problems]
-    for name, groups in by_scenario.items():
+        for kind, judge, group_rows_of in [] if plant is None else _verdicts(plant):
+            groups, problems = _scenario_groups(folder, scenario_cases, plant, judge)
+            by_scenario[(str(name), kind)] = (groups, group_rows_of)
+            rows += [{**row, "scenario": str(name)} for row in problems]
+    for (name, kind), (groups, group_rows_of) in by_scenario.items():
         dt = float(cases.loc[cases["scenario"] == name, "dt"].iloc[0])
-        fine_name, ratio = finer.get(name, (None, 4.0))
-        fine_groups = by_scenario.get(fine_name, {}) if fine_name else {}
+        fine_name, ratio = finer.get(name, (None, None))
+        fine_groups = by_scenario.get((fine_name, kind), ({}, None))[0] if fine_name else {}
         for key, group in groups.items():
-            fine = fine_groups.get(key)
-            found = []
-            for engine, contact in group.found.items():
-                found += case_rows(contact)
-                if contact.onset is not None and fine_name is not None:
-                    found += convergent_rows(contact, None if fine is None else fine.found.get(engine), ratio)
-            found += group_rows(group.found, group.runs)
+            found = group_rows_of(group, fine_groups.get(key), ratio)
             rows += [{**row, **group.label, "scenario": name, "dt": dt} for row in found]
     return rows
 
 
 def write_contact_table(out: str | Path) -> list[dict[str, Any]]:
-    """Write contact.parquet (:data:`CONTACT_COLUMNS`, one row per scenario, engine and quantity) for the limit
+    """Write contact.parquet (:data:`CONTACT_COLUMNS`, one row per scenario, engine and quantity) for the contact
     scenarios of a stored run, and return its rows; writes nothing for a run without one."""
     import pandas as pd
 

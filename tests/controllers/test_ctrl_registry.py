@@ -83,7 +83,8 @@ def test_per_joint_gains(pendulum3):
         (lambda: ModelFree(1.0, 1.0, 1.0, u0=[[1.0]]), "u0 must be"),
         (
             lambda: make_controller("lqr"),
-            "unknown controller 'lqr'; known controllers: computed_torque, constrained_model_free, model_free, pd",
+            "unknown controller 'lqr'; known controllers: computed_torque, constrained_model_free, contact_press, "
+            "model_free, pd",
         ),
         (
             lambda: make_controller("pd", kp=1.0, kd=1.0, ki=1.0),

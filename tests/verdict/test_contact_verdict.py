@@ -157,23 +157,29 @@ def test_the_contact_experiment_is_built_in():
 
 
 def test_contact_run_writes_its_verdicts(tmp_path):
-    """`contact` on two engines of different limit models (DART rigid, MuJoCo soft): every exact and convergent
-    quantity passes, and the report gets the section and the figures."""
+    """`contact` on two engines of different limit and contact models (DART rigid, MuJoCo soft): every exact and
+    convergent quantity of the limits, the ball drop, the press and the slip ramp passes, and the report gets the
+    section and the figures."""
     import pandas as pd
 
     engines = [e for e in ("dart", "mujoco") if e in harness.engine_names(builtin_only=True)]
     if len(engines) < 2:
         pytest.skip("needs dartpy and mujoco")
-    summary = harness.run_experiment(load("contact"), tmp_path, engines=engines, executor="serial", progress=False)
-    assert summary.statuses == {"ok": 6}
+    experiment = load("contact")
+    summary = harness.run_experiment(experiment, tmp_path, engines=engines, executor="serial", progress=False)
+    assert summary.statuses == {"ok": len(engines) * len(experiment.scenarios)}
     table = pd.read_parquet(tmp_path / "contact.parquet")
     judged = table[table["kind"] != KIND_BAND]
     assert judged["passed"].all(), judged[~judged["passed"].astype(bool)].to_string()
     quantities = set(table["quantity"])
     assert {"onset_tick", "resting_limit_torque", "peak_penetration", "resting_offset", "rebound"} <= quantities
     assert {"pre_contact_deviation", "contact_deviation", "deviation_after_release"} <= quantities
-    assert (tmp_path / "contact_limit_strike.png").is_file()
-    assert "## Joint limits" in (tmp_path / "report.md").read_text()
+    assert {"resting_normal_force", "resting_tangential_force", "resting_penetration", "free_motion_deviation"} <= (
+        quantities
+    )
+    assert {"slip_onset_over_mu", "creep"} <= quantities
+    assert (tmp_path / "contact_limit_strike.png").is_file() and (tmp_path / "contact_ball_drop.png").is_file()
+    assert "## Contact and joint limits" in (tmp_path / "report.md").read_text()
 
 
 def test_a_contact_free_run_writes_no_contact_table(tmp_path):
@@ -183,4 +189,4 @@ def test_a_contact_free_run_writes_no_contact_table(tmp_path):
     assert summary.cases == 2
     assert write_contact_table(tmp_path) == []
     assert not (tmp_path / "contact.parquet").exists()
-    assert "Joint limits" not in (tmp_path / "report.md").read_text()
+    assert "Contact and joint limits" not in (tmp_path / "report.md").read_text()

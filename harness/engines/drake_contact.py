@@ -1,0 +1,242 @@
+"""Drake contact with a plant's environment (``Plant.environment``, issue 21): a SceneGraph attached to the discrete
+SAP plant, the robot's primitive collision shapes read by Drake's URDF parser, the ground plane and fixed boxes
+registered on the world body, point contact, every pair's friction set, and the record of what was set. Used by
+:class:`harness.engines.drake_engine.DrakeEngine` for a plant whose environment is not empty; a contact-free plant
+never attaches a SceneGraph.
+
+Traps handled here (each measured with drake 1.51.1, 1 ms unless said):
+- The contact model defaults to hydroelastic with point-contact fallback (``kHydroelasticWithFallback``): a pair
+  whose shapes carry hydroelastic properties (a URDF's ``<drake:compliant_hydroelastic>``, or a SceneGraph whose
+  default compliance is not "undefined") is hydroelastic, and the pressing arm's force becomes about
+  (0.007, 9.9956) N instead of (0, 10). :data:`CONTACT_MODEL` (point) is set explicitly.
+- A URDF collision shape gets CoulombFriction(1, 1) from the parser, and Drake combines a pair's coefficients as
+  2 mu_a mu_b / (mu_a + mu_b): left alone, a box at mu pairs with the tip at 2 mu / (1 + mu) (0.667 for 0.5). Every
+  geometry, robot and environment, gets CoulombFriction(mu, mu), so the pair gets mu.
+- Only shapes read by the parser slip at the right place: the robot's spheres registered in code with
+  ``RegisterCollisionGeometry`` slipped at 1.27-1.35 mu on the pressing arm, the parsed ones (friction replaced) at
+  1.039 mu (r = 0.5195 with 1 cm/s slip detection on a 0.5/s ramp), penetration 7.97e-5 m at 10 N. So the engine
+  URDF (which keeps the collisions) is parsed, and only the world's ground and boxes are registered in code.
+- Stiffness: every geometry gets Drake's default point stiffness :data:`POINT_STIFFNESS` (1e6 N/m, a pair in
+  series 5e5 N/m) set explicitly: bit-identical to leaving it unset. Raising it or lowering SAP's near-rigid
+  threshold pushed the arm's slip to 1.10-1.35 mu (SAP caps point stiffness at coarse dt: 1e8 N/m gave the
+  default's penetration at 1 ms), so the "rigid" preset is this value too (:data:`PRESET_STIFFNESS`).
+- A diagram with a HalfSpace logs a warning when built (rigid half spaces are unsupported for deformable contact),
+  once per process: collected, not printed, and recorded as the fixed :data:`HALFSPACE_WARNING` (so that the record
+  does not depend on what ran before); anything else Drake logs is recorded as logged.
+- Self-collision: Drake filters parent-child pairs only; every robot-robot pair is excluded here.
+- Restitution: SAP point contact has no coefficient; the ball's rebound is about 0.003 of the impact speed at 1 ms
+  (0.001 at 0.25 ms): judged as a band.
+Measured on the built-in ``ball_drop`` (1 kg, r = 0.05 m, from 0.5 m): bit-identical to semi-implicit Euler before
+contact, onset one step after the free crossing, resting force 9.809884 N (1.2e-5 relative), peak penetration
+1.82e-3 / 7.08e-4 m at 1 / 0.25 ms; ``arm2_press``: force error 1.3e-5 N against (0, 10) N.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pydrake.geometry import (
+    Box,
+    CollisionFilterDeclaration,
+    GeometrySet,
+    HalfSpace,
+    ProximityProperties,
+    Role,
+    RoleAssign,
+    SceneGraph,
+    SceneGraphConfig,
+)
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import ContactModel, CoulombFriction, MultibodyPlant
+from pydrake.systems.framework import DiagramBuilder
+
+from harness.engines.drake_plant import collect_drake_log
+from harness.engines.errors import UnsupportedFeatureError
+
+#: The contact model set on the plant (Drake default kHydroelasticWithFallback; see the module docstring).
+CONTACT_MODEL = ContactModel.kPoint
+#: Drake's default point-contact stiffness of one geometry, N/m (SceneGraphConfig's DefaultProximityProperties);
+#: a pair combines in series, k_a k_b / (k_a + k_b).
+POINT_STIFFNESS = 1e6
+#: contact preset -> the point stiffness every geometry gets, N/m: SAP's measured stiffest setting that still
+#: slips at mu is Drake's default, so both presets are the same.
+PRESET_STIFFNESS = {"rigid": POINT_STIFFNESS, "default": POINT_STIFFNESS}
+#: The friction Drake's URDF parser gives a collision shape without ``<drake:mu>``, (static, dynamic).
+PARSER_FRICTION = (1.0, 1.0)
+#: Replace the parsed shapes' friction by the environment's (False only in the probe that measures the trap).
+REPLACE_PARSER_FRICTION = True
+#: The SceneGraph's configuration: Drake's default (its default proximity properties, compliance "undefined", are
+#: recorded); a probe test makes every shape hydroelastic through it.
+SCENE_GRAPH_CONFIG = SceneGraphConfig()
+#: What Drake logs (once per process) when a diagram with a HalfSpace is built.
+HALFSPACE_WARNING = (
+    "Rigid (non-deformable) half spaces are not currently supported for deformable contact; registration is "
+    "allowed, but no contact data will be reported."
+)
+#: Name prefix of the geometries registered on the world body.
+GEOMETRY_PREFIX = "simxval_"
+_MATERIAL = "material"
+
+
+def check_supported(plant_name: str, integrator: str, approximation: str) -> None:
+    """UnsupportedFeatureError unless contact can be simulated: the discrete plant (integrator "euler") with SAP."""
+    if integrator != "euler":
+        raise UnsupportedFeatureError(
+            f"engine 'drake' simulates contact only on its discrete SAP plant (integrator 'euler'), not with "
+            f"integrator {integrator!r} (plant {plant_name!r} has an environment)"
+        )
+    if approximation != "sap":
+        raise UnsupportedFeatureError(
+            f"engine 'drake' simulates contact only with SAP (drake_discrete_approximation 'sap'), not "
+            f"{approximation!r} (plant {plant_name!r} has an environment)"
+        )
+
+
+def pair_friction(mu_a: float, mu_b: float) -> float:
+    """Drake's combination of two geometries' friction coefficients: 2 mu_a mu_b / (mu_a + mu_b) (0 if both are 0)."""
+    total = mu_a + mu_b
+    return 0.0 if total == 0 else 2.0 * mu_a * mu_b / total
+
+
+def _set_property(props: ProximityProperties, name: str, value) -> None:
+    if props.HasProperty(_MATERIAL, name):
+        props.UpdateProperty(_MATERIAL, name, value)
+    else:
+        props.AddProperty(_MATERIAL, name, value)
+
+
+class ContactScene:
+    """A DiagramBuilder holding a SceneGraph, for one discrete plant in contact with an environment.
+
+    Use: ``scene = ContactScene()``; ``drake_plant.load_plant(..., scene_graph=scene.scene_graph)`` (the parser then
+    registers the URDF's collision shapes); :meth:`configure` before ``Finalize``; :meth:`build` after it.
+    """
+
+    def __init__(self) -> None:
+        self.builder = DiagramBuilder()
+        self.scene_graph: SceneGraph = self.builder.AddSystem(SceneGraph(SCENE_GRAPH_CONFIG))
+        self.diagram = None
+        #: what Drake logged while the environment was registered and the diagram built
+        self.messages: list[str] = []
+
+    def configure(self, plant: MultibodyPlant, environment, preset: str) -> dict[str, Any]:
+        """Point contact, the environment's ground and boxes on the world body, every geometry's friction (mu, mu)
+        and point stiffness, robot-robot pairs excluded. Returns the record of every value set."""
+        if preset not in PRESET_STIFFNESS:
+            raise ValueError(f"contact preset {preset!r}; known: {', '.join(PRESET_STIFFNESS)}")
+        default_model = plant.get_contact_model().name
+        plant.set_contact_model(CONTACT_MODEL)
+        mu, stiffness = environment.friction, PRESET_STIFFNESS[preset]
+        inspector = self.scene_graph.model_inspector()
+        robot_ids = list(inspector.GetAllGeometryIds(Role.kProximity))
+        geometries = [self._robot_geometry(plant, gid, mu, stiffness) for gid in robot_ids]
+        with collect_drake_log(self.messages):
+            geometries += self._register_environment(plant, environment, mu, stiffness)
+        self.scene_graph.collision_filter_manager().Apply(
+            CollisionFilterDeclaration().ExcludeWithin(GeometrySet(robot_ids))
+        )
+        config = self.scene_graph.get_config().default_proximity_properties
+        return {
+            "environment": environment.describe(),
+            "contact_preset": preset,
+            "contact_model": plant.get_contact_model().name,
+            "drake_default_contact_model": default_model,
+            "discrete_contact_approximation": plant.get_discrete_contact_approximation().name,
+            "friction_rule": "2 mu_a mu_b / (mu_a + mu_b): every geometry gets CoulombFriction(mu, mu)",
+            "pair_friction": pair_friction(mu, mu),
+            "pair_point_stiffness": stiffness / 2.0,
+            "restitution": "none in Drake's SAP point contact: the rebound is a band",
+            "self_collision": "every robot-robot pair excluded (CollisionFilterDeclaration.ExcludeWithin)",
+            "geometries": geometries,
+            "scene_graph_defaults": {
+                "compliance_type": config.compliance_type,
+                "point_stiffness": config.point_stiffness,
+                "hunt_crossley_dissipation": config.hunt_crossley_dissipation,
+                "relaxation_time": config.relaxation_time,
+            },
+            "parser_friction": list(PARSER_FRICTION),
+            "sap_near_rigid_threshold": float(plant.get_sap_near_rigid_threshold()),
+            "drake_warnings": [HALFSPACE_WARNING] if environment.ground else [],
+            "drake_messages": self.messages,  # filled while the diagram is built (HALFSPACE_WARNING left out)
+        }
+
+    def _robot_geometry(self, plant: MultibodyPlant, gid, mu: float, stiffness: float) -> dict[str, Any]:
+        """Replace a parsed geometry's friction (the parser's :data:`PARSER_FRICTION`) and set its stiffness."""
+        inspector = self.scene_graph.model_inspector()
+        props = ProximityProperties(inspector.GetProximityProperties(gid))
+        if REPLACE_PARSER_FRICTION:
+            _set_property(props, "coulomb_friction", CoulombFriction(mu, mu))
+        _set_property(props, "point_contact_stiffness", stiffness)
+        self.scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
+        friction = props.GetProperty(_MATERIAL, "coulomb_friction")
+        return {
+            "name": inspector.GetName(gid),
+            "role": "robot",
+            "body": plant.GetBodyFromFrameId(inspector.GetFrameId(gid)).name(),
+            "shape": inspector.GetShape(gid).__class__.__name__,
+            "friction": [friction.static_friction(), friction.dynamic_friction()],
+            "point_stiffness": stiffness,
+        }
+
+    def _register_environment(self, plant, environment, mu: float, stiffness: float) -> list[dict[str, Any]]:
+        """The ground (HalfSpace, normal +z through the origin) and the axis-aligned boxes on the world body."""
+        items = [("ground", RigidTransform(), HalfSpace(), {})] if environment.ground else []
+        items += [
+            (f"box_{box.name}", RigidTransform(np.asarray(box.position)), Box(*box.size), {"size": list(box.size)})
+            for box in environment.boxes
+        ]
+        records = []
+        for name, pose, shape, extra in items:
+            props = ProximityProperties()
+            _set_property(props, "coulomb_friction", CoulombFriction(mu, mu))
+            _set_property(props, "point_contact_stiffness", stiffness)
+            plant.RegisterCollisionGeometry(plant.world_body(), pose, shape, GEOMETRY_PREFIX + name, props)
+            records.append(
+                {
+                    "name": GEOMETRY_PREFIX + name,
+                    "role": "environment",
+                    "body": plant.world_body().name(),
+                    "shape": shape.__class__.__name__,
+                    "position": pose.translation().tolist(),
+                    **extra,
+                    "friction": [mu, mu],
+                    "point_stiffness": stiffness,
+                }
+            )
+        return records
+
+    def build(self, plant: MultibodyPlant):
+        """The diagram of the finalised ``plant`` and the SceneGraph, and the plant's context inside a new root
+        context: ``(root_context, plant_context)`` (the caller keeps the root context alive)."""
+        builder = self.builder
+        builder.AddSystem(plant)
+        builder.Connect(
+            plant.get_geometry_pose_output_port(), self.scene_graph.get_source_pose_port(plant.get_source_id())
+        )
+        builder.Connect(self.scene_graph.get_query_output_port(), plant.get_geometry_query_input_port())
+        logged: list[str] = []
+        with collect_drake_log(logged):  # a HalfSpace logs HALFSPACE_WARNING here, once per process
+            self.diagram = builder.Build()
+            root_context = self.diagram.CreateDefaultContext()
+        self.messages += [message for message in logged if message != HALFSPACE_WARNING]
+        return root_context, plant.GetMyMutableContextFromRoot(root_context)
+
+
+def neutralised_lines(record: dict[str, Any]) -> list[str]:
+    """One line per value :meth:`ContactScene.configure` set (for ``EngineBase.neutralised``)."""
+    robot = [g for g in record["geometries"] if g["role"] == "robot"]
+    environment = [g for g in record["geometries"] if g["role"] == "environment"]
+    return [
+        f"SceneGraph attached: {len(robot)} collision shape(s) of the engine URDF parsed, {len(environment)} "
+        f"environment geometry(ies) registered on the world body ({record['contact_preset']} preset)",
+        f"contact model {record['contact_model']} (Drake default {record['drake_default_contact_model']}), "
+        f"{record['discrete_contact_approximation']}",
+        f"friction CoulombFriction(mu, mu) = {robot[0]['friction'] if robot else environment[0]['friction']} on every "
+        f"geometry: the pair's {record['friction_rule'].split(':')[0]} is mu (the URDF parser's default "
+        f"{record['parser_friction']})",
+        f"point stiffness {POINT_STIFFNESS:g} N/m on every geometry (Drake's default, set explicitly; the pair "
+        f"{record['pair_point_stiffness']:g} N/m in series; the rigid preset is the same)",
+        f"no self-collision: {record['self_collision']}",
+        f"restitution 0: {record['restitution']}",
+    ]
