@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint docs bench audit clean
+.PHONY: install run test test-fast lint docs bench audit clean
 
 install: $(STAMP)
 
@@ -23,6 +23,10 @@ run: $(STAMP)
 # a module's fixture (one experiment run shared by its tests) runs once
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 --dist loadfile
+
+# the edit-test loop: everything but the tests marked slow (tests/conftest.py SLOW_FILES); CI runs `make test`
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -n 2 --dist loadfile -m "not slow" -q
 
 # the style CI checks before the tests: ruff's lint rules and formatter (pyproject.toml [tool.ruff])
 lint: $(STAMP)

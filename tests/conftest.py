@@ -32,6 +32,44 @@ def _load_tolerances():
 TOLERANCES = _load_tolerances()
 
 
+#: Test files marked ``slow`` (left out by ``make test-fast``; ``make test`` runs everything): the files whose tests
+#: took most of the suite's time on a 2-core machine (seconds of test time, `pytest --durations=0`, summed per file):
+#: the executors' signal, timeout, Dask and robustness tests wait on real processes and clusters (74, 56, 40, 20 s),
+#: the constraint, paper-claim, example and arm sweeps run whole experiments (34, 30, 23, 13 s), and so on down to
+#: about 7 s a file. Together they are about 360 of the suite's 430 s.
+SLOW_FILES = frozenset(
+    {
+        "api/test_api_plugins.py",
+        "constraints/test_constraint_engines.py",
+        "converge/test_converge_study.py",
+        "plugin/test_user_tests.py",
+        "report/test_report_sweep.py",
+        "run/test_runner_arms.py",
+        "run/test_runner_dask.py",
+        "run/test_runner_executors.py",
+        "run/test_runner_faults.py",
+        "run/test_runner_reproducible.py",
+        "run/test_runner_robustness.py",
+        "run/test_runner_run.py",
+        "run/test_runner_signals.py",
+        "run/test_runner_timeouts.py",
+        "sim/loop/test_loop_paper_claims.py",
+        "test_cli_run.py",
+    }
+)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    root = Path(__file__).parent
+    for item in items:
+        try:
+            relative = Path(str(item.fspath)).relative_to(root).as_posix()
+        except ValueError:  # a test file outside tests/ (a user's, run through the plugin)
+            continue
+        if relative in SLOW_FILES:
+            item.add_marker(pytest.mark.slow)
+
+
 def pytest_configure(config) -> None:
     if not config.pluginmanager.has_plugin("simxval"):
         raise pytest.UsageError(
