@@ -17,6 +17,7 @@ nav:
   - "How-to: add a plant": howto-plant.md
   - "How-to: add a controller": howto-controller.md
   - "How-to: add an engine": howto-engine.md
+  - "How-to: your own contact scene": howto-contact.md
   - Architecture: architecture.md
   - Engine facts: engines.md
 plugins:
