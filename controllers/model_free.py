@@ -25,7 +25,7 @@ gamma = 2; kalman(jerk_psd=1e7) still works at 5. The controller uses no model; 
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
@@ -42,9 +42,16 @@ from controllers._common import (
 from controllers.base import BatchMeasurement, Measurement
 from controllers.batch import batch_estimators, check_batch_shape, shared, stacked
 from controllers.estimators import make_estimator
+from controllers.stability import closed_loop
 
 if TYPE_CHECKING:
     from plants import Plant
+
+#: ``gamma_shape`` when not given: Gamma = gamma I (the experiment files' default too).
+DEFAULT_GAMMA_SHAPE = "scalar"
+#: The parameters of a model-free controller that are resolved from the plant's reference model at reset (and
+#: by an experiment file before building the controller): see :func:`resolve_model_keys`.
+MODEL_KEYS = ("gamma_fraction", "gamma_shape", "gamma", "u0")
 
 
 class GammaWarning(UserWarning):
@@ -87,6 +94,94 @@ def gamma_bound_over(plant: "Plant", control_dt: float, qs) -> float:
     return min(gamma_bound(plant, control_dt, q) for q in qs)
 
 
+def resolve_model_keys(
+    plant: "Plant", control_dt: float, params: Mapping[str, Any], *, dt: float | None = None, q0=None, target=None
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """Controller parameters with the model-derived keys resolved, and what the model told the controller: the
+    one rule behind ``ModelFree(gamma="best")`` at reset and the experiment files'
+    (``harness.spec.expand.resolve_controller``).
+
+    - ``gamma_fraction`` f with the scalar shape: gamma = f x gamma_bound(plant, control_dt, plant.q0) (unchanged
+      since the paper's experiment, so its case ids are too, and not listed as model knowledge, as before);
+    - ``gamma_shape`` "inertia" or a per-joint pattern: Gamma = s x shape at ``target`` with s = f x the upper end
+      of the shape's window (``gamma_fraction``), the shape's best gain (``gamma = "best"``) or a given number;
+    - ``gamma = "best"`` (any shape): ``controllers.gamma_best`` (gain margin 2);
+    - ``u0 = "gravity"``: g(q0) from the reference model.
+
+    The window uses the controller's own kp, kd and estimator (default finite_difference), the physics step ``dt``
+    (default control_dt) and the linearisation at ``target`` (default plant.q0); ``q0`` defaults to plant.q0.
+    Returns (params, model_knowledge: parameter -> how the model gave it). Raises ValueError (ControllerError) for a
+    window that cannot be predicted (a nonlinear estimator, a constrained plant, an unstable shape)."""
+    resolved = dict(params)
+    knowledge: dict[str, str] = {}
+    start = np.asarray(plant.q0 if q0 is None else q0, dtype=float)
+    if isinstance(resolved.get("u0"), str):
+        if resolved["u0"] != "gravity":
+            raise ValueError(f'u0 = {resolved["u0"]!r}; give one torque per joint (N m) or "gravity"')
+        resolved["u0"] = plant.reference().gravity(start).tolist()
+        knowledge["u0"] = "g(q0) from the reference model (Pinocchio)"
+    shape = resolved.pop("gamma_shape", DEFAULT_GAMMA_SHAPE)
+    fraction = resolved.pop("gamma_fraction", None)
+    gamma = resolved.get("gamma")
+    if fraction is not None and gamma is not None:
+        raise ValueError("give gamma or gamma_fraction, not both")
+    scalar = isinstance(shape, str) and shape == "scalar"
+    if scalar and fraction is not None:
+        resolved["gamma"] = float(fraction) * gamma_bound(plant, control_dt)
+        return resolved, knowledge
+    if scalar and gamma != "best":
+        return resolved, knowledge
+    loop = closed_loop(
+        plant,
+        control_dt,
+        kp=resolved.get("kp", 1.0),
+        kd=resolved.get("kd", 1.0),
+        estimator=resolved.get("estimator", "finite_difference"),
+        q=np.asarray(plant.q0 if target is None else target, dtype=float),
+        shape=shape,
+        dt=dt,
+    )
+    scale, how, where = _gamma_scale(loop, shape, gamma, fraction)
+    value = loop.gain(scale)
+    resolved["gamma"] = float(value) if np.ndim(value) == 0 else np.asarray(value).tolist()
+    knowledge["gamma"] = f"{how}: {scale:.6g} x {where}"
+    return resolved, knowledge
+
+
+def _gamma_scale(loop, shape: Any, gamma: Any, fraction: Any) -> tuple[float, str, str]:
+    """(scale s of the shape, how the model gave it, the shape as a matrix's name) for a shaped or "best" gain."""
+    scalar = isinstance(shape, str) and shape == "scalar"
+    name = shape if isinstance(shape, str) else f"pattern {list(shape)}"
+    where = "diag M(target)" if shape == "inertia" else ("I" if scalar else "diag(pattern)")
+    if gamma == "best":
+        how = f"the best {name} gain of the loop linearised at the target (controllers.gamma_best, margin 2)"
+        return loop.best(), how, where
+    if fraction is not None:
+        how = f"{float(fraction):g} x the upper end of the {name} shape's window at the target"
+        return float(fraction) * loop.upper(), how, where
+    if isinstance(gamma, (int, float)) and not isinstance(gamma, bool):
+        return float(gamma), f"{float(gamma):g} x {where} at the target", where
+    raise ValueError(
+        f'gamma_shape = {shape!r} needs gamma_fraction, gamma = "best" or a number gamma (the '
+        f"scale), got gamma = {gamma!r}"
+    )
+
+
+def _model_request(gamma, gamma_fraction, gamma_shape, u0) -> dict[str, Any]:
+    """The model-derived keys a ModelFree was given ({} when its gamma and u0 are plain numbers)."""
+    request: dict[str, Any] = {}
+    if isinstance(gamma, str) or gamma_fraction is not None or gamma_shape is not None:
+        if gamma is not None:
+            request["gamma"] = gamma
+        if gamma_fraction is not None:
+            request["gamma_fraction"] = float(gamma_fraction)
+        if gamma_shape is not None:
+            request["gamma_shape"] = gamma_shape if isinstance(gamma_shape, str) else list(gamma_shape)
+    if isinstance(u0, str):
+        request["u0"] = u0
+    return request
+
+
 class ModelFree:
     """The paper's model-free controller: u[k+1] = u[k] - gamma control_dt (q''_hat - k), eq. 5 / 20.
 
@@ -107,23 +202,84 @@ class ModelFree:
         anti_windup: when True, the update starts from ``measurement.tau_applied`` (the torque the plant
             actually received after the harness's limits) instead of the unclipped u[k], so u cannot
             integrate past a torque limit. Default False: the paper's law.
+
+    From the plant's reference model, as in an experiment file ([controller.params]), resolved at each
+    :meth:`reset` (plant, control_dt) by :func:`resolve_model_keys`, the experiment files' own rule:
+
+    - ``gamma="best"``: the fastest gain of the linearised loop that stays stable at twice the gain
+      (:func:`controllers.gamma_best`);
+    - ``gamma_fraction=f``: f x :func:`gamma_bound` (scalar shape), or f x the upper end of the shape's window;
+    - ``gamma_shape="inertia"`` or one number per joint: Gamma = s x shape, s from ``gamma="best"``,
+      ``gamma_fraction`` or a number ``gamma``;
+    - ``u0="gravity"``: g(q0) from the reference model.
+
+    The window is predicted about ``gamma_target`` (n,) rad (default ``plant.q0``; an experiment file uses the
+    scenario's target, so give the same constant target for the same gain) with the physics step ``physics_dt`` s
+    (default control_dt). After reset, ``gamma`` (and ``u0``) hold the numbers and ``model_knowledge`` says how the
+    model gave them; :meth:`describe` adds the request as ``model_keys``.
     """
 
     name = "model_free"
 
-    def __init__(self, gamma, kp, kd, estimator="finite_difference", u0=None, anti_windup: bool = False) -> None:
-        self.gamma = gain_matrix(gamma, "gamma", self.name)
+    def __init__(
+        self,
+        gamma=None,
+        kp=None,
+        kd=None,
+        estimator="finite_difference",
+        u0=None,
+        anti_windup: bool = False,
+        *,
+        gamma_fraction=None,
+        gamma_shape=None,
+        gamma_target=None,
+        physics_dt: float | None = None,
+    ) -> None:
+        given = {"gamma": gamma if gamma_fraction is None else gamma_fraction, "kp": kp, "kd": kd}
+        missing = [what for what, value in given.items() if value is None]
+        if missing:
+            raise ControllerError(
+                f'controller {self.name!r} needs parameter(s) {", ".join(missing)} (gamma: a number, "best" or '
+                "gamma_fraction=f)"
+            )
+        if isinstance(gamma, str) and gamma != "best":
+            raise ControllerError(
+                f"{self.name}: gamma must be a number, a 1-D per-joint array or a square matrix of numbers, or "
+                f'"best", got {gamma!r}'
+            )
+        self._request = _model_request(gamma, gamma_fraction, gamma_shape, u0)
+        numeric = gamma is not None and not isinstance(gamma, str)
+        checked = gain_matrix(gamma, "gamma", self.name) if numeric else gamma  # a shape's scale is checked too
+        self._gamma_from_model = isinstance(gamma, str) or gamma_fraction is not None or gamma_shape is not None
+        self.gamma = gamma if self._gamma_from_model else checked
         self.kp = gain(kp, "kp", self.name)
         self.kd = gain(kd, "kd", self.name)
-        if u0 is not None:
-            a = np.array(u0, dtype=float)
-            if a.ndim > 1 or not np.all(np.isfinite(a)):
-                raise ControllerError(f"{self.name}: u0 must be None, a finite scalar or a (n,) array, got {u0!r}")
-            u0 = float(a) if a.ndim == 0 else a
-        self.u0 = u0
+        self.u0 = u0 if "u0" in self._request else self._checked_u0(u0)
         self.anti_windup = bool(anti_windup)
         self.estimator = make_estimator(estimator)
         self._u = None
+        self._where = {
+            "dt": physics_dt,
+            "target": None if gamma_target is None else np.asarray(gamma_target, dtype=float).copy(),
+        }
+        self.model_knowledge: dict[str, str] = {}
+
+    def _checked_u0(self, u0):
+        if u0 is None:
+            return None
+        a = np.array(u0, dtype=float)
+        if a.ndim > 1 or not np.all(np.isfinite(a)):
+            raise ControllerError(f"{self.name}: u0 must be None, a finite scalar or a (n,) array, got {u0!r}")
+        return float(a) if a.ndim == 0 else a
+
+    def _resolve(self, plant: "Plant", control_dt: float) -> None:
+        """gamma and u0 from the plant's reference model (:func:`resolve_model_keys`), for a model-derived request."""
+        params = {"kp": self.kp, "kd": self.kd, "estimator": self.estimator, **self._request}
+        resolved, self.model_knowledge = resolve_model_keys(plant, control_dt, params, **self._where)
+        if self._gamma_from_model:
+            self.gamma = gain_matrix(resolved["gamma"], "gamma", self.name)
+        if "u0" in self._request:
+            self.u0 = self._checked_u0(resolved["u0"])
 
     def load(self, plant: "Plant", control_dt: float, q=None) -> float:
         """control_dt * lambda_max(Gamma^1/2 M(q)^-1 Gamma^1/2) / 2 at q (default plant.q0).
@@ -158,6 +314,8 @@ class ModelFree:
 
     def reset(self, plant: "Plant", control_dt: float) -> None:
         dt = check_dt(control_dt, self.name)
+        if self._request:
+            self._resolve(plant, dt)
         n = plant.n
         self._n = n
         self._dt = dt
@@ -204,21 +362,30 @@ class ModelFree:
         return ModelFreeBatch(instances)
 
     def describe(self) -> dict[str, Any]:
-        return {
+        out = {
             "name": self.name,
-            "gamma": jsonable(self.gamma),
+            "gamma": _described(self.gamma),
             "kp": jsonable(self.kp),
             "kd": jsonable(self.kd),
             "estimator": self.estimator.describe(),
-            "u0": jsonable(self.u0),
+            "u0": _described(self.u0),
             "anti_windup": self.anti_windup,
         }
+        if self._request:
+            out["model_keys"] = dict(self._request)
+            out["model_knowledge"] = dict(self.model_knowledge)
+        return out
 
     def __repr__(self) -> str:
         return (
-            f"ModelFree(gamma={jsonable(self.gamma)!r}, kp={jsonable(self.kp)!r}, kd={jsonable(self.kd)!r}, "
-            f"estimator={self.estimator!r}, u0={jsonable(self.u0)!r}, anti_windup={self.anti_windup!r})"
+            f"ModelFree(gamma={_described(self.gamma)!r}, kp={jsonable(self.kp)!r}, kd={jsonable(self.kd)!r}, "
+            f"estimator={self.estimator!r}, u0={_described(self.u0)!r}, anti_windup={self.anti_windup!r})"
         )
+
+
+def _described(value):
+    """jsonable, or a model-derived request (``"best"``, ``"gravity"``, None) not resolved yet as it is."""
+    return value if value is None or isinstance(value, str) else jsonable(value)
 
 
 class ModelFreeBatch:

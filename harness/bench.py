@@ -19,6 +19,10 @@ Also: ``mujoco_batch`` (MuJoCo stepped through ``mujoco.batch.Batch`` on 1 and 2
 each engine's own hooks: what MuJoCo's batch machinery gives), ``memory`` (the Python heap of one batch of 64
 five-second cases, and with ``log_every = 10``), and ``sweep`` (cases/s of a sweep through ``run_experiment``
 with 1 and 2 workers, one case at a time as before and in batches).
+
+And ``whole`` (first, in the same process): the whole-run figures of :mod:`harness.bench_whole`, ``whole_ratio`` =
+a whole ``run_experiment`` of the paper experiment and of a 200-case sweep against the raw engines doing the same
+physics, with the runner's phases.
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-BENCH_PLANT = "pendulum3"
+from harness.bench_whole import BENCH_PLANT, step_target, sweep_experiment, whole_figures
+
 #: cases per batch in the batched-loop benchmarks
 BENCH_BATCH = 64
 #: simulated seconds of each benchmark run
@@ -43,11 +48,6 @@ def _plant(plant):
     import plants
 
     return plants.get(plant) if isinstance(plant, str) else plant
-
-
-def _target(plant) -> np.ndarray:
-    """A 0.5 rad step of the first joint from q0."""
-    return np.array(plant.q0) + np.eye(plant.n)[0] * 0.5
 
 
 def raw_rate(engine: str, plant, steps: int = 20000, repeats: int = REPEATS) -> float:
@@ -70,7 +70,7 @@ def harness_rate(engine: str, plant, controller, seconds: float = BENCH_SECONDS,
     for _ in range(REPEATS):
         start = time.perf_counter()
         trajectory = simulate(
-            plant, engine, controller, q_ref=_target(plant), duration=seconds, dt=1e-3, control_dt=substeps * 1e-3
+            plant, engine, controller, q_ref=step_target(plant), duration=seconds, dt=1e-3, control_dt=substeps * 1e-3
         )
         elapsed = time.perf_counter() - start
         best = max(best, (len(trajectory.t) - 1) * substeps / elapsed)
@@ -91,7 +91,7 @@ def batched_run(
     from harness.sim.batch import BatchCase, simulate_batch
 
     plant = _plant(plant)
-    target = _target(plant)
+    target = step_target(plant)
     cases = [BatchCase(make_controller(i), target) for i in range(batch)]
     timings: dict[str, float] = {}
     start = time.perf_counter()
@@ -235,32 +235,36 @@ def sweep_rate(
 ) -> float:
     """Cases/s of a sweep of ``cases`` model-free cases (2 s each) with ``workers`` processes and ``batch`` cases per
     batch (1: one case at a time, as before batching; "auto": the runner's choice)."""
-    import plants as plants_pkg
     from harness.run.experiment import run_experiment
-    from harness.spec.experiment import parse
 
-    target = ", ".join(f"{v:.6g}" for v in _target(plants_pkg.get(plant)))
-    fractions = ", ".join(f"{0.1 + 0.8 * i / (cases - 1):.6f}" for i in range(cases))
-    text = f"""
-[experiment]
-name = "bench_sweep"
-engines = ["{engine}"]
-[[scenario]]
-name = "step"
-plant = "{plant}"
-target = [{target}]
-duration = 2.0
-[[controller]]
-label = "model_free"
-type = "model_free"
-params = {{ kp = 25.0, kd = 10.0 }}
-grid = {{ gamma_fraction = [{fractions}] }}
-"""
-    experiment = parse(text, source="bench sweep")
+    experiment = sweep_experiment(cases, engine, plant)
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         run_experiment(experiment, out, executor="process", workers=workers, progress=False, report=False, batch=batch)
         return cases / (time.perf_counter() - start)
+
+
+def _sweep_figures(sweep_engine: str, plant: str, sweep_cases: int) -> dict[str, Any]:
+    """The ``sweep`` figures: cases/s with 1 and 2 workers, one case at a time and batched."""
+    sweep_rate(2, cases=4, engine=sweep_engine, plant=plant)  # warm-up: imports, URDF cache, page cache
+    one = sweep_rate(1, sweep_cases, sweep_engine, 1, plant)
+    two = sweep_rate(2, sweep_cases, sweep_engine, 1, plant)
+    one_b = sweep_rate(1, sweep_cases, sweep_engine, "auto", plant)
+    two_b = sweep_rate(2, sweep_cases, sweep_engine, "auto", plant)
+    return {
+        "cases": sweep_cases,
+        "engine": sweep_engine,
+        "cases_per_s_1_worker": one,
+        "cases_per_s_2_workers": two,
+        "speedup": two / one,
+        "batched": {
+            "cases_per_s_1_worker": one_b,
+            "cases_per_s_2_workers": two_b,
+            "speedup": two_b / one_b,
+            "gain_1_worker": one_b / one,
+            "gain_2_workers": two_b / two,
+        },
+    }
 
 
 def run_bench(
@@ -271,45 +275,32 @@ def run_bench(
     seconds: float = BENCH_SECONDS,
     memory: bool = True,
     sweep_cases: int = 40,
+    whole: bool = True,
+    whole_only: bool = False,
+    say: Callable[[str], None] = lambda line: None,
 ) -> dict[str, Any]:
-    """All benchmarks; JSON-friendly: ``{"engines": {name: {...}}, "sweep": {...}, "machine": {...}, ...}``."""
+    """All benchmarks; JSON-friendly: ``{"whole": {...}, "engines": {name: {...}}, "sweep": {...}, "machine":
+    {...}, ...}``. ``whole``: the whole-run figures (first, so that they pay the imports a run pays);
+    ``whole_only``: those alone. ``say`` gets one progress line per benchmark and per phase of a whole run."""
     from harness.engines import engine_names
 
-    chosen = engines or engine_names(builtin_only=True)
-    out: dict[str, Any] = {
-        "plant": plant,
-        "dt": 1e-3,
-        "batch": batch,
-        "seconds": seconds,
-        "engines": {},
-        "machine": {"cpus": os.cpu_count(), "load_average": list(os.getloadavg())},
-    }
-    for engine in chosen:
-        out["engines"][engine] = engine_figures(engine, plant, batch, seconds)
-    if "mujoco" in chosen:
-        out["mujoco_batch"] = mujoco_batch_figures(plant, batch)
-    if memory:
-        out["memory"] = memory_figures(plant, "mujoco" if "mujoco" in chosen else chosen[0])
-    if sweep:
-        sweep_engine = "mujoco" if "mujoco" in chosen else chosen[0]
-        sweep_rate(2, cases=4, engine=sweep_engine, plant=plant)  # warm-up: imports, URDF cache, page cache
-        one = sweep_rate(1, sweep_cases, sweep_engine, 1, plant)
-        two = sweep_rate(2, sweep_cases, sweep_engine, 1, plant)
-        one_b = sweep_rate(1, sweep_cases, sweep_engine, "auto", plant)
-        two_b = sweep_rate(2, sweep_cases, sweep_engine, "auto", plant)
-        out["sweep"] = {
-            "cases": sweep_cases,
-            "engine": sweep_engine,
-            "cases_per_s_1_worker": one,
-            "cases_per_s_2_workers": two,
-            "speedup": two / one,
-            "batched": {
-                "cases_per_s_1_worker": one_b,
-                "cases_per_s_2_workers": two_b,
-                "speedup": two_b / one_b,
-                "gain_1_worker": one_b / one,
-                "gain_2_workers": two_b / two,
-            },
-        }
+    out: dict[str, Any] = {"plant": plant, "machine": {"cpus": os.cpu_count(), "load_average": list(os.getloadavg())}}
+    if whole or whole_only:
+        out["whole"] = whole_figures(say)
+    if not whole_only:
+        chosen = engines or engine_names(builtin_only=True)
+        out.update(dt=1e-3, batch=batch, seconds=seconds, engines={})
+        for engine in chosen:
+            say(f"engine figures: {engine}")
+            out["engines"][engine] = engine_figures(engine, plant, batch, seconds)
+        if "mujoco" in chosen:
+            say("mujoco.batch figures")
+            out["mujoco_batch"] = mujoco_batch_figures(plant, batch)
+        if memory:
+            say("memory figures")
+            out["memory"] = memory_figures(plant, "mujoco" if "mujoco" in chosen else chosen[0])
+        if sweep:
+            say("sweep figures")
+            out["sweep"] = _sweep_figures("mujoco" if "mujoco" in chosen else chosen[0], plant, sweep_cases)
     out["machine"]["load_average_after"] = list(os.getloadavg())
     return out

@@ -241,9 +241,11 @@ def run_cmd(
     out_dir = out or f"reports/{spec.folder_name}"
     from harness.run.preflight import gamma_warnings
 
-    for warning in gamma_warnings(spec.cases(engines), spec.plants(), spec.controllers):
+    cases = spec.cases(engines)
+    warnings = gamma_warnings(cases, spec.plants(), spec.controllers)  # computed once: the run gets them
+    for warning in warnings:
         typer.echo(f"simxval: warning: {warning}", err=True)
-    announce_run(out_dir, [case.case_id for case in spec.cases(engines)])
+    announce_run(out_dir, [case.case_id for case in cases])
     summary = run_experiment(
         spec,
         out_dir,
@@ -258,6 +260,7 @@ def run_cmd(
         batch=batch_size,
         report=not no_report,
         imports=list(imports or []),
+        warnings=warnings,
     )
     from harness.cli_tables import print_run_summary
 
@@ -306,16 +309,30 @@ def bench_cmd(
     fmt: BenchFormat = typer.Option(BenchFormat.table, "--format", help="table or json."),
     no_sweep: bool = typer.Option(False, "--no-sweep", help="Skip the 1- and 2-worker sweep benchmark."),
     plant: str = typer.Option("pendulum3", "--plant", "-p", help="The plant to benchmark (a registered plant)."),
+    whole_only: bool = typer.Option(
+        False, "--whole-only", help="Only the whole-run figures (whole_ratio of the paper experiment and a sweep)."
+    ),
+    no_whole: bool = typer.Option(False, "--no-whole", help="Skip the whole-run figures."),
 ) -> None:
-    """Raw engine steps/s against the harness's closed loop, one case and batched, and sweep cases/s with 1 and 2
-    workers, one case at a time and in batches."""
+    """Whole runs (the paper experiment, a 200-case sweep) against the raw engines doing the same physics, raw
+    engine steps/s against the harness's closed loop, one case and batched, and sweep cases/s with 1 and 2 workers,
+    one case at a time and in batches. A progress line per step on stderr."""
     import plants
     from harness.bench import run_bench
     from harness.engines import engine_names
 
+    if whole_only and no_whole:
+        raise UserError("--whole-only and --no-whole: give one of them")
     engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
     _check_names("plant", [plant], plants.names())
-    result = run_bench(engines, sweep=not no_sweep, plant=plant)
+    result = run_bench(
+        engines,
+        sweep=not no_sweep,
+        plant=plant,
+        whole=not no_whole,
+        whole_only=whole_only,
+        say=lambda line: typer.echo(f"bench: {line}", err=True),
+    )
     if fmt is BenchFormat.json:
         typer.echo(json.dumps(result, indent=2))
         return
@@ -328,7 +345,8 @@ _CONVERGE_HELP = (
     "Split cross-engine gaps into a numerical part (vanishes with dt) and a modelling residual.\n\n"
     "TARGET is one case, in one of these forms:\n\n"
     + "\n\n".join(f"  {form}" for form in TARGET_FORMS)
-    + "\n\nAn experiment without a case selector lists its cases to choose from."
+    + "\n\nAn experiment (or EXPERIMENT:SCENARIO[:CONTROLLER]) that names several cases lists them to choose from "
+    "(exit 0; --all for every one)."
 )
 
 
@@ -349,9 +367,13 @@ def converge_cmd(
         None, "--out", "-o", help="Folder for converge.png, converge.json and converge.csv."
     ),
     imports: Optional[List[str]] = _import_option(),
+    every: bool = typer.Option(
+        False, "--all", help="With an experiment that names several cases: list every one (default: the first 24)."
+    ),
 ) -> None:
     from harness.converge.presentation import print_study, study_json, write_study
     from harness.converge.study import converge
+    from harness.converge.targets import CaseChoiceError
     from harness.results.layout import CONVERGE_FIGURE, CONVERGE_RECORD, CONVERGE_TABLE
 
     _import_user_modules(imports)
@@ -359,7 +381,14 @@ def converge_cmd(
         raise UserError(f"--levels {levels}; a convergence study needs at least 2 levels")
     if not dt > 0:
         raise UserError(f"--dt {dt}; give a positive time step in s")
-    result = converge(target, engines=list(engine) if engine else None, dt=dt, levels=levels)
+    try:
+        result = converge(target, engines=list(engine) if engine else None, dt=dt, levels=levels)
+    except CaseChoiceError as choice:  # a listing asked for, not an error: exit 0
+        if fmt is BenchFormat.json:
+            typer.echo(json.dumps({"target": target, "cases": choice.choices}, indent=2))
+        else:
+            typer.echo("\n".join(choice.listing(every)))
+        return
     if out is not None:
         write_study(result, out)
     if fmt is BenchFormat.json:

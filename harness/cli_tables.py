@@ -65,7 +65,23 @@ def print_run_summary(summary: Any) -> None:
 
 
 def print_bench(result: dict[str, Any]) -> None:
-    """``run_bench``'s result as the throughput table and the lines on MuJoCo's batch, memory and the sweep."""
+    """``run_bench``'s result: the whole-run lines, the throughput table and the lines on MuJoCo's batch, memory
+    and the sweep (each when measured)."""
+    terminal = console()
+    for name, whole in result.get("whole", {}).items():
+        phases = ", ".join(f"{phase} {seconds:.2f}" for phase, seconds in whole["phases"].items())
+        terminal.print(
+            f"whole run, {name} ({whole['cases']} cases, {whole['physics_steps']:,} physics steps): "
+            f"{whole['whole_s']:.2f} s against {whole['raw_s']:.2f} s for the raw engines: whole_ratio "
+            f"{whole['whole_ratio']:.2f}; phases (s): {phases}",
+            highlight=False,
+        )
+    if "engines" in result:
+        _print_throughput(result)
+
+
+def _print_throughput(result: dict[str, Any]) -> None:
+    """The per-engine throughput table and the lines after it."""
     from rich.table import Table
 
     table = Table(

@@ -12,26 +12,36 @@ or as a test class whose every method is one check (fsspec-style)::
     class TestMyEngine(EngineConformance):
         engine = "my_engine"
 
-A check that does not apply to the engine (the audit without the ``audit`` capability, a constraint it does
-not declare) raises ``unittest.SkipTest`` with the reason, which pytest and unittest report as a skip: a
-check never passes silently. Every check is shown to fail on a deliberately broken engine
+A check that does not apply to the engine (the audit without the ``audit`` capability, a constraint, joint
+limits or contact it does not declare) raises ``unittest.SkipTest`` with the reason, which pytest and unittest
+report as a skip: a check never passes silently. Every check is shown to fail on a deliberately broken engine
 (``tests/engines/test_conformance_kit_fails.py``), and the built-in engines pass it
 (``tests/engines/test_conformance.py``).
 
 Tolerances (:class:`ConformanceTolerances`) are the agreement a correctly set-up engine reaches on
 contact-free plants (docs/engines.md): relative 1e-9 on M and bias, 1e-8 on forward dynamics, 1e-8 rad over
 a 2 s free swing and a 0.5 s driven run against Pinocchio stepped by the same semi-implicit Euler rule; the
-constraint bounds are measured on the built-in engines (next to each field).
+constraint bounds are measured on the built-in engines (next to each field). The checks of joint limits and
+contact (:mod:`harness.checks.conformance_contact`) run only for an engine declaring ``joint_limits`` or
+``contact``.
 """
 
 from __future__ import annotations
 
 import unittest
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
+from harness.checks.conformance_base import (
+    DEFAULT_TOLERANCES,
+    ConformanceTolerances,
+    engine_run,
+    plant_of,
+    reference_run,
+    skip_check,
+)
+from harness.checks.conformance_contact import check_contact, check_joint_limits
 from harness.engines import (
     CAP_AUDIT,
     CAP_COUPLE_JOINTS,
@@ -44,29 +54,28 @@ from harness.engines import (
     make_engine,
 )
 
+#: The names other modules import from here (the tolerances live in conformance_base, the contact checks in
+#: conformance_contact).
+__all__ = [
+    "CHECKS",
+    "DEFAULT_TOLERANCES",
+    "ConformanceTolerances",
+    "EngineConformance",
+    "check_audit",
+    "check_capabilities",
+    "check_constraints",
+    "check_contact",
+    "check_determinism",
+    "check_divergence",
+    "check_engine",
+    "check_free_swing",
+    "check_joint_limits",
+    "check_protocol",
+    "check_settings",
+    "check_torque_response",
+    "run_check",
+]
 
-@dataclass(frozen=True)
-class ConformanceTolerances:
-    """Relative errors for the audit; rad for trajectories; m (pin) and rad (coupling) for constraints."""
-
-    mass_rel: float = 1e-9
-    bias_rel: float = 1e-9
-    qdd_rel: float = 1e-8
-    free_swing: float = 1e-8
-    #: check_torque_response and check_settings (driven / re-configured runs against the discrete reference)
-    driven: float = 1e-8
-    #: check_constraints, fourbar pin: max ||phi|| over the run (m), the project's bound for constraint
-    #: violation. Measured (0.5 s, dt = 1 ms): PyBullet 2.9e-8, DART 3.0e-8, MuJoCo 9.8e-8 (soft pin, solref
-    #: 2 dt); reference 6.7e-6, its own O(dt) drift (exact KKT, semi-implicit Euler, no drift correction).
-    #: An ignored pin: 1.5e-2 m (tests/engines/test_conformance_kit_fails.py)
-    pin_violation: float = 1e-5
-    #: check_constraints, coupling q3 = 2 q1 + 0.1: max |phi| (rad), the same bound. Measured: reference
-    #: 2.9e-16, PyBullet 1.0e-9, MuJoCo 1.1e-6; DART's CouplerConstraint 2.5e-3 (inexact, docs/engines.md:
-    #: its conformance class passes a wider bound with the reason). An ignored coupling: 0.27 rad
-    coupling_violation: float = 1e-5
-
-
-DEFAULT_TOLERANCES = ConformanceTolerances()
 #: The free-swing start used by the checks (pendulum3: a smooth, non-trivial state), rad and rad/s.
 SWING_Q0 = (0.5, -0.3, 0.8)
 SWING_QD0 = (0.2, -0.5, 1.0)
@@ -81,48 +90,6 @@ OTHER_GRAVITY = (0.8, -0.5, -4.0)
 #: check_constraints: the pinned plant and a coupling q3 = 2 q1 + 0.1 on pendulum3, run for these many seconds
 PIN_PLANT = "fourbar"
 CONSTRAINT_SECONDS = 0.5
-
-
-def _plant(plant):
-    import plants
-
-    return plants.get(plant) if isinstance(plant, str) else plant
-
-
-def _skip(reason: str) -> None:
-    raise unittest.SkipTest(reason)
-
-
-def _run(engine: str, plant, q0, qd0, torques, hold: int = 1, settings: EngineSettings | None = None) -> np.ndarray:
-    """q (calls, n) after each ``step(torques[k], hold)`` from (q0, q'0) on a fresh engine."""
-    sim = make_engine(engine, plant, settings)
-    try:
-        sim.set_state(np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float))
-        out = []
-        for tau in torques:
-            sim.step(tau, hold)
-            out.append(sim.get_state()[0])
-        return np.array(out)
-    finally:
-        sim.close()
-
-
-def _reference_run(plant, q0, qd0, torques, hold: int, dt: float, gravity=None) -> np.ndarray:
-    """The same as :func:`_run` by Pinocchio + semi-implicit Euler (damping held over each physics step)."""
-    from plants.reference import ReferenceDynamics
-
-    ref = (
-        plant.reference()
-        if gravity is None
-        else ReferenceDynamics(plant.prepared.reference_path, plant.joints, plant.damping, gravity=gravity)
-    )
-    q, qd = np.asarray(q0, dtype=float), np.asarray(qd0, dtype=float)
-    out = []
-    for tau in torques:
-        for _ in range(hold):
-            q, qd = ref.step_euler(q, qd, tau, dt)
-        out.append(q)
-    return np.array(out)
 
 
 def _swing_start(plant):
@@ -147,7 +114,7 @@ def check_protocol(engine: str, plant="pendulum3") -> None:
         assert hasattr(cls, attribute), f"engine {engine!r}: class attribute {attribute!r} missing"
     assert cls.name == engine, f"engine class name {cls.name!r} differs from its registry name {engine!r}"
     assert "euler" in cls.integrators, f"engine {engine!r} must offer the semi-implicit 'euler' integrator"
-    plant = _plant(plant)
+    plant = plant_of(plant)
     sim = make_engine(engine, plant)
     try:
         q, qd = sim.get_state()
@@ -191,8 +158,8 @@ def check_audit(engine: str, plant="pendulum3", tolerances: ConformanceTolerance
     from harness.checks.audit import audit
 
     if CAP_AUDIT not in get_engine_class(engine).capabilities:
-        _skip(f"engine {engine!r} does not declare capability {CAP_AUDIT!r}: its own model cannot be audited")
-    result = audit(_plant(plant), engine)
+        skip_check(f"engine {engine!r} does not declare capability {CAP_AUDIT!r}: its own model cannot be audited")
+    result = audit(plant_of(plant), engine)
     assert result.mass_rel_err <= tolerances.mass_rel, (
         f"engine {engine!r}: mass matrix rel. error {result.mass_rel_err:.3g}"
     )
@@ -210,11 +177,11 @@ def check_free_swing(
     tolerances: ConformanceTolerances = DEFAULT_TOLERANCES,
 ) -> float:
     """A free swing matches Pinocchio stepped by semi-implicit Euler; returns the max deviation (rad)."""
-    plant = _plant(plant)
+    plant = plant_of(plant)
     q0, qd0 = _swing_start(plant)
     torques = np.zeros((int(round(seconds / dt)), plant.n))
-    got = _run(engine, plant, q0, qd0, torques, settings=EngineSettings(dt=dt))
-    expected = _reference_run(plant, q0, qd0, torques, 1, dt)
+    got = engine_run(engine, plant, q0, qd0, torques, settings=EngineSettings(dt=dt))
+    expected = reference_run(plant, q0, qd0, torques, 1, dt)
     assert np.ptp(expected, axis=0).min() > 0.1, "the free swing does not move every joint: it would prove nothing"
     deviation = float(np.max(np.abs(got - expected)))
     assert deviation <= tolerances.free_swing, (
@@ -228,14 +195,14 @@ def check_torque_response(
 ) -> float:
     """Torques held over several physics steps per call (a zero-order hold), on a plant with joint damping,
     match the discrete reference; returns the max deviation (rad)."""
-    plant = _plant(plant)
+    plant = plant_of(plant)
     dt = 1e-3
     calls = int(round(DRIVEN_SECONDS / (DRIVEN_HOLD_STEPS * dt)))
     torques = _driving_torques(plant, calls, DRIVEN_HOLD_STEPS * dt)
     q0, qd0 = np.array(plant.q0), np.zeros(plant.n)
-    got = _run(engine, plant, q0, qd0, torques, hold=DRIVEN_HOLD_STEPS, settings=EngineSettings(dt=dt))
-    expected = _reference_run(plant, q0, qd0, torques, DRIVEN_HOLD_STEPS, dt)
-    unforced = _reference_run(plant, q0, qd0, np.zeros_like(torques), DRIVEN_HOLD_STEPS, dt)
+    got = engine_run(engine, plant, q0, qd0, torques, hold=DRIVEN_HOLD_STEPS, settings=EngineSettings(dt=dt))
+    expected = reference_run(plant, q0, qd0, torques, DRIVEN_HOLD_STEPS, dt)
+    unforced = reference_run(plant, q0, qd0, np.zeros_like(torques), DRIVEN_HOLD_STEPS, dt)
     assert np.max(np.abs(expected - unforced)) > 0.05, "the driving torques barely act: the check would prove nothing"
     deviation = float(np.max(np.abs(got - expected)))
     assert deviation <= tolerances.driven, (
@@ -248,12 +215,12 @@ def check_torque_response(
 def check_settings(engine: str, plant="pendulum3", tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> None:
     """The time step and gravity given act (a swing at dt = 0.5 ms under another gravity matches the discrete
     reference with those), and an unknown setting is refused with the valid ones listed."""
-    plant = _plant(plant)
+    plant = plant_of(plant)
     q0, qd0 = _swing_start(plant)
     torques = np.zeros((int(round(0.5 / OTHER_DT)), plant.n))
     settings = EngineSettings(dt=OTHER_DT, gravity=OTHER_GRAVITY)
-    got = _run(engine, plant, q0, qd0, torques, settings=settings)
-    expected = _reference_run(plant, q0, qd0, torques, 1, OTHER_DT, gravity=OTHER_GRAVITY)
+    got = engine_run(engine, plant, q0, qd0, torques, settings=settings)
+    expected = reference_run(plant, q0, qd0, torques, 1, OTHER_DT, gravity=OTHER_GRAVITY)
     deviation = float(np.max(np.abs(got - expected)))
     assert deviation <= tolerances.driven, (
         f"engine {engine!r}: with dt = {OTHER_DT} s and gravity {OTHER_GRAVITY} the swing is {deviation:.3g} rad off "
@@ -274,15 +241,15 @@ def check_settings(engine: str, plant="pendulum3", tolerances: ConformanceTolera
 def check_determinism(engine: str, plant="pendulum3") -> None:
     """With every integrator the engine declares, two fresh engines and one engine re-run after set_state give
     bit-identical trajectories (a warm start or cache that set_state does not reset shows in the re-run)."""
-    plant = _plant(plant)
+    plant = plant_of(plant)
     q0, qd0 = _swing_start(plant)
     for integrator in get_engine_class(engine).integrators:
         # other integrators at 10 ms: an adaptive one (the reference's DOP853) then takes several internal steps
         # per call and carries its step size from call to call (at 1 ms one internal step covers a call)
         settings = EngineSettings(integrator=integrator, dt=1e-3 if integrator == "euler" else 1e-2)
         torques = np.zeros((300 if integrator == "euler" else 60, plant.n))
-        first = _run(engine, plant, q0, qd0, torques, settings=settings)
-        second = _run(engine, plant, q0, qd0, torques, settings=settings)
+        first = engine_run(engine, plant, q0, qd0, torques, settings=settings)
+        second = engine_run(engine, plant, q0, qd0, torques, settings=settings)
         assert np.array_equal(first, second), (
             f"engine {engine!r} ({integrator}): two identical runs differ by {np.max(np.abs(first - second)):.3g} rad"
         )
@@ -307,7 +274,7 @@ def check_determinism(engine: str, plant="pendulum3") -> None:
 def check_divergence(engine: str, plant="pendulum3") -> None:
     """A runaway raises PhysicsError and the state shows it (never a silent reset); a non-finite torque raises
     PhysicsError."""
-    plant = _plant(plant)
+    plant = plant_of(plant)
     sim = make_engine(engine, plant)
     try:
         try:
@@ -352,7 +319,7 @@ def check_capabilities(engine: str, plant="pendulum3") -> None:
     """Every declared integrator builds; an unknown integrator and a constraint the engine has no capability
     for raise UnsupportedFeatureError naming the engine."""
     cls = get_engine_class(engine)
-    plant = _plant(plant)
+    plant = plant_of(plant)
     for integrator in cls.integrators:
         make_engine(engine, plant, EngineSettings(integrator=integrator)).close()
     try:
@@ -409,7 +376,7 @@ def check_constraints(engine: str, tolerances: ConformanceTolerances = DEFAULT_T
 
     capabilities = get_engine_class(engine).capabilities
     if not {CAP_PIN_POINT, CAP_COUPLE_JOINTS} & capabilities:
-        _skip(f"engine {engine!r} declares neither {CAP_PIN_POINT!r} nor {CAP_COUPLE_JOINTS!r}")
+        skip_check(f"engine {engine!r} declares neither {CAP_PIN_POINT!r} nor {CAP_COUPLE_JOINTS!r}")
     measured = {}
     if CAP_PIN_POINT in capabilities:
         fourbar = plants.get(PIN_PLANT)
@@ -447,14 +414,18 @@ CHECKS: dict[str, Callable[..., Any]] = {
     "divergence": check_divergence,
     "capabilities": check_capabilities,
     "constraints": check_constraints,
+    "joint_limits": check_joint_limits,
+    "contact": check_contact,
 }
 _WITH_TOLERANCES = {"audit", "free_swing", "torque_response", "settings", "constraints"}
+#: the checks that bring their own plants
+_OWN_PLANT = {"constraints", "torque_response", "joint_limits", "contact"}
 
 
 def run_check(name: str, engine: str, plant="pendulum3", tolerances: ConformanceTolerances = DEFAULT_TOLERANCES) -> Any:
     """Run conformance check ``name`` (a key of CHECKS) on ``engine`` with the kit's plant for it."""
     check = CHECKS[name]
-    if name in ("constraints", "torque_response"):  # these bring their own plants
+    if name in _OWN_PLANT:
         return check(engine, tolerances=tolerances)
     if name in _WITH_TOLERANCES:
         return check(engine, plant, tolerances=tolerances)
@@ -510,3 +481,9 @@ class EngineConformance:
 
     def test_constraints(self):
         check_constraints(self.engine, tolerances=self.tolerances)
+
+    def test_joint_limits(self):
+        check_joint_limits(self.engine, tolerances=self.tolerances)
+
+    def test_contact(self):
+        check_contact(self.engine, tolerances=self.tolerances)

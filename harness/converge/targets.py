@@ -38,6 +38,30 @@ class ConvergeError(ValueError):
     """A convergence study that cannot be set up (bad case, engine or time-step settings)."""
 
 
+#: How many cases ``simxval converge EXPERIMENT`` lists (and a CaseChoiceError's message names) unless asked for all.
+LISTED_CASES = 24
+
+
+class CaseChoiceError(ConvergeError):
+    """A target that names several cases where a study takes one: ``head`` (what was named and how to choose) and
+    ``choices``, one line per case (its selector and what sets it apart). ``simxval converge`` prints them as its
+    normal output; the message lists the first :data:`LISTED_CASES`."""
+
+    def __init__(self, head: str, choices: list[str]) -> None:
+        self.head, self.choices = head, list(choices)
+        more = f"; ... and {len(choices) - LISTED_CASES} more" if len(choices) > LISTED_CASES else ""
+        super().__init__(f"{head}: {'; '.join(choices[:LISTED_CASES])}{more}")
+
+    def listing(self, every: bool = False) -> list[str]:
+        """Lines to print: the head, one indented line per case (the first :data:`LISTED_CASES` unless ``every``),
+        and how many were left out."""
+        shown = self.choices if every else self.choices[:LISTED_CASES]
+        lines = [f"{self.head}:"] + [f"  {choice}" for choice in shown]
+        if len(shown) < len(self.choices):
+            lines.append(f"  ... and {len(self.choices) - len(shown)} more (--all lists all {len(self.choices)})")
+        return lines
+
+
 # ---------------------------------------------------------------------------------------------------------
 # cases
 
@@ -266,7 +290,7 @@ def case_from_experiment(
 ) -> ConvergeCase:
     """The case of ``experiment`` (a built-in name or a .toml path) named by scenario, controller label and,
     when that names several cases (grid points, torque-limit or noise settings, seeds), their index.
-    Anything short of one case raises ConvergeError listing the selectors to choose from."""
+    Several cases raise CaseChoiceError listing the selectors to choose from; a bad name or index, ConvergeError."""
     targets = experiment_targets(experiment)
     scenarios = list(dict.fromkeys(case.scenario.name for _, case in targets))
     if scenario is not None and scenario not in scenarios:
@@ -289,11 +313,10 @@ def case_from_experiment(
             )
         chosen = chosen[index : index + 1]
     if len(chosen) != 1:
-        listing = "; ".join(_describe_target(sel, case) for sel, case in chosen[:24])
-        more = f"; ... and {len(chosen) - 24} more" if len(chosen) > 24 else ""
-        raise ConvergeError(
+        raise CaseChoiceError(
             f"{experiment!s} names {len(chosen)} cases; a convergence study takes one, choose it with "
-            f"EXPERIMENT:SCENARIO:CONTROLLER[:N]: {listing}{more}"
+            "EXPERIMENT:SCENARIO:CONTROLLER[:N]",
+            [_describe_target(sel, case) for sel, case in chosen],
         )
     selector, case = chosen[0]
     return case_from_spec(case, label=selector)

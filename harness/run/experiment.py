@@ -37,6 +37,7 @@ from harness.run.tasks import (
     run_batch,
     summary_row,
 )
+from harness.run.timing import timed
 from harness.spec.cases import CaseSpec
 from harness.spec.experiment import Experiment
 from harness.verdict.compare import compare_results
@@ -81,6 +82,7 @@ class _Options:
     case_timeout: float | None
     batch: int | str
     imports: Sequence[str]
+    warnings: Sequence[str] | None
 
     def make_executor(self) -> Executor:
         """A new executor as asked; a batch may take as long as its cases one after another (the executors give
@@ -118,6 +120,7 @@ def run_experiment(
     case_timeout: float | None = None,
     batch: int | str = "auto",
     imports: Sequence[str] = (),
+    warnings: Sequence[str] | None = None,
 ) -> RunSummary:
     """Run every case of ``experiment`` (narrowed to ``engines``), store it, compare and report.
 
@@ -128,6 +131,10 @@ def run_experiment(
 
     ``imports``: the user modules (``--import``) that register what the cases use; a worker that did not fork from
     this process (Dask) imports them before it runs a case.
+
+    ``warnings``: the model-free gain warnings of these cases if the caller already has them
+    (``harness.run.preflight.gamma_warnings``, which the CLI prints before the run); None computes them. Either
+    way they are ``RunSummary.warnings``.
 
     ``resume`` keeps every stored case that is finished and whole (see ``RunFolder.finished_record``) and runs
     the rest; on an edited experiment (same name, other cases) it keeps the cases whose ids are unchanged, runs the
@@ -147,6 +154,7 @@ def run_experiment(
         case_timeout=case_timeout,
         batch=check_batch_size(batch),
         imports=imports,
+        warnings=warnings,
     )
     folder = RunFolder(out_dir)
     folder.check_usable()
@@ -195,7 +203,11 @@ def _plan(experiment: Experiment, folder: RunFolder, options: _Options) -> _Plan
     cases = experiment.cases(options.engines)
     plants_by_scenario = experiment.plants()
     retired = _claim(folder, experiment, cases, force=options.force, resume=options.resume)
-    warnings = gamma_warnings(cases, plants_by_scenario, experiment.controllers)
+    warnings = (
+        gamma_warnings(cases, plants_by_scenario, experiment.controllers)
+        if options.warnings is None
+        else list(options.warnings)
+    )
     engines = list(dict.fromkeys(options.engines or experiment.engines))
     _write_experiment_info(folder, experiment, engines)
     checks = model_checks(cases, plants_by_scenario)
@@ -249,12 +261,14 @@ def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options) -> None:
         preload(sorted({task.case.engine for task in plan.todo}))
     bar = progress_bar(options.progress, len(plan.todo))
     try:
-        rerun = _run_batches(executor, batches, plan.rows, bar)
-        _rerun_alone(rerun, folder, options, plan.rows, bar)
+        with timed("cases"):
+            rerun = _run_batches(executor, batches, plan.rows, bar)
+            _rerun_alone(rerun, folder, options, plan.rows, bar)
     finally:
         bar.close()
         _keep_unreported(folder, plan)
-        _write_cases_table(folder, [plan.rows[c.case_id] for c in plan.cases if c.case_id in plan.rows])
+        with timed("store"):
+            _write_cases_table(folder, [plan.rows[c.case_id] for c in plan.cases if c.case_id in plan.rows])
 
 
 def _run_batches(executor: Executor, batches: list[BatchTask], rows: dict[str, dict[str, Any]], bar) -> list:
@@ -327,13 +341,13 @@ def _conclude(experiment: Experiment, folder: RunFolder, plan: _Plan, options: _
     out = folder.root
     if experiment.audit:
         write_audit(out, experiment, plan.engines)
-    with phase(options.progress, f"comparing {len({c.group_id for c in plan.cases})} case groups"):
+    with phase(options.progress, f"comparing {len({c.group_id for c in plan.cases})} case groups", "compare"):
         verdicts = compare_results(out)
     report_path = None
     if options.report:
         from harness.report.render import write_report
 
-        with phase(options.progress, "writing the report"):
+        with phase(options.progress, "writing the report", "report"):
             report_path = write_report(out)
     rows = plan.rows.values()
     statuses: dict[str, int] = {}

@@ -12,6 +12,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from harness.results.store import AUDIT_FILE, RunFolder
+from harness.run.timing import timed
 from harness.spec.cases import CaseSpec
 from harness.spec.experiment import Experiment
 
@@ -23,16 +24,17 @@ def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> d
     from harness.checks.model_check import check_model
 
     out = {}
-    for case in cases:
-        plant = plants_by_scenario[case.scenario.name]
-        key = (plant.name, case.engine)
-        if key in out:
-            continue
-        gravity = tuple(case.scenario.engine_settings.get("gravity", (0.0, 0.0, -9.81)))
-        try:
-            out[key] = check_model(plant, case.engine, gravity)
-        except Exception:  # fault isolation: one engine's failure stays its own (its cases say what it was)
-            out[key] = None
+    with timed("model check"):
+        for case in cases:
+            plant = plants_by_scenario[case.scenario.name]
+            key = (plant.name, case.engine)
+            if key in out:
+                continue
+            gravity = tuple(case.scenario.engine_settings.get("gravity", (0.0, 0.0, -9.81)))
+            try:
+                out[key] = check_model(plant, case.engine, gravity)
+            except Exception:  # fault isolation: one engine's failure stays its own (its cases say what it was)
+                out[key] = None
     return {k: v for k, v in out.items() if v is not None}
 
 
@@ -152,19 +154,20 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | 
 
 
 def preload(engines: list[str]) -> None:
-    """Import what every case needs before workers are forked, so each worker does not pay for it
-    again (python-control alone takes ~1.8 s to import, about twenty 2-second cases' worth)."""
-    import control  # noqa: F401  (step_info)
-    import pandas  # noqa: F401
-    import pyarrow.parquet  # noqa: F401
+    """Import what every case needs before workers are forked, so each worker does not pay for it again (pandas
+    and pyarrow for the store, each engine's simulator), and look up the provenance every case records (timed as
+    the run's "imports" phase, ``harness.run.timing``)."""
+    with timed("imports"):
+        import pandas  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
 
-    from harness.engines import get_engine_class
-    from harness.results.provenance import git_revision, package_versions
+        from harness.engines import get_engine_class
+        from harness.results.provenance import git_revision, package_versions
 
-    for engine in engines:
-        get_engine_class(engine)
-    git_revision()
-    package_versions()
+        for engine in engines:
+            get_engine_class(engine)
+        git_revision()
+        package_versions()
 
 
 def write_audit(out: Path, experiment: Experiment, engines: list[str]) -> None:

@@ -4,23 +4,27 @@ them (comparison, report). Display only: nothing here changes a result."""
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Any
+
+from harness.run.timing import timed
 
 
 @contextmanager
-def phase(enabled: bool, what: str):
+def phase(enabled: bool, what: str, timing: str | None = None):
     """While the work after the cases runs: a spinner saying ``what`` (on a terminal), then one line with its
-    duration, so a long comparison or report is never silence after the progress bar."""
-    if not enabled:
-        yield
-        return
-    from rich.console import Console
+    duration, so a long comparison or report is never silence after the progress bar. ``timing``: the phase's name
+    in ``harness.run.timing`` (its seconds are recorded under it, shown or not)."""
+    with timed(timing) if timing else nullcontext():
+        if not enabled:
+            yield
+            return
+        from rich.console import Console
 
-    console, started = Console(), time.perf_counter()
-    with console.status(f"{what}..."):
-        yield
-    console.print(f"{what}: done in {time.perf_counter() - started:.1f} s", highlight=False)
+        console, started = Console(), time.perf_counter()
+        with console.status(f"{what}..."):
+            yield
+        console.print(f"{what}: done in {time.perf_counter() - started:.1f} s", highlight=False)
 
 
 class _NoBar:

@@ -16,6 +16,7 @@ from typing import Any
 
 from harness.results.status import Status
 from harness.results.store import RunFolder, StoreError
+from harness.run.timing import timed
 from harness.spec.cases import CaseSpec
 
 #: settings["loop"]["batch"] of a case run alone, through ``harness.simulate`` (the path before batching).
@@ -128,11 +129,13 @@ def _store(task: CaseTask, trajectory, wall_time_s: float, extra: dict[str, Any]
             settings=trajectory.settings,
             provenance=trajectory.provenance,
         )
-        frame = trajectory.to_frame()
+        with timed("store"):  # the long-format frame is the store's
+            frame = trajectory.to_frame()
     record.update(extra or {})
     record["wall_time_s"] = wall_time_s
     try:
-        RunFolder(task.out_dir).save_case(record, frame)
+        with timed("store"):
+            RunFolder(task.out_dir).save_case(record, frame)
     except StoreError as exc:  # a full disk or a vanished folder: report it, keep the sweep going
         record.update(status=Status.ERROR, message=f"could not store the case: {exc}", metrics={})
     return summary_row(record)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -55,6 +56,35 @@ class Trajectory:
     def error(self) -> np.ndarray:
         """Tracking error q - q_ref, (K, n) in rad."""
         return self.q - self.q_ref
+
+    @classmethod
+    def from_frame(cls, frame: "pd.DataFrame", joints=None, *, time: str = "t", **columns: Any) -> "Trajectory":
+        """A recorded log (a pandas DataFrame) as a Trajectory, for :func:`harness.compare_trajectories`.
+
+        Wide form: a time column (s) and one column per joint, named by a template such as ``q="{joint}"``
+        (default: the joint's name) or ``qd="{joint}_vel"``, or by a list of columns. Long form (has a ``joint``
+        column, as :meth:`to_frame` writes): columns time, joint, q and any of qd, q_ref, tau_cmd, tau. Units:
+        t in s, q and q_ref in rad, qd in rad/s, tau and tau_cmd in N m; what the log lacks is NaN. See
+        :func:`harness.sim.recorded.trajectory_fields` for ``columns`` (q, qd, tau, q_ref, tau_cmd, plant,
+        engine, source); RecordedLogError (one line, naming the missing column) when it cannot be read.
+
+        >>> import pandas as pd
+        >>> log = Trajectory.from_frame(pd.DataFrame({"t": [0.0, 0.002], "j1": [0.1, 0.2]}), joints=["j1"])
+        >>> log.q.shape, log.engine
+        ((2, 1), 'log')
+        """
+        from harness.sim.recorded import trajectory_fields
+
+        return cls(**trajectory_fields(frame, joints, time=time, **columns))
+
+    @classmethod
+    def from_csv(cls, path, joints=None, *, time: str = "t", **columns: Any) -> "Trajectory":
+        """A recorded log in a CSV file (header row, one row per sample, ``,`` separated) as a Trajectory: the
+        forms, units and arguments of :meth:`from_frame`."""
+        import pandas as pd
+
+        columns.setdefault("source", str(path))
+        return cls.from_frame(pd.read_csv(Path(path)), joints, time=time, **columns)
 
     def to_frame(self) -> "pd.DataFrame":
         """Long format: one row per (tick, joint) with columns plant, engine, t, joint, q, qd, q_ref,

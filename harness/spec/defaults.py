@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+# ``gamma_shape`` of a controller's params when not given (Gamma = gamma I): stated where ModelFree resolves it
+from controllers.model_free import DEFAULT_GAMMA_SHAPE  # noqa: F401
+
 
 @dataclass(frozen=True)
 class ScenarioDefaults:
@@ -45,5 +48,3 @@ SCENARIO_DEFAULTS = ScenarioDefaults()
 DEFAULT_SEEDS = (0,)
 #: ``[experiment] audit`` when not given: only the short audit that gates every (plant, engine) pair.
 DEFAULT_AUDIT = False
-#: ``gamma_shape`` of a controller's params when not given: Gamma = gamma I.
-DEFAULT_GAMMA_SHAPE = "scalar"

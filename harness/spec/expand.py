@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
 
 from harness.spec.cases import CaseSpec, ControllerSpec, ScenarioSpec
-from harness.spec.defaults import DEFAULT_GAMMA_SHAPE, SCENARIO_DEFAULTS
+from harness.spec.defaults import SCENARIO_DEFAULTS
 from harness.spec.identity import plant_digest, plant_source
 from harness.spec.schema import ExperimentError, scenario_grid
 
@@ -30,67 +30,20 @@ def resolve_controller(
     - ``gamma = "best"`` (any shape): ``controllers.gamma_best`` (gain margin 2);
     - ``u0 = "gravity"``: g(q0) from the reference model.
 
-    The window uses the controller's own kp, kd and estimator (default finite_difference), the physics step ``dt``
-    (default control_dt) and the linearisation at ``target`` (default plant.q0); ``q0`` defaults to plant.q0.
+    The rule is :func:`controllers.model_free.resolve_model_keys` (``ModelFree(gamma="best")`` resolves with it at
+    reset): the window uses the controller's own kp, kd and estimator (default finite_difference), the physics step
+    ``dt`` (default control_dt) and the linearisation at ``target`` (default plant.q0); ``q0`` defaults to plant.q0.
     Returns (params, model_knowledge: parameter -> how the model gave it). Raises ValueError (ControllerError) for a
     window that cannot be predicted (a nonlinear estimator, a constrained plant, an unstable shape)."""
-    import numpy as np
+    from controllers.model_free import resolve_model_keys
 
-    import controllers
-
-    resolved = dict(params)
-    knowledge: dict[str, str] = {}
-    start = np.asarray(plant.q0 if q0 is None else q0, dtype=float)
-    if isinstance(resolved.get("u0"), str):
-        if resolved["u0"] != "gravity":
-            raise ValueError(f'u0 = {resolved["u0"]!r}; give one torque per joint (N m) or "gravity"')
-        resolved["u0"] = plant.reference().gravity(start).tolist()
-        knowledge["u0"] = "g(q0) from the reference model (Pinocchio)"
-    shape = resolved.pop("gamma_shape", DEFAULT_GAMMA_SHAPE)
-    fraction = resolved.pop("gamma_fraction", None)
-    gamma = resolved.get("gamma")
-    if fraction is not None and gamma is not None:
-        raise ValueError("give gamma or gamma_fraction, not both")
-    scalar = isinstance(shape, str) and shape == "scalar"
-    if scalar and fraction is not None:
-        resolved["gamma"] = float(fraction) * controllers.gamma_bound(plant, control_dt)
-        return resolved, knowledge
-    if scalar and gamma != "best":
-        return resolved, knowledge
-    loop = controllers.closed_loop(
-        plant,
-        control_dt,
-        kp=resolved.get("kp", 1.0),
-        kd=resolved.get("kd", 1.0),
-        estimator=resolved.get("estimator", "finite_difference"),
-        q=np.asarray(plant.q0 if target is None else target, dtype=float),
-        shape=shape,
-        dt=dt,
-    )
-    scale, how, where = _gamma_scale(loop, shape, gamma, fraction)
-    value = loop.gain(scale)
-    resolved["gamma"] = float(value) if np.ndim(value) == 0 else np.asarray(value).tolist()
-    knowledge["gamma"] = f"{how}: {scale:.6g} x {where}"
-    return resolved, knowledge
-
-
-def _gamma_scale(loop, shape: Any, gamma: Any, fraction: Any) -> tuple[float, str, str]:
-    """(scale s of the shape, how the model gave it, the shape as a matrix's name) for a shaped or "best" gain."""
-    scalar = isinstance(shape, str) and shape == "scalar"
-    name = shape if isinstance(shape, str) else f"pattern {list(shape)}"
-    where = "diag M(target)" if shape == "inertia" else ("I" if scalar else "diag(pattern)")
-    if gamma == "best":
-        how = f"the best {name} gain of the loop linearised at the target (controllers.gamma_best, margin 2)"
-        return loop.best(), how, where
-    if fraction is not None:
-        how = f"{float(fraction):g} x the upper end of the {name} shape's window at the target"
-        return float(fraction) * loop.upper(), how, where
-    if isinstance(gamma, (int, float)) and not isinstance(gamma, bool):
-        return float(gamma), f"{float(gamma):g} x {where} at the target", where
-    raise ValueError(
-        f'gamma_shape = {shape!r} needs gamma_fraction, gamma = "best" or a number gamma (the '
-        f"scale), got gamma = {gamma!r}"
-    )
+    python_only = sorted({"gamma_target", "physics_dt"} & set(params))
+    if python_only:  # ModelFree's own reset-time keys: a file resolves the gain here, at the scenario's target and dt
+        raise ValueError(
+            f"{', '.join(python_only)} is a Python-only argument of ModelFree; an experiment file linearises at the "
+            "scenario's target and dt (set those instead)"
+        )
+    return resolve_model_keys(plant, control_dt, params, dt=dt, q0=q0, target=target)
 
 
 def resolve_controller_params(plant, control_dt: float, params: Mapping[str, Any], **where: Any) -> dict[str, Any]:

@@ -14,37 +14,44 @@ from harness.results.status import WITH_TRAJECTORY, Status
 if TYPE_CHECKING:
     from harness.sim.loop import Trajectory
 
-#: Settling band (fraction of the step) and rise-time limits used with python-control's step_info.
+#: Settling band (fraction of the step) and rise-time limits of the step metrics (python-control's step_info defaults).
 SETTLING_THRESHOLD = 0.02
 RISE_LIMITS = (0.1, 0.9)
 
+_NO_STEP = {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
+
 
 def step_metrics(t: np.ndarray, y: np.ndarray, y0: float, target: float) -> dict[str, float]:
-    """Overshoot (%), rise and settling time (s) of one joint's response from y0 to target (rad), from
-    ``control.step_info`` with the step target as the final value. NaN where the step is zero or the
-    response never settles/rises."""
-    import control
-
+    """Overshoot (%), rise and settling time (s) of one joint's response from y0 to target (rad): t (K,) s, y (K,)
+    rad. NaN where the step is zero or the response never settles/rises."""
     step = target - y0
     if abs(step) < 1e-12 or len(t) < 3 or not np.all(np.isfinite(y)):
-        return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
+        return dict(_NO_STEP)
     normalised = (np.asarray(y) - y0) / step  # the response of a unit step
-    if normalised.max() < RISE_LIMITS[0]:  # never left the start: no rise, no settling
-        return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
-    try:
-        info = control.step_info(
-            normalised,
-            T=np.asarray(t) - t[0],
-            yfinal=1.0,
-            SettlingTimeThreshold=SETTLING_THRESHOLD,
-            RiseTimeLimits=RISE_LIMITS,
-        )
-    except (IndexError, ValueError):  # step_info needs a response that crosses its rise limits
-        return {"overshoot_pct": math.nan, "rise_time": math.nan, "settling_time": math.nan}
+    if normalised.max() < RISE_LIMITS[0] or len(normalised) != len(t):  # never left the start: no rise, no settling
+        return dict(_NO_STEP)
+    return unit_step_info(normalised, np.asarray(t) - t[0])
+
+
+def unit_step_info(y: np.ndarray, t: np.ndarray) -> dict[str, float]:
+    """Overshoot (%), rise time (first sample at ``RISE_LIMITS[1]`` less first at ``RISE_LIMITS[0]``, s) and
+    settling time (the sample after the last one outside ``SETTLING_THRESHOLD``, s) of a unit-step response y (K,)
+    sampled at t (K,) s: python-control 0.10's ``step_info(y, T=t, yfinal=1.0)`` to the bit (its operations, less
+    its multiplications and divisions by the final value 1.0, which are exact), without importing python-control
+    (about 1.6 s). NaN rise and settling time for a response that never reaches the upper rise limit (where
+    step_info raises)."""
+    low, high = RISE_LIMITS
+    lower = np.nonzero(y - low >= 0)[0]
+    upper = np.nonzero(y - high >= 0)[0]
+    if lower.size == 0 or upper.size == 0:
+        return dict(_NO_STEP)
+    outside = np.nonzero(np.abs(y - 1) >= SETTLING_THRESHOLD)[0]
+    settled = 0 if outside.size == 0 else outside[-1] + 1
+    overshoot = abs(y.max()) - 1.0
     return {
-        "overshoot_pct": float(info["Overshoot"]),
-        "rise_time": float(info["RiseTime"]),
-        "settling_time": float(info["SettlingTime"]),
+        "overshoot_pct": float(100.0 * overshoot if overshoot > 0 else 0.0),
+        "rise_time": float(t[upper[0]] - t[lower[0]]),
+        "settling_time": float(t[settled]) if settled < len(t) else math.nan,
     }
 
 

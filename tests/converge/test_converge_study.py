@@ -215,16 +215,17 @@ def test_cli_help_shows_every_target_form(cli):
 
 
 def test_an_experiment_without_a_case_lists_its_cases(cli):
-    """Before: `simxval converge paper` silently studied the experiment's first case."""
-    code, _, err = cli(["converge", "paper"])
-    assert code == 2 and len(err.strip().splitlines()) == 1, err
-    assert "paper names 12 cases" in err and "paper:fig1:computed_torque:0 (torque_limits=none, seed=0)" in err
-    assert "paper:fourbar:constrained_model_free:1 (rho=50.0" in err
-    code, _, err = cli(["converge", "paper:fig1:model_free"])
+    """Before: `simxval converge paper` silently studied the experiment's first case. Since issue 23 the list is
+    the command's normal output (exit 0, one case a line); tests/converge/test_converge_listing.py checks --all."""
+    code, out, err = cli(["converge", "paper"])
+    assert code == 0 and not err.strip() and len(out.strip().splitlines()) == 13, out
+    assert "paper names 12 cases" in out and "paper:fig1:computed_torque:0 (torque_limits=none, seed=0)" in out
+    assert "paper:fourbar:constrained_model_free:1 (rho=50.0" in out
+    code, out, _ = cli(["converge", "paper:fig1:model_free"])
     assert (
-        code == 2
-        and "names 8 cases" in err
-        and "paper:fig1:model_free:7 (gamma_fraction=0.75, torque_limits=plant" in err
+        code == 0
+        and "names 8 cases" in out
+        and "paper:fig1:model_free:7 (gamma_fraction=0.75, torque_limits=plant" in out
     )
 
 

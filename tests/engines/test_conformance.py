@@ -37,4 +37,12 @@ class TestMujocoOnArm4(EngineConformance):
 
 def test_check_engine_reports_every_check():
     outcome = check_engine("reference")
-    assert outcome == {name: "passed" for name in outcome} and len(outcome) == 9, outcome
+    contact = {"joint_limits", "contact"}  # the reference engine declares neither capability: visible skips
+    assert len(outcome) == 11 and all(outcome[name] == "passed" for name in outcome if name not in contact), outcome
+    for name in contact:
+        assert outcome[name] == f"skipped: engine 'reference' does not declare capability {name!r}", outcome
+
+
+def test_check_engine_runs_the_contact_checks_on_an_engine_declaring_them():
+    outcome = check_engine("mujoco")
+    assert outcome == {name: "passed" for name in outcome} and len(outcome) == 11, outcome

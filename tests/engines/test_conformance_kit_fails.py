@@ -2,7 +2,9 @@
 
 Each broken engine is a small subclass of the reference engine (Pinocchio, no simulator) or of MuJoCo with
 ONE defect. The whole matrix (every check on every broken engine) is computed once; the tests read it.
-The healthy reference engine passes every check on the same kit.
+The healthy reference engine passes every check on the same kit, but for joint limits and contact, which it does
+not declare (visible skips); healthy MuJoCo passes those. The checks of joint limits and contact each judge three
+properties: a broken engine for each property fails with that property's message.
 """
 
 from __future__ import annotations
@@ -156,6 +158,98 @@ def _mujoco_resetting_after_report():
     return ResetsAfterReporting
 
 
+def _mujoco_contact_engines() -> list[type]:
+    """MuJoCo subclasses that keep declaring joint_limits and contact, each with ONE contact defect (their targets:
+    CONTACT_TARGETS)."""
+    import mujoco
+
+    from harness.engines.mujoco_engine import MujocoEngine
+
+    class IgnoresLimits(MujocoEngine):
+        """Builds the plant's limits and then switches them off (jnt_limited 0): the pendulum swings through."""
+
+        name = "broken_ignores_limits"
+
+        def __init__(self, plant, settings=None):
+            super().__init__(plant, settings)
+            self.model.jnt_limited[:] = 0
+
+    class LimitMargin(MujocoEngine):
+        """A joint-limit margin of 0.05 rad (MuJoCo's jnt_margin): the limit acts before the joint reaches it."""
+
+        name = "broken_limit_margin"
+
+        def __init__(self, plant, settings=None):
+            super().__init__(plant, settings)
+            self.model.jnt_margin[:] = 0.05
+
+    class ClampsLimit(MujocoEngine):
+        """No limit in the dynamics: q is clamped to the upper limit after each step and q' is left as it was (a
+        kinematic clamp). The limit holds to 0 rad, but nothing pushes back: the implied limit torque is zero."""
+
+        name = "broken_clamps_limit"
+
+        def __init__(self, plant, settings=None):
+            super().__init__(plant, settings)
+            self.model.jnt_limited[:] = 0
+            self._upper = np.asarray(plant.position_limits, dtype=float)[:, 1]
+
+        def _hold_torque(self, tau, n_steps):
+            for _ in range(n_steps):
+                super()._hold_torque(tau, 1)
+                self.data.qpos[:] = np.minimum(self.data.qpos, self._upper)
+
+    class IgnoresEnvironment(MujocoEngine):
+        """Builds the environment and then disables contact (mjDSBL_CONTACT): the ball falls through the ground."""
+
+        name = "broken_ignores_environment"
+
+        def __init__(self, plant, settings=None):
+            super().__init__(plant, settings)
+            self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+
+    class ContactMargin(MujocoEngine):
+        """A contact margin of 1 cm on every geom (MuJoCo's geom_margin): contact acts, and rests, 1 cm early."""
+
+        name = "broken_contact_margin"
+
+        def __init__(self, plant, settings=None):
+            super().__init__(plant, settings)
+            self.model.geom_margin[:] = 0.01
+
+    class ClampsGround(MujocoEngine):
+        """No contact in the dynamics: the ball's height is clamped at its radius after each step, its velocity
+        left as it was. It rests on the ground to 0 m, but the ground pushes with no force."""
+
+        name = "broken_clamps_ground"
+
+        def __init__(self, plant, settings=None):
+            super().__init__(plant, settings)
+            self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+            self._floor = max(radius for _, _, radius in plant.collision_spheres) if plant.collision_spheres else None
+
+        def _hold_torque(self, tau, n_steps):
+            for _ in range(n_steps):
+                super()._hold_torque(tau, 1)
+                if self._floor is not None:  # ball_drop: q is the height of the sphere's centre
+                    self.data.qpos[:] = np.maximum(self.data.qpos, self._floor)
+
+    return [IgnoresLimits, LimitMargin, ClampsLimit, IgnoresEnvironment, ContactMargin, ClampsGround]
+
+
+#: contact-broken engine -> (the check it must fail, what the failure message says: the property that broke)
+CONTACT_TARGETS = {
+    "broken_ignores_limits": ("joint_limits", "the limit does not hold"),
+    "broken_limit_margin": ("joint_limits", "before contact the run is"),
+    "broken_clamps_limit": ("joint_limits", "the implied limit torque at rest"),
+    "broken_ignores_environment": ("contact", "not at rest on the surface"),
+    "broken_contact_margin": ("contact", "the free fall before contact"),
+    "broken_clamps_ground": ("contact", "the resting normal force"),
+}
+#: engines that must pass every check they apply to
+HEALTHY = ("reference", "mujoco")
+
+
 #: broken engine -> the check it must fail
 TARGETS = {
     LeaksStateViews: "protocol",
@@ -171,24 +265,28 @@ TARGETS = {
 }
 
 
-def _outcome(name: str, engine: str) -> str:
+def _outcome(name: str, engine: str) -> tuple[str, str]:
+    """("pass" | "fail" | "skip", the failure or skip message)."""
     try:
         run_check(name, engine)
-    except AssertionError:
-        return "fail"
-    except unittest.SkipTest:
-        return "skip"
-    return "pass"
+    except AssertionError as exc:
+        return "fail", str(exc)
+    except unittest.SkipTest as exc:
+        return "skip", str(exc)
+    return "pass", ""
 
 
 @pytest.fixture(scope="module")
-def matrix(tmp_path_factory):
-    """{engine name: {check: "pass" | "fail" | "skip"}} for every broken engine and the healthy reference."""
+def kit(tmp_path_factory):
+    """{engine name: {check: ("pass" | "fail" | "skip", message)}} for every broken engine and the healthy ones."""
     import os
 
     classes = list(TARGETS)
+    healthy = ["reference"]
     try:
         classes.append(_mujoco_resetting_after_report())
+        classes += _mujoco_contact_engines()
+        healthy.append("mujoco")
     except ImportError:  # pragma: no cover - MuJoCo missing
         pass
     here = os.getcwd()
@@ -196,7 +294,7 @@ def matrix(tmp_path_factory):
     for cls in classes:
         register_engine(cls.name, cls)
     try:
-        engines = ["reference", *(c.name for c in classes)]
+        engines = [*healthy, *(c.name for c in classes)]
         return {engine: {check: _outcome(check, engine) for check in CHECKS} for engine in engines}
     finally:
         for cls in classes:
@@ -204,8 +302,36 @@ def matrix(tmp_path_factory):
         os.chdir(here)
 
 
+@pytest.fixture(scope="module")
+def matrix(kit):
+    """{engine name: {check: "pass" | "fail" | "skip"}}."""
+    return {engine: {check: result for check, (result, _) in row.items()} for engine, row in kit.items()}
+
+
 def test_the_healthy_reference_passes_every_check(matrix):
-    assert matrix["reference"] == {check: "pass" for check in CHECKS}
+    """... but for joint limits and contact, which it does not declare: visible skips."""
+    assert matrix["reference"] == {
+        check: "skip" if check in ("joint_limits", "contact") else "pass" for check in CHECKS
+    }
+
+
+@pytest.mark.engines
+def test_healthy_mujoco_passes_every_check(matrix):
+    assert matrix["mujoco"] == {check: "pass" for check in CHECKS}
+
+
+@pytest.mark.engines
+@pytest.mark.parametrize("broken", list(CONTACT_TARGETS))
+def test_contact_broken_engine_fails_its_property(kit, broken):
+    check, says = CONTACT_TARGETS[broken]
+    result, message = kit[broken][check]
+    assert result == "fail" and says in message, (result, message)
+
+
+def test_the_contact_checks_skip_an_engine_without_the_capability(kit):
+    for check, capability in (("joint_limits", "joint_limits"), ("contact", "contact")):
+        result, message = kit["reference"][check]
+        assert result == "skip" and f"does not declare capability {capability!r}" in message, (result, message)
 
 
 @pytest.mark.parametrize("broken", list(TARGETS), ids=lambda cls: cls.name)
@@ -217,7 +343,7 @@ def test_every_check_fails_on_some_broken_engine(matrix):
     failing = {
         check
         for engine, row in matrix.items()
-        if engine != "reference"
+        if engine not in HEALTHY
         for check, result in row.items()
         if result == "fail"
     }
@@ -232,7 +358,7 @@ def test_a_reported_but_reset_divergence_fails(matrix):
 
 def test_each_broken_engine_fails_the_whole_kit(matrix):
     for engine, row in matrix.items():
-        if engine != "reference":
+        if engine not in HEALTHY:
             assert "fail" in row.values(), (engine, row)
 
 

@@ -37,7 +37,12 @@ def howto_engine():
 
 def test_the_howto_engine_passes_the_kit(howto_engine):
     outcome = check_engine(howto_engine)
-    assert outcome == {name: "passed" for name in outcome}, outcome
+    undeclared = {"joint_limits", "contact"}  # the how-to engine declares neither: those checks say so and skip
+    assert {name: v for name, v in outcome.items() if name not in undeclared} == {
+        name: "passed" for name in outcome if name not in undeclared
+    }, outcome
+    for name in undeclared:
+        assert outcome[name] == f"skipped: engine 'pinocchio_euler' does not declare capability '{name}'", outcome
 
 
 def test_a_constraint_it_does_not_declare_is_refused_not_ignored(howto_engine):

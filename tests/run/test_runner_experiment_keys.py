@@ -311,3 +311,8 @@ def test_the_paper_declares_its_smallest_gamma_and_warns_only_without_the_declar
         "fig1/model_free gamma_fraction=0.1: gamma = 1.463 is below the stable range: the "
         "closed loop linearised at the target grows by 0.18/s"
     ), lines
+
+
+@pytest.mark.parametrize("key, value", [("gamma_target", "[0.2, 0.1, 0.0]"), ("physics_dt", "1e-3")])
+def test_modelfrees_python_only_keys_are_refused_in_a_file(key, value):
+    expect_error(edit("gamma_fraction = 0.5 }", f"gamma_fraction = 0.5, {key} = {value} }}"), key, "Python-only")
