@@ -14,6 +14,11 @@
     result.outcome                             # "tracked", "not_tracking", "diverged", "mixed" (or "unknown")
     result.assert_tracks()                     # AssertionError unless every engine that ran tracked
 
+    log = harness.Trajectory.from_csv("robot.csv", joints=["joint1", "joint2", "joint3"])
+    result = harness.cross_validate(..., against=log)  # also each engine's run against a recorded log
+    result.against["mujoco"].max_abs           # max |q_run - q_log| (rad), linear interpolation onto the log's grid
+    result.against["mujoco"].interpolation_error   # what that interpolation adds (rad), measured
+
 Agreement is not success: engines that all diverge at the same tick agree (engine-independent), and
 ``outcome`` says "diverged"; :meth:`CrossValidation.assert_tracks` fails for it.
 
@@ -41,6 +46,7 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 
 from harness.results.status import Status
+from harness.sim.trajectory import html_table, shorten
 from harness.verdict.deviation import QUANTITIES, CrossValidationError, TrajectoryDeviation, compare_trajectories
 from harness.verdict.metrics import COMPARABLE_STATUSES, Comparison, Tolerances, case_metrics, compare_group
 
@@ -56,6 +62,8 @@ if TYPE_CHECKING:
 STATUS_UNSUPPORTED = Status.UNSUPPORTED  # the engine lacks a capability the plant or the settings need
 STATUS_MODEL_MISMATCH = Status.MODEL_MISMATCH  # the engine does not hold the plant's reference model
 STATUS_ERROR = Status.ERROR  # the engine could not be built or run (a missing simulator, a load failure)
+#: How ``cross_validate(..., against=log)`` brings a run and a log on another time grid together.
+AGAINST_RESAMPLE = "linear"
 
 # ---------------------------------------------------------------------------------------------------------
 # one case on several engines
@@ -76,6 +84,9 @@ class CrossValidation:
         metrics: engine -> :func:`harness.verdict.metrics.case_metrics` of its run.
         tolerances: the :class:`harness.verdict.metrics.Tolerances` the verdict used.
         comparison: the :class:`harness.verdict.metrics.Comparison` (pairs, metric spreads, reasons).
+        against: engine -> its run's q minus the recorded log's (a :class:`TrajectoryDeviation`, resampled with
+            :data:`AGAINST_RESAMPLE`, stating its interpolation error), for every engine that ran; empty unless
+            ``cross_validate(..., against=log)``. It takes no part in the verdict.
     """
 
     plant: str
@@ -88,6 +99,7 @@ class CrossValidation:
     tolerances: Tolerances
     comparison: Comparison
     _deviations: dict[tuple[str, str, str], TrajectoryDeviation] = field(default_factory=dict, repr=False)
+    against: dict[str, TrajectoryDeviation] = field(default_factory=dict)
 
     # -- the verdict
     @property
@@ -224,6 +236,9 @@ class CrossValidation:
             lines += [
                 f"  {p['engine_a'] + '-' + p['engine_b']:<{width}}  {p['q_max_dev']:.3g}" for p in self.comparison.pairs
             ]
+        if self.against:
+            lines.append(f"against the log (max |q - q_log| (rad), {AGAINST_RESAMPLE} interpolation):")
+            lines += [f"  {deviation.describe()}" for deviation in self.against.values()]
         lines.append(
             "statuses: "
             + ", ".join(
@@ -238,11 +253,38 @@ class CrossValidation:
 
     def __repr__(self) -> str:
         worst = "-".join(self.worst_pair) if self.worst_pair else None
-        return (
+        return shorten(
             f"CrossValidation(plant={self.plant!r}, controller={self.controller.get('name', '?')!r}, "
             f"verdict={self.verdict!r}, outcome={self.outcome!r}, worst_pair={worst!r}, "
             f"worst_q_dev={self.worst_q_dev:.3g}, samples={self.samples}, engines={','.join(self.engines)!r})"
         )
+
+    def _repr_html_(self) -> str:
+        header = ["engine", "status", "samples", "outcome", "max |q - q_other| (rad)"]
+        if self.against:
+            header += ["max |q - q_log| (rad)", "interpolation error (rad)"]
+        rows = []
+        for engine in self.engines:
+            trajectory = self.trajectories.get(engine)
+            worst = [p["q_max_dev"] for p in self.comparison.pairs if engine in (p["engine_a"], p["engine_b"])]
+            row = [
+                engine,
+                self.statuses[engine],
+                len(trajectory.t) if trajectory is not None else 0,
+                self.comparison.outcomes.get(engine) or "",
+                max(worst) if worst else "",
+            ]
+            if self.against:
+                log = self.against.get(engine)
+                row += [log.max_abs, log.interpolation_error] if log is not None else ["", ""]
+            rows.append(row)
+        worst_pair = " vs ".join(self.worst_pair) if self.worst_pair else "none"
+        notes = [
+            f"outcome: {self.outcome}; worst pair {worst_pair}: {self.worst_q_dev:.3g} rad "
+            f"(q_max_dev {self.tolerances.q_max_dev:.3g} rad); {self.samples} samples compared"
+        ]
+        title = f"{self.plant}, controller {self.controller.get('name', '?')}: {self.verdict}"
+        return html_table(title, header, rows, notes)
 
     def assert_engine_independent(self) -> None:
         """Raise AssertionError, with :meth:`summary` as the message, unless the engines agree (a verdict of
@@ -284,6 +326,7 @@ def cross_validate(
     tolerances: Tolerances | Mapping[str, float] | None = None,
     executor: str | None = None,
     workers: int | None = None,
+    against: "Trajectory | None" = None,
     **loop: Any,
 ) -> CrossValidation:
     """Run the same closed-loop case on each engine and judge whether they agree.
@@ -299,6 +342,10 @@ def cross_validate(
         executor: None runs the engines one after another in this process; ``"serial"``, ``"process"`` or
             ``"dask"`` runs them through :func:`harness.run.executors.make_executor` (``workers`` processes). With
             an executor the controller and ``q_ref`` must be picklable (no lambdas).
+        against: a recorded log (a :class:`harness.Trajectory`, e.g. from :meth:`harness.Trajectory.from_csv`)
+            with the plant's joints: each engine's run is also compared with it,
+            ``compare_trajectories(run, log, resample=AGAINST_RESAMPLE)``, into ``result.against`` (the log may
+            have another rate; the deviation states the interpolation error it adds). It leaves the verdict alone.
         **loop: every other keyword of :func:`harness.simulate` (``dt``, ``control_dt``, ``q0``, ``torque_limits``,
             ``noise_std``, ``seed``, engine settings, ...), the same on every engine.
 
@@ -315,6 +362,8 @@ def cross_validate(
         plant = plants_pkg.get(plant)
     names = _engine_list(engines, engine_names, engine_registry)
     tol = _tolerances(tolerances)
+    if against is not None:
+        _check_log(against, plant)
     tasks = [_EngineRun(plant, name, controller, q_ref, float(duration), dict(loop)) for name in names]
     if executor is None:
         outcomes = {task.engine: _run_engine(task) for task in tasks}
@@ -327,7 +376,25 @@ def cross_validate(
         if failed:
             detail = "; ".join(f"{e}: {o.message}" for e, o in failed.items())
             raise RuntimeError(f"cross_validate: the case raised on {', '.join(failed)}: {detail}")
-    return _judge(plant, controller, names, outcomes, tol)
+    result = _judge(plant, controller, names, outcomes, tol)
+    if against is not None:
+        result.against = {
+            engine: compare_trajectories(run, against, resample=AGAINST_RESAMPLE)
+            for engine, run in result.trajectories.items()
+        }
+    return result
+
+
+def _check_log(log: Any, plant: Any) -> None:
+    """Refuse, before any engine runs, a log that is not a trajectory of the plant's joints."""
+    if not all(hasattr(log, name) for name in ("t", "joints", "q")):
+        raise CrossValidationError(
+            f"against = {type(log).__name__}; give a harness.Trajectory (e.g. Trajectory.from_csv(path, joints=...))"
+        )
+    if tuple(log.joints) != tuple(plant.joints):
+        raise CrossValidationError(
+            f"against: the log's joints {list(log.joints)} are not plant {plant.name!r}'s {list(plant.joints)}"
+        )
 
 
 @dataclass(frozen=True)

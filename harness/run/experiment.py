@@ -38,6 +38,7 @@ from harness.run.tasks import (
     summary_row,
 )
 from harness.run.timing import timed
+from harness.sim.trajectory import html_table, shorten
 from harness.spec.cases import CaseSpec
 from harness.spec.experiment import Experiment
 from harness.verdict.compare import compare_results
@@ -65,6 +66,32 @@ class RunSummary:
     unexpected: list[str] = field(default_factory=list)
     #: ids of stored cases an edited experiment no longer has, moved to OUT/retired by --resume
     retired: list[str] = field(default_factory=list)
+
+    # -- notebooks
+    def __repr__(self) -> str:
+        return shorten(
+            f"RunSummary(out_dir={str(self.out_dir)!r}, cases={self.cases}, ran={self.ran}, skipped={self.skipped}, "
+            f"groups={self.groups}, independent={self.independent}, dependent={self.dependent}, "
+            f"unknown={self.unknown}, unexpected={len(self.unexpected)}, failures={len(self.failures)}, "
+            f"wall_time_s={self.wall_time_s:.1f})"
+        )
+
+    def _repr_html_(self) -> str:
+        """Two summary tables: the cases by status, and the groups by verdict; then the folder and the report."""
+        statuses = ", ".join(f"{status}={count}" for status, count in self.statuses.items()) or "none"
+        rows = [
+            ("cases", self.cases, f"ran {self.ran}, skipped {self.skipped}; {statuses}"),
+            (
+                "groups",
+                self.groups,
+                f"engine-independent {self.independent}, engine-dependent {self.dependent}, unknown {self.unknown}",
+            ),
+            ("unexpected outcomes", len(self.unexpected), shorten(", ".join(self.unexpected), 200)),
+            ("failures", len(self.failures), shorten("; ".join(self.failures), 200)),
+        ]
+        notes = [f"folder: {self.out_dir}", f"report: {self.report or 'not written'}"]
+        notes += [shorten(f"warning: {warning}", 200) for warning in self.warnings[:3]]
+        return html_table(f"Run in {self.wall_time_s:.1f} s", ("", "count", "detail"), rows, notes)
 
 
 @dataclass(frozen=True)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import html
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -12,9 +14,31 @@ from harness.results.status import Status
 
 if TYPE_CHECKING:
     import pandas as pd
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 STATUS_OK = Status.OK
 STATUS_DIVERGED = Status.DIVERGED
+#: The longest ``repr`` of a notebook object (characters); longer text is cut with "...".
+REPR_LIMIT = 300
+
+
+def shorten(text: str, limit: int = REPR_LIMIT) -> str:
+    """``text`` cut to at most ``limit`` characters, ending in "..." when cut."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def html_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]], notes: Sequence[str] = ()) -> str:
+    """A small HTML summary table for a notebook's ``_repr_html_``: a bold title, the table, then one line per
+    note; every cell is escaped (floats shown with 3 significant digits)."""
+
+    def cell(value: Any) -> str:
+        return html.escape(f"{value:.3g}" if isinstance(value, float) else str(value))
+
+    head = "".join(f"<th>{cell(name)}</th>" for name in header)
+    body = "".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>" for row in rows)
+    lines = "".join(f"<br>{cell(note)}" for note in notes)
+    return f"<div><b>{cell(title)}</b><table><tr>{head}</tr>{body}</table>{lines}</div>"
 
 
 @dataclass
@@ -110,3 +134,76 @@ class Trajectory:
         for name, values in self.extras.items():
             data[name] = np.repeat(values, n) if values.ndim == 1 else values.ravel()
         return pd.DataFrame(data)
+
+    # -- notebooks
+    def __repr__(self) -> str:
+        span = f"{self.t[0]:.6g}..{self.t[-1]:.6g} s" if len(self.t) else "empty"
+        return shorten(
+            f"Trajectory(plant={self.plant!r}, engine={self.engine!r}, status={str(self.status)!r}, "
+            f"samples={len(self.t)}, t={span}, joints={len(self.joints)}: {', '.join(self.joints)})"
+        )
+
+    @property
+    def max_tracking_error(self) -> float:
+        """max over time and joints of |q - q_ref| (rad), over the finite values; NaN when there are none (a
+        recorded log without q_ref)."""
+        error = np.abs(self.error)
+        finite = error[np.isfinite(error)]
+        return float(finite.max()) if finite.size else math.nan
+
+    def _repr_html_(self) -> str:
+        span = f"{self.t[-1] - self.t[0]:.6g}" if len(self.t) else "0"
+        row = (self.engine, self.status, len(self.t), span, self.max_tracking_error)
+        notes = [f"joints: {', '.join(self.joints)}"] + ([self.message] if self.message else [])
+        return html_table(
+            f"Trajectory of {self.plant}",
+            ("engine", "status", "samples", "duration (s)", "max |q - q_ref| (rad)"),
+            [row],
+            notes,
+        )
+
+    def plot(self, joints: Sequence[str] | None = None, ax: "Axes | Sequence[Axes] | None" = None) -> "Figure":
+        """A matplotlib Figure of q and q_ref (rad) over time (s), one axis per joint.
+
+        ``joints`` chooses the joints (default every joint). ``ax`` draws into existing axes instead: one Axes
+        per chosen joint, or a single Axes holding them all. Uses no pyplot state (safe with any backend;
+        notebooks show the returned figure).
+        """
+        from harness.report.style import OKABE_ITO
+
+        shown = list(self.joints if joints is None else joints)
+        unknown = [j for j in shown if j not in self.joints]
+        if unknown or not shown:
+            raise ValueError(f"joints = {list(shown)}: unknown {unknown}; the trajectory's joints: {list(self.joints)}")
+        axes, figure = _axes_for(shown, ax)
+        for i, joint in enumerate(shown):
+            j, axis = self.joints.index(joint), axes[i]
+            colour = OKABE_ITO[i % len(OKABE_ITO)]
+            suffix = f" {joint}" if len(set(map(id, axes))) < len(axes) else ""
+            axis.plot(self.t, self.q[:, j], color=colour, linewidth=1.4, label=f"q{suffix}")
+            if np.isfinite(self.q_ref[:, j]).any():
+                axis.plot(self.t, self.q_ref[:, j], color=colour, linewidth=1.0, linestyle="--", label=f"q_ref{suffix}")
+            axis.set_title(f"joint {joint!r}" if not suffix else "", fontsize=9)
+            axis.set_xlabel("time (s)")
+            axis.set_ylabel("q (rad)")
+            axis.grid(True, alpha=0.3)
+            axis.legend(fontsize=8, loc="best")
+        if ax is None:
+            figure.suptitle(f"{self.plant} on {self.engine} ({self.status})", fontsize=10)
+        return figure
+
+
+def _axes_for(joints: Sequence[str], ax: Any) -> tuple[list[Any], "Figure"]:
+    """One axis per joint: new ones in a new Figure (no pyplot), or the given ones (one, or one per joint)."""
+    if ax is None:
+        from matplotlib.figure import Figure
+
+        figure = Figure(figsize=(6.4, 1.9 * len(joints) + 0.6), layout="constrained")
+        axes = list(figure.subplots(len(joints), 1, sharex=True, squeeze=False)[:, 0])
+        return axes, figure
+    given = list(np.ravel(ax)) if isinstance(ax, (Sequence, np.ndarray)) else [ax]
+    if len(given) == 1:
+        given = given * len(joints)
+    if len(given) != len(joints):
+        raise ValueError(f"ax: {len(given)} axes for {len(joints)} joints; give one Axes or one per joint")
+    return given, given[0].figure
