@@ -61,6 +61,7 @@ from harness.verdict.contact_common import (
     group_rows,
     implied_limit_torque,
     load_run,
+    onset_row,
     pairwise_deviation,
     stored_plant,
 )
@@ -223,20 +224,7 @@ def case_rows(found: CaseContact) -> list[dict[str, Any]]:
             )
         ]
     if found.free_crossing is not None:
-        passed = abs(found.onset - found.free_crossing) <= ONSET_TOLERANCE
-        rows.append(
-            contact_row(
-                "onset_tick",
-                KIND_EXACT,
-                found.engine,
-                found.onset,
-                "tick",
-                reference=found.free_crossing,
-                tolerance=ONSET_TOLERANCE,
-                passed=passed,
-                note="against the free crossing",
-            )
-        )
+        rows.append(onset_row(found.engine, found.onset, found.free_crossing, "against the free crossing"))
     if found.resting_torque is not None:
         error = abs(found.resting_torque - found.statics_torque)
         passed = error <= STATICS_RTOL * max(abs(found.statics_torque), ENGINE_PRECISION)

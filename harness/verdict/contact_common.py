@@ -126,6 +126,21 @@ def contact_row(quantity: str, kind: str, engine: str, value: float | None, unit
     return row
 
 
+def onset_row(engine: str, onset: int, free_crossing: int, note: str) -> dict[str, Any]:
+    """The exact ``onset_tick`` row: the tick contact starts against the free crossing, within ONSET_TOLERANCE."""
+    return contact_row(
+        "onset_tick",
+        KIND_EXACT,
+        engine,
+        onset,
+        "tick",
+        reference=free_crossing,
+        tolerance=ONSET_TOLERANCE,
+        passed=abs(onset - free_crossing) <= ONSET_TOLERANCE,
+        note=note,
+    )
+
+
 def _number(value: Any) -> float:
     return math.nan if value is None else float(value)
 

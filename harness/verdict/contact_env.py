@@ -43,7 +43,6 @@ from harness.verdict.contact_common import (
     KIND_BAND,
     KIND_CONVERGENT,
     KIND_EXACT,
-    ONSET_TOLERANCE,
     REBOUND_WINDOW,
     RESTING_FRACTION,
     SHRINK_MARGIN,
@@ -52,6 +51,7 @@ from harness.verdict.contact_common import (
     contact_row,
     group_rows,
     implied_limit_torque,
+    onset_row,
 )
 
 if TYPE_CHECKING:
@@ -298,21 +298,8 @@ def case_rows(found: SphereContact, unit: str) -> list[dict[str, Any]]:
     if found.starts_clear and found.onset is None:
         rows.append(contact_row("onset_tick", KIND_EXACT, found.engine, None, "tick", passed=False, note="no contact"))
     if found.onset is not None and found.free_crossing is not None:
-        passed = abs(found.onset - found.free_crossing) <= ONSET_TOLERANCE
         note = "the first tick the contact force changed, against the free crossing"
-        rows.append(
-            contact_row(
-                "onset_tick",
-                KIND_EXACT,
-                found.engine,
-                found.onset,
-                "tick",
-                reference=found.free_crossing,
-                tolerance=ONSET_TOLERANCE,
-                passed=passed,
-                note=note,
-            )
-        )
+        rows.append(onset_row(found.engine, found.onset, found.free_crossing, note))
     if found.free_deviation is not None:
         value = found.free_deviation
         note = "max |q - q_free| before the onset, q_free Pinocchio's semi-implicit Euler"
