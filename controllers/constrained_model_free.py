@@ -69,7 +69,7 @@ class ConstrainedModelFree(ModelFree):
             raise not_reset(self.name)
         e, u = self._error_and_input(measurement)
         if self.rho:
-            jac = self._constraints.jacobian(np.asarray(measurement.q, dtype=float))
+            jac = self._constraints.evaluate(np.asarray(measurement.q, dtype=float))[1]  # the loop's pass at this q
             gamma_e = self._gamma @ e if self._matrix else self._gamma * e
             self._u = u - self._dt * (gamma_e + self.rho * (jac.T @ (jac @ u)))  # eq. 66
         else:
@@ -97,7 +97,8 @@ class ConstrainedModelFree(ModelFree):
 
 class ConstrainedModelFreeBatch(ModelFreeBatch):
     """B constrained model-free controllers in one: eq. 66 on (B, n) arrays. J(q) comes from the constraint
-    model case by case (Pinocchio has no batched Jacobian here), with the scalar form's own products."""
+    model case by case (``ConstraintModel.evaluate_rows``: Pinocchio has no batched Jacobian here), with the scalar
+    form's own products."""
 
     def __init__(self, instances: list[ConstrainedModelFree]) -> None:
         for instance in instances:
@@ -111,10 +112,8 @@ class ConstrainedModelFreeBatch(ModelFreeBatch):
     def compute(self, measurement: BatchMeasurement) -> np.ndarray:
         e, u = self._error_and_input(measurement)
         if self._has_rho:
-            jacobian = self._constraints.jacobian
             phi_u = np.empty_like(u)
-            for i, q in enumerate(np.asarray(measurement.q, dtype=float)):
-                jac = jacobian(q)
+            for i, jac in enumerate(self._constraints.evaluate_rows(measurement.q)[1]):  # the loop's pass at these q
                 phi_u[i] = jac.T @ (jac @ u[i])
             gamma_e = self._times(self._gamma, e) if self._matrix else self._gamma * e
             self._u = u - self._dt * (gamma_e + self._rho * phi_u)  # eq. 66

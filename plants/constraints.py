@@ -8,6 +8,7 @@ and P_beta (eq. 52) and the constrained dynamics of eq. 32-38.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol, Sequence
 
@@ -140,6 +141,7 @@ class ConstraintModel:
             else:
                 raise ConstraintError(f"unknown constraint type {type(constraint).__name__}")
         self.rows = sum(1 if b is None else b.shape[0] for b in self._bases)
+        self._prepare_pass()
         q0 = np.array(self.plant.q0)
         rank = np.linalg.matrix_rank(self.jacobian(q0), tol=1e-9)
         if rank < self.rows:
@@ -152,6 +154,38 @@ class ConstraintModel:
                 f"plant {self.plant.name!r}: {self.rows} constraint rows leave no degree of freedom ({self.n} joints)"
             )
 
+    def _prepare_pass(self) -> None:
+        """What :meth:`evaluate` needs per tick, looked up once: Pinocchio's frame ids, the plant -> Pinocchio
+        joint order, each constraint's row slice and the CoupleJoints rows (constant)."""
+        import pinocchio as pin
+
+        model = self.ref.model
+        self._pin = pin
+        self._world_aligned = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        order = np.array([model.joints[model.getJointId(j)].idx_v for j in self.plant.joints])
+        self._pin_order = None if np.array_equal(order, np.arange(self.n)) else order
+        self._pins, self._couplings = [], []
+        self._constant_jacobian = np.zeros((self.rows, self.n))
+        row = 0
+        for constraint, basis in zip(self.plant.constraints, self._bases):
+            if basis is None:
+                a, b = self._index[constraint.joint_a], self._index[constraint.joint_b]
+                self._constant_jacobian[row, b] = 1.0
+                self._constant_jacobian[row, a] = -constraint.ratio
+                self._couplings.append((row, a, b, constraint.ratio, constraint.offset))
+                row += 1
+            else:
+                rows = slice(row, row + basis.shape[0])
+                anchor = np.asarray(constraint.anchor_in_world)
+                point = np.asarray(constraint.point_in_link, dtype=float)
+                origin = not np.any(point)
+                self._pins.append((rows, self.ref.frame_id(constraint.link), point, anchor, basis, origin))
+                row = rows.stop
+        self._last_q: bytes | None = None
+        self._last: tuple[np.ndarray, np.ndarray] = (np.empty(0), np.empty((0, self.n)))
+        self._last_rows_q: tuple[tuple[int, ...], bytes] | None = None
+        self._last_rows: tuple[np.ndarray, np.ndarray] = (np.empty((0, 0)), np.empty((0, 0, self.n)))
+
     def _motion_basis(self, pin: PinPoint) -> np.ndarray:
         """Orthonormal rows spanning the directions the point can move in (from J at sampled q)."""
         rng = np.random.default_rng(12345)
@@ -163,32 +197,73 @@ class ConstraintModel:
         return u[:, keep].T
 
     # -- the model
+    def evaluate(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """phi(q) (m,) and J(q) (m, n) from one Pinocchio pass: ``computeJointJacobians`` and
+        ``updateFramePlacements`` once serve every PinPoint's position and Jacobian. Both arrays are read-only and
+        kept for the last q (compared bit for bit), so the loop's constraint log and the controller's Jacobian at
+        the same measured q cost one pass a tick.
+
+        Bit-identical to the separate ``framesForwardKinematics`` / ``computeJointJacobians`` passes this replaces
+        (measured on 20,000 random configurations of fourbar); ``computeFrameJacobian`` is not: it differs by
+        3e-17 m/rad, which grew to 3.8e-9 rad over a fourbar run on Drake.
+        """
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
+        if key == self._last_q:
+            return self._last
+        phi = np.empty(self.rows)
+        jac = self._constant_jacobian.copy()
+        for row, a, b, ratio, offset in self._couplings:
+            phi[row] = q[b] - ratio * q[a] - offset
+        if self._pins:
+            pin, model, data = self._pin, self.ref.model, self.ref.data
+            q_pin = q
+            if self._pin_order is not None:
+                q_pin = np.empty(self.n)
+                q_pin[self._pin_order] = q
+            pin.computeJointJacobians(model, data, q_pin)
+            pin.updateFramePlacements(model, data)
+            for rows, frame, point, anchor, basis, origin in self._pins:
+                placement = data.oMf[frame]
+                offset = placement.rotation @ point  # the point from the frame's origin, world axes (m)
+                if origin:  # offset is exactly +-0 either way, so the cheaper sum is the same to the bit
+                    phi[rows] = basis @ (offset + placement.translation - anchor)
+                else:  # the product of point_position's (4, 4) pose: rotation @ point differs in the last bits
+                    pose = placement.homogeneous.copy()
+                    phi[rows] = basis @ (pose[:3, :3] @ point + pose[:3, 3] - anchor)
+                # eigenpy hands a 6 x 1 matrix back as a (6,) vector: keep the (6, nv) shape for 1-dof plants
+                frame_jac = np.asarray(pin.getFrameJacobian(model, data, frame, self._world_aligned)).reshape(6, self.n)
+                linear = frame_jac[:3] - _skew(offset) @ frame_jac[3:]
+                jac[rows] = basis @ (linear if self._pin_order is None else linear[:, self._pin_order])
+        phi.flags.writeable = False
+        jac.flags.writeable = False
+        self._last_q, self._last = key, (phi, jac)
+        return phi, jac
+
+    def evaluate_rows(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`evaluate` at each row of q (B, n): phi (B, m) and J (B, m, n), read-only and kept for the last q,
+        so a lock-step batch's log and its batched controller share one pass per case a tick. (Pinocchio has no
+        batched Jacobian: the pass is per row, its Python wrapping is what the cache saves.)"""
+        q = np.asarray(q, dtype=float)
+        key = (q.shape, q.tobytes())
+        if key == self._last_rows_q:
+            return self._last_rows
+        phi = np.empty((len(q), self.rows))
+        jac = np.empty((len(q), self.rows, self.n))
+        for position, row in enumerate(q):
+            phi[position], jac[position] = self.evaluate(row)
+        phi.flags.writeable = False
+        jac.flags.writeable = False
+        self._last_rows_q, self._last_rows = key, (phi, jac)
+        return phi, jac
+
     def phi(self, q) -> np.ndarray:
         """Constraint values phi(q), (m,)."""
-        q = np.asarray(q, dtype=float)
-        out = []
-        for constraint, basis in zip(self.plant.constraints, self._bases):
-            if basis is None:
-                a, b = self._index[constraint.joint_a], self._index[constraint.joint_b]
-                out.append([q[b] - constraint.ratio * q[a] - constraint.offset])
-            else:
-                p = self.ref.point_position(constraint.link, q, constraint.point_in_link)
-                out.append(basis @ (p - np.asarray(constraint.anchor_in_world)))
-        return np.concatenate(out)
+        return self.evaluate(q)[0].copy()
 
     def jacobian(self, q) -> np.ndarray:
         """J(q) = dphi/dq, (m, n)."""
-        q = np.asarray(q, dtype=float)
-        out = []
-        for constraint, basis in zip(self.plant.constraints, self._bases):
-            if basis is None:
-                row = np.zeros((1, self.n))
-                row[0, self._index[constraint.joint_b]] = 1.0
-                row[0, self._index[constraint.joint_a]] = -constraint.ratio
-                out.append(row)
-            else:
-                out.append(basis @ self.ref.point_jacobian(constraint.link, q, constraint.point_in_link))
-        return np.vstack(out)
+        return self.evaluate(q)[1].copy()
 
     def psi(self, q, qd) -> np.ndarray:
         """psi(q, q') = J'(q, q') q' (eq. 31: psi + J q'' = 0 along constrained motion), (m,)."""
@@ -215,12 +290,14 @@ class ConstraintModel:
         return np.eye(self.n) - self.projector_phi(q)
 
     def violation(self, q) -> float:
-        """||phi(q)|| (m or rad)."""
-        return float(np.linalg.norm(self.phi(q)))
+        """||phi(q)|| (m or rad); sqrt(phi . phi) is ``numpy.linalg.norm``'s own formula, without its checks."""
+        phi = self.evaluate(q)[0]
+        return math.sqrt(phi.dot(phi))
 
     def velocity_violation(self, q, qd) -> float:
         """||J(q) q'|| (m/s or rad/s)."""
-        return float(np.linalg.norm(self.jacobian(q) @ np.asarray(qd, dtype=float)))
+        velocity = self.evaluate(q)[1] @ np.asarray(qd, dtype=float)
+        return math.sqrt(velocity.dot(velocity))
 
     # -- constrained dynamics (eq. 28-38)
     def forward_dynamics(self, q, qd, tau) -> tuple[np.ndarray, np.ndarray]:
@@ -269,6 +346,11 @@ class ConstraintModel:
             f"constraints (|phi| = {np.linalg.norm(self.phi(q)):.3g} after {max_iter} Gauss-Newton iterations); the "
             "constraint may be unreachable, or q too far from a feasible configuration"
         )
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """The cross-product matrix of v (3,): _skew(v) @ w = v x w (``plants.reference``'s own, for bit identity)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def project(plant: "Plant", q: Sequence[float]) -> np.ndarray:

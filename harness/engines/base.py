@@ -473,6 +473,10 @@ class EngineBase(metaclass=_EngineMeta):
         "engine 'name' ...", or None (checked after every step call, before the state)."""
         return None
 
+    def contact_report(self) -> dict[str, Any] | None:
+        """After a step: its contact and limit forces from the engine's own API (see engines.contact_log), or None."""
+        return None
+
     # -- audit (required with CAP_AUDIT)
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """The engine's own M(q), (n, n) kg m^2."""

@@ -26,6 +26,7 @@ from typing import Any
 import dartpy as dart
 import numpy as np
 
+from harness.engines.contact_log import LIMIT_FIELD, ReportedContact, reduce_contacts
 from harness.engines.errors import EngineError
 
 #: The contact LCP solvers of each ``EngineSettings.contact_preset``: (primary, fallback), by DART class name.
@@ -165,3 +166,37 @@ def _environment_skeleton(environment):
     scene.setMobile(False)
     scene.setSelfCollisionCheck(False)
     return scene
+
+
+def _in_environment(collision_object) -> bool:
+    return collision_object.getShapeFrame().getBodyNodePtr().getSkeleton().getName() == ENVIRONMENT_SKELETON
+
+
+def reported_contacts(world) -> list[ReportedContact]:
+    """The robot-environment contacts of the last ``world.step()`` (``getLastCollisionResult``: found at the state
+    the step started from) with the force the constraint solver applied in it.
+
+    Traps: ``Contact.force`` is the force (N, not the impulse) on ``collisionObject1``'s body and ``normal`` points
+    from object 2 to object 1: both are flipped when the environment is object 1. A sleeping (deactivated) world
+    reports 0 N at rest (:func:`build_contact` turns sleeping off)."""
+    found = []
+    for contact in world.getLastCollisionResult().getContacts():
+        sign = -1.0 if _in_environment(contact.collisionObject1) else 1.0
+        normal, force = np.asarray(contact.normal, dtype=float), np.asarray(contact.force, dtype=float)
+        found.append(
+            ReportedContact(
+                np.asarray(contact.point, dtype=float), sign * normal, sign * force, contact.penetrationDepth
+            )
+        )
+    return found
+
+
+def contact_report(world, skeleton, dofs: np.ndarray, environment: bool, limits: bool) -> dict | None:
+    """The ``harness.engines.contact_log`` record of the last step: the environment's contacts
+    (:func:`reported_contacts`) if ``environment``, and if ``limits`` the joint-limit force, the skeleton's
+    ``getConstraintForces()`` at ``dofs`` (N m or N). That is every constraint's generalized force, so with an
+    environment the contacts would be in it too: the limit force is then not reported."""
+    record = reduce_contacts(reported_contacts(world)) if environment else {}
+    if limits and not environment:
+        record[LIMIT_FIELD] = np.asarray(skeleton.getConstraintForces(), dtype=float)[dofs]
+    return record or None

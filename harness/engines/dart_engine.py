@@ -36,7 +36,7 @@ from harness.engines.base import (
     UnsupportedFeatureError,
     number,
 )
-from harness.engines.dart_contact import build_contact
+from harness.engines.dart_contact import build_contact, contact_report
 
 #: DART's joint-limit constraint (``dart.constraint.JointConstraint``, process-wide statics of the class) per
 #: ``EngineSettings.contact_preset``: error reduction per step (fraction), error allowance (rad), error reduction
@@ -143,6 +143,7 @@ class DartEngine(EngineBase):
         self._limit_record: dict[str, Any] | None = None
         if kept_limits:
             self._enforce_position_limits()
+        self._reports = (self._contact_record is not None, kept_limits)  # contact_report: (environment, limits)
         self._body = {skel.getBodyNode(i).getName(): skel.getBodyNode(i) for i in range(skel.getNumBodyNodes())}
         self._pending_constraints: list = []
         self._constraint_record: list[dict[str, Any]] = []
@@ -339,6 +340,11 @@ class DartEngine(EngineBase):
 
     def _physics_step(self) -> None:
         self.world.step()
+
+    def contact_report(self) -> dict[str, Any] | None:
+        """The last step's robot-environment contacts and, without an environment, the limit force
+        (``dart_contact.contact_report``); None for a plant with neither."""
+        return contact_report(self.world, self.skeleton, self._index, *self._reports) if any(self._reports) else None
 
     @classmethod
     def batch_stepper(cls, engines, threads: int = 1) -> "DartBatchStepper":

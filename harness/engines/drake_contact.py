@@ -51,6 +51,7 @@ from pydrake.math import RigidTransform
 from pydrake.multibody.plant import ContactModel, CoulombFriction, MultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
+from harness.engines.contact_log import ReportedContact, reduce_contacts
 from harness.engines.drake_plant import collect_drake_log
 from harness.engines.errors import UnsupportedFeatureError
 
@@ -240,3 +241,41 @@ def neutralised_lines(record: dict[str, Any]) -> list[str]:
         f"no self-collision: {record['self_collision']}",
         f"restitution 0: {record['restitution']}",
     ]
+
+
+def reported_contacts(plant: MultibodyPlant, context) -> list[ReportedContact]:
+    """The point contacts of the plant's ContactResults output port (``get_contact_results_output_port``) at
+    ``context``: the robot against the world body's ground and boxes.
+
+    Traps: ``contact_force()`` is the force on body B (``bodyB_index``) and ``point_pair().nhat_BA_W`` the normal
+    from B to A: both are flipped when the robot is B; ``contact_point()`` is midway between the two witness points
+    and ``depth`` the overlap. Hydroelastic contacts (off: :data:`CONTACT_MODEL` is point) are not read."""
+    results = plant.get_contact_results_output_port().Eval(context)
+    world = plant.world_body().index()
+    found = []
+    for i in range(results.num_point_pair_contacts()):
+        info = results.point_pair_contact_info(i)
+        pair = info.point_pair()
+        sign = 1.0 if info.bodyB_index() == world else -1.0  # on A = -(on B)
+        force, normal = -sign * np.asarray(info.contact_force()), sign * np.asarray(pair.nhat_BA_W)
+        found.append(ReportedContact(np.asarray(info.contact_point()), normal, force, float(pair.depth)))
+    return found
+
+
+def contact_report(plant: MultibodyPlant, context) -> dict[str, float]:
+    """The ``harness.engines.contact_log`` record of :func:`reported_contacts`."""
+    return reduce_contacts(reported_contacts(plant, context))
+
+
+def engine_contact_report(engine) -> dict[str, float] | None:
+    """``DrakeEngine.contact_report``: the last step's robot-environment point contacts (:func:`contact_report`),
+    or None for a contact-free plant.
+
+    Trap: the ContactResults port is evaluated at the context, so read after a step it gives the *next* step's
+    forces (from the new state; measured one tick early against the implied force): ``DrakeEngine._physics_step``
+    takes the record before each step (``_step_contacts``), and the batch of a plant in contact steps through it.
+    Drake reports no joint-limit force: SAP's limit constraints have no output port, and the reaction-forces port
+    gives the whole joint wrench (actuation and gravity in it)."""
+    if engine._scene is None:
+        return None
+    return getattr(engine, "_step_contacts", None) or contact_report(engine.mbp, engine.context)

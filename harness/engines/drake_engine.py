@@ -61,10 +61,10 @@ from harness.engines.base import (
     EngineError,
     EngineOption,
     EngineSettings,
-    PhysicsError,
     UnsupportedFeatureError,
     number,
 )
+from harness.engines.drake_batch import DrakeBatchStepper, step_error
 from harness.engines.drake_plant import (  # noqa: F401  (DEFAULT_*, DRAKE_DEFAULTS: re-exported for the tests)
     DEFAULT_DAMPING,
     DEFAULT_FLOATING_ROOT,
@@ -383,17 +383,21 @@ class DrakeEngine(EngineBase):
     def _physics_step(self) -> None:
         try:
             if self.discrete:
+                if self._scene is not None:  # the contact results of this step: the port is live, not sampled
+                    self._step_contacts = drake_contact.contact_report(self.mbp, self.context)
                 self._set_discrete_state(self._update(self.context))
             else:
                 self._steps += 1
                 self.simulator.AdvanceTo(self._steps * self.settings.dt)
         except RuntimeError as exc:  # e.g. the integrator's step size fell below its minimum
-            first_sentence = str(exc).split(". ")[0].strip()
-            raise PhysicsError(f"engine 'drake' at t = {self.context.get_time():.6g} s: {first_sentence}") from None
+            raise step_error(exc, self.context) from None
+
+    contact_report = drake_contact.engine_contact_report  # the last step's contacts, or None
 
     @classmethod
-    def batch_stepper(cls, engines, threads: int = 1) -> "DrakeBatchStepper":
-        return DrakeBatchStepper(engines, threads)
+    def batch_stepper(cls, engines, threads: int = 1) -> BatchStepper:
+        # in contact, the hooks: _physics_step takes the contact record before each step
+        return (BatchStepper if engines and engines[0]._scene is not None else DrakeBatchStepper)(engines, threads)
 
     def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
         # the input port keeps its value: set once for the whole undamped interval
@@ -528,22 +532,3 @@ class DrakeEngine(EngineBase):
         self.simulator = self.context = self._scratch = self._twin = None
         self._root_context = self._scene = None
         self._applied = self._applied_data = None
-
-
-class DrakeBatchStepper(BatchStepper):
-    """B Drake engines: each engine's own hooks for the interval (its step may raise PhysicsError: that case's
-    failure), and the B states read into one array in one pass."""
-
-    method = "drake: each engine's step"
-
-    def __init__(self, engines, threads: int = 1) -> None:
-        super().__init__(engines, threads)
-        self._direct = all(engine._identity for engine in self.engines)
-        self._getters = [(engine.mbp.GetPositionsAndVelocities, engine.context) for engine in self.engines]
-
-    def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
-        if not self._direct:
-            return super()._read(rows)
-        getters, n = self._getters, self.n
-        states = np.array([get(context) for get, context in (getters[row] for row in rows)], dtype=float)
-        return states[:, :n].copy(), states[:, n:].copy()

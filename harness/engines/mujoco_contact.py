@@ -27,6 +27,9 @@ from __future__ import annotations
 from typing import Any
 
 import mujoco
+import numpy as np
+
+from harness.engines.contact_log import ReportedContact
 
 #: The "rigid" preset's solimp (d0, dwidth, width, mid, power), for joint limits and contacts: impedance 0.9999 at
 #: every depth, so the resting offset is 1e-4 of the default's.
@@ -163,3 +166,42 @@ def neutralised_lines(record: dict[str, Any]) -> list[str]:
         for g in record["geoms"]
     ]
     return lines
+
+
+def environment_geoms(model: mujoco.MjModel) -> frozenset[int]:
+    """The ids of the geoms :func:`add_environment` added (named with :data:`GEOM_PREFIX`)."""
+    names = (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(model.ngeom))
+    return frozenset(g for g, name in enumerate(names) if name.startswith(GEOM_PREFIX))
+
+
+def reported_contacts(model: mujoco.MjModel, data: mujoco.MjData, environment: frozenset[int]) -> list[ReportedContact]:
+    """The robot-environment contacts of the last ``mj_step`` (``data.contact``, found at the state the step
+    started from) with the force the solver applied (``mj_contactForce``); ``environment`` the environment's geom ids.
+
+    Trap: ``mj_contactForce`` gives the force in the contact frame (normal first, then the two tangents), exerted by
+    geom1 on geom2; the frame's first row is the normal from geom1 to geom2. Rotated to world axes and flipped when
+    the robot is geom1. ``dist`` < 0 is the penetration."""
+    found, local = [], np.zeros(6)
+    for i in range(data.ncon):
+        contact = data.contact[i]
+        if contact.efc_address < 0:  # excluded or beyond the margin: no force
+            continue
+        mujoco.mj_contactForce(model, data, i, local)
+        frame = contact.frame.reshape(3, 3)
+        sign = 1.0 if int(contact.geom1) in environment else -1.0
+        found.append(
+            ReportedContact(contact.pos.copy(), sign * frame[0], sign * (frame.T @ local[:3]), -float(contact.dist))
+        )
+    return found
+
+
+def limit_torque(model: mujoco.MjModel, data: mujoco.MjData, dofs: np.ndarray) -> np.ndarray:
+    """The generalized force (nv picked at ``dofs``, N m or N) of the joint-limit rows of the last step's
+    constraints: efc_J^T efc_force over the rows of type ``mjCNSTR_LIMIT_JOINT`` (``qfrc_constraint`` would add the
+    contacts)."""
+    rows = data.efc_type[: data.nefc] == int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
+    force = np.where(rows, data.efc_force[: data.nefc], 0.0)
+    generalized = np.zeros(model.nv)
+    if data.nefc:
+        mujoco.mj_mulJacTVec(model, data, generalized, force)
+    return generalized[dofs]

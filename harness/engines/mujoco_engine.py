@@ -52,13 +52,17 @@ from harness.engines.base import (
     number,
     numbers,
 )
+from harness.engines.contact_log import LIMIT_FIELD, reduce_contacts
 from harness.engines.mujoco_contact import (
     COMPILER,
     CONTACT_COMPILER,
     RIGID_SOLIMP,
     add_environment,
     contact_record,
+    environment_geoms,
+    limit_torque,
     neutralised_lines,
+    reported_contacts,
     rigid_solref,
 )
 from plants.urdf import LOCK_RANGE
@@ -171,6 +175,7 @@ class MujocoEngine(EngineBase):
         )
         if self._contact_record is not None:
             self.neutralised += neutralised_lines(self._contact_record)
+        self._environment_geoms = None if contact_free else environment_geoms(m)
         for field in ("dof_armature", "dof_damping", "dof_frictionloss", "jnt_stiffness"):
             values = getattr(m, field)
             if np.any(values != 0):
@@ -405,8 +410,24 @@ class MujocoEngine(EngineBase):
         with self._state_kept():
             return self._forward_dynamics(q, qd, tau)
 
+    def contact_report(self) -> dict[str, Any] | None:
+        """The last step's robot-environment contacts (``mujoco_contact.reported_contacts``) and joint-limit torque
+        (``mujoco_contact.limit_torque``), for a plant with an environment or kept limits; else None."""
+        if self._environment_geoms is None and not self._keeps_limits:
+            return None
+        m, d = self.model, self.data
+        record = (
+            {} if self._environment_geoms is None else reduce_contacts(reported_contacts(m, d, self._environment_geoms))
+        )
+        if self._keeps_limits:
+            record[LIMIT_FIELD] = limit_torque(m, d, self._vadr)
+        return record
+
     @classmethod
-    def batch_stepper(cls, engines, threads: int = 1) -> "MujocoBatchStepper":
+    def batch_stepper(cls, engines, threads: int = 1) -> BatchStepper:
+        # mujoco.batch.Batch steps its own data, not the engines': a plant whose contacts are logged takes the hooks
+        if engines and engines[0].contact_report() is not None:
+            return BatchStepper(engines, threads)
         return MujocoBatchStepper(engines, threads)
 
     def raw_loop(self, steps: int) -> float:

@@ -26,7 +26,10 @@ from __future__ import annotations
 
 from typing import Any, Iterable
 
+import numpy as np
 import pybullet
+
+from harness.engines.contact_log import ReportedContact, reduce_contacts
 
 #: Collision filter groups (bit masks): the robot's links touch the environment, never each other.
 ROBOT_GROUP, ENVIRONMENT_GROUP = 1, 2
@@ -148,3 +151,27 @@ def contact_record(environment, bodies: list[dict[str, Any]], params: dict[str, 
         },
         "parameters": dict(params) or "PyBullet defaults (contactSlop 1e-5 m, contactERP 0.2)",
     }
+
+
+def reported_contacts(client: int, body: int) -> list[ReportedContact]:
+    """The robot's contacts of the last ``stepSimulation`` (``getContactPoints(bodyA=robot)``: only the environment
+    touches it) with the force the solver applied in that step.
+
+    Traps: the manifold is the last step's (read after ``stepSimulation``; nothing before the first step), and a
+    contact is listed from a distance on (speculative: ``contactDistance`` > 0, usually with 0 N). The normal
+    (``contactNormalOnB``) points from the environment (B) to the robot (A); the force on the robot is
+    normalForce n + lateralFriction1 d1 + lateralFriction2 d2 (measured against the implied force of the step).
+    The point is positionOnA, on the robot's surface (the middle of positionOnA and positionOnB puts the force
+    2.6e-6 of its generalized value off while the arm slides); penetration = -contactDistance."""
+    found = []
+    for point in pybullet.getContactPoints(bodyA=body, physicsClientId=client):
+        normal = np.asarray(point[7], dtype=float)
+        force = point[9] * normal + point[10] * np.asarray(point[11]) + point[12] * np.asarray(point[13])
+        on_robot = np.asarray(point[5], dtype=float)  # positionOnA: where the solver applies the robot's force
+        found.append(ReportedContact(on_robot, normal, force, -float(point[8])))
+    return found
+
+
+def contact_report(client: int, body: int) -> dict[str, float]:
+    """The ``harness.engines.contact_log`` record of :func:`reported_contacts`."""
+    return reduce_contacts(reported_contacts(client, body))

@@ -183,6 +183,7 @@ class PybulletEngine(EngineBase):
             environment = getattr(plant, "environment", None)
             self._environment = None if environment is None or environment.empty else environment
             self._contact_record: dict[str, Any] = {}
+            self._report = None  # pybullet_contact.contact_report of this client and body, with an environment
             if plant.constraints:
                 self._translate_constraints()
                 self._configure_constraint_solver()
@@ -348,6 +349,13 @@ class PybulletEngine(EngineBase):
         self._contact_record = contact.contact_record(environment, bodies, params, preset)
         self._contact_record["solver"] = dict(self._solver_params) or "PyBullet defaults"
         self._robot_collides = functools.partial(contact.robot_collides, c, self.body)
+        self._report = functools.partial(contact.contact_report, c, self.body)
+
+    def contact_report(self) -> dict[str, Any] | None:
+        """The last step's robot-environment contacts (``pybullet_contact.reported_contacts``), or None. PyBullet
+        reports no joint-limit force: the joint's reaction wrench (``enableJointForceTorqueSensor``) is the whole
+        wrench the joint transmits (1.16 N m about the axis of pendulum1_limit swinging free)."""
+        return None if self._report is None else self._report()
 
     # -- state and stepping (the hooks of EngineBase)
     def _write_state(self, q, qd) -> None:
@@ -486,27 +494,56 @@ class PybulletEngine(EngineBase):
 
 
 class PybulletBatchStepper(BatchStepper):
-    """B PyBullet engines (one physics client each): the torques sent and ``stepSimulation`` called per engine in
-    one tight loop, and the B ``getJointStates`` replies turned into one array."""
+    """B PyBullet engines (one physics client each): the torques sent, ``stepSimulation`` called and the joint states
+    read per engine in one tight loop (the read right after the step, while the client is still in the caches: a
+    second pass over the clients cost up to 1.5x the read), and the B ``getJointStates`` replies turned into one array.
+
+    Where the time goes (pendulum3, 64 cases, model-free, 2-core machine): the three calls are about 90 % of a
+    batched tick (the harness outside them 0.7-1.8 us a case-step), and they cost 2-4x more with 64 clients than with
+    8 (6.6 us a case-step for the three at B = 1 or 8, 15-27 us at B = 64 under load: caches), so the bound is
+    PyBullet's own (``api_loop``). One client holding several bodies would save stepSimulation calls but not the
+    per-body setJointMotorControlArray and getJointStates."""
 
     method = "pybullet: setJointMotorControlArray + stepSimulation per client"
+    api_calls = "setJointMotorControlArray, stepSimulation, getJointStates (one client per case)"
 
     def __init__(self, engines, threads: int = 1) -> None:
         super().__init__(engines, threads)
         self._targets = [(engine.body, engine.joint_index, engine.client) for engine in self.engines]
+        self._replies: dict = {}  # {row: getJointStates reply} read by _hold right after the row's last step
+
+    def state(self, rows) -> tuple[np.ndarray, np.ndarray]:
+        self._replies.clear()  # only a step's own _read may use what its _hold read
+        return super().state(rows)
 
     def _hold(self, rows, tau, n_steps) -> dict:
-        targets = self._targets
+        targets, replies = self._targets, self._replies
         for row, forces in zip(rows, tau.tolist()):
             body, joints, client = targets[row]
             for _ in range(n_steps):  # stepSimulation clears TORQUE_CONTROL forces: send them before every step
                 _set_joint_motors(body, joints, _TORQUE_CONTROL, forces=forces, physicsClientId=client)
                 _step_simulation(physicsClientId=client)
+            # read while this client is still in the caches: a second pass over 64 clients cost 1.5-2x the read
+            replies[row] = _get_joint_states(body, joints, physicsClientId=client)
         return {}
 
+    def api_loop(self, ticks: int) -> float:
+        targets, forces = self._targets, [0.0] * self.n
+        start = time.perf_counter()
+        for _ in range(ticks):
+            for body, joints, client in targets:
+                _set_joint_motors(body, joints, _TORQUE_CONTROL, forces=forces, physicsClientId=client)
+                _step_simulation(physicsClientId=client)
+                _get_joint_states(body, joints, physicsClientId=client)
+        return time.perf_counter() - start
+
     def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
-        targets = self._targets
-        replies = [_get_joint_states(*targets[row][:2], physicsClientId=targets[row][2]) for row in rows]
+        targets, fresh = self._targets, self._replies
+        replies = [
+            fresh.pop(row, None) or _get_joint_states(*targets[row][:2], physicsClientId=targets[row][2])
+            for row in rows
+        ]
+        fresh.clear()
         return (
             np.array([[joint[0] for joint in reply] for reply in replies]),
             np.array([[joint[1] for joint in reply] for reply in replies]),

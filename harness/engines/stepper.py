@@ -6,6 +6,7 @@ class, or a subclass that uses the simulator's own batch machinery (MuJoCo: ``mu
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, ClassVar, Sequence
 
 import numpy as np
@@ -136,6 +137,25 @@ class BatchStepper:
 
     def close(self) -> None:
         """Leave every engine holding its own state (engines stepped through their hooks already do)."""
+
+    #: what :meth:`api_loop` calls per case and tick, for the record
+    api_calls: ClassVar[str] = "each engine's hooks: _apply_torque, _physics_step, _read_state"
+
+    def api_loop(self, ticks: int) -> float:
+        """Seconds for ``ticks`` lock-step ticks of only the simulator calls a batch tick needs, engine after engine:
+        set a (zero) torque, one physics step, read (q, q'); no checks, controller or logs. This bounds what any
+        batched loop over these B engines can reach (``simxval bench``'s ``api_bound``). This base calls each
+        engine's hooks; a subclass with native calls overrides it. Leaves the engines stepped and this stepper
+        unusable for a run (one that keeps its own copy of the states, as MuJoCo's, no longer matches them)."""
+        engines = self.engines
+        zero = np.zeros(self.n)
+        start = time.perf_counter()
+        for _ in range(ticks):
+            for engine in engines:
+                engine._apply_torque(zero)
+                engine._physics_step()
+                engine._read_state()
+        return time.perf_counter() - start
 
     # -- row hooks (defaults: each engine's own hooks). A PhysicsError of one engine is that row's failure.
     def _each(self, rows: np.ndarray, tau: np.ndarray, call) -> dict[int, "PhysicsError"]:

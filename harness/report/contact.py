@@ -3,7 +3,8 @@
 the band, pass or fail) and, per scenario, a figure over time on every engine of the penetration and the force the
 contact applied: the implied limit torque of a joint limit, the normal force of a collision sphere against the
 environment (recomputed from the stored trajectories by :mod:`harness.verdict.contact` and
-:mod:`harness.verdict.contact_env`). Nothing without ``contact.parquet``.
+:mod:`harness.verdict.contact_env`), with the force each engine's own API reported (logged per tick, see
+:mod:`harness.verdict.contact_engine_forces`) drawn as dots over it. Nothing without ``contact.parquet``.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from harness.engines.contact_log import LIMIT_FIELD
 from harness.report.figures import FigureOut, _decades, _figure, _legend, _save
 from harness.report.style import DEVIATION_FLOOR, ENGINE_LINESTYLES, OKABE_ITO, _drawable, format_value
 from harness.results.layout import CASES_TABLE, CONTACT_FIGURE, CONTACT_TABLE
@@ -22,6 +24,8 @@ from harness.results.store import RunFolder, StoreError, is_regular_file
 from harness.verdict.contact import GROUP_ENGINE, KIND_BAND, case_contact, limits_kept, load_run, stored_plant
 from harness.verdict.contact_env import has_environment, sphere_contact
 
+#: About how many dots of an engine-reported force a figure's line gets.
+REPORTED_DOTS = 60
 #: The report section of the contact table: (title, explanation, table key), as in harness.report.render.
 CONTACT_SECTION = (
     "Contact and joint limits",
@@ -37,7 +41,13 @@ CONTACT_SECTION = (
     "statics (N m, N), the finer step's value or the deviation after release, *band* the range across engines (the "
     "acceptance window of the slip onset); *result* is pass, fail (naming the engines) or band. The forces come "
     "from the implied constraint torque tau_c = M(q) (q'_next - q') / dt + b(q, q') - tau, a sphere's contact force "
-    "J_p^-T tau_c at its contact point p.",
+    "J_p^-T tau_c at its contact point p. The engine_* rows judge the force each engine's own API reported "
+    "(MuJoCo mj_contactForce and the limit rows' efc_force, PyBullet getContactPoints, DART's collision result "
+    "and constraint forces, Drake's ContactResults) against statics (normal force 1e-4 relative, force vector "
+    "1e-3 N, limit torque 1e-4 relative) and against tau_c (as a generalized force, within 1e-8 of its largest "
+    "value); a row without a value is a force that engine's API does not report (the note says why). The "
+    "residual rows (band) are Le Lidec et al.'s, from the reported force: Signorini f_n |d| (N m), friction cone "
+    "max(0, |f_t| - mu f_n) (N), maximum dissipation |f_t + mu f_n v_t / |v_t|| on sliding steps (N).",
     "contact",
 )
 
@@ -145,14 +155,17 @@ def _result(group) -> str:
     return "pass" if not failed else "fail: " + ", ".join(failed)
 
 
-def _series(run, plant, reference) -> tuple[np.ndarray, np.ndarray]:
-    """(penetration (K,), contact force (K - 1,)) of one case: the struck joint's penetration and implied limit
-    torque for a plant keeping its limits, else its collision sphere's penetration and normal force."""
+def _series(run, plant, reference) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(penetration (K,), contact force (K - 1,), the engine-reported one (K - 1,) or None) of one case: the struck
+    joint's penetration and implied limit torque for a plant keeping its limits, else its collision sphere's
+    penetration and normal force."""
     if limits_kept(plant):
         found = case_contact(run, plant, reference)
-        return found.penetration, found.limit_torque
+        reported = run.reported.get(LIMIT_FIELD)
+        return found.penetration, found.limit_torque, None if reported is None else reported[:-1, found.joint]
     found = sphere_contact(run, plant, reference)
-    return found.penetration, found.normal_force
+    reported = run.reported.get("contact_normal_force")
+    return found.penetration, found.normal_force, None if reported is None else reported[:-1]
 
 
 def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> FigureOut | None:
@@ -173,7 +186,7 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
     for _, row in ok.iterrows():
         try:
             run = load_run(folder, row)
-            depth, force = _series(run, plant, reference)
+            depth, force, reported = _series(run, plant, reference)
         except ValueError as exc:  # ticks that are not one physics step: no implied torque to draw
             if isinstance(exc, StoreError):
                 raise
@@ -183,6 +196,12 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
         style = dict(color=OKABE_ITO[e % len(OKABE_ITO)], linestyle=ENGINE_LINESTYLES[e % len(ENGINE_LINESTYLES)])
         (line,) = axes[0][c].plot(run.t, np.maximum(depth, DEVIATION_FLOOR), linewidth=1.2, **style)
         axes[1][c].plot(run.t[:-1], force, linewidth=1.2, **style)
+        if reported is not None:  # the engine's own API, as dots over the implied line
+            ticks = np.arange(0, len(reported), max(1, len(reported) // REPORTED_DOTS))
+            if np.isfinite(reported).any():  # and the largest, an impact's single step
+                ticks = np.union1d(ticks, [int(np.nanargmax(np.abs(reported)))])
+            dots = {"color": style["color"], "marker": ".", "markersize": 4, "linestyle": "none"}
+            axes[1][c].plot(run.t[ticks], reported[ticks], **dots)
         if c == 0:
             handles.append((line, run.engine))
     if not handles:
@@ -200,7 +219,8 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
     fig.suptitle(_drawable(f"{scenario}: {what['title']} on every engine ({', '.join(engines)})"), fontsize=10)
     caption = (
         f"{scenario}: top, {what['depth']} (log axis, drawn from {DEVIATION_FLOOR:g}); bottom, {what['force']}. "
-        "One colour and line style per engine (legend), one column per controller."
+        "One colour and line style per engine (legend), one column per controller; dots: the force the engine's "
+        f"own API reported (about {REPORTED_DOTS} per run and its largest; none where the API reports none)."
     )
     path = _save(fig, out, CONTACT_FIGURE, scenario)
     return FigureOut(f"{what['heading']}: {scenario}", path, caption, fig)

@@ -13,6 +13,7 @@ anything with ``state(cases) -> (q, qd)``, ``step(cases, tau, n_steps) -> (q, qd
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
@@ -29,7 +30,9 @@ if TYPE_CHECKING:
 
 class Logs:
     """Every case's samples, preallocated: q, qd, q_ref, tau_cmd, tau as (B, slots, n) and, for a constrained plant,
-    the constraint violation ||phi(q)|| and velocity ||J(q) q'|| as (B, slots). NaN where nothing was recorded.
+    the constraint violation ||phi(q)|| and velocity ||J(q) q'|| as (B, slots); for a plant whose engines report
+    contact or limit forces (``EngineBase.contact_report``), each field of their report after the tick's step
+    (:attr:`contact`, the trajectories' ``extras``). NaN where nothing was recorded.
 
     Tick k goes to slot ceil(k / every): ``every`` = 1 keeps every tick; larger keeps every N-th tick in its own
     slot and each later tick provisionally in the next one, so the last tick recorded is always kept."""
@@ -40,6 +43,21 @@ class Logs:
         self.q, self.qd, self.q_ref, self.tau_cmd, self.tau = (np.full((size, slots, n), np.nan) for _ in range(5))
         self.violation = np.full((size, slots), np.nan) if constrained else None
         self.velocity_violation = np.full((size, slots), np.nan) if constrained else None
+        #: the engines' own contact and limit forces (``EngineBase.contact_report``), by field: (B, slots) or
+        #: (B, slots, n); None when the engines report nothing (a contact-free plant)
+        self.contact: dict[str, np.ndarray] | None = None
+
+    def start_contact(self, first: dict[str, Any]) -> None:
+        """Allocate the contact log of the fields of ``first`` (one engine's report: floats or (n,) arrays)."""
+        size, slots = self.q.shape[:2]
+        self.contact = {name: np.full((size, slots, *np.shape(v)), np.nan) for name, v in first.items()}
+
+    def contact_tick(self, cases: np.ndarray, slot: int, reports: Sequence[dict[str, Any] | None]) -> None:
+        """Log the running ``cases``' engine reports after their step from the tick of ``slot`` (the step's force,
+        as ``tau``); a missing report leaves NaN."""
+        for case, report in zip(cases, reports):
+            for name, values in (report or {}).items():
+                self.contact[name][case, slot] = values
 
     def start_tick(self, at: Any, k: int, q: np.ndarray, qd: np.ndarray) -> int:
         """Log the state (q, qd) of tick ``k`` of the cases ``at`` (an index array, or a slice for all); its slot."""
@@ -48,13 +66,24 @@ class Logs:
         if self.every > 1 and k % self.every:  # a provisional slot: clear what an earlier tick left in it
             self.tau_cmd[at, slot] = np.nan
             self.tau[at, slot] = np.nan
+            for values in (self.contact or {}).values():
+                values[at, slot] = np.nan
         return slot
 
     def constraints(self, cases: np.ndarray, slot: int, model: "ConstraintModel", q: np.ndarray, qd: np.ndarray):
-        """Log the constraint violations of the running ``cases`` (case indices) at their state (q, qd)."""
-        for position, case in enumerate(cases):
-            self.violation[case, slot] = model.violation(q[position])
-            self.velocity_violation[case, slot] = model.velocity_violation(q[position], qd[position])
+        """Log the constraint violations of the running ``cases`` (case indices) at their state (q, qd): one Pinocchio
+        pass per case (``ConstraintModel.evaluate_rows``), which the controller's Jacobian at the same q reuses (one
+        case: ``evaluate``, which a batched controller's single row reuses too)."""
+        if len(cases) == 1:
+            phi, jac = model.evaluate(q[0])
+            phis, jacs = (phi,), (jac,)
+        else:
+            phis, jacs = model.evaluate_rows(q)
+        for case, residual, jac, qd_case in zip(cases, phis, jacs, qd):
+            velocity = jac @ qd_case
+            # sqrt(x . x): numpy.linalg.norm's own formula (ConstraintModel.violation), without its checks
+            self.violation[case, slot] = math.sqrt(residual.dot(residual))
+            self.velocity_violation[case, slot] = math.sqrt(velocity.dot(velocity))
 
     def kept_ticks(self, recorded: int) -> np.ndarray:
         """The ticks kept of a case that recorded ``recorded`` ticks: every ``every``-th and the last."""
@@ -77,6 +106,7 @@ class Logs:
             "tau": rows(self.tau),
             "constraint_violation": rows(self.violation),
             "constraint_velocity": rows(self.velocity_violation),
+            "extras": {name: values[case, :used] for name, values in (self.contact or {}).items()},
         }
 
 
@@ -125,6 +155,9 @@ class Lockstep:
         self.tau_prev = np.zeros((self.size, n))
         self._end_ticks = set(self.ticks.tolist())
         self._state = stepper.state(self.index)
+        self._reporters = _contact_reporters(stepper, self.size)
+        if self._reporters is not None:
+            self.logs.start_contact(self._reporters[0].contact_report())
 
     def run(self) -> None:
         """Tick until every case has stopped."""
@@ -176,6 +209,9 @@ class Lockstep:
         tau = self.limits.apply(tau_cmd)
         self.logs.tau[at, slot] = tau
         q_next, qd_next, failures = self.stepper.step(self.index, tau, self.substeps)
+        if self._reporters is not None:
+            reporters = self._reporters
+            self.logs.contact_tick(self.index, slot, [reporters[case].contact_report() for case in self.index])
         if failures:
             kept = self._stop(sorted(failures), k, STATUS_DIVERGED, self.t[k + 1], lambda p: str(failures[p]))
             if kept is None:
@@ -237,6 +273,19 @@ class Lockstep:
                 )
             )
         return out
+
+
+def _contact_reporters(stepper: Any, size: int) -> list[Any] | None:
+    """The B engines of ``stepper`` if they report contacts (``EngineBase.contact_report`` not None), else None.
+    A stepper holds its engines as ``engines`` (``harness.engines.BatchStepper``, ``simulate_batch``'s public
+    stepper) or, for ``simulate``'s one case, as ``sim``; one without either reports nothing."""
+    engines = getattr(stepper, "engines", None)
+    if engines is None and hasattr(stepper, "sim"):
+        engines = [stepper.sim]
+    if engines is None or len(engines) != size:
+        return None
+    report = getattr(engines[0], "contact_report", None)
+    return list(engines) if callable(report) and report() is not None else None
 
 
 def run_settings(

@@ -65,6 +65,7 @@ from harness.verdict.contact_common import (
     pairwise_deviation,
     stored_plant,
 )
+from harness.verdict.contact_engine_forces import environment_force_rows, limit_force_rows
 from harness.verdict.contact_env import SphereContact, environment_rows, has_environment, joint_unit, sphere_contact
 
 if TYPE_CHECKING:
@@ -293,16 +294,20 @@ def _limit_rows(group: "_Group", fine: "_Group | None", ratio: float | None) -> 
         found += case_rows(contact)
         if contact.onset is not None and ratio is not None:
             found += convergent_rows(contact, None if fine is None else fine.found.get(engine), ratio)
-    return found + group_rows(group.found, group.runs)
+    return found + limit_force_rows(group.found, group.runs) + group_rows(group.found, group.runs)
 
 
 def _environment_rows(plant: "Plant") -> Callable[["_Group", "_Group | None", float | None], list[dict[str, Any]]]:
     """The rows of one group of a scenario whose plant touches its environment (harness.verdict.contact_env)."""
-    unit = joint_unit(plant.reference())
+    reference = plant.reference()
+    unit = joint_unit(reference)
 
     def rows(group: _Group, fine: _Group | None, ratio: float | None) -> list[dict[str, Any]]:
         fine_found = {} if fine is None else fine.found
-        return environment_rows(group.found, group.runs, fine_found, ratio, plant.environment.friction, unit)
+        friction = plant.environment.friction
+        found = environment_rows(group.found, group.runs, fine_found, ratio, friction, unit)
+        force_unit = {"m": "N", "rad": "N m"}.get(unit, "N m or N")
+        return found + environment_force_rows(group.found, group.runs, friction, reference, force_unit)
 
     return rows
 

@@ -18,12 +18,14 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Iterable, Mapping, Protocol
 
 import numpy as np
 
-from harness.results.store import RunFolder
+from harness.engines.contact_log import CONTACT_FIELDS, LIMIT_FIELD
+from harness.results.layout import TRAJECTORY
+from harness.results.store import RunFolder, is_regular_file
 
 if TYPE_CHECKING:
     from plants import Plant
@@ -84,7 +86,9 @@ def implied_limit_torque(reference, q: np.ndarray, qd: np.ndarray, tau: np.ndarr
 @dataclass
 class LimitRun:
     """One case's stored trajectory: t (K,) s, q, qd (K, n) rad and rad/s, tau (K, n) N m applied at each tick
-    (NaN on the last), ``dt`` the physics step in s."""
+    (NaN on the last), ``dt`` the physics step in s; ``reported``: the engine's own contact and limit forces logged
+    per tick (``harness.engines.contact_log``: (K,) per contact field, (K, n) ``limit_torque``; NaN on the last
+    tick), {} where the engine reported none."""
 
     engine: str
     t: np.ndarray
@@ -92,6 +96,7 @@ class LimitRun:
     qd: np.ndarray
     tau: np.ndarray
     dt: float
+    reported: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def one_step_ticks(self) -> bool:
@@ -292,10 +297,11 @@ def finer_scenarios(scenarios: Iterable[Mapping[str, Any]]) -> dict[str, tuple[s
 
 def load_run(folder: RunFolder, row: Mapping[str, Any]) -> LimitRun:
     """The stored trajectory of the cases.parquet ``row`` as a :class:`LimitRun`; StoreError if unavailable."""
-    frame = folder.load_trajectory(row["case_id"], columns=("t", "joint", "q", "qd", "tau"))
+    logged = _reported_columns(folder, str(row["case_id"]))
+    frame = folder.load_trajectory(row["case_id"], columns=("t", "joint", "q", "qd", "tau", *logged))
     t = frame["t"].to_numpy()
-    n = int(np.count_nonzero(t == t[0])) if len(t) else 1
-    shape = (-1, max(n, 1))
+    n = max(int(np.count_nonzero(t == t[0])) if len(t) else 1, 1)
+    shape = (-1, n)
     return LimitRun(
         str(row["engine"]),
         t[::n],
@@ -303,7 +309,22 @@ def load_run(folder: RunFolder, row: Mapping[str, Any]) -> LimitRun:
         frame["qd"].to_numpy().reshape(shape),
         frame["tau"].to_numpy().reshape(shape),
         float(row["dt"]),
+        {c: frame[c].to_numpy().reshape(shape) if c == LIMIT_FIELD else frame[c].to_numpy()[::n] for c in logged},
     )
+
+
+def _reported_columns(folder: RunFolder, case_id: str) -> tuple[str, ...]:
+    """The engine-reported columns (:data:`CONTACT_FIELDS`, :data:`LIMIT_FIELD`) stored in a case's trajectory."""
+    import pyarrow.parquet
+
+    path = folder.case_dir(case_id) / TRAJECTORY
+    if not is_regular_file(path):  # missing or a link: load_trajectory says why
+        return ()
+    try:
+        names = set(pyarrow.parquet.read_schema(path).names)
+    except (OSError, ValueError):  # unreadable: load_trajectory says why
+        return ()
+    return tuple(c for c in (*CONTACT_FIELDS, LIMIT_FIELD) if c in names)
 
 
 def stored_plant(folder: RunFolder, cases) -> "Plant | None":

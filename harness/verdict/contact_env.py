@@ -149,6 +149,10 @@ class SphereContact:
     rebound: float | None = None
     slip_ratio: float | None = None
     creep: float | None = None
+    #: (K, 3) m/s: the contact point's velocity along the surface, per tick
+    tangential_velocity: np.ndarray | None = None
+    #: the first tick of the final rest (see ``resting_force``), or None
+    resting_start: int | None = None
 
 
 def has_environment(plant: "Plant") -> bool:
@@ -201,6 +205,7 @@ def sphere_contact(run: LimitRun, plant: "Plant", reference=None, *, spheres=Non
         statics,
         np.sum(force * normal[:-1], axis=1),
         peak=float(max(depth.max(), 0.0)),
+        tangential_velocity=tangential,
     )
     acting = np.abs(tau_c).max(axis=1, initial=0.0) > ACTIVE_TORQUE
     in_contact = (depth[:-1] > 0) | acting
@@ -262,6 +267,7 @@ def _resting(found: SphereContact, in_contact: np.ndarray) -> None:
     start = min(int(ticks * (1 - RESTING_FRACTION)), ticks - 2)
     if found.release is not None or not in_contact[start:].all() or found.speed[start:].max() > SLIP_SPEED:
         return
+    found.resting_start = start
     found.resting_penetration = float(found.penetration[start:].max())
     found.resting_force = found.force[start:].mean(axis=0)
     found.resting_statics = found.statics[start:].mean(axis=0)
