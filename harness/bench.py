@@ -14,6 +14,11 @@ Per engine, on one plant (``--plant``, default pendulum3) at dt = 1 ms:
   raw loop), ``case_steps_per_s_with_setup`` the whole call (building BATCH engines too). ``batched_ratio`` =
   case_steps_per_s / raw_steps_per_s, the slower controller (target: >= 0.5 on every engine, aim 0.8).
   Raw and batched runs alternate, best of 3 each, so load on a shared machine hits both alike.
+- ``api_bound``: case-steps/s of a loop of only the engine's own calls a batched tick needs (set the torque, step,
+  read (q, q')) over the same BATCH engines (``BatchStepper.api_loop``), alternated with the runs above;
+  ``batched_to_api_bound`` = the slower controller's batched case-steps/s / api_bound (what the harness reaches of
+  the most any batched loop could on that engine), ``api_bound_ratio`` = api_bound / raw (what B engines cost
+  against one: caches).
 
 Also: ``mujoco_batch`` (MuJoCo stepped through ``mujoco.batch.Batch`` on 1 and 2 threads against a loop over
 each engine's own hooks: what MuJoCo's batch machinery gives), ``memory`` (the Python heap of one batch of 64
@@ -35,6 +40,50 @@ from typing import Any, Callable
 import numpy as np
 
 from harness.bench_whole import BENCH_PLANT, step_target, sweep_experiment, whole_figures
+
+#: What each figure of ``simxval bench`` means (printed under its table and in ``simxval bench --help``).
+BENCH_LEGEND = (
+    (
+        "raw",
+        "physics steps/s of the engine alone through its native API in a tight Python loop: set a torque, "
+        "step, read (q, q')",
+    ),
+    (
+        "harness CT / MF",
+        "physics steps/s of harness.simulate, one case, control_dt = dt (every physics step is a "
+        "full control tick: sensor, controller, limits, logs), computed torque / model-free",
+    ),
+    ("ratio", "harness / raw: 1 would be a harness that costs nothing over the engine"),
+    (
+        "ratio_10 (10:1)",
+        "the same with control_dt = 10 dt (a 100 Hz controller on 1 kHz physics); it can exceed 1, "
+        "since raw sets the torque and reads the state every step and the harness once a tick",
+    ),
+    (
+        "batched CT / MF",
+        "case-steps/s of harness.simulate_batch, BATCH cases in lock-step at control_dt = dt, over "
+        "the ticks (engines built, as for raw)",
+    ),
+    ("batched_ratio", "batched / raw, the slower controller (target >= 0.5 on every engine, aim 0.8)"),
+    (
+        "api_bound",
+        "case-steps/s of a loop of only the engine's own calls a batched tick needs (set torque, step, "
+        "read state) over the same BATCH engines, case after case: the most a batched loop of them can reach (MuJoCo's "
+        "mujoco.batch steps them in one call and can pass it)",
+    ),
+    ("batched/api", "batched (slower controller) / api_bound: the share of the engine's own bound the harness reaches"),
+    (
+        "whole_ratio",
+        "wall time of a whole run (simxval run paper, one worker, report included; and a 200-case "
+        "sweep) / wall time of the raw engines building and stepping the same cases' physics steps",
+    ),
+)
+
+
+def legend_text(width: int = 0) -> str:
+    """:data:`BENCH_LEGEND` as "name: meaning" lines (``width``: the name column's width, 0 for none)."""
+    return "\n".join(f"{name + ':':<{width}} {meaning}" for name, meaning in BENCH_LEGEND)
+
 
 #: cases per batch in the batched-loop benchmarks
 BENCH_BATCH = 64
@@ -103,12 +152,41 @@ def batched_run(
     return {"case_steps_per_s": steps / timings["loop_s"], "case_steps_per_s_with_setup": steps / whole}
 
 
+def api_bound_rate(engine: str, plant, batch: int = BENCH_BATCH, ticks: int | None = None) -> tuple[float, str]:
+    """Case-steps/s of ``ticks`` lock-step ticks of only ``engine``'s own calls over ``batch`` fresh engines
+    (``BatchStepper.api_loop``: set torque, step, read state per case), and what it called."""
+    from harness.engines import make_engine
+
+    plant = _plant(plant)
+    ticks = ticks or max(100, 64000 // batch)
+    engines = [make_engine(engine, plant) for _ in range(batch)]
+    stepper = None
+    try:
+        stepper = type(engines[0]).batch_stepper(engines, 1)
+        return batch * ticks / stepper.api_loop(ticks), stepper.api_calls
+    finally:
+        if stepper is not None:
+            stepper.close()
+        for sim in engines:
+            sim.close()
+
+
 def _best(runs: list[dict[str, float]]) -> dict[str, float]:
     return {key: max(run[key] for run in runs) for key in runs[0]}
 
 
-def engine_figures(engine: str, plant, batch: int = BENCH_BATCH, seconds: float = BENCH_SECONDS) -> dict[str, Any]:
-    """Every per-engine figure of the module docstring."""
+#: Progress units of one engine's figures (``engine_figures``' ``tick`` calls)
+ENGINE_UNITS = 2 + 4 * REPEATS + 4
+
+
+def engine_figures(
+    engine: str,
+    plant,
+    batch: int = BENCH_BATCH,
+    seconds: float = BENCH_SECONDS,
+    tick: Callable[[str], None] = lambda what: None,
+) -> dict[str, Any]:
+    """Every per-engine figure of the module docstring; ``tick(what)`` after each of its ENGINE_UNITS runs."""
     import warnings
 
     import controllers
@@ -123,21 +201,28 @@ def engine_figures(engine: str, plant, batch: int = BENCH_BATCH, seconds: float 
     def model_free(i: int = 0):
         return controllers.ModelFree(gamma=gamma, kp=25.0, kd=10.0)
 
-    raws, batched_ct, batched_mf = [], [], []
+    def done(what: str, value):
+        tick(f"{engine}: {what}")
+        return value
+
+    raws, batched_ct, batched_mf, bounds = [], [], [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", controllers.GammaWarning)
-        batched_run(engine, plant, model_free, batch=2, seconds=0.05)  # warm-up: imports, model check, caches
-        for _ in range(REPEATS):  # alternating, so that a load change on the machine hits raw and batched alike
-            raws.append(raw_rate(engine, plant, repeats=1))
-            batched_ct.append(batched_run(engine, plant, computed_torque, batch, seconds))
-            batched_mf.append(batched_run(engine, plant, model_free, batch, seconds))
-        raw = max(raws)
+        done("warm-up", batched_run(engine, plant, model_free, batch=2, seconds=0.05))  # imports, model check, caches
+        calls = done("api warm-up", api_bound_rate(engine, plant, batch, ticks=10))[1]
+        for _ in range(REPEATS):  # alternating, so that a load change on the machine hits every figure alike
+            raws.append(done("raw", raw_rate(engine, plant, repeats=1)))
+            bounds.append(done("api_bound", api_bound_rate(engine, plant, batch)[0]))
+            batched_ct.append(done("batched CT", batched_run(engine, plant, computed_torque, batch, seconds)))
+            batched_mf.append(done("batched MF", batched_run(engine, plant, model_free, batch, seconds)))
+        raw, api = max(raws), max(bounds)
         ct, mf = _best(batched_ct), _best(batched_mf)
-        h_ct = harness_rate(engine, plant, computed_torque(), seconds)
-        h_mf = harness_rate(engine, plant, model_free(), seconds)
-        h_ct10 = harness_rate(engine, plant, computed_torque(), seconds, substeps=10)
-        h_mf10 = harness_rate(
-            engine, plant, controllers.ModelFree(gamma=gamma_10, kp=25.0, kd=10.0), seconds, substeps=10
+        h_ct = done("harness CT", harness_rate(engine, plant, computed_torque(), seconds))
+        h_mf = done("harness MF", harness_rate(engine, plant, model_free(), seconds))
+        h_ct10 = done("harness CT 10:1", harness_rate(engine, plant, computed_torque(), seconds, substeps=10))
+        h_mf10 = done(
+            "harness MF 10:1",
+            harness_rate(engine, plant, controllers.ModelFree(gamma=gamma_10, kp=25.0, kd=10.0), seconds, substeps=10),
         )
     slower = min(ct["case_steps_per_s"], mf["case_steps_per_s"])
     return {
@@ -164,6 +249,10 @@ def engine_figures(engine: str, plant, batch: int = BENCH_BATCH, seconds: float 
         "batched_ratio_computed_torque": ct["case_steps_per_s"] / raw,
         "batched_ratio_model_free": mf["case_steps_per_s"] / raw,
         "batched_ratio_with_setup": min(ct["case_steps_per_s_with_setup"], mf["case_steps_per_s_with_setup"]) / raw,
+        "api_bound": {"batch": batch, "case_steps_per_s": api, "calls": calls},
+        "api_bound_steps_per_s": api,
+        "api_bound_ratio": api / raw,
+        "batched_to_api_bound": slower / api,
     }
 
 
@@ -267,6 +356,22 @@ def _sweep_figures(sweep_engine: str, plant: str, sweep_cases: int) -> dict[str,
     }
 
 
+class _Steps:
+    """Counts ``run_bench``'s progress units: ``progress(done, total, what)`` after each, ``say(line)`` per
+    benchmark."""
+
+    def __init__(self, total: int, say: Callable[[str], None], progress: Callable[[int, int, str], None]) -> None:
+        self.total, self.done, self.say, self.progress = total, 0, say, progress
+
+    def start(self, what: str) -> None:
+        self.say(what)
+        self.progress(self.done, self.total, what)
+
+    def tick(self, what: str, units: int = 1) -> None:
+        self.done += units
+        self.progress(self.done, self.total, what)
+
+
 def run_bench(
     engines: list[str] | None = None,
     sweep: bool = True,
@@ -278,29 +383,71 @@ def run_bench(
     whole: bool = True,
     whole_only: bool = False,
     say: Callable[[str], None] = lambda line: None,
+    progress: Callable[[int, int, str], None] = lambda done, total, what: None,
 ) -> dict[str, Any]:
     """All benchmarks; JSON-friendly: ``{"whole": {...}, "engines": {name: {...}}, "sweep": {...}, "machine":
     {...}, ...}``. ``whole``: the whole-run figures (first, so that they pay the imports a run pays);
-    ``whole_only``: those alone. ``say`` gets one progress line per benchmark and per phase of a whole run."""
+    ``whole_only``: those alone. ``say`` gets one progress line per benchmark and per phase of a whole run;
+    ``progress(done, total, what)`` the units done of the whole bench (for a progress bar)."""
     from harness.engines import engine_names
 
+    chosen = [] if whole_only else (engines or engine_names(builtin_only=True))
+    extras = [] if whole_only else ["mujoco"] * ("mujoco" in chosen) + ["memory"] * memory + ["sweep"] * sweep
+    steps = _Steps(2 * (whole or whole_only) + ENGINE_UNITS * len(chosen) + len(extras), say, progress)
     out: dict[str, Any] = {"plant": plant, "machine": {"cpus": os.cpu_count(), "load_average": list(os.getloadavg())}}
     if whole or whole_only:
-        out["whole"] = whole_figures(say)
+        steps.start("whole-run figures")
+        out["whole"] = whole_figures(lambda line: (say(line), progress(steps.done, steps.total, line)))
+        steps.tick("whole-run figures", 2)
     if not whole_only:
-        chosen = engines or engine_names(builtin_only=True)
         out.update(dt=1e-3, batch=batch, seconds=seconds, engines={})
         for engine in chosen:
-            say(f"engine figures: {engine}")
-            out["engines"][engine] = engine_figures(engine, plant, batch, seconds)
+            steps.start(f"engine figures: {engine}")
+            out["engines"][engine] = engine_figures(engine, plant, batch, seconds, tick=steps.tick)
         if "mujoco" in chosen:
-            say("mujoco.batch figures")
+            steps.start("mujoco.batch figures")
             out["mujoco_batch"] = mujoco_batch_figures(plant, batch)
+            steps.tick("mujoco.batch figures")
         if memory:
-            say("memory figures")
+            steps.start("memory figures")
             out["memory"] = memory_figures(plant, "mujoco" if "mujoco" in chosen else chosen[0])
+            steps.tick("memory figures")
         if sweep:
-            say("sweep figures")
+            steps.start("sweep figures")
             out["sweep"] = _sweep_figures("mujoco" if "mujoco" in chosen else chosen[0], plant, sweep_cases)
+            steps.tick("sweep figures")
     out["machine"]["load_average_after"] = list(os.getloadavg())
     return out
+
+
+class BenchBar:
+    """A rich progress bar for ``run_bench`` on stderr: ``update(done, total, what)`` is its ``progress``,
+    ``line(text)`` its ``say`` (printed above the bar); use as a context manager."""
+
+    def __init__(self) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self._bar = Progress(
+            TextColumn("[bold]bench"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("{task.description}"),
+            console=Console(stderr=True),
+            transient=True,
+        )
+        self._task = self._bar.add_task("", total=None)
+
+    def __enter__(self) -> "BenchBar":
+        self._bar.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._bar.stop()
+
+    def update(self, done: int, total: int, what: str) -> None:
+        self._bar.update(self._task, completed=done, total=total, description=what)
+
+    def line(self, text: str) -> None:
+        self._bar.console.print(f"bench: {text}", highlight=False, markup=False)

@@ -13,6 +13,7 @@ from typing import List, Optional
 
 import typer
 
+from harness.bench import legend_text
 from harness.cli_stop import (
     INTERRUPTED,
     NO_HANDLER,
@@ -240,12 +241,14 @@ def run_cmd(
             raise UserError(f"--batch {batch}; give a number of cases per batch >= 1, or auto")
     out_dir = out or f"reports/{spec.folder_name}"
     from harness.run.preflight import gamma_warnings
+    from harness.spec.cases import split_noise_free_duplicates
 
     cases = spec.cases(engines)
     warnings = gamma_warnings(cases, spec.plants(), spec.controllers)  # computed once: the run gets them
     for warning in warnings:
         typer.echo(f"simxval: warning: {warning}", err=True)
-    announce_run(out_dir, [case.case_id for case in cases])
+    runs, _ = split_noise_free_duplicates(cases, repeat=spec.repeat_noise_free_seeds)  # what --resume would run
+    announce_run(out_dir, [case.case_id for case in runs])
     summary = run_experiment(
         spec,
         out_dir,
@@ -262,6 +265,7 @@ def run_cmd(
         imports=list(imports or []),
         warnings=warnings,
     )
+    _run_finished.append(True)  # every file is written and renamed, the folder's lock released, the pools shut down
     from harness.cli_tables import print_run_summary
 
     print_run_summary(summary)
@@ -301,7 +305,7 @@ class BenchFormat(str, Enum):
     json = "json"
 
 
-@app.command("bench")
+@app.command("bench", epilog="Columns and figures:\n\n" + legend_text().replace("\n", "\n\n"))
 def bench_cmd(
     engine: Optional[List[str]] = typer.Option(
         None, "--engine", "-e", help="Engine (repeatable; default: every simulator)."
@@ -313,26 +317,33 @@ def bench_cmd(
         False, "--whole-only", help="Only the whole-run figures (whole_ratio of the paper experiment and a sweep)."
     ),
     no_whole: bool = typer.Option(False, "--no-whole", help="Skip the whole-run figures."),
+    no_progress: bool = typer.Option(False, "--no-progress", help="No progress bar (none either off a terminal)."),
 ) -> None:
     """Whole runs (the paper experiment, a 200-case sweep) against the raw engines doing the same physics, raw
-    engine steps/s against the harness's closed loop, one case and batched, and sweep cases/s with 1 and 2 workers,
-    one case at a time and in batches. A progress line per step on stderr."""
+    engine steps/s against the harness's closed loop, one case and batched, the engines' own API bound, and sweep
+    cases/s with 1 and 2 workers, one case at a time and in batches. A progress bar on stderr (a line per step off a
+    terminal); the columns are explained under the table and below."""
+    from contextlib import nullcontext
+
     import plants
-    from harness.bench import run_bench
+    from harness.bench import BenchBar, run_bench
     from harness.engines import engine_names
 
     if whole_only and no_whole:
         raise UserError("--whole-only and --no-whole: give one of them")
     engines = _check_names("engine", engine, engine_names(include_reference=True)) if engine else None
     _check_names("plant", [plant], plants.names())
-    result = run_bench(
-        engines,
-        sweep=not no_sweep,
-        plant=plant,
-        whole=not no_whole,
-        whole_only=whole_only,
-        say=lambda line: typer.echo(f"bench: {line}", err=True),
-    )
+    bar = BenchBar() if not no_progress and sys.stderr.isatty() else None
+    with bar or nullcontext():
+        result = run_bench(
+            engines,
+            sweep=not no_sweep,
+            plant=plant,
+            whole=not no_whole,
+            whole_only=whole_only,
+            say=bar.line if bar else lambda line: typer.echo(f"bench: {line}", err=True),
+            progress=bar.update if bar else lambda done, total, what: None,
+        )
     if fmt is BenchFormat.json:
         typer.echo(json.dumps(result, indent=2))
         return
@@ -460,7 +471,35 @@ def main(argv: Optional[List[str]] = None) -> None:
         code = 128 + signal.SIGTERM
     elif code == 130:
         typer.echo(stopped_message(INTERRUPTED), err=True)
+    if argv is None and _run_finished:
+        _exit_at_once(code if isinstance(code, int) else 0)
     sys.exit(code if isinstance(code, int) else 0)
+
+
+#: set by ``simxval run`` once its run has returned (nothing of it is left to write)
+_run_finished: list[bool] = []
+
+
+def _exit_at_once(code: int) -> None:
+    """End the process now, skipping the interpreter's teardown (freeing every module and engine object: 0.5-0.7 s
+    after ``simxval run quick`` on a 2-core machine), when nothing is left to it: no thread but this one and no
+    child process alive (a Dask cluster or a process pool still up means the normal exit). The atexit handlers run
+    first (the watchdog's "done", logging's flush, temporary folders' cleanup), then stdout and stderr are
+    flushed; if any of that fails, the normal exit follows."""
+    import atexit
+    import os
+    import threading
+
+    children = sys.modules.get("multiprocessing")
+    if threading.active_count() > 1 or (children is not None and children.active_children()):
+        return
+    try:
+        atexit._run_exitfuncs()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except Exception:  # noqa: BLE001 - a closed pipe: let the normal exit report it
+        return
+    os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,6 +8,7 @@ from typing import Any
 
 import typer
 
+from harness.bench import BENCH_LEGEND, legend_text
 from harness.results.layout import RETIRED_FOLDER
 
 
@@ -49,6 +50,11 @@ def print_run_summary(summary: Any) -> None:
         f"{summary.independent}/{summary.groups} groups engine-independent ({summary.dependent} engine-dependent, "
         f"{summary.unknown} unknown); {summary.wall_time_s:.1f} s"
     )
+    if getattr(summary, "duplicates", 0):
+        typer.echo(
+            f"{summary.duplicates} noise-free cases not run: each is the same run as another seed's (cases.parquet "
+            "duplicate_seeds; [experiment] repeat_noise_free_seeds = true runs them)"
+        )
     if summary.retired:
         typer.echo(
             f"{len(summary.retired)} stored cases the edited experiment no longer has moved to "
@@ -101,6 +107,8 @@ def _print_throughput(result: dict[str, Any]) -> None:
         "batched MF",
         "batched_ratio CT",
         "batched_ratio MF",
+        "api_bound",
+        "batched/api",
     )
     for column in columns:
         table.add_column(column, justify="left" if column == "engine" else "right")
@@ -119,9 +127,12 @@ def _print_throughput(result: dict[str, Any]) -> None:
             f"{batched['model_free']['case_steps_per_s']:,.0f}",
             f"{row['batched_ratio_computed_torque']:.2f}",
             f"{row['batched_ratio_model_free']:.2f}",
+            f"{row['api_bound_steps_per_s']:,.0f}" if "api_bound" in row else "-",
+            f"{row['batched_to_api_bound']:.2f}" if "api_bound" in row else "-",
         )
     terminal = console()
     terminal.print(table)
+    terminal.print(legend_text(max(len(name) for name, _ in BENCH_LEGEND) + 1), highlight=False, markup=False)
     if "mujoco_batch" in result:
         mj = result["mujoco_batch"]
         terminal.print(

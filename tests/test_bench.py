@@ -129,3 +129,104 @@ def test_print_bench_of_the_whole_figures_alone(capsys):
     print_bench({"plant": "pendulum3", "whole": {"paper": whole, "sweep": {**whole, "cases": 200}}})
     out = capsys.readouterr().out
     assert "whole_ratio 4.80" in out and "200 cases" in out and "report 0.50" in out
+
+
+@pytest.mark.engines
+def test_api_loop_steps_each_engine_through_its_own_calls(engine_name):
+    import plants
+    from harness.engines import make_engine
+
+    plant = plants.get("pendulum3")
+    start = np.array(plant.q0) + 0.3
+    engines = [make_engine(engine_name, plant) for _ in range(2)]
+    try:
+        for engine in engines:
+            engine.set_state(start, np.zeros(plant.n))
+        stepper = type(engines[0]).batch_stepper(engines, 1)
+        assert stepper.api_loop(5) > 0.0 and isinstance(stepper.api_calls, str) and stepper.api_calls
+        (q0, qd0), (q1, _) = (engine._read_state() for engine in engines)  # the simulators', not a stepper's copy
+        assert np.array_equal(q0, q1) and not np.array_equal(q0, start) and np.any(qd0)  # 5 steps, alike
+    finally:
+        for engine in engines:
+            engine.close()
+
+
+def _stub_rates(monkeypatch, bench):
+    monkeypatch.setattr(bench, "raw_rate", lambda *a, **k: 100.0)
+    monkeypatch.setattr(bench, "api_bound_rate", lambda *a, **k: (80.0, "the calls"))
+    monkeypatch.setattr(bench, "harness_rate", lambda *a, **k: 50.0)
+    monkeypatch.setattr(
+        bench, "batched_run", lambda *a, **k: {"case_steps_per_s": 60.0, "case_steps_per_s_with_setup": 40.0}
+    )
+
+
+def test_engine_figures_report_the_api_bound_and_count_their_progress(monkeypatch):
+    import harness.bench as bench
+
+    _stub_rates(monkeypatch, bench)
+    ticks: list[str] = []
+    row = bench.engine_figures("mujoco", "pendulum3", batch=4, seconds=0.1, tick=ticks.append)
+    assert len(ticks) == bench.ENGINE_UNITS and all(line.startswith("mujoco: ") for line in ticks)
+    assert row["api_bound"] == {"batch": 4, "case_steps_per_s": 80.0, "calls": "the calls"}
+    assert row["api_bound_ratio"] == 0.8 and row["batched_to_api_bound"] == 60.0 / 80.0
+    assert row["batched_ratio"] == 0.6
+
+
+def test_run_bench_progress_reaches_its_total(monkeypatch):
+    import harness.bench as bench
+
+    _stub_rates(monkeypatch, bench)
+    monkeypatch.setattr(bench, "whole_figures", lambda say: (say("paper: cases"), {})[1])
+    monkeypatch.setattr(bench, "mujoco_batch_figures", lambda *a, **k: {})
+    monkeypatch.setattr(bench, "memory_figures", lambda *a, **k: {})
+    monkeypatch.setattr(bench, "_sweep_figures", lambda *a, **k: {})
+    updates, lines = [], []
+    bench.run_bench(["mujoco", "dart"], say=lines.append, progress=lambda *update: updates.append(update))
+    done = [u[0] for u in updates]
+    assert done == sorted(done) and updates[-1][0] == updates[-1][1] == 2 + 2 * bench.ENGINE_UNITS + 3
+    assert {u[1] for u in updates} == {updates[-1][1]} and "paper: cases" in lines
+    assert "engine figures: dart" in lines and any(u[2] == "dart: harness MF 10:1" for u in updates)
+
+
+def test_print_bench_shows_the_api_bound_and_the_legend(capsys):
+    import harness.bench as bench
+
+    row = {
+        "raw_steps_per_s": 1000.0,
+        "harness_computed_torque_steps_per_s": 500.0,
+        "harness_model_free_steps_per_s": 400.0,
+        "ratio_computed_torque": 0.5,
+        "ratio_model_free": 0.4,
+        "substeps_10": {"ratio_computed_torque": 0.9, "ratio_model_free": 0.8},
+        "batched": {"computed_torque": {"case_steps_per_s": 700.0}, "model_free": {"case_steps_per_s": 600.0}},
+        "batched_ratio_computed_torque": 0.7,
+        "batched_ratio_model_free": 0.6,
+        "api_bound": {"batch": 64, "case_steps_per_s": 750.0, "calls": "c"},
+        "api_bound_steps_per_s": 750.0,
+        "batched_to_api_bound": 0.8,
+    }
+    print_bench({"plant": "pendulum3", "batch": 64, "engines": {"drake": row}})
+    out = capsys.readouterr().out
+    assert "api_bound" in out and "750" in out and "0.80" in out
+    for name, meaning in bench.BENCH_LEGEND:
+        assert f"{name}:" in out and meaning.split()[0] in out
+
+
+def test_bench_help_explains_every_column(cli):
+    from harness.bench import BENCH_LEGEND
+
+    code, out, _ = cli(["bench", "--help"])
+    flat = " ".join(out.replace("│", " ").split())
+    assert code == 0 and "--no-progress" in flat
+    for name, meaning in BENCH_LEGEND:
+        assert f"{name}: {' '.join(meaning.split()[:6])}" in flat, name
+
+
+def test_bench_bar_prints_its_lines_on_stderr(capsys):
+    from harness.bench import BenchBar
+
+    with BenchBar() as bar:
+        bar.update(1, 3, "raw")
+        bar.line("engine figures: mujoco")
+    captured = capsys.readouterr()
+    assert "bench: engine figures: mujoco" in captured.err and "engine figures" not in captured.out
