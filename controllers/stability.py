@@ -282,10 +282,21 @@ class LinearLoop:
             object.__setattr__(self, "_scan_cache", cached)
         return cached
 
+    def upper_bracket(self) -> tuple[float, float]:
+        """(low, high): two neighbouring scan gains with rho(low) < 1 <= rho(high), the first such pair above the
+        stable small gains; :meth:`upper` lies in [low, high]. No root finding (no scipy)."""
+        s, i = self._upper_index()
+        return float(s[i - 1]), float(s[i])
+
     def upper(self) -> float:
         """The window's upper end: the smallest s above the stable small gains where rho(s) reaches 1."""
         from scipy.optimize import brentq
 
+        low, high = self.upper_bracket()
+        return float(brentq(lambda v: self.spectral_radius(v) - 1.0, low, high, xtol=1e-12 * high, rtol=1e-12))
+
+    def _upper_index(self) -> tuple[np.ndarray, int]:
+        """The scan's gains s and the index i of the first gain with rho >= 1 above the stable small gains."""
         s, rho = self._scan()
         stable = np.flatnonzero(rho < 1.0 - _NEUTRAL)
         if not len(stable):
@@ -299,8 +310,7 @@ class LinearLoop:
                 f"{_OWNER}: {self._what()}: rho < 1 up to s = {s[-1]:.3g} (100 x the delay-only "
                 "bound); no upper end found"
             )
-        i = after[0]
-        return float(brentq(lambda v: self.spectral_radius(v) - 1.0, s[i - 1], s[i], xtol=1e-12 * s[i], rtol=1e-12))
+        return s, int(after[0])
 
     def best(self, margin: float = MARGIN) -> float:
         """The fastest predicted decay (smallest rho) among the gains that stay stable when multiplied by

@@ -10,8 +10,8 @@ gamma_fraction values, 2 s each):
   engine's native loop (``Engine.raw_loop``), then closed, one case after the other in one loop;
 - ``whole_ratio`` = whole_s / raw_s (targets: <= 3 for the paper, aim 2; <= 2 for the sweep);
 - ``phases``: seconds of the runner's own phases (``harness.run.timing``: imports, model check, cases, store,
-  compare, report), each without the phases inside it (the cases without their store), and ``other``: the rest of
-  whole_s (planning, gain warnings, claiming the folder, the summary).
+  audit, compare, report), each without the phases inside it (the cases without their store), and ``other``: the
+  rest of whole_s (planning, gain warnings, claiming the folder, the summary).
 
 The paper runs first, so its ``imports`` are those of a fresh ``simxval run`` once the CLI has started; the sweep
 after it finds them done (its figure is then the run alone).

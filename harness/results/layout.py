@@ -4,7 +4,7 @@ them, and every other module takes their names from here (or from ``harness.resu
 ::
 
     OUT/experiment.json                      which experiment this folder holds (its id), and its settings
-    OUT/cases/<case_id>/trajectory.parquet   long-format trajectory (Trajectory.to_frame())
+    OUT/cases/<case_id>/trajectory.parquet   long-format trajectory (Trajectory.to_frame(); written from its arrays)
     OUT/cases/<case_id>/case.json            spec, status, metrics, settings, provenance, and the trajectory's
                                              SHA-256 (written last: a case exists once its case.json does)
     OUT/cases.parquet                        one row per case

@@ -12,6 +12,7 @@ A case folder counts as done only when its case.json parses, holds the same spec
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import shutil
@@ -61,6 +62,7 @@ from harness.results.layout import (
     TRAJECTORY,
     VERDICTS_TABLE,
 )
+from harness.results.long_table import LongTable, parquet_bytes, read_frame, read_positions
 from harness.results.status import FINAL_STATUSES, WITH_TRAJECTORY
 
 if TYPE_CHECKING:
@@ -458,14 +460,16 @@ class RunFolder:
     def case_dir(self, case_id: str) -> Path:
         return self.root / CASES_FOLDER / case_id
 
-    def save_case(self, record: dict[str, Any], frame: "pd.DataFrame | None" = None) -> None:
-        """Store a case: its trajectory first (if any), then case.json with the trajectory's hash."""
+    def save_case(self, record: dict[str, Any], frame: "pd.DataFrame | LongTable | None" = None) -> None:
+        """Store a case: its trajectory first (if any: a long-format frame, or ``Trajectory.to_table()``, written
+        to the same bytes), then case.json with the trajectory's hash."""
         name = Path(CASES_FOLDER) / record["case_id"]
         folder = self._refuse_links(name / TRAJECTORY).parent  # refused before anything is written or removed
         files: dict[str, Any] = {}
         if frame is not None:
-            path = self.write_file(name / TRAJECTORY, lambda tmp: frame.to_parquet(tmp, index=False))
-            files[TRAJECTORY] = {"sha256": sha256_file(path), "rows": int(len(frame))}
+            data = parquet_bytes(frame)
+            self.write_file(name / TRAJECTORY, lambda tmp: tmp.write_bytes(data))
+            files[TRAJECTORY] = {"sha256": hashlib.sha256(data).hexdigest(), "rows": int(len(frame))}
         else:
             (folder / TRAJECTORY).unlink(missing_ok=True)  # a stale trajectory of an earlier attempt
         self.write_json(f"{CASES_FOLDER}/{record['case_id']}/{CASE_RECORD}", {**record, "files": files})
@@ -484,12 +488,9 @@ class RunFolder:
         record = self.load_record(case.case_id)
         if record is None or not holds_case(record, case) or record.get("status") not in FINAL_STATUSES:
             return None
-        if record["status"] in WITH_TRAJECTORY and not self._trajectory_intact(record):
+        if record["status"] in WITH_TRAJECTORY and self._trajectory_problem(record) is not None:
             return None
         return record
-
-    def _trajectory_intact(self, record: dict[str, Any]) -> bool:
-        return self._trajectory_problem(record) is None
 
     def _trajectory_problem(self, record: dict[str, Any] | None, case_id: str = "") -> str | None:
         """None if the case's trajectory file is there (a regular file) with the sha256 its case.json records,
@@ -536,30 +537,33 @@ class RunFolder:
 
     def load_trajectory(self, case_id: str, columns: Iterable[str] = ("t", "joint", "q")) -> "pd.DataFrame":
         """The stored long-format trajectory; StoreError if it is missing, altered or unreadable."""
-        import pandas as pd
+        return self._read_trajectory(case_id, lambda data: read_frame(data, list(columns)))
 
+    def load_positions(self, case_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """(t (K,) s, q (K, n) rad, joint names) of a stored trajectory; StoreError if unavailable."""
+        return self._read_trajectory(case_id, read_positions)
+
+    def _read_trajectory(self, case_id: str, read: Callable[[bytes], Any]) -> Any:
+        """``read(content)`` of the stored trajectory file, read once and checked against the sha256 in its
+        case.json (the bytes parsed are the bytes checked); StoreError if it is missing, altered or unreadable."""
         record = self.load_record(case_id)
         path = self.case_dir(case_id) / TRAJECTORY
         if record is None or not is_regular_file(path):
             raise StoreError(f"case {case_id}: no trajectory stored")
-        if not self._trajectory_intact(record):
+        expected = (record.get("files") or {}).get(TRAJECTORY)
+        try:
+            data = read_bytes(path)
+        except OSError as exc:
+            raise StoreError(f"case {case_id}: {TRAJECTORY} is unreadable ({one_line(exc)})") from None
+        if not isinstance(expected, dict) or hashlib.sha256(data).hexdigest() != expected.get("sha256"):
             raise StoreError(
                 f"case {case_id}: {TRAJECTORY} does not match the hash in its case.json (altered or truncated)"
             )
         try:
-            with open_regular(path) as handle:
-                return pd.read_parquet(handle, columns=list(columns))
+            return read(data)
         except Exception as exc:  # pyarrow raises several types for a damaged file
             message = str(exc).splitlines()[0] if str(exc) else ""
             raise StoreError(f"case {case_id}: {TRAJECTORY} is unreadable ({type(exc).__name__}: {message})") from None
-
-    def load_positions(self, case_id: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """(t (K,) s, q (K, n) rad, joint names) of a stored trajectory; StoreError if unavailable."""
-        frame = self.load_trajectory(case_id)
-        t = frame["t"].to_numpy()
-        n = int(np.count_nonzero(t == t[0])) if len(t) else 0  # rows of the first tick: one per joint
-        joints = frame["joint"].iloc[:n].tolist()  # (iterating the whole string column costs ~50 ms a case)
-        return t[::n] if n else t, frame["q"].to_numpy().reshape(-1, max(n, 1)), joints
 
     # -- tables
     def write_table(self, name: str, frame: "pd.DataFrame") -> None:

@@ -22,7 +22,14 @@ def model_checks(cases: list[CaseSpec], plants_by_scenario: dict[str, Any]) -> d
     built for the plant (whatever it raises: an EngineError, Drake's RuntimeError, ...) is left out: its cases
     run and report their own status (unsupported or error, naming the engine); the other engines go on."""
     from harness.checks.model_check import check_model
+    from harness.engines import get_engine_class
 
+    with timed("imports"):  # the engines' first imports (0.45 s of the paper's 0.53 s here) serve the cases too
+        for engine in sorted({case.engine for case in cases}):
+            try:
+                get_engine_class(engine)
+            except Exception:  # a missing simulator: its pairs' checks below say so (left out, as before)
+                pass
     out = {}
     with timed("model check"):
         for case in cases:
@@ -60,7 +67,7 @@ def gamma_warnings(
     from harness.verdict.metrics import OUTCOME_DIVERGED, OUTCOME_NOT_TRACKING, expectations, expected_outcome
 
     declared = expectations(controllers)
-    seen, out = set(), []
+    seen, out, loops = set(), [], _Loops()
     for case in cases:
         params = case.controller.params
         if "gamma" not in params:
@@ -87,13 +94,75 @@ def gamma_warnings(
         if not (isinstance(cls, type) and issubclass(cls, controllers_pkg.ModelFree)):
             continue  # the bound is about the model-free law; another controller's "gamma" means something else
         plant = plants_by_scenario[case.scenario.name]
-        line = _gamma_warning(case, plant, params)
+        line = _gamma_warning(case, plant, params, loops)
         if line:
             out.append(line)
     return sorted(set(out))
 
 
-def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | None:
+class _Loops:
+    """The linearised loops, gain bounds and window ends of one ``gamma_warnings`` call, each computed once per
+    distinct argument set: a sweep over a scalar gain shares one loop (its gain only scales it), so its 200 cases
+    cost one loop and one window end instead of 200 (the same numbers: the same calls on the same arguments)."""
+
+    def __init__(self) -> None:
+        self._memo: dict[tuple, Any] = {}
+
+    def _once(self, key: tuple, compute) -> Any:
+        """compute()'s value (or the ValueError/TypeError it raised, raised again) for ``key``, computed once."""
+        if key not in self._memo:
+            try:
+                self._memo[key] = compute()
+            except (ValueError, TypeError) as exc:
+                self._memo[key] = exc
+        found = self._memo[key]
+        if isinstance(found, (ValueError, TypeError)):
+            raise found
+        return found
+
+    def bound(self, plant: Any, control_dt: float, target: Any) -> float:
+        import controllers
+
+        key = ("bound", id(plant), control_dt, _frozen(target))
+        return self._once(key, lambda: controllers.gamma_bound(plant, control_dt, target))
+
+    def loop(self, plant: Any, scenario: Any, params: dict[str, Any], shape: Any) -> Any:
+        import controllers
+
+        arguments = {
+            "kp": params.get("kp", 1.0),
+            "kd": params.get("kd", 1.0),
+            "estimator": params.get("estimator", "finite_difference"),
+            "q": scenario.target,
+            "dt": scenario.dt,
+            "shape": shape,
+        }
+        key = ("loop", id(plant), scenario.control_dt, *((name, _frozen(v)) for name, v in arguments.items()))
+        return self._once(key, lambda: controllers.closed_loop(plant, scenario.control_dt, **arguments))
+
+    def upper(self, loop: Any) -> float:
+        return self._once(("upper", id(loop)), loop.upper)
+
+    def bracket(self, loop: Any) -> tuple[float, float]:
+        return self._once(("bracket", id(loop)), loop.upper_bracket)
+
+
+def _frozen(value: Any) -> Any:
+    """A hashable stand-in that tells apart every value a gain argument can take (a number, a name, a list or
+    array of numbers with its shape and dtype, a dict of those)."""
+    if isinstance(value, dict):
+        return ("dict", tuple((key, _frozen(v)) for key, v in sorted(value.items())))
+    if isinstance(value, (str, bool, int, float, type(None))):
+        return (type(value).__name__, value)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        array = np.asarray(value)
+        if array.dtype != object:
+            return ("array", array.shape, array.dtype.str, array.tobytes())
+        return ("seq", tuple(_frozen(v) for v in value))
+    return ("object", id(value))
+
+
+def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any], loops: _Loops) -> str | None:
     """The warning of one case (None when the loop linearised at the target is stable), named by ``case.label``."""
     import controllers
     from controllers._common import jsonable
@@ -103,20 +172,11 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | 
     gamma = params["gamma"]
     scalar = np.ndim(gamma) == 0
     shown = f"{float(gamma):.4g}" if scalar else json.dumps(jsonable(np.asarray(gamma, dtype=float)))
-    bound = controllers.gamma_bound(plant, s.control_dt, s.target)
+    bound = loops.bound(plant, s.control_dt, s.target)
     bound_text = f"gamma_bound = {bound:.4g} = 2 / (control_dt lambda_max(M^-1)) at the target"
     scale = float(gamma) if scalar else 1.0
     try:
-        loop = controllers.closed_loop(
-            plant,
-            s.control_dt,
-            kp=params.get("kp", 1.0),
-            kd=params.get("kd", 1.0),
-            estimator=params.get("estimator", "finite_difference"),
-            q=s.target,
-            dt=s.dt,
-            shape=None if scalar else gamma,
-        )
+        loop = loops.loop(plant, s, params, None if scalar else gamma)
         rho = loop.spectral_radius(scale)
     except (ValueError, TypeError):  # no linear model: the delay-only check at the target
         load = controllers.make_controller(case.controller.type, **params).load(plant, s.control_dt, s.target)
@@ -130,7 +190,9 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any]) -> str | 
         return None
     rate = -math.log(rho) / s.control_dt
     try:
-        high = loop.upper()
+        # below the bracket the gain is below the upper end whatever its exact value: no root (nor scipy) needed
+        low, top = loops.bracket(loop)
+        high = loops.upper(loop) if scale >= low else top
     except ValueError:
         high = None
     if high is None:
@@ -175,10 +237,11 @@ def write_audit(out: Path, experiment: Experiment, engines: list[str]) -> None:
     from harness.engines import EngineError
 
     rows = []
-    for plant in {p.name: p for p in experiment.plants().values()}.values():
-        for engine in engines:
-            try:
-                rows.append(audit(plant, engine).to_dict())
-            except EngineError as exc:
-                rows.append({"plant": plant.name, "engine": engine, "error": str(exc)})
+    with timed("audit"):  # the model audit an experiment asks for (``audit = true``: 20 states per pair)
+        for plant in {p.name: p for p in experiment.plants().values()}.values():
+            for engine in engines:
+                try:
+                    rows.append(audit(plant, engine).to_dict())
+                except EngineError as exc:
+                    rows.append({"plant": plant.name, "engine": engine, "error": str(exc)})
     RunFolder(out).write_json(AUDIT_FILE, rows)

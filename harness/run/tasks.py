@@ -129,8 +129,8 @@ def _store(task: CaseTask, trajectory, wall_time_s: float, extra: dict[str, Any]
             settings=trajectory.settings,
             provenance=trajectory.provenance,
         )
-        with timed("store"):  # the long-format frame is the store's
-            frame = trajectory.to_frame()
+        with timed("store"):  # the long-format table is the store's
+            frame = trajectory.to_table()
     record.update(extra or {})
     record["wall_time_s"] = wall_time_s
     try:

@@ -1,7 +1,7 @@
 """Wall time of a run's phases, for ``simxval bench``'s whole-run figures. Measurement only: nothing here changes a
 result, and outside a recording a phase costs one list check.
 
-The runner marks its phases with :func:`timed` (imports, model check, cases, store, compare, report); while
+The runner marks its phases with :func:`timed` (imports, model check, cases, store, audit, compare, report); while
 :func:`recording` is active in the process, each phase's seconds are summed under its name. A phase inside another
 (a case's store inside the cases) counts for itself only: its time is taken out of the enclosing phase, so the
 phases of a recording add up to at most the wall time around them.
@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from typing import Iterator
 
 #: The phases the runner marks, in the order a run passes them (``simxval bench`` reports them so).
-PHASES = ("imports", "model check", "cases", "store", "compare", "report")
+PHASES = ("imports", "model check", "cases", "store", "audit", "compare", "report")
 
 _recordings: list[dict[str, float]] = []
 #: the open phases, innermost last: [name, start (perf_counter s), seconds spent in phases nested inside]

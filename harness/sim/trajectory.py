@@ -17,6 +17,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from harness.results.long_table import LongTable
+
 STATUS_OK = Status.OK
 STATUS_DIVERGED = Status.DIVERGED
 #: The longest ``repr`` of a notebook object (characters); longer text is cut with "...".
@@ -112,15 +114,20 @@ class Trajectory:
 
     def to_frame(self) -> "pd.DataFrame":
         """Long format: one row per (tick, joint) with columns plant, engine, t, joint, q, qd, q_ref,
-        error, tau_cmd, tau (and constraint_violation / constraint_velocity when constrained)."""
-        import pandas as pd
+        error, tau_cmd, tau (and constraint_violation / constraint_velocity when constrained, then the extras)."""
+        return self.to_table().to_frame()
+
+    def to_table(self) -> "LongTable":
+        """The long format of :meth:`to_frame` as its columns' arrays (``harness.results.long_table``), which the
+        store writes to parquet without a pandas frame (the same bytes)."""
+        from harness.results.long_table import LongTable
 
         k, n = self.q.shape
-        data = {
+        data: dict[str, Any] = {
             "plant": self.plant,
             "engine": self.engine,
             "t": np.repeat(self.t, n),
-            "joint": np.tile(np.array(self.joints, dtype=object), k),
+            "joint": tuple(self.joints),
             "q": self.q.ravel(),
             "qd": self.qd.ravel(),
             "q_ref": self.q_ref.ravel(),
@@ -132,8 +139,9 @@ class Trajectory:
             data["constraint_violation"] = np.repeat(self.constraint_violation, n)
             data["constraint_velocity"] = np.repeat(self.constraint_velocity, n)
         for name, values in self.extras.items():
+            values = np.asarray(values)
             data[name] = np.repeat(values, n) if values.ndim == 1 else values.ravel()
-        return pd.DataFrame(data)
+        return LongTable(k * n, data)
 
     # -- notebooks
     def __repr__(self) -> str:

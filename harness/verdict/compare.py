@@ -57,11 +57,14 @@ def compare_results(out: str | Path) -> list[dict[str, Any]]:
     tolerances = info.get("scenario_tolerances", {})
     declared = expectations(info.get("controllers"))
     pair_rows, verdict_rows = [], []
-    for group_id, group in cases.groupby("group_id", sort=False):
-        first = group.iloc[0]
+    groups: dict[Any, list[dict[str, Any]]] = {}  # group id -> its rows, groups in order of first appearance
+    for record in cases.to_dict("records"):  # plain dicts: pandas' per-row access was 0.3 s of a 200-case sweep
+        groups.setdefault(record["group_id"], []).append(record)
+    for group_id, group in groups.items():
+        first = group[0]
         tol = Tolerances(**tolerances.get(first["scenario"], {}))
         stored, metrics, tracked = {}, {}, {}
-        for _, row in group.iterrows():
+        for row in group:
             status, t, q, message = row["status"], np.zeros(0), np.zeros((0, 1)), row["message"]
             if status in WITH_TRAJECTORY and len(group) > 1:  # a single-engine group has nothing to compare
                 try:
