@@ -43,6 +43,7 @@ if __name__ == "__main__":
         print(cases.groupby(["noise_std", "engine"])["iae"].mean().unstack())
         print(
             f"{summary.cases} cases on dask: {summary.statuses}; "
-            f"{summary.independent}/{summary.groups} engine-independent"
+            f"{summary.independent}/{summary.groups} engine-independent; "
+            f"{summary.duplicates} noise-free cases of seed 1 not run (the same runs as seed 0's)"
         )
         assert summary.statuses == {"ok": summary.cases}

@@ -87,6 +87,7 @@ class CrossValidation:
         against: engine -> its run's q minus the recorded log's (a :class:`TrajectoryDeviation`, resampled with
             :data:`AGAINST_RESAMPLE`, stating its interpolation error), for every engine that ran; empty unless
             ``cross_validate(..., against=log)``. It takes no part in the verdict.
+        recorded: the recorded log itself (``against``), or None; :meth:`plot` draws it.
     """
 
     plant: str
@@ -100,6 +101,7 @@ class CrossValidation:
     comparison: Comparison
     _deviations: dict[tuple[str, str, str], TrajectoryDeviation] = field(default_factory=dict, repr=False)
     against: dict[str, TrajectoryDeviation] = field(default_factory=dict)
+    recorded: "Trajectory | None" = field(default=None, repr=False)
 
     # -- the verdict
     @property
@@ -308,6 +310,11 @@ class CrossValidation:
         """A matplotlib Figure: top row, each joint's error q - q_ref (rad) on every engine; bottom, max over
         joints of |q_a - q_b| (rad) for every engine pair, on a log scale with the ``q_max_dev`` line.
 
+        With a recorded log (``cross_validate(..., against=log)``) the log is drawn too, as markers labelled
+        "recorded": its error q_log - q_ref in the top row (the log's own q_ref where it has one, else the first
+        engine's reference interpolated linearly onto the log's times), and each engine's max over joints of
+        |q - q_log| in the bottom panel with its interpolation error.
+
         ``joints`` chooses which joints get a panel (default every joint, up to 6; beyond that the 6 with the
         largest error). Uses no pyplot state (safe in tests; notebooks show the returned figure).
         """
@@ -378,6 +385,7 @@ def cross_validate(
             raise RuntimeError(f"cross_validate: the case raised on {', '.join(failed)}: {detail}")
     result = _judge(plant, controller, names, outcomes, tol)
     if against is not None:
+        result.recorded = against
         result.against = {
             engine: compare_trajectories(run, against, resample=AGAINST_RESAMPLE)
             for engine, run in result.trajectories.items()

@@ -1,5 +1,5 @@
 """The picture of a cross-validation (``CrossValidation.plot``): each joint's error on every engine and the
-pairwise deviations against the tolerance, in the report's palette."""
+pairwise deviations against the tolerance, in the report's palette; a recorded log (``against=``) as markers."""
 
 from __future__ import annotations
 
@@ -11,7 +11,13 @@ from harness.results.status import Status
 from harness.verdict.deviation import CrossValidationError
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+
+#: The legend label of a recorded log (``cross_validate(..., against=log)``) in the figure.
+RECORDED_LABEL = "recorded"
+#: At most this many markers of a recorded log per panel (a 500 Hz log of 10 s would be a solid band).
+MAX_LOG_MARKERS = 250
 
 
 def plot_cross_validation(result: Any, joints: Sequence[str] | None = None) -> "Figure":
@@ -21,6 +27,10 @@ def plot_cross_validation(result: Any, joints: Sequence[str] | None = None) -> "
 
     ``joints`` chooses which joints get a panel (default every joint, up to 6; beyond that the 6 with the
     largest error). Uses no pyplot state (safe in tests; notebooks show the returned figure).
+
+    With ``result.recorded`` (a log given as ``against=``): its error q_log - q_ref as markers labelled
+    :data:`RECORDED_LABEL` in the top row (the log's q_ref where finite, else the first engine's interpolated
+    linearly onto the log's times), and each engine's max over joints of |q - q_log| in the bottom panel.
     """
     from matplotlib.figure import Figure
 
@@ -45,6 +55,8 @@ def plot_cross_validation(result: Any, joints: Sequence[str] | None = None) -> "
                 linewidth=1.4,
                 label=f"{engine} ({result.statuses[engine]})" if result.statuses[engine] != Status.OK else engine,
             )
+        if getattr(result, "recorded", None) is not None and engines:
+            _plot_log_error(ax, result, joint)
         ax.set_title(f"joint {joint!r}", fontsize=9)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("q - q_ref (rad)" if c == 0 else "")
@@ -52,7 +64,8 @@ def plot_cross_validation(result: Any, joints: Sequence[str] | None = None) -> "
         if c == 0 and engines:
             ax.legend(fontsize=8, loc="best")
     ax = fig.add_subplot(grid[1, :])
-    for i, ((a, b), dev) in enumerate(result.deviations().items()):
+    pairs = result.deviations()
+    for i, ((a, b), dev) in enumerate(pairs.items()):
         ax.semilogy(
             dev.t,
             np.maximum(dev.over_time, 1e-17),
@@ -60,6 +73,18 @@ def plot_cross_validation(result: Any, joints: Sequence[str] | None = None) -> "
             linestyle=ENGINE_LINESTYLES[i % len(ENGINE_LINESTYLES)],
             linewidth=1.2,
             label=f"{a} vs {b} (worst joint {dev.worst_joint})",
+        )
+    for engine, dev in getattr(result, "against", {}).items():
+        every = _marker_stride(len(dev.t))
+        ax.semilogy(
+            dev.t[::every],
+            np.maximum(dev.over_time[::every], 1e-17),
+            color=colours.get(engine, "black"),
+            linestyle="none",
+            marker=".",
+            markersize=3,
+            label=f"{engine} vs {RECORDED_LABEL} ({dev.interpolation} interpolation error "
+            f"{dev.interpolation_error:.2g} rad)",
         )
     ax.axhline(
         result.tolerances.q_max_dev,
@@ -71,9 +96,37 @@ def plot_cross_validation(result: Any, joints: Sequence[str] | None = None) -> "
     ax.set_xlabel("time (s)")
     ax.set_ylabel("max over joints |q_a - q_b| (rad)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=7, loc="best", ncol=2 if len(ax.lines) > 6 else 1)
     fig.suptitle(f"{result.plant}, controller {result.controller.get('name', '?')}: {result.verdict}", fontsize=10)
     return fig
+
+
+def _marker_stride(samples: int) -> int:
+    """Every how many samples a marker goes, so a panel has at most :data:`MAX_LOG_MARKERS`."""
+    return max(1, -(-samples // MAX_LOG_MARKERS))
+
+
+def _plot_log_error(ax: "Axes", result: Any, joint: str) -> None:
+    """The recorded log's q - q_ref of ``joint`` (rad) as markers: the log's own q_ref where it is finite, else the
+    first engine's reference interpolated linearly onto the log's times (within the run's time span)."""
+    log = result.recorded
+    j = list(log.joints).index(joint)
+    run = next(iter(result.trajectories.values()))
+    reference = np.asarray(log.q_ref, dtype=float)[:, j]
+    if not np.all(np.isfinite(reference)):
+        interpolated = np.interp(log.t, run.t, run.q_ref[:, run.joints.index(joint)], left=np.nan, right=np.nan)
+        reference = np.where(np.isfinite(reference), reference, interpolated)
+    every = _marker_stride(len(log.t))
+    ax.plot(
+        log.t[::every],
+        (np.asarray(log.q, dtype=float)[:, j] - reference)[::every],
+        color="black",
+        linestyle="none",
+        marker=".",
+        markersize=3,
+        alpha=0.7,
+        label=RECORDED_LABEL,
+    )
 
 
 def _joints_to_plot(result: Any, joints: Sequence[str] | None) -> list[str]:

@@ -36,12 +36,14 @@ TOLERANCES = _load_tolerances()
 #: took most of the suite's time on a 2-core machine (seconds of test time, `pytest --durations=0`, summed per file):
 #: the executors' signal, timeout, Dask and robustness tests wait on real processes and clusters (74, 56, 40, 20 s),
 #: the constraint, paper-claim, example and arm sweeps run whole experiments (34, 30, 23, 13 s), and so on down to
-#: about 7 s a file. Together they are about 360 of the suite's 430 s.
+#: about 7 s a file. Together they are about 360 of the suite's 430 s. The example notebook's test starts a Jupyter
+#: kernel that runs four engines (5.5-6 s alone).
 SLOW_FILES = frozenset(
     {
         "api/test_api_plugins.py",
         "constraints/test_constraint_engines.py",
         "converge/test_converge_study.py",
+        "docs/test_notebook.py",
         "plugin/test_user_tests.py",
         "report/test_report_sweep.py",
         "run/test_runner_arms.py",

@@ -39,7 +39,7 @@ from harness.run.tasks import (
 )
 from harness.run.timing import timed
 from harness.sim.trajectory import html_table, shorten
-from harness.spec.cases import CaseSpec
+from harness.spec.cases import CaseSpec, split_noise_free_duplicates
 from harness.spec.experiment import Experiment
 from harness.verdict.compare import compare_results
 
@@ -66,6 +66,8 @@ class RunSummary:
     unexpected: list[str] = field(default_factory=list)
     #: ids of stored cases an edited experiment no longer has, moved to OUT/retired by --resume
     retired: list[str] = field(default_factory=list)
+    #: noise-free cases not run because another seed's case is the same run (cases.parquet ``duplicate_seeds``)
+    duplicates: int = 0
 
     # -- notebooks
     def __repr__(self) -> str:
@@ -73,7 +75,8 @@ class RunSummary:
             f"RunSummary(out_dir={str(self.out_dir)!r}, cases={self.cases}, ran={self.ran}, skipped={self.skipped}, "
             f"groups={self.groups}, independent={self.independent}, dependent={self.dependent}, "
             f"unknown={self.unknown}, unexpected={len(self.unexpected)}, failures={len(self.failures)}, "
-            f"wall_time_s={self.wall_time_s:.1f})"
+            + (f"duplicates={self.duplicates}, " if self.duplicates else "")
+            + f"wall_time_s={self.wall_time_s:.1f})"
         )
 
     def _repr_html_(self) -> str:
@@ -89,6 +92,8 @@ class RunSummary:
             ("unexpected outcomes", len(self.unexpected), shorten(", ".join(self.unexpected), 200)),
             ("failures", len(self.failures), shorten("; ".join(self.failures), 200)),
         ]
+        if self.duplicates:
+            rows.insert(1, ("noise-free duplicates", self.duplicates, "not run: the same run as the first seed's"))
         notes = [f"folder: {self.out_dir}", f"report: {self.report or 'not written'}"]
         notes += [shorten(f"warning: {warning}", 200) for warning in self.warnings[:3]]
         return html_table(f"Run in {self.wall_time_s:.1f} s", ("", "count", "detail"), rows, notes)
@@ -130,6 +135,8 @@ class _Plan:
     engines: list[str]
     warnings: list[str]
     retired: list[str]
+    #: case id of a noise-free case that runs -> the other seeds' cases it stands for (the same run), not run
+    duplicates: dict[str, list[CaseSpec]] = field(default_factory=dict)
 
 
 def run_experiment(
@@ -230,6 +237,7 @@ def _plan(experiment: Experiment, folder: RunFolder, options: _Options) -> _Plan
     cases = experiment.cases(options.engines)
     plants_by_scenario = experiment.plants()
     retired = _claim(folder, experiment, cases, force=options.force, resume=options.resume)
+    cases, duplicates = split_noise_free_duplicates(cases, repeat=experiment.repeat_noise_free_seeds)
     warnings = (
         gamma_warnings(cases, plants_by_scenario, experiment.controllers)
         if options.warnings is None
@@ -253,7 +261,7 @@ def _plan(experiment: Experiment, folder: RunFolder, options: _Options) -> _Plan
             rows[case.case_id] = summary_row(record)
         else:
             todo.append(CaseTask(case, plant, str(folder.root), imports))
-    return _Plan(cases, rows, todo, engines, warnings, retired)
+    return _Plan(cases, rows, todo, engines, warnings, retired, duplicates)
 
 
 def _write_experiment_info(folder: RunFolder, experiment: Experiment, engines: list[str]) -> None:
@@ -295,7 +303,8 @@ def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options) -> None:
         bar.close()
         _keep_unreported(folder, plan)
         with timed("store"):
-            _write_cases_table(folder, [plan.rows[c.case_id] for c in plan.cases if c.case_id in plan.rows])
+            rows = [plan.rows[c.case_id] for c in plan.cases if c.case_id in plan.rows]
+            _write_cases_table(folder, rows, plan.duplicates)
 
 
 def _run_batches(executor: Executor, batches: list[BatchTask], rows: dict[str, dict[str, Any]], bar) -> list:
@@ -349,13 +358,23 @@ def _keep_unreported(folder: RunFolder, plan: _Plan) -> None:
                 plan.rows[case.case_id] = summary_row(record)
 
 
-def _write_cases_table(folder: RunFolder, rows: list[dict[str, Any]]) -> None:
-    """cases.parquet: one row per case, in ``CASES_ORDER`` (nothing for a run without cases)."""
+def _write_cases_table(
+    folder: RunFolder, rows: list[dict[str, Any]], duplicates: dict[str, list[CaseSpec]] | None = None
+) -> None:
+    """cases.parquet: one row per case, in ``CASES_ORDER`` (nothing for a run without cases). With noise-free
+    ``duplicates`` (case id -> the other seeds' cases it stands for), a ``duplicate_seeds`` column: on each case,
+    the JSON list of the other seeds whose case is the same run and was not run (``"[]"`` for none); no column
+    without any duplicate, so the table of an experiment without one is unchanged."""
+    import json
+
     import pandas as pd
 
     frame = pd.DataFrame(rows)
     if frame.empty:
         return
+    if duplicates:
+        seeds = {case_id: [case.seed for case in same] for case_id, same in duplicates.items()}
+        frame["duplicate_seeds"] = [json.dumps(seeds.get(case_id, [])) for case_id in frame["case_id"]]
     frame = frame.sort_values(CASES_ORDER, kind="stable").reset_index(drop=True)
     folder.write_table(CASES_TABLE, frame)
 
@@ -399,4 +418,5 @@ def _conclude(experiment: Experiment, folder: RunFolder, plan: _Plan, options: _
         warnings=plan.warnings,
         retired=plan.retired,
         unexpected=unexpected_outcomes(verdicts),
+        duplicates=sum(len(same) for same in plan.duplicates.values()),
     )

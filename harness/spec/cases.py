@@ -13,12 +13,20 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 from harness.spec.defaults import SCENARIO_DEFAULTS
 from harness.spec.identity import ID_SCHEME, digest, rounded
 
-__all__ = ["ID_SCHEME", "CaseSpec", "ControllerSpec", "ScenarioSpec", "digest", "rounded"]
+__all__ = [
+    "ID_SCHEME",
+    "CaseSpec",
+    "ControllerSpec",
+    "ScenarioSpec",
+    "digest",
+    "rounded",
+    "split_noise_free_duplicates",
+]
 
 if TYPE_CHECKING:
     from controllers import Controller
@@ -360,3 +368,32 @@ class CaseSpec:
         kwargs = {**self.simulate_kwargs(), **overrides}
         engine = kwargs.pop("engine", self.engine)
         return simulate(plant, engine, self.controller.build(), **kwargs)
+
+
+def split_noise_free_duplicates(
+    cases: Sequence[CaseSpec], *, repeat: bool = False
+) -> tuple[list[CaseSpec], dict[str, list[CaseSpec]]]:
+    """The cases to run, and the noise-free duplicates left out: kept case's id -> the cases it stands for.
+    ``repeat`` (``[experiment] repeat_noise_free_seeds``): run them all, ``(list(cases), {})``.
+
+    The seed only seeds the sensor noise (``harness.sim.tick.Sensor``), so a case with ``noise_std == 0`` gives the
+    same trajectory for every seed (bit for bit: tests/spec/test_noise_free_seeds.py). Of the noise-free cases that
+    differ only in the seed (same experiment, scenario, controller, grid point, settings and engine) the first in
+    ``cases``' order (the experiment's first seed) is kept; the others, in order, are its duplicates. Cases with
+    noise, and every kept case, keep their order and their ids."""
+    kept: list[CaseSpec] = []
+    duplicates: dict[str, list[CaseSpec]] = {}
+    if repeat:
+        return list(cases), duplicates
+    first: dict[str, CaseSpec] = {}
+    for case in cases:
+        if case.scenario.noise_std != 0:
+            kept.append(case)
+            continue
+        key = digest({**case.identity_dict(), "seed": None})
+        if key in first:
+            duplicates.setdefault(first[key].case_id, []).append(case)
+        else:
+            first[key] = case
+            kept.append(case)
+    return kept, duplicates

@@ -48,3 +48,6 @@ SCENARIO_DEFAULTS = ScenarioDefaults()
 DEFAULT_SEEDS = (0,)
 #: ``[experiment] audit`` when not given: only the short audit that gates every (plant, engine) pair.
 DEFAULT_AUDIT = False
+#: ``[experiment] repeat_noise_free_seeds`` when not given: a noise-free case (noise_std = 0), which no seed changes,
+#: runs for the experiment's first seed only (``harness.spec.cases.split_noise_free_duplicates``).
+DEFAULT_REPEAT_NOISE_FREE_SEEDS = False

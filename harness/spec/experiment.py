@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from harness.spec.cases import CaseSpec
-from harness.spec.defaults import DEFAULT_AUDIT
+from harness.spec.defaults import DEFAULT_AUDIT, DEFAULT_REPEAT_NOISE_FREE_SEEDS
 from harness.spec.expand import resolve_controller, resolve_controller_params, scenario_cases, scenario_plant
 from harness.spec.identity import digest, legacy_plant_digest, plant_digest, plant_source, safe_name
 from harness.spec.schema import (
@@ -116,6 +116,8 @@ class Experiment:
     scenarios: list[dict[str, Any]]
     controllers: list[dict[str, Any]]
     base_dir: Path = field(default_factory=Path.cwd)
+    #: run a noise-free case once per seed (``[experiment] repeat_noise_free_seeds``); by default its first seed only
+    repeat_noise_free_seeds: bool = DEFAULT_REPEAT_NOISE_FREE_SEEDS
 
     def plants(self) -> dict[str, Any]:
         """Scenario name -> Plant."""
@@ -201,6 +203,7 @@ def parse(text: str, source: str = "<string>", base_dir: Path | None = None) -> 
         scenarios=scenarios,
         controllers=controller_list,
         base_dir=base_dir or Path.cwd(),
+        repeat_noise_free_seeds=bool(head.get("repeat_noise_free_seeds", DEFAULT_REPEAT_NOISE_FREE_SEEDS)),
     )
 
 

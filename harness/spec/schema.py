@@ -12,7 +12,13 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from harness.spec.defaults import DEFAULT_AUDIT, DEFAULT_GAMMA_SHAPE, DEFAULT_SEEDS, SCENARIO_DEFAULTS
+from harness.spec.defaults import (
+    DEFAULT_AUDIT,
+    DEFAULT_GAMMA_SHAPE,
+    DEFAULT_REPEAT_NOISE_FREE_SEEDS,
+    DEFAULT_SEEDS,
+    SCENARIO_DEFAULTS,
+)
 from harness.verdict.metrics import TRACKING_ERROR, TRACKING_TIME_FRACTION, Tolerances
 
 
@@ -90,9 +96,19 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
         Key(
             "seeds",
             (list,),
-            "Noise seeds; each seed is a case. Integers in [0, 2^63).",
+            "Noise seeds; each seed is a case. Integers in [0, 2^63). A noise-free case (noise_std = 0) does not "
+            "depend on its seed: it runs for the first seed only, and its cases.parquet row lists the other seeds "
+            "in duplicate_seeds (see repeat_noise_free_seeds).",
             default=toml_literal(list(DEFAULT_SEEDS)),
             example="[0, 1, 2]",
+        ),
+        Key(
+            "repeat_noise_free_seeds",
+            (bool,),
+            "Run a noise-free case once per seed anyway (each seed's case stored and compared on its own), e.g. to "
+            "show that the runs are bit-identical. By default it runs for the first seed only.",
+            default=toml_literal(DEFAULT_REPEAT_NOISE_FREE_SEEDS),
+            example="true",
         ),
         Key(
             "audit",

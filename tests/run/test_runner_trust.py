@@ -32,6 +32,7 @@ SMALL = """
 name = "{name}"
 engines = {engines}
 seeds = [0, 1]
+repeat_noise_free_seeds = true  # two cases per engine: these tests count, damage and resume them
 
 [[scenario]]
 name = "{scenario}"
@@ -309,16 +310,21 @@ def test_a_full_disk_is_one_line_and_leaves_no_temporary(tmp_path, monkeypatch):
     import errno
 
     experiment = small(["dart", "mujoco"])
-    original = pd.DataFrame.to_parquet
+    original, original_bytes = pd.DataFrame.to_parquet, Path.write_bytes
 
     def disk_full(self, path, *args, **kwargs):
-        Path(path).write_bytes(b"PAR1 half a file")  # what a write cut short leaves
+        original_bytes(Path(path), b"PAR1 half a file")  # what a write cut short leaves
         raise OSError(errno.ENOSPC, "No space left on device")
 
+    def disk_full_bytes(self, data):  # the trajectories, written from their arrays' parquet bytes
+        disk_full(None, self)
+
     monkeypatch.setattr(pd.DataFrame, "to_parquet", disk_full)
+    monkeypatch.setattr(Path, "write_bytes", disk_full_bytes)
     with pytest.raises(StoreError, match=r"^cannot write .*cases.parquet: No space left on device$"):
         run_experiment(experiment, tmp_path, executor="serial", progress=False)
     monkeypatch.setattr(pd.DataFrame, "to_parquet", original)
+    monkeypatch.setattr(Path, "write_bytes", original_bytes)
     leftovers = [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp")]
     assert leftovers == []
     records = [json.loads(p.read_text()) for p in tmp_path.glob("cases/*/case.json")]
