@@ -11,9 +11,18 @@ from typing import Any
 
 import numpy as np
 
+from harness.report.plotly_layout import axis_suffix, subplots, trace_axes
 from harness.report.scenario import _deviations, _joints_shown, _Run, _Scenario
-from harness.report.style import DEVIATION_FLOOR, INTERACTIVE_POINTS, PLOTLY_DASHES, _binned_max, _strided
-from harness.results.store import INTERACTIVE_FILE, REPORT_HTML, RunFolder
+from harness.report.style import (
+    DEVIATION_FLOOR,
+    INTERACTIVE_POINTS,
+    MAX_VARIANTS_DRAWN,
+    PLOTLY_DASHES,
+    _binned_max,
+    _strided,
+)
+from harness.results.fileio import open_regular
+from harness.results.store import INTERACTIVE_FILE, REPORT_HTML, RunFolder, is_regular_file
 
 
 def _hex(colour: Any) -> str:
@@ -31,7 +40,7 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
     """(title, plotly Figure) pairs for one scenario: the trajectories (rows = joints, columns = settings, one
     legend entry per case label and engine) and, with two engines or more, the pairwise deviations (rows = engine
     pairs)."""
-    sub = scenario.cases[scenario.cases["case_id"].isin(runs)]
+    sub = scenario.cases[scenario.cases["case_id"].isin(runs) & scenario.cases["variant"].isin(scenario.drawn)]
     if sub.empty:
         return []
     engines = sorted(sub["engine"].unique())
@@ -43,22 +52,12 @@ def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tupl
 
 def _trajectories_figure(scenario: _Scenario, sub, runs: dict[str, _Run], engines: list[str]):
     """The error q - q_ref (rad) of the shown joints (rows) per setting (columns): colour = case, dash = engine."""
-    import plotly.graph_objects as go
-    from plotly.subplots import make_subplots
-
     shown, _ = _joints_shown([runs[c] for c in sub["case_id"]])
     joints = runs[sub.iloc[0]["case_id"]].joints
     settings = scenario.settings
-    titles = [_text(s) for s in settings] + [""] * (len(shown) - 1) * len(settings)
-    fig = make_subplots(
-        rows=len(shown),
-        cols=len(settings),
-        shared_xaxes=True,
-        subplot_titles=titles,
-        vertical_spacing=0.06,
-        horizontal_spacing=0.05,
-    )
-    seen, traces, rows, cols = set(), [], [], []
+    titles = [_text(s) for s in settings]
+    layout = subplots(len(shown), len(settings), titles=titles, vertical_spacing=0.06, horizontal_spacing=0.05)
+    seen, traces = set(), []
     for _, row in sub.iterrows():
         run = runs[row["case_id"]]
         group = f"{row['case_label']} | {row['engine']}"
@@ -67,109 +66,122 @@ def _trajectories_figure(scenario: _Scenario, sub, runs: dict[str, _Run], engine
         for r, j in enumerate(shown):
             values, stride = _strided(run.error[:, j])
             traces.append(
-                go.Scatter(
-                    y=values.astype(np.float32),
-                    x0=float(run.t[0]),
-                    dx=float(run.t[stride] - run.t[0]) if len(run.t) > stride else 1.0,
-                    mode="lines",
-                    line={"color": colour, "dash": dash, "width": 1.4},
-                    name=_text(group),
-                    legendgroup=_text(group),
-                    showlegend=group not in seen,
-                    hovertemplate=f"{_text(group)}<br>{_text(row['setting'])}<br>{_text(joints[j])}"
+                {
+                    "type": "scatter",
+                    "y": values.astype(np.float32),
+                    "x0": float(run.t[0]),
+                    "dx": float(run.t[stride] - run.t[0]) if len(run.t) > stride else 1.0,
+                    "mode": "lines",
+                    "line": {"color": colour, "dash": dash, "width": 1.4},
+                    "name": _text(group),
+                    "legendgroup": _text(group),
+                    "showlegend": group not in seen,
+                    "hovertemplate": f"{_text(group)}<br>{_text(row['setting'])}<br>{_text(joints[j])}"
                     "<br>t = %{x:.4g} s<br>q - q_ref = %{y:.4g} rad<extra></extra>",
-                )
+                    **trace_axes(len(settings), r + 1, settings.index(row["setting"]) + 1),
+                }
             )
-            rows.append(r + 1)
-            cols.append(settings.index(row["setting"]) + 1)
             seen.add(group)
-    fig.add_traces(traces, rows=rows, cols=cols)
     for r, j in enumerate(shown):
-        fig.update_yaxes(title_text=_text(f"{joints[j]}: q - q_ref (rad)"), row=r + 1, col=1)
-    fig.update_xaxes(title_text="time (s)", row=len(shown), col=None)
-    fig.update_layout(
+        _axis(layout, "y", len(settings), r + 1, 1)["title"] = {"text": _text(f"{joints[j]}: q - q_ref (rad)")}
+    for c in range(len(settings)):
+        _axis(layout, "x", len(settings), len(shown), c + 1)["title"] = {"text": "time (s)"}
+    dashes = ", ".join(f"{PLOTLY_DASHES[i % len(PLOTLY_DASHES)]} {e}" for i, e in enumerate(engines))
+    layout.update(
         height=260 * len(shown) + 160,
-        template="plotly_white",
         legend={"font": {"size": 10}},
-        title={
-            "text": _text(
-                f"{scenario.name}: error q - q_ref (colour = case, dash = engine: "
-                + ", ".join(f"{PLOTLY_DASHES[i % len(PLOTLY_DASHES)]} {e}" for i, e in enumerate(engines))
-                + ")"
-            )
-        },
+        title={"text": _text(f"{scenario.name}: error q - q_ref (colour = case, dash = engine: {dashes})")},
     )
-    return fig
+    return {"data": traces, "layout": layout}
 
 
 def _deviation_figure(scenario: _Scenario, sub, runs: dict[str, _Run], engines: list[str]):
     """max over joints |q_a - q_b| (rad, log scale, the max of each plotted interval) per engine pair (rows) and
     setting (columns), one line per case group."""
-    import plotly.graph_objects as go
-    from plotly.subplots import make_subplots
-
     settings = scenario.settings
     pairs = list(itertools.combinations(engines, 2))
-    dev_fig = make_subplots(
-        rows=len(pairs),
-        cols=len(settings),
-        shared_xaxes=True,
-        shared_yaxes=True,
-        subplot_titles=[_text(s) for s in settings] + [""] * (len(pairs) - 1) * len(settings),
-        vertical_spacing=0.05,
-        horizontal_spacing=0.04,
+    titles = [_text(s) for s in settings]
+    layout = subplots(
+        len(pairs), len(settings), titles=titles, vertical_spacing=0.05, horizontal_spacing=0.04, shared_y=True
     )
-    seen, traces, rows, cols = set(), [], [], []
+    seen, traces = set(), []
     for first, r, (a, b), dev in _deviations(sub, runs, pairs):
         label = first["case_label"]
         starts, peaks = _binned_max(dev.t, np.maximum(dev.over_time, DEVIATION_FLOOR))
         traces.append(
-            go.Scatter(
-                x=starts.astype(np.float32),
-                y=peaks.astype(np.float32),
-                mode="lines",
-                line={"color": _hex(scenario.colours[first["variant"]]), "width": 1.2},
-                name=_text(label),
-                legendgroup=_text(label),
-                showlegend=label not in seen,
-                hovertemplate=f"{_text(label)}<br>{_text(a)} vs {_text(b)}<br>t = %{{x:.4g}} s"
+            {
+                "type": "scatter",
+                "x": starts.astype(np.float32),
+                "y": peaks.astype(np.float32),
+                "mode": "lines",
+                "line": {"color": _hex(scenario.colours[first["variant"]]), "width": 1.2},
+                "name": _text(label),
+                "legendgroup": _text(label),
+                "showlegend": label not in seen,
+                "hovertemplate": f"{_text(label)}<br>{_text(a)} vs {_text(b)}<br>t = %{{x:.4g}} s"
                 "<br>max_j |q_a - q_b| = %{y:.3g} rad<extra></extra>",
-            )
+                **trace_axes(len(settings), r + 1, settings.index(first["setting"]) + 1),
+            }
         )
-        rows.append(r + 1)
-        cols.append(settings.index(first["setting"]) + 1)
         seen.add(label)
-    if traces:
-        dev_fig.add_traces(traces, rows=rows, cols=cols)
-    dev_fig.update_yaxes(type="log", exponentformat="e")
+    for r in range(len(pairs)):
+        for c in range(len(settings)):
+            _axis(layout, "y", len(settings), r + 1, c + 1).update(type="log", exponentformat="e")
     for r, (a, b) in enumerate(pairs):  # the pair names the row (titles per panel overlap once there are settings)
-        dev_fig.update_yaxes(title_text=_text(f"{a} vs {b} (rad)"), title_font={"size": 11}, row=r + 1, col=1)
-    dev_fig.update_xaxes(title_text="time (s)", row=len(pairs), col=None)
-    dev_fig.update_layout(
+        _axis(layout, "y", len(settings), r + 1, 1)["title"] = {
+            "text": _text(f"{a} vs {b} (rad)"),
+            "font": {"size": 11},
+        }
+    for c in range(len(settings)):
+        _axis(layout, "x", len(settings), len(pairs), c + 1)["title"] = {"text": "time (s)"}
+    layout.update(
         height=200 * len(pairs) + 160,
-        template="plotly_white",
         legend={"font": {"size": 10}},
         title={"text": _text(f"{scenario.name}: max over joints |q_a - q_b| (rad), the max of each plotted interval")},
     )
-    return dev_fig
+    return {"data": traces, "layout": layout}
+
+
+def _axis(layout: dict[str, Any], kind: str, cols: int, row: int, col: int) -> dict[str, Any]:
+    """The layout entry of panel (row, col)'s x or y axis (``kind``). Traces and layouts are plain dicts:
+    building plotly's validated objects was most of the interactive view's cost."""
+    return layout[f"{kind}axis{axis_suffix(cols, row, col)}"]
 
 
 def _script_json(fig) -> str:
-    """The figure as JSON that is safe inside <script>: no '<', '>' or '&' left (JSON string escapes instead)."""
+    """The figure (a {"data", "layout"} dict) as JSON that is safe inside <script>: no '<', '>' or '&' left
+    (JSON string escapes instead)."""
     import plotly.io as pio
 
     return pio.to_json(fig, validate=False).replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
-def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]]) -> Path | None:
+#: The meta tag holding the stamp of the interactive view's inputs (harness.report.jobs.jobs_stamp).
+_STAMP_META = "<meta name='simxval-inputs' content='{}'>"
+
+
+def reused_interactive(out: Path, stamp: str) -> Path | None:
+    """interactive.html if it is there with ``stamp`` (in its first line), else None (it must be written)."""
+    path = out / INTERACTIVE_FILE
+    if not is_regular_file(path):
+        return None
+    try:
+        with open_regular(path) as handle:
+            first = handle.read(400).decode("utf-8", "replace")
+    except OSError:
+        return None
+    return path if _STAMP_META.format(stamp) in first else None
+
+
+def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]], stamp: str = "") -> Path | None:
     """interactive.html: every figure, with plotly.js inlined (no network at view time), fixed element ids (the
-    file is reproducible)."""
+    file is reproducible) and the stamp of its inputs."""
     if not figures:
         return None
     from plotly.offline import get_plotlyjs
 
     parts = [
-        "<!doctype html><html><head><meta charset='utf-8'>",
+        "<!doctype html><html><head><meta charset='utf-8'>" + (_STAMP_META.format(stamp) if stamp else ""),
         f"<title>{escape(title)}: interactive view</title>",
         "<style>body{font-family:sans-serif;margin:1em 2em;color:#222}</style>",
         "<script>",
@@ -177,7 +189,9 @@ def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]]) -> 
         "</script></head><body>",
         f"<h1>{escape(title)}: interactive view</h1>",
         "<p>Zoom with the mouse, hover for values, click a legend entry to hide it, double-click to show it alone. "
-        "Lines are down-sampled to about {} points (deviations: the maximum of each interval). The static figures "
+        "Lines are down-sampled to about {} points (deviations: the maximum of each interval). A scenario with more "
+        f"than {MAX_VARIANTS_DRAWN} controller variants shows {MAX_VARIANTS_DRAWN} of them, evenly spaced, as the "
+        "static figures do. The static figures "
         f"and the tables are in <a href='{REPORT_HTML}'>{REPORT_HTML}</a>.</p>".format(INTERACTIVE_POINTS),
     ]
     for i, (heading, fig) in enumerate(figures):

@@ -10,8 +10,9 @@ network), one PNG per figure and scenario, and ``tables/*.csv``.
 How the figures scale to sweeps: each scenario gets its own figures; inside one, the panels are the
 scenario's *settings* (torque limits, noise, quantization: columns) and the joints or the engine pairs
 (rows); each *case label* (controller, its parameters and, with several seeds, the seed) has one colour from
-a colour-blind-safe palette (Okabe-Ito up to eight, viridis beyond) and each controller one line style; the
-captions say which is which, from the data.
+a colour-blind-safe qualitative palette (Okabe-Ito; past eight series the colours repeat with a marker) and each
+controller one line style; beyond twelve variants a figure draws twelve evenly spaced ones and says so (the sweep
+figure, :mod:`harness.report.sweep`, shows every case); the captions say which is which, from the data.
 
 The parts, in the order the data flows: :mod:`harness.report.scenario` (what is read of the run folder, and how
 it is faceted), :mod:`harness.report.style` (palette, line styles, figure text), :mod:`harness.report.figures`,
@@ -23,9 +24,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from html import escape
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from harness.report.contact import CONTACT_SECTION, contact_section
 from harness.report.figures import (  # noqa: F401 - re-exported
@@ -34,7 +38,9 @@ from harness.report.figures import (  # noqa: F401 - re-exported
     figure_deviation,
     figure_step_responses,
 )
-from harness.report.interactive import interactive_figures, write_interactive
+from harness.report.interactive import interactive_figures, reused_interactive, write_interactive
+from harness.report.jobs import figure_jobs, jobs_stamp, reuse, start_drawing
+from harness.report.plant_changes import PLANT_CHANGES_TEXT, joint_names, plant_changes_tables, plant_records
 from harness.report.scenario import (  # noqa: F401 - re-exported
     MAX_JOINT_PANELS,
     _joints_shown,
@@ -43,6 +49,7 @@ from harness.report.scenario import (  # noqa: F401 - re-exported
     _Scenario,
     _scenario,
     labelled,
+    load_runs,
 )
 from harness.report.style import (  # noqa: F401 - re-exported
     DEVIATION_FLOOR,
@@ -55,7 +62,16 @@ from harness.report.style import (  # noqa: F401 - re-exported
     _palette,
     format_value,
 )
-from harness.report.tables import TABLE_METRICS, _fmt, _provenance, convergence_section, tables  # noqa: F401
+from harness.report.sweep import SWEEP_FIGURE
+from harness.report.tables import (  # noqa: F401 - re-exported
+    METRICS_TEXT,
+    TABLE_METRICS,
+    _fmt,
+    _provenance,
+    convergence_section,
+    rounded_metrics,
+    tables,
+)
 from harness.results.status import Status
 from harness.results.store import (
     INTERACTIVE_FILE,
@@ -63,7 +79,10 @@ from harness.results.store import (
     REPORT_HTML,
     REPORT_MD,
     TABLES_FOLDER,
+    VERDICTS_TABLE,
+    WITH_TRAJECTORY,
     RunFolder,
+    is_regular_file,
 )
 
 _SECTIONS = [
@@ -89,7 +108,7 @@ _SECTIONS = [
         "model_mismatch and are not compared.",
         "model_check",
     ),
-    ("Metrics per engine", "One row per case group and metric, engines as columns.", "metrics"),
+    ("Metrics per engine", METRICS_TEXT, "metrics"),
     (
         "Model audit",
         "Worst relative error over 20 random states of each engine's mass matrix, bias forces and forward "
@@ -135,9 +154,13 @@ _VERDICT_COLOURS = {
 _INTERACTIVE_LINK = "Interactive view of the trajectories and deviations (zoom, hover, toggle; works offline)"
 
 
-def write_report(out_dir: str | Path) -> Path:
+def write_report(out_dir: str | Path, workers: int | None = None) -> Path:
     """Write report.md, report.html, interactive.html, the figures and tables/*.csv into ``out_dir`` (and remove
     those an earlier report wrote that this one does not); return report.md.
+
+    A figure whose inputs did not change since it was written is not drawn again (its PNG holds their stamp,
+    harness.report.jobs), nor is the interactive view; the others are drawn in ``workers`` worker processes
+    (default: harness.report.jobs.draw_all's rule; 0 draws here).
 
     StoreError (one line) if a stored trajectory a figure needs is missing, altered or unreadable (no engine is
     left out silently), or if a file cannot be written (a symbolic link in its place or on the way to it, a
@@ -145,11 +168,34 @@ def write_report(out_dir: str | Path) -> Path:
     before it calls this (see harness.cli.report_cmd)."""
     out = Path(out_dir)
     folder = RunFolder(out)
-    folder.refuse_links(REPORT_FILES)  # before anything is written
-    cases, runs = _load(out)
+    folder.refuse_links([*REPORT_FILES, SWEEP_FIGURE.format("*")])  # before anything is written
+    cases = labelled(folder.read_cases())
+    records = {case_id: folder.load_record(case_id) for case_id in cases["case_id"]}
     experiment = folder.experiment_info() or {}
-    figures, interactive = _scenario_figures(out, cases, runs, _scenario_tolerances(experiment))
-    tabs = tables(out, cases)
+    verdicts = folder.read_table(VERDICTS_TABLE) if is_regular_file(out / VERDICTS_TABLE) else None
+    tolerances = _scenario_tolerances(experiment)
+    scenarios = [_scenario(cases, name, tolerances) for name in dict.fromkeys(cases["scenario"])]
+    jobs = figure_jobs(out, scenarios, verdicts, records)
+    stale = [job for job in jobs if not reuse(job)]
+    name = experiment.get("name", out.name)
+    interactive_stamp = jobs_stamp(jobs)
+    interactive_path = reused_interactive(out, interactive_stamp)
+    drawing = start_drawing(stale, out, lambda ids: load_runs(folder, cases[cases["case_id"].isin(ids)]), workers)
+    wanted = set() if interactive_path else {c for scenario in scenarios for c in _interactive_cases(scenario)}
+    try:
+        runs = drawing.draw_ours(out, wanted)
+        if interactive_path is None:
+            interactive = [pair for scenario in scenarios for pair in interactive_figures(scenario, runs)]
+            interactive_path = write_interactive(out, f"simxval report: {name}", interactive, interactive_stamp)
+    except BaseException:
+        drawing.abandon()
+        raise
+    drawing.finish(out)
+    figures = [job.made for job in jobs if job.made is not None]
+    records_of = records.get
+    joint_names_of = joint_names(plant_records(cases, records_of))
+    tabs = tables(out, cases, joint_names_of)
+    tabs.update(plant_changes_tables(cases, records_of))
     study_tables, study_figure = convergence_section(out)
     tabs.update(study_tables)
     if study_figure is not None:
@@ -160,45 +206,47 @@ def write_report(out_dir: str | Path) -> Path:
     written = [figure.path for figure in figures]
     for key, frame in tabs.items():
         written.append(folder.write_file(f"{TABLES_FOLDER}/{key}.csv", lambda tmp, f=frame: f.to_csv(tmp, index=False)))
-    prov = _provenance(out, cases)
-    name = experiment.get("name", out.name)
-    interactive_path = write_interactive(out, f"simxval report: {name}", interactive)
+    prov = _provenance(out, cases, records)
 
     parts = [_head(name, experiment.get("description", ""), _summary(cases, tabs.get("verdicts")), interactive_path)]
     parts += [_figure_part(out, figure) for figure in figures]
-    parts += [_table_part(title, text, key, tabs[key]) for title, text, key in _SECTIONS if key in tabs]
+    parts += [_table_part(title, text, key, tabs[key]) for title, text, key in _sections(tabs)]
     parts.append(_provenance_part(prov))
     html = [line for _, part in parts for line in part]
     written.append(folder.write_text(REPORT_HTML, "\n".join([*html, "</body></html>"])))
     report_md = folder.write_text(REPORT_MD, "\n".join(line for part, _ in parts for line in part))
     if interactive_path is not None:
         written.append(interactive_path)
-    folder.remove_unlisted(REPORT_FILES, [*written, report_md])
+    folder.remove_unlisted([*REPORT_FILES, SWEEP_FIGURE.format("*")], [*written, report_md])
     return report_md
+
+
+def _sections(tabs: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """(title, text, key) of every table section present, in the report's order: the fixed sections, with one
+    "what simxval changed" section per plant after the model check."""
+    changes = [
+        (f"What simxval changed in {key[len('plant_changes_') :]}", PLANT_CHANGES_TEXT, key)
+        for key in tabs
+        if key.startswith("plant_changes_")
+    ]
+    out = []
+    for title, text, key in _SECTIONS:
+        out.append((title, text, key))
+        if key == "model_check":
+            out += changes
+    return [(title, text, key) for title, text, key in out if key in tabs]
+
+
+def _interactive_cases(scenario) -> set[str]:
+    """The case ids the interactive view draws (the scenario's drawn variants)."""
+    sub = scenario.cases
+    return set(sub.loc[sub["variant"].isin(scenario.drawn) & sub["status"].isin(WITH_TRAJECTORY), "case_id"])
 
 
 def _scenario_tolerances(experiment: dict[str, Any]) -> dict[str, dict[str, Any]]:
     """scenario -> its tolerances, as the experiment's record stores them (entries that are not tables left out)."""
     tolerances = experiment.get("scenario_tolerances")
     return {k: v for k, v in tolerances.items() if isinstance(v, dict)} if isinstance(tolerances, dict) else {}
-
-
-def _scenario_figures(out: Path, cases, runs, tolerances) -> tuple[list[FigureOut], list[tuple[str, Any]]]:
-    """Every scenario's static figures (written, in order: step responses, deviation, constraints) and its
-    interactive (title, plotly Figure) pairs."""
-    figures: list[FigureOut] = []
-    interactive: list[tuple[str, Any]] = []
-    for name in dict.fromkeys(cases["scenario"]):
-        scenario = _scenario(cases, name, tolerances)
-        for made in (
-            figure_step_responses(out, scenario, runs),
-            figure_deviation(out, scenario, runs),
-            figure_constraints(out, scenario),
-        ):
-            if made is not None:
-                figures.append(dataclasses.replace(made, figure=None))  # written: let matplotlib free it
-        interactive += interactive_figures(scenario, runs)
-    return figures, interactive
 
 
 def _summary(cases, verdicts) -> str:
@@ -258,13 +306,14 @@ def _figure_part(out: Path, figure: FigureOut) -> _Part:
 
 def _table_part(title: str, text: str, key: str, frame) -> _Part:
     """A section with one table: its explanation, the table (Markdown, and HTML styled) and its CSV's name."""
-    safe = frame.map(lambda v: _md(_fmt(v)) if isinstance(v, (str, list, tuple)) else v)
+    shown = rounded_metrics(frame) if key == "metrics" else frame
+    safe = shown.map(lambda v: _md(_fmt(v)) if isinstance(v, (str, list, tuple)) else v)
     md = [
         f"## {title}",
         "",
         text,
         "",
-        safe.to_markdown(index=False, floatfmt=".3g"),
+        _markdown_table(safe, right=shown.columns.difference(_METRIC_LABELS) if key == "metrics" else ()),
         "",
         f"CSV: `tables/{key}.csv`",
         "",
@@ -272,25 +321,55 @@ def _table_part(title: str, text: str, key: str, frame) -> _Part:
     html = [
         f"<h2>{escape(title)}</h2>",
         f"<p>{escape(text)}</p>",
-        _styled(frame, key).to_html(),
+        _html_table(shown, key, numeric=list(frame.select_dtypes("number").columns)),
         f"<p>CSV: <code>tables/{key}.csv</code></p>",
     ]
     return md, html
 
 
-def _styled(frame, key: str):
-    """The table's pandas Styler: every cell and header escaped, numbers right-aligned, verdicts coloured."""
-    # escape="html": scenario names, labels and messages are the user's text (fixed ids: a reproducible file)
-    styler = (
-        frame.style.format(_fmt, escape="html").format_index(escape="html", axis=1).hide(axis="index").set_uuid(key)
-    )
-    numeric = list(frame.select_dtypes("number").columns)
-    if numeric:
-        styler = styler.set_properties(subset=numeric, **{"text-align": "right"})
-    if key == "verdicts":
-        styler = styler.map(lambda v, colours=_VERDICT_COLOURS: colours.get(v, ""), subset=["verdict"])
-        styler = styler.set_properties(subset=["decided by"], **{"text-align": "left", "min-width": "28em"})
-    return styler
+def _markdown_table(frame, right=()) -> str:
+    """The table as a Markdown pipe table: numbers to 3 significant digits, they and the ``right`` columns
+    right-aligned, cells as given (already escaped). Written directly: tabulate's type detection cost 0.3 s on
+    the paper's tables."""
+    numeric = set(frame.select_dtypes("number").columns) | set(right)
+
+    def cell(value: Any) -> str:
+        if isinstance(value, (float, np.floating)):
+            return "nan" if math.isnan(value) else f"{value:.3g}"
+        return str(value).replace("\n", " ")
+
+    lines = [
+        "| " + " | ".join(str(c) for c in frame.columns) + " |",
+        "|" + "|".join("---:" if c in numeric else ":---" for c in frame.columns) + "|",
+    ]
+    lines += ["| " + " | ".join(cell(v) for v in values) + " |" for values in frame.itertuples(index=False, name=None)]
+    return "\n".join(lines)
+
+
+def _html_table(frame, key: str, numeric: list[str]) -> str:
+    """The table as HTML: every header and cell escaped (names and messages are the user's text), numbers
+    right-aligned, verdicts coloured. Written directly: pandas' Styler took 0.8 s for a 200-case metrics table."""
+    right = set(numeric) | ({c for c in frame.columns if c not in _METRIC_LABELS} if key == "metrics" else set())
+    head = "".join(f"<th>{escape(str(c))}</th>" for c in frame.columns)
+    lines = [f"<table id='T_{escape(key)}'>", f"<thead><tr>{head}</tr></thead>", "<tbody>"]
+    for values in frame.itertuples(index=False, name=None):
+        cells = []
+        for column, value in zip(frame.columns, values):
+            style = "text-align:right" if column in right else ""
+            if column == "verdict":
+                style = _VERDICT_COLOURS.get(value, "")
+            elif column == "decided by":
+                style = "min-width:28em"
+            cells.append(
+                f"<td style='{style}'>{escape(_fmt(value))}</td>" if style else f"<td>{escape(_fmt(value))}</td>"
+            )
+        lines.append("<tr>" + "".join(cells) + "</tr>")
+    lines.append("</tbody></table>")
+    return "\n".join(lines)
+
+
+#: The metrics table's label columns (the others are engines, right-aligned).
+_METRIC_LABELS = ("scenario", "variant", "setting", "seed", "metric")
 
 
 def _provenance_part(prov: dict[str, Any]) -> _Part:

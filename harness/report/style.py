@@ -1,5 +1,6 @@
-"""How the report draws: the colour-blind-safe palette, line styles (matplotlib and Plotly), the deviation floor of
-log axes, figure text that any font draws, and how a value is written in a label or a table cell.
+"""How the report draws: the colour-blind-safe palette with markers for more series, line styles (matplotlib and
+Plotly), the deviation floor of log axes, figure text that any font draws, and how a value is written in a label
+or a table cell.
 
 This module imports nothing of the harness: ``harness.crossval`` takes its palette from here.
 """
@@ -40,15 +41,44 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
-def _palette(count: int) -> list[Any]:
-    """``count`` colours: Okabe-Ito while it lasts, else evenly spaced viridis (perceptually uniform, readable with
-    colour-vision deficiencies), its pale yellow end left out."""
-    if count <= len(OKABE_ITO):
-        return list(OKABE_ITO[:count])
-    from matplotlib import colormaps
+#: Markers that tell apart the series sharing a colour once the eight colours are used up (the first eight series
+#: have none): series k gets colour k mod 8 and marker k // 8.
+SERIES_MARKERS = ("", "o", "s", "^", "D", "v", "P", "X")
+#: Variants (controller and parameters) drawn per figure: every one up to this many, else this many evenly spaced
+#: in the sweep's order (the first and the last included; see :func:`drawn_variants`). Twelve lines are the most
+#: that eight colours and two marker sets keep apart; the sweep figure shows every case.
+MAX_VARIANTS_DRAWN = 12
 
-    cmap = colormaps["viridis"]
-    return [cmap(0.92 * i / (count - 1)) for i in range(count)]
+
+def _palette(count: int) -> list[Any]:
+    """``count`` colours: Okabe-Ito, repeated every eight (a repeat is told apart by its marker,
+    :func:`series_marker`). Qualitative on purpose: evenly spaced shades of one colour map cannot be told apart
+    beyond a handful."""
+    return [OKABE_ITO[i % len(OKABE_ITO)] for i in range(count)]
+
+
+def series_marker(index: int) -> str:
+    """The marker of series ``index`` ("" for the first eight, then one per further cycle of the palette)."""
+    return SERIES_MARKERS[(index // len(OKABE_ITO)) % len(SERIES_MARKERS)]
+
+
+def drawn_variants(variants: list[str], limit: int = MAX_VARIANTS_DRAWN) -> list[str]:
+    """The variants a figure draws: all of them up to ``limit``, else ``limit`` of them evenly spaced over the
+    given order (indices round(k (n - 1) / (limit - 1)), so the first and the last are always drawn)."""
+    if len(variants) <= limit:
+        return list(variants)
+    picks = sorted({round(k * (len(variants) - 1) / (limit - 1)) for k in range(limit)})
+    return [variants[i] for i in picks]
+
+
+def significant(value: Any, digits: int) -> str:
+    """A number for a table cell to ``digits`` significant digits ("-" for NaN, text unchanged)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        return format_value(value)
+    value = float(value)
+    if math.isnan(value):
+        return "-"
+    return f"{value:.{digits}g}"
 
 
 _GLYPHS: frozenset[int] | None = None

@@ -21,6 +21,7 @@ import pytest
 import controllers
 from controllers.pd import PD
 from harness.report import render as report
+from harness.report.style import series_marker
 from harness.run.runner import run_experiment
 from harness.spec.experiment import parse
 
@@ -33,6 +34,7 @@ SWEEP = f"""
 name = "report_sweep"
 engines = {json.dumps(ENGINES)}
 seeds = [0, 1]
+repeat_noise_free_seeds = true
 
 [[scenario]]
 name = "step"
@@ -122,7 +124,9 @@ def test_colours_per_variant_are_colour_blind_safe_and_legends_are_inside(sweep,
     cases, runs, scenario = loaded
     assert scenario.variants == ["matrix γ=[[6, 1], [1, 4]]", USER_LABEL, "per_joint γ=[6, 4]"]
     assert [scenario.colours[v] for v in scenario.variants] == list(report.OKABE_ITO[:3])
-    assert report._palette(12)[0] != report._palette(12)[-1] and len(set(map(str, report._palette(12)))) == 12
+    # more series than colours: a qualitative palette repeated, each repeat told apart by its marker
+    styles = [(colour, series_marker(i)) for i, colour in enumerate(report._palette(12))]
+    assert len(set(styles)) == 12 and set(report._palette(12)) <= set(report.OKABE_ITO)
     for made in (report.figure_step_responses(sweep, scenario, runs), report.figure_deviation(sweep, scenario, runs)):
         (legend,) = made.figure.legends
         assert [t.get_text() for t in legend.get_texts()] == [f"{v} (seeds 0, 1)" for v in scenario.variants]
@@ -227,13 +231,25 @@ def test_the_tracking_column_is_shown_when_present_and_its_absence_is_fine(sweep
     assert len(rows) == 12 and set(rows["mujoco"]) == {"tracked"} and set(rows["dart"]) == {"not tracking"}
 
 
-def test_many_joints_show_the_worst_six_by_name():
-    joints = tuple(f"j{i}" for i in range(8))
-    error = np.zeros((5, 8))
-    error[:, [0, 2, 3, 5, 6, 7]] = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+def test_a_seven_joint_arm_shows_every_joint_even_on_a_tie():
+    joints = tuple(f"j{i}" for i in range(7))
+    error = np.zeros((5, 7))  # every joint ties at 0: the old rule (worst six) dropped one
     run = report._Run(np.arange(5.0), error, error, joints, "ok", "mujoco")
     shown, caption = report._joints_shown([run])
-    assert shown == [0, 2, 3, 5, 6, 7] and "(j0, j2, j3, j5, j6, j7)" in caption and "6 of 8 joints" in caption
+    assert shown == list(range(7)) and caption == "rows = joints"
+
+
+def test_more_joints_than_panels_show_the_worst_by_name_ties_to_the_earlier_joint():
+    count = report.MAX_JOINT_PANELS + 2
+    joints = tuple(f"j{i}" for i in range(count))
+    error = np.ones((5, count))
+    error[:, 3] = 0.0  # the one joint left out ...
+    error[:, 5] = 2.0
+    run = report._Run(np.arange(5.0), error, error, joints, "ok", "mujoco")
+    shown, caption = report._joints_shown([run])
+    # ... and of the tied rest the last one (ties go to the earlier joint)
+    assert shown == [i for i in range(count) if i not in (3, count - 1)]
+    assert f"{report.MAX_JOINT_PANELS} of {count} joints" in caption and "j5" in caption and "j3," not in caption
 
 
 def test_the_run_shows_the_comparing_and_reporting_phases(tmp_path, capsys):
