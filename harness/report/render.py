@@ -62,7 +62,6 @@ from harness.report.style import (  # noqa: F401 - re-exported
     _palette,
     format_value,
 )
-from harness.report.sweep import SWEEP_FIGURE
 from harness.report.tables import (  # noqa: F401 - re-exported
     METRICS_TEXT,
     TABLE_METRICS,
@@ -168,7 +167,7 @@ def write_report(out_dir: str | Path, workers: int | None = None) -> Path:
     before it calls this (see harness.cli.report_cmd)."""
     out = Path(out_dir)
     folder = RunFolder(out)
-    folder.refuse_links([*REPORT_FILES, SWEEP_FIGURE.format("*")])  # before anything is written
+    folder.refuse_links(REPORT_FILES)  # before anything is written
     cases = labelled(folder.read_cases())
     records = {case_id: folder.load_record(case_id) for case_id in cases["case_id"]}
     experiment = folder.experiment_info() or {}
@@ -217,7 +216,7 @@ def write_report(out_dir: str | Path, workers: int | None = None) -> Path:
     report_md = folder.write_text(REPORT_MD, "\n".join(line for part, _ in parts for line in part))
     if interactive_path is not None:
         written.append(interactive_path)
-    folder.remove_unlisted([*REPORT_FILES, SWEEP_FIGURE.format("*")], [*written, report_md])
+    folder.remove_unlisted(REPORT_FILES, [*written, report_md])
     return report_md
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from harness.report.figures import FigureOut, _grid, _legend, _save
 from harness.report.scenario import _Scenario
 from harness.report.style import ENGINE_LINESTYLES, OKABE_ITO, _drawable
+from harness.results.layout import SWEEP_FIGURE
 from harness.results.status import Status
 
 #: A parameter with at least this many distinct values gets a column of the sweep figure.
@@ -41,8 +42,6 @@ SWEEP_METRICS = {
     "peak_torque": "peak torque (N m)",
     "max_constraint_violation": "max ||phi|| (m or rad)",
 }
-#: The file of a scenario's sweep figure ("{}" is its safe name).
-SWEEP_FIGURE = "sweep_{}.png"
 #: The scenario-level settings that can be swept (cases.parquet columns).
 _SETTING_PARAMETERS = ("noise_std", "quantization")
 

@@ -14,6 +14,7 @@ them, and every other module takes their names from here (or from ``harness.resu
     OUT/audit.json                           the model audit of every (plant, engine) pair used
     OUT/model_check.json                     each engine's M, bias and q'' against Pinocchio, before any case ran
     OUT/report.md, report.html, interactive.html, step_response_*.png, deviation_*.png, constraints_*.png,
+                                             sweep_*.png, contact_*.png,
     OUT/tables/*.csv                         the report (harness.report.render.write_report)
     OUT/converge/                            a convergence study of one case (`simxval converge --out`), if any
     OUT/.simxval.lock                        while a run or report works in the folder: the holder's pid
@@ -46,6 +47,8 @@ TABLES_FOLDER = "tables"
 FIGURE_FILES = ("step_response_{}.png", "deviation_{}.png", "constraints_{}.png")
 #: The report's contact figure, one per limit scenario (harness.report.contact).
 CONTACT_FIGURE = "contact_{}.png"
+#: The report's metric-against-swept-parameter figure, one per scenario with a swept parameter (harness.report.sweep).
+SWEEP_FIGURE = "sweep_{}.png"
 #: A convergence study stored beside the cases (`simxval converge --out OUT/converge`), read by the report.
 CONVERGE_FOLDER = "converge"
 #: The files of a convergence study (``harness.converge.presentation.write_study``), in its folder.
@@ -61,6 +64,7 @@ REPORT_FILES = (
     INTERACTIVE_FILE,
     *(name.format("*") for name in FIGURE_FILES),
     CONTACT_FIGURE.format("*"),
+    SWEEP_FIGURE.format("*"),
     f"{TABLES_FOLDER}/*.csv",
 )
 #: Every file a run or a report derives from the cases, as glob patterns relative to the folder: the one list of
