@@ -267,6 +267,14 @@ def _summary(cases, verdicts) -> str:
             + ", ".join(f"{plant} on {engine}" for plant, engine in pairs)
             + " (see the model check)."
         )
+    if "duplicate_seeds" in cases:
+        left_out = sum(len(json.loads(seeds)) for seeds in cases["duplicate_seeds"] if seeds)
+        if left_out:
+            summary += (
+                f" {left_out} noise-free cases were not run: each differs from a case above only in its seed, which "
+                "drives nothing but the sensor noise (cases.parquet duplicate_seeds lists them; "
+                "repeat_noise_free_seeds = true runs them)."
+            )
     return summary
 
 

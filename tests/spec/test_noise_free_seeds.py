@@ -144,3 +144,15 @@ def test_resume_with_repeat_runs_only_the_duplicates(tmp_path):
 def test_the_key_must_be_a_boolean():
     with pytest.raises(ExperimentError, match="repeat_noise_free_seeds"):
         _experiment(TEXT.replace(f"seeds = {SEEDS}\n", f'seeds = {SEEDS}\nrepeat_noise_free_seeds = "yes"\n'))
+
+
+def test_the_report_says_how_many_duplicates_were_left_out(once):
+    """The report's summary counts the seeds left out and names the key that runs them; with every seed run it
+    says nothing of it."""
+    from harness.report.render import _summary
+
+    _, table = once
+    text = _summary(table, None)
+    assert f"{(len(SEEDS) - 1) * len(ENGINES)} noise-free cases were not run" in text
+    assert "repeat_noise_free_seeds = true" in text
+    assert "noise-free cases were not run" not in _summary(table.assign(duplicate_seeds="[]"), None)
