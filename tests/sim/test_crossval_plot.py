@@ -4,9 +4,6 @@ error). The log is the shipped 500 Hz one (examples/data/recorded_pendulum3.csv,
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -15,25 +12,7 @@ from harness.crossval_view import MAX_LOG_MARKERS, RECORDED_LABEL
 
 pytestmark = pytest.mark.engines
 
-DATA = Path(__file__).resolve().parents[2] / "examples" / "data"
 JOINTS = ("joint1", "joint2", "joint3")
-
-
-def _log_script():
-    spec = importlib.util.spec_from_file_location("simxval_make_recorded_log", DATA / "make_recorded_log.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def script():
-    return _log_script()
-
-
-@pytest.fixture(scope="module")
-def log(script):
-    return harness.Trajectory.from_csv(script.LOG, joints=JOINTS, qd="{joint}_qd", tau="{joint}_tau")
 
 
 def _cross_validate(script, against=None, duration=None):

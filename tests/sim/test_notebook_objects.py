@@ -4,8 +4,6 @@ cross_validate(..., against=log) on the shipped 500 Hz log (examples/data/record
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,28 +13,10 @@ from harness.run.experiment import RunSummary
 from harness.sim.trajectory import REPR_LIMIT
 from harness.verdict.deviation import CrossValidationError
 
-DATA = Path(__file__).resolve().parents[2] / "examples" / "data"
 JOINTS = ("joint1", "joint2", "joint3")
 #: As in tests/sim/test_recorded.py: the log's noise is 1e-4 rad (std).
 LOG_TOLERANCE = 1e-3
 ENGINES = ("reference", "mujoco")
-
-
-def _log_script():
-    spec = importlib.util.spec_from_file_location("simxval_make_recorded_log", DATA / "make_recorded_log.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def script():
-    return _log_script()
-
-
-@pytest.fixture(scope="module")
-def log(script):
-    return harness.Trajectory.from_csv(script.LOG, joints=JOINTS, qd="{joint}_qd", tau="{joint}_tau")
 
 
 @pytest.fixture(scope="module")

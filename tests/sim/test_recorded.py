@@ -7,9 +7,6 @@ against it."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -18,23 +15,10 @@ import harness
 from harness.sim.recorded import RecordedLogError
 from harness.verdict.deviation import CrossValidationError, interpolate
 
-DATA = Path(__file__).resolve().parents[2] / "examples" / "data"
 JOINTS = ("joint1", "joint2", "joint3")
 #: The verdict's position tolerance against the log (rad): the log's noise is 1e-4 rad (std), so its largest
 #: sample of 3000 is about 4e-4 rad.
 LOG_TOLERANCE = 1e-3
-
-
-def _log_script():
-    spec = importlib.util.spec_from_file_location("simxval_make_recorded_log", DATA / "make_recorded_log.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def script():
-    return _log_script()
 
 
 @pytest.fixture(scope="module")
