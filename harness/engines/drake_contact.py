@@ -8,7 +8,11 @@ Traps handled here (each measured with drake 1.51.1, 1 ms unless said):
 - The contact model defaults to hydroelastic with point-contact fallback (``kHydroelasticWithFallback``): a pair
   whose shapes carry hydroelastic properties (a URDF's ``<drake:compliant_hydroelastic>``, or a SceneGraph whose
   default compliance is not "undefined") is hydroelastic, and the pressing arm's force becomes about
-  (0.007, 9.9956) N instead of (0, 10). :data:`CONTACT_MODEL` (point) is set explicitly.
+  (0.007, 9.9956) N instead of (0, 10). :data:`CONTACT_MODEL` (point) is set explicitly. Hydroelastic contact is
+  the option ``drake_contact_model = "hydroelastic"`` (:data:`CONTACT_MODELS`): the robot's shapes compliant at the
+  options' modulus and resolution hint, the ground and boxes rigid, every value recorded; measured on the pressing
+  arm (1e7 Pa, 0.01 m, 1 ms): ContactResults' surface force (0.006956, 9.995665) N, 6.96e-3 N off statics, the
+  tip 0.89 mm deep.
 - A URDF collision shape gets CoulombFriction(1, 1) from the parser, and Drake combines a pair's coefficients as
   2 mu_a mu_b / (mu_a + mu_b): left alone, a box at mu pairs with the tip at 2 mu / (1 + mu) (0.667 for 0.5). Every
   geometry, robot and environment, gets CoulombFriction(mu, mu), so the pair gets mu.
@@ -37,6 +41,8 @@ from typing import Any
 
 import numpy as np
 from pydrake.geometry import (
+    AddCompliantHydroelasticProperties,
+    AddRigidHydroelasticProperties,
     Box,
     CollisionFilterDeclaration,
     GeometrySet,
@@ -57,6 +63,14 @@ from harness.engines.errors import UnsupportedFeatureError
 
 #: The contact model set on the plant (Drake default kHydroelasticWithFallback; see the module docstring).
 CONTACT_MODEL = ContactModel.kPoint
+#: The option ``drake_contact_model`` -> the contact model set on the plant. "hydroelastic": every robot shape is
+#: compliant hydroelastic (modulus and resolution hint the options ``drake_hydroelastic_modulus`` and
+#: ``drake_hydroelastic_resolution_hint``), the ground and the boxes rigid hydroelastic; a pair Drake cannot make
+#: hydroelastic falls back to point contact (kHydroelasticWithFallback, the probes' setting).
+CONTACT_MODELS = {"point": CONTACT_MODEL, "hydroelastic": ContactModel.kHydroelasticWithFallback}
+#: Pa and m: the hydroelastic defaults of the options (the probes' values: the pressing arm's force (0.007, 9.9956) N).
+HYDROELASTIC_MODULUS = 1e7
+HYDROELASTIC_RESOLUTION_HINT = 0.01
 #: Drake's default point-contact stiffness of one geometry, N/m (SceneGraphConfig's DefaultProximityProperties);
 #: a pair combines in series, k_a k_b / (k_a + k_b).
 POINT_STIFFNESS = 1e6
@@ -77,6 +91,8 @@ HALFSPACE_WARNING = (
 )
 #: Name prefix of the geometries registered on the world body.
 GEOMETRY_PREFIX = "simxval_"
+#: N: below this a hydroelastic force has no direction to take as the normal.
+ENGINE_FLOOR = 1e-300
 _MATERIAL = "material"
 
 
@@ -114,7 +130,16 @@ class ContactScene:
     registers the URDF's collision shapes); :meth:`configure` before ``Finalize``; :meth:`build` after it.
     """
 
-    def __init__(self) -> None:
+    def __init__(
+        self,
+        model: str = "point",
+        modulus: float = HYDROELASTIC_MODULUS,
+        resolution_hint: float = HYDROELASTIC_RESOLUTION_HINT,
+    ) -> None:
+        if model not in CONTACT_MODELS:
+            raise ValueError(f"drake contact model {model!r}; known: {', '.join(CONTACT_MODELS)}")
+        #: "point" or "hydroelastic" (:data:`CONTACT_MODELS`); Pa and m of the hydroelastic shapes
+        self.model, self.modulus, self.resolution_hint = model, float(modulus), float(resolution_hint)
         self.builder = DiagramBuilder()
         self.scene_graph: SceneGraph = self.builder.AddSystem(SceneGraph(SCENE_GRAPH_CONFIG))
         self.diagram = None
@@ -127,7 +152,7 @@ class ContactScene:
         if preset not in PRESET_STIFFNESS:
             raise ValueError(f"contact preset {preset!r}; known: {', '.join(PRESET_STIFFNESS)}")
         default_model = plant.get_contact_model().name
-        plant.set_contact_model(CONTACT_MODEL)
+        plant.set_contact_model(CONTACT_MODEL if self.model == "point" else CONTACT_MODELS[self.model])
         mu, stiffness = environment.friction, PRESET_STIFFNESS[preset]
         inspector = self.scene_graph.model_inspector()
         robot_ids = list(inspector.GetAllGeometryIds(Role.kProximity))
@@ -160,7 +185,36 @@ class ContactScene:
             "sap_near_rigid_threshold": float(plant.get_sap_near_rigid_threshold()),
             "drake_warnings": [HALFSPACE_WARNING] if environment.ground else [],
             "drake_messages": self.messages,  # filled while the diagram is built (HALFSPACE_WARNING left out)
+            **self._hydroelastic_record(config),
         }
+
+    def _hydroelastic_record(self, config) -> dict[str, Any]:
+        """The hydroelastic values set ({} for point contact)."""
+        if self.model != "hydroelastic":
+            return {}
+        return {
+            "hydroelastic": {
+                "robot": "compliant (AddCompliantHydroelasticProperties)",
+                "environment": "rigid (AddRigidHydroelasticProperties)",
+                "hydroelastic_modulus": self.modulus,
+                "resolution_hint": self.resolution_hint,
+                "dissipation": "Drake's default (SceneGraph default proximity properties, not set per geometry): "
+                f"relaxation_time {config.relaxation_time} s (SAP's linear dissipation), hunt_crossley_dissipation "
+                f"{config.hunt_crossley_dissipation} (not used by SAP)",
+            }
+        }
+
+    def _hydroelastic(self, props: ProximityProperties, role: str, shape) -> None:
+        """Make one geometry compliant (the robot) or rigid (the environment) hydroelastic; nothing for point
+        contact."""
+        if self.model != "hydroelastic":
+            return
+        if role == "robot":
+            AddCompliantHydroelasticProperties(self.resolution_hint, self.modulus, props)
+        elif isinstance(shape, HalfSpace):
+            AddRigidHydroelasticProperties(props)
+        else:
+            AddRigidHydroelasticProperties(self.resolution_hint, props)
 
     def _robot_geometry(self, plant: MultibodyPlant, gid, mu: float, stiffness: float) -> dict[str, Any]:
         """Replace a parsed geometry's friction (the parser's :data:`PARSER_FRICTION`) and set its stiffness."""
@@ -169,6 +223,7 @@ class ContactScene:
         if REPLACE_PARSER_FRICTION:
             _set_property(props, "coulomb_friction", CoulombFriction(mu, mu))
         _set_property(props, "point_contact_stiffness", stiffness)
+        self._hydroelastic(props, "robot", inspector.GetShape(gid))
         self.scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
         friction = props.GetProperty(_MATERIAL, "coulomb_friction")
         return {
@@ -192,6 +247,7 @@ class ContactScene:
             props = ProximityProperties()
             _set_property(props, "coulomb_friction", CoulombFriction(mu, mu))
             _set_property(props, "point_contact_stiffness", stiffness)
+            self._hydroelastic(props, "environment", shape)
             plant.RegisterCollisionGeometry(plant.world_body(), pose, shape, GEOMETRY_PREFIX + name, props)
             records.append(
                 {
@@ -240,16 +296,28 @@ def neutralised_lines(record: dict[str, Any]) -> list[str]:
         f"{record['pair_point_stiffness']:g} N/m in series; the rigid preset is the same)",
         f"no self-collision: {record['self_collision']}",
         f"restitution 0: {record['restitution']}",
+    ] + _hydroelastic_lines(record)
+
+
+def _hydroelastic_lines(record: dict[str, Any]) -> list[str]:
+    hydro = record.get("hydroelastic")
+    if hydro is None:
+        return []
+    return [
+        f"hydroelastic contact (option drake_contact_model): the robot's shapes {hydro['robot']}, modulus "
+        f"{hydro['hydroelastic_modulus']:g} Pa, resolution hint {hydro['resolution_hint']:g} m; the environment "
+        f"{hydro['environment']}; dissipation {hydro['dissipation']}"
     ]
 
 
 def reported_contacts(plant: MultibodyPlant, context) -> list[ReportedContact]:
-    """The point contacts of the plant's ContactResults output port (``get_contact_results_output_port``) at
-    ``context``: the robot against the world body's ground and boxes.
+    """The contacts of the plant's ContactResults output port (``get_contact_results_output_port``) at ``context``:
+    the robot against the world body's ground and boxes, point pairs and hydroelastic contact surfaces.
 
     Traps: ``contact_force()`` is the force on body B (``bodyB_index``) and ``point_pair().nhat_BA_W`` the normal
     from B to A: both are flipped when the robot is B; ``contact_point()`` is midway between the two witness points
-    and ``depth`` the overlap. Hydroelastic contacts (off: :data:`CONTACT_MODEL` is point) are not read."""
+    and ``depth`` the overlap. A hydroelastic contact (:func:`_hydroelastic_contacts`) reports the force on the body
+    of its surface's geometry M at the surface's centroid."""
     results = plant.get_contact_results_output_port().Eval(context)
     world = plant.world_body().index()
     found = []
@@ -259,6 +327,41 @@ def reported_contacts(plant: MultibodyPlant, context) -> list[ReportedContact]:
         sign = 1.0 if info.bodyB_index() == world else -1.0  # on A = -(on B)
         force, normal = -sign * np.asarray(info.contact_force()), sign * np.asarray(pair.nhat_BA_W)
         found.append(ReportedContact(np.asarray(info.contact_point()), normal, force, float(pair.depth)))
+    if results.num_hydroelastic_contacts():
+        found += _hydroelastic_contacts(plant, context, results)
+    return found
+
+
+def _hydroelastic_contacts(plant: MultibodyPlant, context, results) -> list[ReportedContact]:
+    """The hydroelastic contacts of ``results``: per contact surface the total force f on the robot (``F_Ac_W`` is
+    the spatial force (m_C, f) on the body of geometry M at the surface's centroid C: flipped when the robot is N's
+    body) at the point P = C + (f x m_C) / |f|^2 of its central axis, where f alone has the surface's moment (all of
+    it when m_C is normal to f, as on a planar arm; a moment along f, the wrench's pitch, is left out). So
+    J_P^T f is the generalized force of the pressure field, as the implied tau_c (measured: the centroid left out
+    3.1e-3 N m of the arm's 2.7 N m). A surface has no single depth or normal: both are the geometric overlap's,
+    from the SceneGraph's point-pair query of the same two geometries (the shapes' overlap, not the pressure
+    field's)."""
+    query = plant.get_geometry_query_input_port().Eval(context)
+    inspector = query.inspector()
+    overlaps = {frozenset((p.id_A, p.id_B)): p for p in query.ComputePointPairPenetration()}
+    world = plant.world_body().index()
+    found = []
+    for i in range(results.num_hydroelastic_contacts()):
+        info = results.hydroelastic_contact_info(i)
+        surface = info.contact_surface()
+        body_m = plant.GetBodyFromFrameId(inspector.GetFrameId(surface.id_M())).index()
+        sign = -1.0 if body_m == world else 1.0  # the force on N's body is -(on M's)
+        wrench = info.F_Ac_W()
+        force, moment = sign * np.asarray(wrench.translational()), sign * np.asarray(wrench.rotational())
+        size = float(force @ force)
+        point = np.asarray(surface.centroid()) + (np.cross(force, moment) / size if size > 0 else 0.0)
+        pair = overlaps.get(frozenset((surface.id_M(), surface.id_N())))
+        if pair is None:  # the surface without an overlap of the shapes (a compliant shape's margin)
+            normal, depth = force / max(float(np.linalg.norm(force)), ENGINE_FLOOR), 0.0
+        else:
+            robot_is_b = plant.GetBodyFromFrameId(inspector.GetFrameId(pair.id_B)).index() != world
+            normal, depth = (1.0 if not robot_is_b else -1.0) * np.asarray(pair.nhat_BA_W), float(pair.depth)
+        found.append(ReportedContact(point, normal, force, depth))
     return found
 
 

@@ -22,8 +22,9 @@ Traps handled here (each measured, see docs/engines.md):
 - A root link not named ``world`` gets a floating joint at ``Finalize``: welded to the world.
 - ``<mimic>`` becomes a coupler constraint: removed (a plant's couplings are ``plants.CoupleJoints``).
 - No SceneGraph is attached to a contact-free plant: no geometry, no contact (with one, ``.stl`` meshes raise on
-  load). A plant with an environment gets one, with point contact on the discrete SAP plant only
-  (:mod:`harness.engines.drake_contact`; TAMSI and the continuous modes are refused).
+  load). A plant with an environment gets one, with point contact (or hydroelastic: option
+  ``drake_contact_model``) on the discrete SAP plant only (:mod:`harness.engines.drake_contact`; TAMSI and the
+  continuous modes are refused).
 - ``FixValue`` on an input port replaces its value and frees the previous one (a kept reference dangles and
   segfaults): the torque port is fixed once, and updated through ``GetMutableData()`` (which also invalidates
   Drake's caches; writing into a kept array would not).
@@ -99,6 +100,12 @@ def _boolean(value: Any) -> bool:
     return bool(value)
 
 
+def _contact_model(value: Any) -> str:
+    if value not in drake_contact.CONTACT_MODELS:
+        raise ValueError(f"must be one of {', '.join(map(repr, drake_contact.CONTACT_MODELS))}")
+    return str(value)
+
+
 def _approximation(value: Any) -> str:
     if value not in DISCRETE_APPROXIMATIONS:
         raise ValueError(f"must be one of {', '.join(map(repr, DISCRETE_APPROXIMATIONS))}")
@@ -134,6 +141,22 @@ class DrakeEngine(EngineBase):
             _approximation,
             "the discrete plant's contact approximation, 'sap' or 'tamsi' (refused with kept joint limits and "
             "with constraints); euler only",
+        ),
+        "drake_contact_model": EngineOption(
+            "point",
+            _contact_model,
+            "contact with the environment: 'point' (SAP point contact) or 'hydroelastic' (compliant robot shapes, "
+            "rigid environment, with point fallback); plants with an environment only",
+        ),
+        "drake_hydroelastic_modulus": EngineOption(
+            drake_contact.HYDROELASTIC_MODULUS,
+            number(0.0, low_open=True),
+            "Pa: the hydroelastic modulus of the robot's compliant shapes; drake_contact_model 'hydroelastic' only",
+        ),
+        "drake_hydroelastic_resolution_hint": EngineOption(
+            drake_contact.HYDROELASTIC_RESOLUTION_HINT,
+            number(0.0, low_open=True),
+            "m: the resolution hint of the hydroelastic meshes (edge length); drake_contact_model 'hydroelastic' only",
         ),
     }
 
@@ -217,7 +240,12 @@ class DrakeEngine(EngineBase):
         drake_contact.check_supported(
             self.plant.name, self.settings.integrator, self.option_values["drake_discrete_approximation"]
         )
-        return drake_contact.ContactScene()
+        options = self.option_values
+        return drake_contact.ContactScene(
+            options["drake_contact_model"],
+            options["drake_hydroelastic_modulus"],
+            options["drake_hydroelastic_resolution_hint"],
+        )
 
     def _position_limits_to_keep(self) -> dict[str, tuple[float, float]]:
         """{joint: (lower, upper)} of a plant with ``limits == "keep"`` (joints with a finite bound only; {} for

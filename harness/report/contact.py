@@ -37,15 +37,18 @@ CONTACT_SECTION = (
     "resting offset of a limit, and a sphere's peak penetration beyond the free step's own overshoot, must shrink "
     "at least linearly from dt to the finer step of the sibling scenario; the deviation after the release must "
     "fall to 1e-2 of the largest after it) or band (the range across engines, no equality test; *moved by* names "
-    "the setting that moves it). Each engine's value is in *unit*; *reference* is the free crossing (tick), "
+    "the setting that moves it; a scenario declared again at the other contact_preset widens the rebound's band "
+    "to engines and presets, and its rebound_across_presets row gives each engine's value per preset). Each "
+    "engine's value is in *unit*; *reference* is the free crossing (tick), "
     "statics (N m, N), the finer step's value or the deviation after release, *band* the range across engines (the "
     "acceptance window of the slip onset); *result* is pass, fail (naming the engines) or band. The forces come "
     "from the implied constraint torque tau_c = M(q) (q'_next - q') / dt + b(q, q') - tau, a sphere's contact force "
     "J_p^-T tau_c at its contact point p. The engine_* rows judge the force each engine's own API reported "
     "(MuJoCo mj_contactForce and the limit rows' efc_force, PyBullet getContactPoints, DART's collision result "
     "and constraint forces, Drake's ContactResults) against statics (normal force 1e-4 relative, force vector "
-    "1e-3 N, limit torque 1e-4 relative) and against tau_c (as a generalized force, within 1e-8 of its largest "
-    "value); a row without a value is a force that engine's API does not report (the note says why). The "
+    "1e-3 N, limit torque 1e-4 relative; Drake's hydroelastic contact 1e-2 N for both forces) and against tau_c "
+    "(as a generalized force, within 1e-8 of its largest value; hydroelastic 1e-6); a row without a value is a "
+    "force that engine's API does not report (the note says why). The "
     "residual rows (band) are Le Lidec et al.'s, from the reported force: Signorini f_n |d| (N m), friction cone "
     "max(0, |f_t| - mu f_n) (N), maximum dissipation |f_t + mu f_n v_t / |v_t|| on sliding steps (N).",
     "contact",
@@ -73,14 +76,15 @@ def contact_table(rows) -> Any:
     reference, band, tolerance, result, moved by and note."""
     import pandas as pd
 
-    key = ["scenario", "controller", "grid_point", "quantity"]
+    key = ["scenario", "dt", "controller", "grid_point", "quantity"]
     engines = sorted(e for e in rows["engine"].unique() if e != GROUP_ENGINE)
+    steps = rows.groupby("scenario", sort=False)["dt"].nunique()  # a scenario with a dt grid names each dt
     table = []
-    for (scenario, controller, grid_point, quantity), group in rows.groupby(key, sort=False):
+    for (scenario, dt, controller, grid_point, quantity), group in rows.groupby(key, sort=False, dropna=False):
         first = group.iloc[0]
         values = dict(zip(group["engine"], group["value"]))
         line = {
-            "scenario": scenario,
+            "scenario": f"{scenario} (dt {dt:g} s)" if steps.get(scenario, 1) > 1 else scenario,
             "controller": _label(controller, grid_point),
             "quantity": quantity,
             "kind": first["kind"],
@@ -170,15 +174,16 @@ def _series(run, plant, reference) -> tuple[np.ndarray, np.ndarray, np.ndarray |
 
 def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> FigureOut | None:
     """Penetration (log) and the contact's force over time (the implied limit torque, or a sphere's normal force),
-    one line per engine (colour and line style), one column per controller of ``scenario``; None when no case of it
-    has a usable trajectory."""
+    one line per engine (colour and line style), one column per controller of ``scenario`` (and per step of a dt
+    grid); None when no case of it has a usable trajectory."""
     plant = stored_plant(folder, cases)
     ok = cases[cases["status"] == Status.OK]
     if plant is None or ok.empty or not (limits_kept(plant) or has_environment(plant)):
         return None
     limit = limits_kept(plant)
     reference = plant.reference()
-    columns = list(dict.fromkeys(zip(ok["controller"], ok["grid_point"])))
+    columns = list(dict.fromkeys(zip(ok["controller"], ok["grid_point"], ok["dt"].astype(float))))
+    several_steps = ok["dt"].nunique() > 1  # a dt grid: one column per controller and step
     engines = sorted(ok["engine"].unique())
     fig = _figure(max(5.5 * len(columns), 6.5), 5.4)
     axes = fig.subplots(2, len(columns), sharex="col", squeeze=False)
@@ -191,7 +196,7 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
             if isinstance(exc, StoreError):
                 raise
             continue
-        c = columns.index((row["controller"], row["grid_point"]))
+        c = columns.index((row["controller"], row["grid_point"], float(row["dt"])))
         e = engines.index(run.engine)
         style = dict(color=OKABE_ITO[e % len(OKABE_ITO)], linestyle=ENGINE_LINESTYLES[e % len(ENGINE_LINESTYLES)])
         (line,) = axes[0][c].plot(run.t, np.maximum(depth, DEVIATION_FLOOR), linewidth=1.2, **style)
@@ -206,10 +211,11 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
             handles.append((line, run.engine))
     if not handles:
         return None
-    for c, (controller, grid_point) in enumerate(columns):
+    for c, (controller, grid_point, dt) in enumerate(columns):
         axes[0][c].set_yscale("log")
         _decades(axes[0][c])
-        axes[0][c].set_title(_drawable(_label(controller, grid_point)), fontsize=9)
+        title = _label(controller, grid_point) + (f", dt {dt:g} s" if several_steps else "")
+        axes[0][c].set_title(_drawable(title), fontsize=9)
         axes[1][c].grid(True, alpha=0.3)
         axes[1][c].set_xlabel("time (s)")
     what = _FIGURE_TEXT[limit]

@@ -65,12 +65,11 @@ def scenario_cases(
     seeds: Sequence[int],
 ) -> list[CaseSpec]:
     """The cases of one scenario table on ``plant``, engine left empty, for the controller tables ``controller_tables``
-    and the noise ``seeds`` of experiment ``experiment`` (read from ``source``): the one case builder. Order:
-    controller, its grid points (sorted keys), noise_std x quantization x torque_limits, seed."""
+    and the noise ``seeds`` of experiment ``experiment`` (read from ``source``): the one case builder. Order: dt (a
+    dt grid), controller, its grid points (sorted keys), noise_std x quantization x torque_limits, seed."""
     where = f"{source}: scenario {scenario['name']!r}"
     _check_sensor_grids(scenario, where)
     limit_grid = _torque_limit_grid(scenario, plant, where)
-    fields = _scenario_fields(scenario, plant, where)
     settings = list(
         itertools.product(
             scenario_grid(scenario, "noise_std", SCENARIO_DEFAULTS.noise_std),
@@ -79,18 +78,24 @@ def scenario_cases(
         )
     )
     out = []
-    for controller_spec in _controller_specs(scenario, plant, fields, controller_tables, where):
-        for noise, quantization, limits in settings:
-            spec = ScenarioSpec(
-                **fields,
-                noise_std=float(noise or 0.0),
-                quantization=float(quantization or 0.0),
-                torque_limits=limits if isinstance(limits, str) else tuple(map(float, limits)),
-            )
-            out.extend(
-                CaseSpec(experiment=experiment, scenario=spec, controller=controller_spec, seed=int(seed), engine="")
-                for seed in seeds
-            )
+    # a dt grid: the cases at each step in turn, each as the same scenario declared with that one dt (so a scalar
+    # dt gives exactly the cases, and the ids, it always gave)
+    for dt in scenario_grid(scenario, "dt", SCENARIO_DEFAULTS.dt):
+        fields = _scenario_fields({**scenario, "dt": dt}, plant, where)
+        for controller_spec in _controller_specs(scenario, plant, fields, controller_tables, where):
+            for noise, quantization, limits in settings:
+                spec = ScenarioSpec(
+                    **fields,
+                    noise_std=float(noise or 0.0),
+                    quantization=float(quantization or 0.0),
+                    torque_limits=limits if isinstance(limits, str) else tuple(map(float, limits)),
+                )
+                out.extend(
+                    CaseSpec(
+                        experiment=experiment, scenario=spec, controller=controller_spec, seed=int(seed), engine=""
+                    )
+                    for seed in seeds
+                )
     return out
 
 

@@ -249,7 +249,15 @@ SCHEMA: dict[str, tuple[Key, ...]] = {
             unit="s",
             example="5.0",
         ),
-        Key("dt", _NUMBER, "Physics time step.", default=toml_literal(SCENARIO_DEFAULTS.dt), unit="s", example="1e-3"),
+        Key(
+            "dt",
+            (int, float, list),
+            "Physics time step; a list is a grid (each case at each step, control_dt then each step: give no "
+            "control_dt), e.g. the contact verdict's convergent quantities against the finer step.",
+            default=toml_literal(SCENARIO_DEFAULTS.dt),
+            unit="s",
+            example="1e-3",
+        ),
         Key("control_dt", _NUMBER, "Control period, a whole multiple of dt.", default="dt", unit="s", example="1e-3"),
         Key(
             "torque_limits",

@@ -136,10 +136,20 @@ def _check_grids(scenario: Mapping[str, Any], where: str) -> None:
 def _check_time_steps(scenario: Mapping[str, Any], where: str) -> None:
     """duration, dt and control_dt: finite and > 0, the time steps at least MIN_DT."""
     for key in ("duration", "dt", "control_dt"):
-        if key in scenario and not (scenario[key] > 0 and math.isfinite(scenario[key])):
-            raise ExperimentError(f"{where}.{key} = {scenario[key]!r} must be > 0")
-        if key != "duration" and key in scenario and scenario[key] < MIN_DT:
-            raise ExperimentError(f"{where}.{key} = {scenario[key]!r} s is below the smallest time step, {MIN_DT:g} s")
+        if key not in scenario:
+            continue
+        values = scenario[key] if key == "dt" and isinstance(scenario[key], list) else [scenario[key]]
+        if key == "dt" and not values:
+            raise ExperimentError(f"{where}.dt is an empty list; give a value or a non-empty grid")
+        for value in values:
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ExperimentError(f"{where}.{key} = {scenario[key]!r}; give numbers of seconds")
+            if not (value > 0 and math.isfinite(value)):
+                raise ExperimentError(f"{where}.{key} = {scenario[key]!r} must be > 0")
+            if key != "duration" and value < MIN_DT:
+                raise ExperimentError(
+                    f"{where}.{key} = {scenario[key]!r} s is below the smallest time step, {MIN_DT:g} s"
+                )
 
 
 def _check_urdf_options(scenario: Mapping[str, Any], where: str) -> None:
@@ -219,19 +229,25 @@ def _check_timing(scenario: Mapping[str, Any], where: str) -> None:
     """control_dt a whole multiple of dt, at least one control period simulated, log_every within the run."""
     from harness.sim.loop import LoopError, control_substeps
 
-    dt = float(scenario.get("dt", SCENARIO_DEFAULTS.dt))
-    control_dt = float(scenario.get("control_dt", dt))
-    try:
-        control_substeps(dt, control_dt)
-    except LoopError as exc:
-        raise ExperimentError(f"{where}: {exc}") from None
-    duration = float(scenario.get("duration", SCENARIO_DEFAULTS.duration))
-    if duration < control_dt * (1 - 1e-9):
-        raise ExperimentError(
-            f"{where}.duration = {duration!r} s is shorter than one control period "
-            f"({control_dt:g} s): nothing would be simulated"
-        )
-    _check_log_every(scenario, duration, control_dt, where)
+    dts = scenario_grid(scenario, "dt", SCENARIO_DEFAULTS.dt)
+    if isinstance(scenario.get("dt"), list):
+        if len(set(map(float, dts))) != len(dts):
+            raise ExperimentError(f"{where}.dt = {scenario['dt']!r}; a dt grid lists each step once")
+        if "control_dt" in scenario:
+            raise ExperimentError(f"{where}: a dt grid runs each case at control_dt = dt; give no control_dt")
+    for dt in map(float, dts):
+        control_dt = float(scenario.get("control_dt", dt))
+        try:
+            control_substeps(dt, control_dt)
+        except LoopError as exc:
+            raise ExperimentError(f"{where}: {exc}") from None
+        duration = float(scenario.get("duration", SCENARIO_DEFAULTS.duration))
+        if duration < control_dt * (1 - 1e-9):
+            raise ExperimentError(
+                f"{where}.duration = {duration!r} s is shorter than one control period "
+                f"({control_dt:g} s): nothing would be simulated"
+            )
+        _check_log_every(scenario, duration, control_dt, where)
 
 
 def _check_log_every(scenario: Mapping[str, Any], duration: float, control_dt: float, where: str) -> None:

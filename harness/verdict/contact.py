@@ -18,13 +18,16 @@ The three kinds (issue 21):
   tick of the free crossing (measured on the four engines: MuJoCo acts the step after the crossing, DART on it,
   Drake SAP one step before it); the limit torque at rest within :data:`STATICS_RTOL` of statics g(q) - tau.
 - ``convergent``: the peak penetration and the resting offset at dt against the same scenario at a finer step
-  (a sibling scenario declared alike but for ``dt``, see :func:`finer_scenarios`) must shrink at least linearly:
+  (the same case at the next finer step of the scenario's own ``dt`` grid, or a sibling scenario declared alike
+  but for ``dt``, see :func:`finer_scenarios`) must shrink at least linearly:
   value(dt) / value(dt / r) >= r / :data:`SHRINK_MARGIN` (measured: proportional to dt on MuJoCo and PyBullet,
   dt^2 on Drake SAP); a value already at engine precision at dt passes. The cross-engine deviation after the limit
   releases must decay: at the end <= :data:`RELEASE_DECAY` of the largest it reached after the release.
 - ``band``: no equality test, the range across engines: the rebound (MuJoCo 0.13, PyBullet 0.10 and 0.41 at ERP
   0.8, DART and Drake SAP 0: it does not shrink with dt or stiffness; the engine setting that moves it is
-  ``contact_preset``), the onset spread and the deviation during contact.
+  ``contact_preset``), the onset spread and the deviation during contact. A scenario declared again at the other
+  preset widens the rebound's band to the range across engines and presets and names what moves it
+  (:mod:`harness.verdict.contact_presets`).
 """
 
 from __future__ import annotations
@@ -67,6 +70,7 @@ from harness.verdict.contact_common import (
 )
 from harness.verdict.contact_engine_forces import environment_force_rows, limit_force_rows
 from harness.verdict.contact_env import SphereContact, environment_rows, has_environment, joint_unit, sphere_contact
+from harness.verdict.contact_presets import preset_band_rows
 
 if TYPE_CHECKING:
     from plants import Plant
@@ -321,7 +325,8 @@ class _Group:
     found: dict[str, Any]
 
 
-#: The cases.parquet columns that tell the cases of a scenario apart, the engine left out (a group, across dt).
+#: The cases.parquet columns that tell the cases of a scenario apart, the engine and dt left out (a group is one key
+#: at one dt; a scenario's dt grid gives one group per dt).
 _CASE_KEY = ("controller", "grid_point", "torque_limits", "noise_std", "seed")
 
 
@@ -335,7 +340,7 @@ def _scenario_groups(
     groups: dict[tuple, _Group] = {}
     problems = []
     for _, row in cases.iterrows():
-        key = tuple(row[c] for c in _CASE_KEY)
+        key = (*(row[c] for c in _CASE_KEY), float(row["dt"]))
         group = groups.setdefault(
             key, _Group({"controller": row["controller"], "grid_point": row["grid_point"]}, {}, {})
         )
@@ -384,13 +389,30 @@ def contact_rows(folder: RunFolder) -> list[dict[str, Any]]:
             by_scenario[(str(name), kind)] = (groups, group_rows_of)
             rows += [{**row, "scenario": str(name)} for row in problems]
     for (name, kind), (groups, group_rows_of) in by_scenario.items():
-        dt = float(cases.loc[cases["scenario"] == name, "dt"].iloc[0])
-        fine_name, ratio = finer.get(name, (None, None))
-        fine_groups = by_scenario.get((fine_name, kind), ({}, None))[0] if fine_name else {}
+        fine_name, sibling_ratio = finer.get(name, (None, None))
+        sibling_groups = by_scenario.get((fine_name, kind), ({}, None))[0] if fine_name else {}
         for key, group in groups.items():
-            found = group_rows_of(group, fine_groups.get(key), ratio)
-            rows += [{**row, **group.label, "scenario": name, "dt": dt} for row in found]
-    return rows
+            fine, ratio = _finer_group(key, groups, sibling_groups, sibling_ratio)
+            found = group_rows_of(group, fine, ratio)
+            rows += [{**row, **group.label, "scenario": name, "dt": key[-1]} for row in found]
+    return rows + preset_band_rows(rows, info.get("scenarios") or [])
+
+
+def _finer_group(
+    key: tuple, groups: dict[tuple, _Group], sibling_groups: dict[tuple, _Group], sibling_ratio: float | None
+) -> tuple[_Group | None, float | None]:
+    """The group to judge the convergent quantities of ``groups[key]`` against, and the dt ratio (> 1): the same
+    case at the next finer step of the scenario's own dt grid (the largest dt below), else at the finer-step
+    sibling scenario's (:func:`finer_scenarios`); (None, None) without either."""
+    *case, dt = key
+    finer = [k for k in groups if list(k[:-1]) == case and k[-1] < dt * (1 - 1e-9)]
+    if finer:
+        best = max(finer, key=lambda k: k[-1])
+        return groups[best], dt / best[-1]
+    if sibling_ratio is None:
+        return None, None
+    sibling = next((g for k, g in sibling_groups.items() if list(k[:-1]) == case), None)
+    return sibling, sibling_ratio
 
 
 def write_contact_table(out: str | Path) -> list[dict[str, Any]]:

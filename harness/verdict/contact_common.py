@@ -88,7 +88,9 @@ class LimitRun:
     """One case's stored trajectory: t (K,) s, q, qd (K, n) rad and rad/s, tau (K, n) N m applied at each tick
     (NaN on the last), ``dt`` the physics step in s; ``reported``: the engine's own contact and limit forces logged
     per tick (``harness.engines.contact_log``: (K,) per contact field, (K, n) ``limit_torque``; NaN on the last
-    tick), {} where the engine reported none."""
+    tick), {} where the engine reported none; ``contact_model``: the engine's recorded contact model (its
+    settings record's ``contact.contact_model``, e.g. Drake's "kPoint" or "kHydroelasticWithFallback"), "" if none
+    is recorded."""
 
     engine: str
     t: np.ndarray
@@ -97,6 +99,12 @@ class LimitRun:
     tau: np.ndarray
     dt: float
     reported: dict[str, np.ndarray] = field(default_factory=dict)
+    contact_model: str = ""
+
+    @property
+    def hydroelastic(self) -> bool:
+        """Whether the engine's contact was hydroelastic (Drake's option ``drake_contact_model``)."""
+        return self.contact_model.startswith("kHydroelastic")
 
     @property
     def one_step_ticks(self) -> bool:
@@ -277,9 +285,9 @@ def _last_deviation(runs: Mapping[str, LimitRun], a: str, b: str) -> float:
 
 def finer_scenarios(scenarios: Iterable[Mapping[str, Any]]) -> dict[str, tuple[str, float]]:
     """scenario name -> (the name of its finer-step sibling, dt ratio > 1): the scenario declared alike but for
-    STEP_KEYS with the largest dt below this one's. The contact experiment declares the fine step as a sibling
-    because dt is not a grid key of a scenario."""
-    declared = [dict(s) for s in scenarios]
+    STEP_KEYS with the largest dt below this one's. A scenario whose dt is a grid (a list) pairs its cases within
+    itself (``harness.verdict.contact``) and takes no part here."""
+    declared = [dict(s) for s in scenarios if not isinstance(s.get("dt"), list)]
 
     def rest(s: Mapping[str, Any]) -> str:
         return json.dumps({k: v for k, v in s.items() if k not in STEP_KEYS}, sort_keys=True, default=str)
@@ -310,7 +318,15 @@ def load_run(folder: RunFolder, row: Mapping[str, Any]) -> LimitRun:
         frame["tau"].to_numpy().reshape(shape),
         float(row["dt"]),
         {c: frame[c].to_numpy().reshape(shape) if c == LIMIT_FIELD else frame[c].to_numpy()[::n] for c in logged},
+        _recorded_contact_model(folder.load_record(str(row["case_id"]))),
     )
+
+
+def _recorded_contact_model(record: Mapping[str, Any] | None) -> str:
+    """The contact model a case's engine recorded (``settings.engine.contact.contact_model``), "" if none."""
+    engine = ((record or {}).get("settings") or {}).get("engine") or {}
+    model = (engine.get("contact") or {}).get("contact_model") if isinstance(engine, Mapping) else None
+    return model if isinstance(model, str) else ""
 
 
 def _reported_columns(folder: RunFolder, case_id: str) -> tuple[str, ...]:

@@ -49,11 +49,21 @@ if TYPE_CHECKING:
 
 #: N: the resting contact force vector against statics (the issue's 1e-3 N for point contact).
 FORCE_ATOL = 1e-3
+#: N: the same for hydroelastic contact (Drake's ``drake_contact_model = "hydroelastic"``; the issue's 1e-2 N): the
+#: pressure field's total force acts on its central axis, not at the sphere's point nearest the surface where statics
+#: J_p^-T (g - tau) puts it, so the vector differs (measured on arm_press_hydroelastic, 1e7 Pa, 1 ms:
+#: (0.006956, 9.995665) N against (0, 10) N, 6.96e-3 N), and the normal force is judged at this absolute tolerance too.
+HYDROELASTIC_FORCE_ATOL = 1e-2
 #: The engine-reported force or limit torque against the implied one: the largest difference over every step, as
 #: a fraction of the largest implied value. Measured at the rigid preset on every scenario of ``simxval run contact``
 #: (1 ms and 0.25 ms): DART <= 1.8e-15, PyBullet <= 2.7e-14, MuJoCo <= 2.1e-11, Drake <= 3.3e-9 (SAP's reported
 #: force against the velocity change it made, at the ball's impact).
 AGREEMENT_RTOL = 1e-8
+#: AGREEMENT_RTOL for hydroelastic contact: the reported force is the contact surface's total force on its central
+#: axis (``harness.engines.drake_contact``), which carries the surface's moment but not its pitch (a moment along
+#: the force). Measured on arm_press_hydroelastic (1 ms): 2.0e-7 of the largest implied 2.74 N m, on the rise's ticks
+#: where the tip slips partly (ticks 34-40); 1e-12 N m elsewhere and at rest (the centroid without the moment: 1.1e-3).
+HYDROELASTIC_AGREEMENT_RTOL = 1e-6
 #: Why an engine's API gives no joint-limit force (measured; the row stays, with no value).
 NOT_REPORTED = {
     "pybullet": "PyBullet reports no joint-limit force: the joint's reaction wrench (enableJointForceTorqueSensor) "
@@ -110,9 +120,11 @@ def max_dissipation_residual(
     return np.linalg.norm(tangential + mu * np.asarray(normal_force, dtype=float)[:, None] * direction, axis=1)
 
 
-def _agreement_row(quantity: str, engine: str, difference: float, peak: float, unit: str, what: str) -> dict:
-    """The exact row of the largest |reported - implied| over every step against AGREEMENT_RTOL of ``peak``."""
-    allowed = AGREEMENT_RTOL * max(peak, ENGINE_PRECISION)
+def _agreement_row(
+    quantity: str, engine: str, difference: float, peak: float, unit: str, what: str, rtol: float = AGREEMENT_RTOL
+) -> dict:
+    """The exact row of the largest |reported - implied| over every step against ``rtol`` of ``peak``."""
+    allowed = rtol * max(peak, ENGINE_PRECISION)
     return contact_row(
         quantity,
         KIND_EXACT,
@@ -120,9 +132,9 @@ def _agreement_row(quantity: str, engine: str, difference: float, peak: float, u
         difference,
         unit,
         reference=peak,
-        tolerance=AGREEMENT_RTOL,
+        tolerance=rtol,
         passed=bool(difference <= allowed) if math.isfinite(difference) else None,
-        note=f"max over every step of |{what} reported - implied|, against {AGREEMENT_RTOL:g} of the largest "
+        note=f"max over every step of |{what} reported - implied|, against {rtol:g} of the largest "
         f"implied ({peak:.6g} {unit})",
     )
 
@@ -131,8 +143,11 @@ def _not_logged(quantity: str, engine: str, unit: str, why: str) -> dict[str, An
     return contact_row(quantity, KIND_EXACT, engine, None, unit, passed=None, note=why)
 
 
-def _resting_rows(found: "SphereContact", force: np.ndarray, normal_force: np.ndarray) -> list[dict[str, Any]]:
-    """The reported resting normal force and force vector (means over the rest) against statics."""
+def _resting_rows(
+    found: "SphereContact", force: np.ndarray, normal_force: np.ndarray, hydroelastic: bool = False
+) -> list[dict[str, Any]]:
+    """The reported resting normal force and force vector (means over the rest) against statics: STATICS_RTOL
+    relative and FORCE_ATOL N, or HYDROELASTIC_FORCE_ATOL N for both where the contact was ``hydroelastic``."""
     if found.resting_force is None or found.resting_start is None:
         return []
     window = slice(found.resting_start, len(found.force))
@@ -140,6 +155,12 @@ def _resting_rows(found: "SphereContact", force: np.ndarray, normal_force: np.nd
     mean = np.nanmean(force[window], axis=0)
     statics_normal = float(found.resting_statics @ found.resting_normal)
     error = float(np.abs(mean - found.resting_statics).max())
+    scale = max(abs(statics_normal), ENGINE_PRECISION)
+    if hydroelastic:
+        normal_rtol, force_atol = HYDROELASTIC_FORCE_ATOL / scale, HYDROELASTIC_FORCE_ATOL
+        how = f"hydroelastic: within {HYDROELASTIC_FORCE_ATOL:g} N"
+    else:
+        normal_rtol, force_atol, how = STATICS_RTOL, FORCE_ATOL, "relative"
     return [
         contact_row(
             "engine_resting_normal_force",
@@ -148,9 +169,9 @@ def _resting_rows(found: "SphereContact", force: np.ndarray, normal_force: np.nd
             normal,
             "N",
             reference=statics_normal,
-            tolerance=STATICS_RTOL,
-            passed=abs(normal - statics_normal) <= STATICS_RTOL * max(abs(statics_normal), ENGINE_PRECISION),
-            note="relative; the engine's own normal force, mean over the rest, against statics J_p^-T (g - tau)",
+            tolerance=normal_rtol,
+            passed=abs(normal - statics_normal) <= normal_rtol * scale,
+            note=f"{how}; the engine's own normal force, mean over the rest, against statics J_p^-T (g - tau)",
         ),
         contact_row(
             "engine_resting_force_error",
@@ -159,10 +180,10 @@ def _resting_rows(found: "SphereContact", force: np.ndarray, normal_force: np.nd
             error,
             "N",
             reference=float(np.linalg.norm(found.resting_statics)),
-            tolerance=FORCE_ATOL,
-            passed=error <= FORCE_ATOL,
+            tolerance=force_atol,
+            passed=error <= force_atol,
             note=f"largest component of the engine's mean resting force {np.round(mean, 6).tolist()} N minus statics "
-            f"{np.round(found.resting_statics, 6).tolist()} N",
+            f"{np.round(found.resting_statics, 6).tolist()} N" + (" (hydroelastic)" if hydroelastic else ""),
         ),
     ]
 
@@ -208,13 +229,14 @@ def environment_force_rows(
             continue
         steps = len(contact.force)
         force = reported_force(reported)[:steps]
-        rows += _resting_rows(contact, force, reported["contact_normal_force"][:steps])
         run = runs[engine]
+        rows += _resting_rows(contact, force, reported["contact_normal_force"][:steps], run.hydroelastic)
         tau_c = implied_limit_torque(reference, run.q, run.qd, run.tau, run.dt)
         generalized = reported_generalized_force(reported, run, reference, contact.link)
         difference = float(np.nanmax(np.abs(generalized - tau_c), initial=0.0))
         peak = float(np.abs(tau_c).max(initial=0.0))
-        rows.append(_agreement_row("engine_vs_implied_force", engine, difference, peak, unit, "J_p^T f"))
+        rtol = HYDROELASTIC_AGREEMENT_RTOL if run.hydroelastic else AGREEMENT_RTOL
+        rows.append(_agreement_row("engine_vs_implied_force", engine, difference, peak, unit, "J_p^T f", rtol))
         residuals[engine] = _residuals(contact, runs[engine], friction)
     for quantity, unit, definition in RESIDUALS:
         values = {e: r[quantity] for e, r in residuals.items() if r[quantity] is not None}

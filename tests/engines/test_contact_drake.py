@@ -259,3 +259,86 @@ def test_probe_hydroelastic_default(scene, monkeypatch):
     engine.close()
     _, penetration, _ = press(scene["arm"])
     assert penetration > 10 * point_penetration, penetration
+
+
+# -- hydroelastic contact (option drake_contact_model)
+HYDROELASTIC = {"drake_contact_model": "hydroelastic"}
+
+
+def test_hydroelastic_option_is_recorded(scene):
+    """drake_contact_model = "hydroelastic": the plant's model, the robot shapes compliant at the stated modulus and
+    resolution hint, the environment rigid, all in the record and the neutralised lines; point contact records
+    none of it."""
+    options = {**HYDROELASTIC, "drake_hydroelastic_modulus": 2e7, "drake_hydroelastic_resolution_hint": 0.02}
+    engine = _engine(scene["arm"], options=options)
+    try:
+        record = engine.settings_record()
+        contact = record["contact"]
+        assert contact["contact_model"] == "kHydroelasticWithFallback"
+        hydro = contact["hydroelastic"]
+        assert hydro["hydroelastic_modulus"] == 2e7 and hydro["resolution_hint"] == 0.02
+        assert "compliant" in hydro["robot"] and "rigid" in hydro["environment"]
+        assert "relaxation_time" in hydro["dissipation"]
+        assert record["settings"]["options"]["drake_contact_model"] == "hydroelastic"
+        assert any("hydroelastic contact" in line and "2e+07 Pa" in line for line in record["neutralised_defaults"])
+    finally:
+        engine.close()
+    engine = _engine(scene["arm"])
+    try:
+        record = engine.settings_record()
+        assert record["contact"]["contact_model"] == "kPoint" and "hydroelastic" not in record["contact"]
+        assert not any("hydroelastic contact" in line for line in record["neutralised_defaults"])
+    finally:
+        engine.close()
+
+
+@pytest.mark.parametrize(
+    "options, words",
+    [
+        ({"drake_contact_model": "soft"}, "drake_contact_model = 'soft' must be one of 'point', 'hydroelastic'"),
+        ({"drake_contact_model": ["point"]}, "drake_contact_model"),
+        ({"drake_hydroelastic_modulus": 0.0}, "drake_hydroelastic_modulus = 0.0 must be a number in"),
+        ({"drake_hydroelastic_resolution_hint": -0.01}, "drake_hydroelastic_resolution_hint"),
+    ],
+)
+def test_hydroelastic_bad_values_are_refused(scene, options, words):
+    from harness.engines import EngineSettingsError
+
+    with pytest.raises(EngineSettingsError, match=words) as raised:
+        _engine(scene["arm"], options=options)
+    assert "\n" not in str(raised.value)
+
+
+def _pressed_report(plant, options):
+    """The engine's own contact report and the implied force J^-T tau_c (2,) N at the end of the press."""
+    reference = plant.reference()
+    engine = _engine(plant, options=options)
+    try:
+        q, qd = np.array(plant.q0, dtype=float), np.zeros(2)
+        engine.set_state(q, qd)
+        for _ in range(round(PRESS_DURATION / DT)):
+            _, jac = tip_kinematics(plant, q)
+            tau = reference.gravity(q) - jac.T @ np.array([0.0, PRESS_FORCE])
+            engine.step(tau)
+            report = engine.contact_report()
+            q_next, qd_next = engine.get_state()
+            tau_c = implied_limit_torque(reference, np.array([q, q_next]), np.array([qd, qd_next]), [tau, tau], DT)
+            q, qd = q_next, qd_next
+        return report, np.linalg.solve(jac.T, tau_c[0])
+    finally:
+        engine.close()
+
+
+def test_hydroelastic_press_force_within_1e_2_of_statics(scene):
+    """The press (10 N at once) with hydroelastic contact: ContactResults' contact surface reports (0.00699, 9.99556) N
+    against statics (0, 10) N, within 1e-2 N and not within point contact's 1e-3 N; the tip sinks 0.89 mm (point contact
+    7.97e-5 m); the implied force stays within 1e-3 N."""
+    report, implied = _pressed_report(scene["arm"], HYDROELASTIC)
+    force = np.array([report["contact_force_x"], report["contact_force_z"]])
+    error = np.max(np.abs(force - (0.0, PRESS_FORCE)))
+    assert 1e-3 < error <= 1e-2, force
+    assert force == pytest.approx([0.006988, 9.995561], abs=1e-5)
+    assert np.max(np.abs(implied - (0.0, PRESS_FORCE))) <= 1e-3, implied
+    assert report["contact_count"] == 1.0 and report["contact_penetration"] == pytest.approx(8.86e-4, rel=0.02)
+    point_report, _ = _pressed_report(scene["arm"], {})
+    assert point_report["contact_penetration"] == pytest.approx(7.97e-5, rel=0.05)
