@@ -54,9 +54,12 @@ def _limits_label(value: Any) -> str:
     return {"none": "no torque limits", "plant": "torque limits (plant)"}.get(value, f"torque limits {value} N m")
 
 
-def _setting(row) -> str:
-    """The scenario's grid point a case belongs to: torque limits, noise, quantization."""
+def _setting(row, several_dt: bool = False) -> str:
+    """The scenario's grid point a case belongs to: torque limits, noise, quantization, and the physics step when the
+    scenario has a grid of them (``dt = [...]``)."""
     text = _limits_label(row["torque_limits"])
+    if several_dt:
+        text += f", dt {format_value(row['dt'])} s"
     if row.get("noise_std", 0):
         text += f", noise {format_value(row['noise_std'])} rad"
     if row.get("quantization", 0):
@@ -66,10 +69,12 @@ def _setting(row) -> str:
 
 def labelled(cases):
     """The cases table with the report's labels added: ``variant`` (controller and parameters), ``setting``
-    (torque limits, noise, quantization) and ``case_label`` (the variant and, with several seeds, the seed)."""
+    (torque limits, noise, quantization, a dt grid's step) and ``case_label`` (the variant and, with several seeds,
+    the seed)."""
     cases = cases.copy()
     cases["variant"] = [_variant(row) for _, row in cases.iterrows()]
-    cases["setting"] = [_setting(row) for _, row in cases.iterrows()]
+    several_dt = {s: g["dt"].nunique() > 1 for s, g in cases.groupby("scenario")} if "dt" in cases else {}
+    cases["setting"] = [_setting(row, several_dt.get(row["scenario"], False)) for _, row in cases.iterrows()]
     several_seeds = {s: g["seed"].nunique() > 1 for s, g in cases.groupby("scenario")}
     cases["case_label"] = [
         row["variant"] + (f", seed {int(row['seed'])}" if several_seeds[row["scenario"]] else "")
