@@ -270,6 +270,7 @@ def shared(instances: Sequence[Any], attribute: str, owner: str) -> Any:
 
 def check_batch_shape(measurement: BatchMeasurement, size: int, n: int, owner: str) -> None:
     """ControllerError unless ``measurement.q`` is (size, n)."""
-    shape = np.shape(measurement.q)
+    q = measurement.q
+    shape = q.shape if isinstance(q, np.ndarray) else np.shape(q)
     if shape != (size, n):
         raise ControllerError(f"{owner}: batch measurement.q has shape {shape}, expected ({size}, {n})")

@@ -54,11 +54,13 @@ class DrakeBatchStepper(BatchStepper):
         if not self._discrete:
             return super()._hold(rows, tau, n_steps)
         steppers, states, raised = self._steppers, self._states, {}
-        for position, (row, torque) in enumerate(zip(rows, tau)):
+        more = range(n_steps - 1)
+        for position, (row, torque) in enumerate(zip(rows.tolist(), tau)):
             torque_data, update, set_state, context, mbp = steppers[row]
             torque_data().get_mutable_value().SetFromVector(torque)  # the port keeps it for the whole interval
             try:
-                for _ in range(n_steps):
+                set_state(update(context))
+                for _ in more:
                     set_state(update(context))
             except RuntimeError as exc:
                 raised[position] = step_error(exc, context)

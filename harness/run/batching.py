@@ -19,11 +19,12 @@ from harness.spec.cases import CaseSpec
 #: below a tenth of an engine step, while the engines' memory keeps growing (and caches cool: 64 DART worlds step
 #: about 20 % slower each than 16 do, on this kind of machine).
 MAX_BATCH = 64
-#: The smallest group of compatible cases ``--batch auto`` runs as a batch: the batched loop's own cost per tick
-#: is about that of two cases alone (pendulum3, MuJoCo: a batch of 2 takes 0.95 of the time of 2 cases alone, a
-#: batch of 10 0.52). Constrained plants run alone under auto: their controller's Jacobians are per case either
-#: way (fourbar on DART: a batch of 2 took 5.1 s, the 2 cases alone 2.9 s).
-AUTO_MIN_BATCH = 4
+#: The smallest group of compatible cases ``--batch auto`` runs as a batch. Measured (CPU, median of 3, 2-core
+#: machine, the paper's 5 s cases): a batch of 2 takes 0.68-0.95 of the time of its 2 cases alone on pendulum3
+#: (computed torque 0.79-0.95, model-free 0.68-0.83; MuJoCo cheapest, Drake dearest), 3 model-free cases
+#: 0.49-0.70; a batch of the 2 constrained fourbar cases 0.90 (Drake) to 1.00 (DART), and 8 of them 0.52-0.80,
+#: so constrained plants batch too (their Jacobians are per case either way, but the loop's own cost is shared).
+AUTO_MIN_BATCH = 2
 #: Bytes the logs of one automatic batch may take (``--batch auto`` makes smaller batches of long cases).
 BATCH_LOG_BUDGET = 256e6
 #: Seconds of work one automatic batch may hold (estimated, ``estimated_case_s``). The cases of a lock-step batch all
@@ -86,7 +87,7 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
     ``"auto"``: the cases whose controller and estimator are vectorised, in batches of near-equal size with at most
     min(MAX_BATCH, ceil(cases / workers)) cases, BATCH_LOG_BUDGET bytes of logs and BATCH_WORK_BUDGET_S seconds of
     estimated work (``estimated_case_s``: an interrupt loses at most that per worker); the others alone, and so are
-    the cases of a constrained plant and groups of fewer than AUTO_MIN_BATCH cases, which a batch would slow down.
+    groups of fewer than AUTO_MIN_BATCH cases.
     """
     if batch == 1:
         return [BatchTask((task,)) for task in tasks]
@@ -95,7 +96,7 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
     groups: dict[str, list[CaseTask]] = {}
     out: list[BatchTask] = []
     for task in tasks:
-        if auto and (not _vectorised(task.case) or task.plant.constraints):
+        if auto and not _vectorised(task.case):
             out.append(BatchTask((task,)))
             continue
         groups.setdefault(batch_key(task), []).append(task)

@@ -75,15 +75,16 @@ class Logs:
         pass per case (``ConstraintModel.evaluate_rows``), which the controller's Jacobian at the same q reuses (one
         case: ``evaluate``, which a batched controller's single row reuses too)."""
         if len(cases) == 1:
-            phi, jac = model.evaluate(q[0])
-            phis, jacs = (phi,), (jac,)
-        else:
-            phis, jacs = model.evaluate_rows(q)
-        for case, residual, jac, qd_case in zip(cases, phis, jacs, qd):
-            velocity = jac @ qd_case
+            residual, jac = model.evaluate(q[0])
+            velocity = jac @ qd[0]
             # sqrt(x . x): numpy.linalg.norm's own formula (ConstraintModel.violation), without its checks
-            self.violation[case, slot] = math.sqrt(residual.dot(residual))
-            self.velocity_violation[case, slot] = math.sqrt(velocity.dot(velocity))
+            self.violation[cases[0], slot] = math.sqrt(residual.dot(residual))
+            self.velocity_violation[cases[0], slot] = math.sqrt(velocity.dot(velocity))
+            return
+        phis, jacs = model.evaluate_rows(q)
+        velocities = [jac @ qd_case for jac, qd_case in zip(jacs, qd)]
+        self.violation[cases, slot] = [math.sqrt(residual.dot(residual)) for residual in phis]
+        self.velocity_violation[cases, slot] = [math.sqrt(velocity.dot(velocity)) for velocity in velocities]
 
     def kept_ticks(self, recorded: int) -> np.ndarray:
         """The ticks kept of a case that recorded ``recorded`` ticks: every ``every``-th and the last."""
@@ -133,7 +134,7 @@ class Lockstep:
         substeps: int,
         every: int = 1,
         constraints: "ConstraintModel | None" = None,
-        measurement: Callable[..., Any] = BatchMeasurement,
+        measurement: Callable[..., Any] = BatchMeasurement.of,
     ) -> None:
         self.size = len(inputs)
         self.n = n = len(inputs[0].q_start)
@@ -154,6 +155,10 @@ class Lockstep:
         self.qd_prev = np.array([p.qd_start for p in inputs])
         self.tau_prev = np.zeros((self.size, n))
         self._end_ticks = set(self.ticks.tolist())
+        # a constant target is the same every tick: its log is filled once (a case's unused slots are never read)
+        self._log_reference = self.references.target is None
+        if not self._log_reference:
+            self.logs.q_ref[:] = self.references.target[:, np.newaxis]
         self._state = stepper.state(self.index)
         self._reporters = _contact_reporters(stepper, self.size)
         if self._reporters is not None:
@@ -192,7 +197,8 @@ class Lockstep:
             self.logs.constraints(self.index, slot, self.constraints, q, qd)
         time_k = self.t[k]
         targets = self.references.at(time_k)
-        self.logs.q_ref[at, slot] = targets[0]
+        if self._log_reference:
+            self.logs.q_ref[at, slot] = targets[0]
         if k in self._end_ticks and (self.ticks == k).any():
             kept = self._stop(np.flatnonzero(self.ticks == k), k)
             if kept is None:

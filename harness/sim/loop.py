@@ -64,7 +64,7 @@ def _row_measurement(
     tau_applied: np.ndarray,
 ) -> Measurement:
     """The one case's Measurement from the (1, n) fields of the lock-step loop (``BatchMeasurement.row(0)``)."""
-    return Measurement(t, q[0], q_ref[0], qd_ref[0], qdd_ref[0], qd_true[0], qdd_true[0], tau_applied[0])
+    return Measurement.of(t, q[0], q_ref[0], qd_ref[0], qdd_ref[0], qd_true[0], qdd_true[0], tau_applied[0])
 
 
 class _OwnController:

@@ -67,13 +67,12 @@ def _labels(batch) -> list[tuple[str, str]]:
 def test_auto_batches_the_vectorised_cases_of_one_plant_and_engine():
     tasks = _tasks(_experiment())
     batches = make_batches(tasks, "auto", workers=1)
-    assert sorted(b.size for b in batches) == [1] * 8 + [7, 7]  # 4 constrained cases per engine run alone
+    assert sorted(b.size for b in batches) == [4, 4, 7, 7]  # constrained plants batch too (AUTO_MIN_BATCH's note)
     for batch in batches:
-        if batch.size > 1:  # model-free and computed torque of one engine together
-            assert len({engine for engine, _ in _labels(batch)}) == 1
-            assert {label for _, label in _labels(batch)} == {"mf", "ct"}
-        else:
-            assert _labels(batch)[0][1] == "cmf"
+        assert len({engine for engine, _ in _labels(batch)}) == 1
+        assert len({task.case.scenario.name for task in batch.tasks}) == 1
+        # model-free and computed torque of one engine together; the constrained cases of one engine together
+        assert {label for _, label in _labels(batch)} == ({"cmf"} if batch.size == 4 else {"mf", "ct"})
     # every case exactly once, and the batches start in the file's order
     assert sorted(t.case.case_id for b in batches for t in b.tasks) == sorted(t.case.case_id for t in tasks)
     firsts = [tasks.index(b.tasks[0]) for b in batches]
@@ -81,11 +80,17 @@ def test_auto_batches_the_vectorised_cases_of_one_plant_and_engine():
 
 
 def test_auto_leaves_small_groups_alone_and_splits_large_ones_over_the_workers():
-    small = make_batches(_tasks(_experiment(points=AUTO_MIN_BATCH - 2)), "auto", workers=1)
-    assert all(b.size == 1 for b in small)  # AUTO_MIN_BATCH - 1 cases per engine: below the threshold
+    assert AUTO_MIN_BATCH == 2  # a batch of 2 already pays (harness.run.batching.AUTO_MIN_BATCH)
+    one_each = [task for task in _tasks(_experiment()) if task.case.controller.label == "ct"]  # 1 per engine
+    assert [b.size for b in make_batches(one_each, "auto", workers=1)] == [1, 1]
+    pairs: list[CaseTask] = []
+    for task in _tasks(_experiment()):
+        if task.case.controller.label == "cmf" and sum(t.case.engine == task.case.engine for t in pairs) < 2:
+            pairs.append(task)  # the first 2 constrained cases of each engine
+    assert [b.size for b in make_batches(pairs, "auto", workers=1)] == [2, 2]
     tasks = _tasks(_experiment(points=MAX_BATCH + 30))
     one = make_batches(tasks, "auto", workers=1)
-    assert sorted(b.size for b in one if b.size > 1) == [47, 47, 48, 48]  # 95 per engine: two near-equal parts
+    assert sorted(b.size for b in one if b.size > 1) == [4, 4, 47, 47, 48, 48]  # 95 per engine: two near-equal parts
     two = make_batches(tasks, "auto", workers=2)
     assert max(b.size for b in two) <= MAX_BATCH
 
@@ -111,8 +116,8 @@ def test_a_batched_sweep_stores_what_the_one_case_at_a_time_sweep_stores(tmp_pat
         tables[batch] = pd.read_parquet(out / "cases.parquet").sort_values("case_id").reset_index(drop=True)
         for case_id, controller in zip(tables[batch]["case_id"], tables[batch]["controller"]):
             loop = json.loads((out / "cases" / case_id / "case.json").read_text())["settings"]["loop"]["batch"]
-            batched = batch == "auto" and controller != "cmf"
-            assert (loop["size"], loop["path"]) == ((6, "vectorised") if batched else (1, "per-case")), loop
+            size = (4 if controller == "cmf" else 6) if batch == "auto" else 1
+            assert (loop["size"], loop["path"]) == ((size, "vectorised") if size > 1 else (1, "per-case")), loop
     pd.testing.assert_frame_equal(tables["auto"], tables[1])
     for case_id in tables[1]["case_id"]:
         a, b = (

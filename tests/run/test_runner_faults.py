@@ -60,9 +60,10 @@ def _status(cases: pd.DataFrame, controller: str, point: dict) -> set[str]:
     return set(rows["status"])
 
 
-# batch: "auto" runs the faulty (not vectorised) cases alone and the two model-free ones of an engine alone too
-# (fewer than AUTO_MIN_BATCH); 4 puts the four cases of an engine in one batch, which the raise or crash of the
-# faulty case ends: its cases are then rerun one by one, so only the culprit keeps its error
+# batch: "auto" runs the faulty (not vectorised) cases alone and the two model-free ones of an engine in one batch
+# (AUTO_MIN_BATCH = 2), which the faulty cases never touch; 4 puts the four cases of an engine in one batch, which
+# the raise or crash of the faulty case ends: its cases are then rerun one by one, so only the culprit keeps its
+# error
 BATCHES = ["auto", 4]
 
 
@@ -101,16 +102,19 @@ def test_raising_and_diverging_cases_are_isolated(tmp_path, engines_toml, faulty
 
 
 def _check_reruns(out, cases, batch, why: str) -> None:
-    """With batch = 4 every case that ran was rerun alone after its batch failed, and says so; with auto none."""
-    for case_id, status in zip(cases["case_id"], cases["status"]):
+    """With batch = 4 every case that ran was rerun alone after its batch failed, and says so; with auto none (the
+    faulty cases ran alone, the model-free pair of each engine in its own batch)."""
+    for case_id, status, controller in zip(cases["case_id"], cases["status"], cases["controller"]):
         record = json.loads((out / "cases" / case_id / "case.json").read_text())
         if status == "error":
             continue
         loop = record["settings"]["loop"]["batch"]
-        assert loop["size"] == 1 and loop["path"] == "per-case", loop
         if batch == 4:
+            assert loop["size"] == 1 and loop["path"] == "per-case", loop
             assert loop["rerun_after"].startswith(why), loop
         else:
+            alone = controller == "faulty"
+            assert (loop["size"], loop["path"]) == ((1, "per-case") if alone else (2, "vectorised")), loop
             assert "rerun_after" not in loop, loop
 
 
