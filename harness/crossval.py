@@ -401,7 +401,9 @@ def _check_log(log: Any, plant: Any) -> None:
         )
     if tuple(log.joints) != tuple(plant.joints):
         raise CrossValidationError(
-            f"against: the log's joints {list(log.joints)} are not plant {plant.name!r}'s {list(plant.joints)}"
+            f"against: the log's {len(log.joints)} joints {list(log.joints)} are not the {len(plant.joints)} joints "
+            f"of plant {plant.name!r}, {list(plant.joints)}; read the log with joints={list(plant.joints)!r} "
+            "(its columns in that order) or pass the plant it was recorded on"
         )
 
 

@@ -93,12 +93,23 @@ def plot_cross_validation(result: Any, joints: Sequence[str] | None = None) -> "
         linestyle="--",
         label=f"q_max_dev {result.tolerances.q_max_dev:.3g} rad",
     )
+    if not engines:  # nothing to draw: the panel says why each engine has no run instead of staying blank
+        ax.text(0.5, 0.5, no_run_text(result), ha="center", va="center", wrap=True, fontsize=8, transform=ax.transAxes)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("max over joints |q_a - q_b| (rad)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best", ncol=2 if len(ax.lines) > 6 else 1)
     fig.suptitle(f"{result.plant}, controller {result.controller.get('name', '?')}: {result.verdict}", fontsize=10)
     return fig
+
+
+def no_run_text(result: Any) -> str:
+    """What a figure without any run says: each engine asked for, its status and its message."""
+    lines = [f"no engine ran the case ({len(result.engines)} asked for):"]
+    for engine in result.engines:
+        message = result.messages.get(engine, "")
+        lines.append(f"{engine}: {result.statuses[engine]}" + (f" ({message})" if message else ""))
+    return "\n".join(lines)
 
 
 def _marker_stride(samples: int) -> int:

@@ -150,12 +150,12 @@ class DrakeEngine(EngineBase):
         ),
         "drake_hydroelastic_modulus": EngineOption(
             drake_contact.HYDROELASTIC_MODULUS,
-            number(0.0, low_open=True),
+            number(0.0, low_open=True, high_open=True),
             "Pa: the hydroelastic modulus of the robot's compliant shapes; drake_contact_model 'hydroelastic' only",
         ),
         "drake_hydroelastic_resolution_hint": EngineOption(
             drake_contact.HYDROELASTIC_RESOLUTION_HINT,
-            number(0.0, low_open=True),
+            number(0.0, low_open=True, high_open=True),
             "m: the resolution hint of the hydroelastic meshes (edge length); drake_contact_model 'hydroelastic' only",
         ),
     }

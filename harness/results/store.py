@@ -549,7 +549,8 @@ class RunFolder:
         record = self.load_record(case_id)
         path = self.case_dir(case_id) / TRAJECTORY
         if record is None or not is_regular_file(path):
-            raise StoreError(f"case {case_id}: no trajectory stored")
+            missing = "case.json" if record is None else TRAJECTORY
+            raise StoreError(f"case {case_id}: no trajectory stored ({missing} missing); {self.rerun_hint()}")
         expected = (record.get("files") or {}).get(TRAJECTORY)
         try:
             data = read_bytes(path)

@@ -88,7 +88,42 @@ def _column(frame: "pd.DataFrame", name: str, what: str, source: str) -> np.ndar
     if name not in frame.columns:
         known = ", ".join(map(str, frame.columns[:12])) + (", ..." if len(frame.columns) > 12 else "")
         raise RecordedLogError(f"{source}: no column {name!r} ({what}); columns: {known}")
-    return frame[name].to_numpy(dtype=float)
+    try:
+        return frame[name].to_numpy(dtype=float)
+    except (TypeError, ValueError):
+        values = frame[name].to_numpy()
+        at = next(i for i, value in enumerate(values) if not _is_number(value))
+        label = frame.index[at]  # a CSV's data row - 1 (also in a long log's per-joint rows)
+        row = f"data row {label + 1}" if isinstance(label, (int, np.integer)) else f"row {label!r}"
+        raise RecordedLogError(
+            f"{source}: column {name!r} ({what}) holds {values[at]!r} in {row}; give numbers"
+        ) from None
+
+
+def _is_number(value: Any) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def read_csv(path) -> "pd.DataFrame":
+    """The CSV file ``path`` (header row, ``,`` separated) as a frame; RecordedLogError (one line naming the file)
+    if it is missing, a folder, empty or not CSV."""
+    import pandas as pd
+
+    try:
+        return pd.read_csv(path)
+    except FileNotFoundError:
+        raise RecordedLogError(f"{path}: log file not found") from None
+    except IsADirectoryError:
+        raise RecordedLogError(f"{path}: a folder, not a log file; give a .csv file") from None
+    except pd.errors.EmptyDataError:
+        raise RecordedLogError(f"{path}: empty file; a log has a header row, then one row per sample") from None
+    except (pd.errors.ParserError, UnicodeDecodeError, OSError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RecordedLogError(f"{path}: cannot read the log as CSV ({reason})") from None
 
 
 def _time(values: np.ndarray, source: str, time: str) -> np.ndarray:
@@ -139,7 +174,7 @@ def _long_form(frame, joints, time: str, columns: dict[str, Columns | None], sou
     first = rows[joints[0]]
     t = _time(_column(first, time, "time, s", source), source, time)
     for joint in joints[1:]:
-        if not np.array_equal(rows[joint][time].to_numpy(dtype=float), t):
+        if not np.array_equal(_column(rows[joint], time, "time, s", source), t):
             raise RecordedLogError(f"{source}: joint {joint!r} is sampled at other times than {joints[0]!r}")
     arrays = {}
     for name, naming in columns.items():

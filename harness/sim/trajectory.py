@@ -107,10 +107,10 @@ class Trajectory:
     def from_csv(cls, path, joints=None, *, time: str = "t", **columns: Any) -> "Trajectory":
         """A recorded log in a CSV file (header row, one row per sample, ``,`` separated) as a Trajectory: the
         forms, units and arguments of :meth:`from_frame`."""
-        import pandas as pd
+        from harness.sim.recorded import read_csv
 
         columns.setdefault("source", str(path))
-        return cls.from_frame(pd.read_csv(Path(path)), joints, time=time, **columns)
+        return cls.from_frame(read_csv(Path(path)), joints, time=time, **columns)
 
     def to_frame(self) -> "pd.DataFrame":
         """Long format: one row per (tick, joint) with columns plant, engine, t, joint, q, qd, q_ref,

@@ -286,7 +286,11 @@ def scenario_plant(scenario: Mapping[str, Any], base_dir: Path, source: str):
         }
         for folder in options["package_dirs"]:
             if not folder.is_dir():
-                raise ExperimentError(f"{where}: package_dirs: {folder} is not a folder")
+                problem = "is a file, not a folder" if folder.exists() else "does not exist"
+                raise ExperimentError(
+                    f"{where}: package_dirs: {folder} {problem}; give a folder that holds the URDF's packages "
+                    "(relative paths are read from the experiment file's folder)"
+                )
         try:  # always the user's file, never a registered plant of the same name
             return plants.Plant.from_urdf(path, name=f"{path.stem} (urdf)", **options)
         except (plants.URDFError, plants.PlantError, SceneError) as exc:

@@ -168,9 +168,14 @@ def _check_urdf_options(scenario: Mapping[str, Any], where: str) -> None:
             raise ExperimentError(
                 f'{where}.{key} is an option of urdf = "PATH" scenarios; a registered plant brings its own'
             )
-    folders = scenario.get("package_dirs", [])
-    if not all(isinstance(folder, str) and folder for folder in folders):
-        raise ExperimentError(f"{where}.package_dirs = {folders!r} must be a list of folder paths (strings)")
+    for i, folder in enumerate(scenario.get("package_dirs", [])):
+        if not isinstance(folder, str):
+            raise ExperimentError(f"{where}.package_dirs[{i}] = {folder!r} is not a folder path; give a string")
+        if not folder.strip():
+            raise ExperimentError(
+                f"{where}.package_dirs[{i}] = {folder!r} is an empty path; give a folder (relative to the "
+                'experiment file\'s folder, or "." for that folder itself)'
+            )
     for joint, position in scenario.get("locked_joints", {}).items():
         if isinstance(position, bool) or not isinstance(position, (int, float)) or not math.isfinite(position):
             raise ExperimentError(

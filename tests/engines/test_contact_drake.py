@@ -299,6 +299,15 @@ def test_hydroelastic_option_is_recorded(scene):
         ({"drake_contact_model": ["point"]}, "drake_contact_model"),
         ({"drake_hydroelastic_modulus": 0.0}, "drake_hydroelastic_modulus = 0.0 must be a number in"),
         ({"drake_hydroelastic_resolution_hint": -0.01}, "drake_hydroelastic_resolution_hint"),
+        # an infinite modulus is no compliant shape, an infinite hint no mesh edge: refused, not run
+        (
+            {"drake_hydroelastic_modulus": float("inf")},
+            r"engine 'drake': drake_hydroelastic_modulus = inf must be a number in \(0, inf\) \(Pa: ",
+        ),
+        (
+            {"drake_hydroelastic_resolution_hint": float("inf")},
+            r"engine 'drake': drake_hydroelastic_resolution_hint = inf must be a number in \(0, inf\) \(m: ",
+        ),
     ],
 )
 def test_hydroelastic_bad_values_are_refused(scene, options, words):

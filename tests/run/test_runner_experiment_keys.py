@@ -215,7 +215,7 @@ def test_a_missing_package_dir_is_named(tmp_path):
         _urdf_scenario(urdf, 'package_dirs = ["nowhere"]'),
         "package_dirs",
         "nowhere",
-        "is not a folder",
+        "does not exist",
         tmp_path=tmp_path,
     )
 
@@ -263,7 +263,7 @@ def test_urdf_options_on_a_registered_plant_are_refused(line, fragments):
     [
         ('friction = "keep"', "friction = 'keep'"),
         ("locked_joints = { j = true }", "locked_joints.j = True must be a finite number"),
-        ("package_dirs = [1]", "package_dirs = [1] must be a list of folder paths"),
+        ("package_dirs = [1]", "package_dirs[0] = 1 is not a folder path; give a string"),
     ],
 )
 def test_bad_urdf_options_are_one_line_errors(tmp_path, line, fragment):

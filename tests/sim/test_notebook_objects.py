@@ -65,7 +65,7 @@ def test_without_a_log_nothing_is_compared_with_one(script):
 def test_a_log_of_other_joints_is_refused_before_running(log):
     import controllers
 
-    with pytest.raises(CrossValidationError, match="the log's joints"):
+    with pytest.raises(CrossValidationError, match=r"the log's 3 joints \['a', 'b', 'c'\] are not the 3 joints of"):
         harness.cross_validate(
             "pendulum3",
             controllers.ComputedTorque(kp=1.0, kd=1.0),
