@@ -40,17 +40,25 @@ def plant_records(cases, load_record) -> dict[str, dict[str, Any]]:
 
 def plant_changes(record: dict[str, Any]) -> list[tuple[str, str]]:
     """(what, detail) rows of one plant record: normalisation changes, locked joints, friction, damping, and the
-    kept position limits and collision shapes where the plant keeps them."""
-    rows = [("normalisation", str(line)) for line in record.get("normalisation") or []]
+    kept position limits and collision shapes where the plant keeps them. A locked joint, dropped friction or dropped
+    damping that the normalisation already lists (with its values) is not repeated from the policies."""
+    normalisation = [str(line) for line in record.get("normalisation") or []]
+    rows = [("normalisation", line) for line in normalisation]
+
+    def listed(prefix: str) -> bool:
+        return any(line.startswith(prefix) for line in normalisation)
+
     for joint, value in (record.get("locked_joints") or {}).items():
-        rows.append(("locked", f"{joint} at {format_value(value)} rad (or m), removed from the moving joints"))
+        if not listed(f"joint {str(joint)!r} locked at"):
+            rows.append(("locked", f"{joint} at {format_value(value)} rad (or m), removed from the moving joints"))
     friction = record.get("friction")
-    if friction is not None:
+    if friction is not None and not (friction == "drop" and listed("Coulomb friction dropped")):
         rows.append(("friction", _FRICTION.get(str(friction), str(friction))))
     damping = record.get("damping") or []
     policy = record.get("damping_policy")
     if policy == "drop":
-        rows.append(("damping", "joint damping removed from the URDF (damping = 'drop')"))
+        if not listed("joint damping dropped"):
+            rows.append(("damping", "joint damping removed from the URDF (damping = 'drop')"))
     elif any(float(d) for d in damping):
         rows.append(("damping", f"kept, applied by the harness as -damping * qd, damping = {format_value(damping)}"))
     else:

@@ -74,3 +74,15 @@ def test_the_report_lists_what_simxval_changed_in_the_plant(report):
     assert "meshes dropped" in changes
     assert "fixed links merged" in changes
     assert "position limits removed" in changes
+
+
+def test_each_change_is_listed_once(report):
+    """A locked joint, dropped friction and dropped damping appear once, from the normalisation (with values), not
+    again from the policies."""
+    md = (report / "report.md").read_text()
+    changes = md.split("## What simxval changed in tiago_no_hand", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in changes.splitlines() if line.startswith("| ") and not line.startswith("| what")]
+    for joint in LOCKED:
+        assert sum(joint in row for row in rows) == 1, joint
+    assert sum("friction" in row for row in rows) == 1
+    assert sum("damping" in row for row in rows) == 1
