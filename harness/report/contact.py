@@ -5,22 +5,32 @@ contact applied: the implied limit torque of a joint limit, the normal force of 
 environment (recomputed from the stored trajectories by :mod:`harness.verdict.contact` and
 :mod:`harness.verdict.contact_env`), with the force each engine's own API reported (logged per tick, see
 :mod:`harness.verdict.contact_engine_forces`) drawn as dots over it. Nothing without ``contact.parquet``.
+
+Like the report's other figures (harness.report.jobs), a contact figure has a fixed layout and its PNG holds a stamp
+of its inputs (:func:`contact_stamp`): a report on an unchanged folder reuses it without reading a trajectory.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import harness.engines.contact_log
+import harness.verdict.contact
 from harness.engines.contact_log import LIMIT_FIELD
-from harness.report.figures import FigureOut, _decades, _figure, _legend, _save
+from harness.report.figures import TITLE_Y, FigureOut, _decades, _grid, _legend, _save
+from harness.report.jobs import code_version, reused_figure
 from harness.report.style import DEVIATION_FLOOR, ENGINE_LINESTYLES, OKABE_ITO, _drawable, format_value
 from harness.results.layout import CASES_TABLE, CONTACT_FIGURE, CONTACT_TABLE
 from harness.results.status import Status
 from harness.results.store import RunFolder, StoreError, is_regular_file
+from harness.spec.identity import safe_name
 from harness.verdict.contact import GROUP_ENGINE, KIND_BAND, case_contact, limits_kept, load_run, stored_plant
 from harness.verdict.contact_env import has_environment, sphere_contact
 
@@ -55,20 +65,56 @@ CONTACT_SECTION = (
 )
 
 
-def contact_section(out: Path) -> tuple[dict[str, Any], list[FigureOut]]:
-    """The contact table (key ``"contact"``) and the written contact figures; ({}, []) without contact.parquet.
-    StoreError (one line) if a stored trajectory a figure needs is unreadable."""
+def contact_section(out: Path, records: dict[str, Any] | None = None) -> tuple[dict[str, Any], list[FigureOut]]:
+    """The contact table (key ``"contact"``) and the contact figures, each reused when its PNG holds the stamp of
+    its inputs (:func:`contact_stamp`; ``records``: case_id -> case.json, read here if not given), else drawn
+    (then the FigureOut holds its Figure); ({}, []) without contact.parquet. StoreError (one line) if a stored
+    trajectory a figure to draw needs is unreadable."""
+    from matplotlib import style
+
+    out = Path(out)
     folder = RunFolder(out)
-    if not is_regular_file(Path(out) / CONTACT_TABLE):
+    if not is_regular_file(out / CONTACT_TABLE):
         return {}, []
     rows = folder.read_table(CONTACT_TABLE)
     cases = folder.read_table(CASES_TABLE)
+    version = contact_code_version()
     figures = []
-    for scenario in dict.fromkeys(rows["scenario"]):
-        made = figure_contact(Path(out), folder, cases[cases["scenario"] == scenario], str(scenario))
+    for scenario in map(str, dict.fromkeys(rows["scenario"])):
+        sub = cases[cases["scenario"] == scenario]
+        of_records = records if records is not None else {c: folder.load_record(c) for c in sub["case_id"]}
+        stamp = contact_stamp(version, scenario, sub, rows[rows["scenario"] == scenario], of_records)
+        made = reused_figure(out / CONTACT_FIGURE.format(safe_name(scenario)), stamp)
+        if made is None:
+            with style.context("default"):  # the same pixels whatever the caller's rcParams, as harness.report.jobs
+                made = figure_contact(out, folder, sub, scenario, stamp)
         if made is not None:
             figures.append(made)
     return {"contact": contact_table(rows)}, figures
+
+
+def contact_code_version() -> str:
+    """SHA-256 of the report's code (harness.report.jobs.code_version) and of the modules a contact figure's
+    numbers come from: harness.verdict.contact* (penetration, implied force) and harness.engines.contact_log."""
+    digest = hashlib.sha256(code_version().encode())
+    sources = sorted(Path(harness.verdict.contact.__file__).parent.glob("contact*.py"))
+    for path in [*sources, Path(harness.engines.contact_log.__file__)]:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+#: The parts of a case.json a contact figure depends on: the spec (its plant is rebuilt from it), the engine's
+#: settings (the contact model recorded there) and the SHA-256 of its trajectory.
+_RECORD_KEYS = ("spec", "settings", "files")
+
+
+def contact_stamp(version: str, scenario: str, cases, rows, records: dict[str, Any]) -> str:
+    """The stamp of ``scenario``'s contact figure: SHA-256 of the code ``version`` (:func:`contact_code_version`),
+    the scenario, its cases (every column), its contact.parquet ``rows`` and :data:`_RECORD_KEYS` of each case's
+    record (``records``: case_id -> case.json)."""
+    kept = [{k: (records.get(c) or {}).get(k) for k in _RECORD_KEYS} for c in cases["case_id"]]
+    inputs = [version, "contact", scenario, cases.to_json(orient="records"), rows.to_json(orient="records"), kept]
+    return hashlib.sha256(json.dumps(inputs, default=str, sort_keys=True).encode()).hexdigest()
 
 
 def contact_table(rows) -> Any:
@@ -172,10 +218,11 @@ def _series(run, plant, reference) -> tuple[np.ndarray, np.ndarray, np.ndarray |
     return found.penetration, found.normal_force, None if reported is None else reported[:-1]
 
 
-def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> FigureOut | None:
+def figure_contact(out: Path, folder: RunFolder, cases, scenario: str, stamp: str = "") -> FigureOut | None:
     """Penetration (log) and the contact's force over time (the implied limit torque, or a sphere's normal force),
     one line per engine (colour and line style), one column per controller of ``scenario`` (and per step of a dt
-    grid); None when no case of it has a usable trajectory."""
+    grid), in a fixed layout (harness.report.figures._grid); None when no case of it has a usable trajectory. The
+    PNG holds its title, caption and ``stamp`` (:func:`contact_stamp`)."""
     plant = stored_plant(folder, cases)
     ok = cases[cases["status"] == Status.OK]
     if plant is None or ok.empty or not (limits_kept(plant) or has_environment(plant)):
@@ -185,8 +232,11 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
     columns = list(dict.fromkeys(zip(ok["controller"], ok["grid_point"], ok["dt"].astype(float))))
     several_steps = ok["dt"].nunique() > 1  # a dt grid: one column per controller and step
     engines = sorted(ok["engine"].unique())
-    fig = _figure(max(5.5 * len(columns), 6.5), 5.4)
-    axes = fig.subplots(2, len(columns), sharex="col", squeeze=False)
+    what = _FIGURE_TEXT[limit]
+    width = max(5.5 * len(columns), 6.5)
+    suptitle = textwrap.wrap(f"{scenario}: {what['title']} on every engine ({', '.join(engines)})", _chars(width))
+    top_lines = len(suptitle) - 1  # a line more for each wrapped line of the suptitle
+    fig, axes = _grid(width, 1.8, 2, len(columns), top_lines=top_lines, legend=engines, sharex="col")
     handles = []
     for _, row in ok.iterrows():
         try:
@@ -215,21 +265,30 @@ def figure_contact(out: Path, folder: RunFolder, cases, scenario: str) -> Figure
         axes[0][c].set_yscale("log")
         _decades(axes[0][c])
         title = _label(controller, grid_point) + (f", dt {dt:g} s" if several_steps else "")
-        axes[0][c].set_title(_drawable(title), fontsize=9)
+        axes[0][c].set_title(_drawable(title), fontsize=9, y=TITLE_Y)
         axes[1][c].grid(True, alpha=0.3)
         axes[1][c].set_xlabel("time (s)")
-    what = _FIGURE_TEXT[limit]
     axes[0][0].set_ylabel(what["depth_label"], fontsize=8)
     axes[1][0].set_ylabel(what["force_label"], fontsize=8)
     _legend(fig, [h for h, _ in handles], [name for _, name in handles], "engine")
-    fig.suptitle(_drawable(f"{scenario}: {what['title']} on every engine ({', '.join(engines)})"), fontsize=10)
+    fig.suptitle(_drawable("\n".join(suptitle)), fontsize=10)
     caption = (
         f"{scenario}: top, {what['depth']} (log axis, drawn from {DEVIATION_FLOOR:g}); bottom, {what['force']}. "
         "One colour and line style per engine (legend), one column per controller; dots: the force the engine's "
         f"own API reported (about {REPORTED_DOTS} per run and its largest; none where the API reports none)."
     )
-    path = _save(fig, out, CONTACT_FIGURE, scenario)
-    return FigureOut(f"{what['heading']}: {scenario}", path, caption, fig)
+    heading = f"{what['heading']}: {scenario}"
+    path = _save(fig, out, CONTACT_FIGURE, scenario, heading, caption, stamp)
+    return FigureOut(heading, path, caption, fig)
+
+
+#: The width of one character of the suptitle (inches, font size 10), and the room kept either side of it.
+SUPTITLE_CHAR_IN, SUPTITLE_SIDES_IN = 0.078, 0.4
+
+
+def _chars(width: float) -> int:
+    """How many characters of the suptitle fit on one line of a figure ``width`` inches wide."""
+    return max(20, int((width - SUPTITLE_SIDES_IN) / SUPTITLE_CHAR_IN))
 
 
 #: The words of a contact figure: a joint limit (True) or a collision sphere against the environment (False).

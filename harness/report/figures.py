@@ -54,14 +54,6 @@ TITLE_Y = 1.0
 LEGEND_TITLE_IN, LEGEND_LINE_IN, LEGEND_HANDLE_IN, LEGEND_CHAR_IN, LEGEND_WRAP = 0.26, 0.17, 0.75, 0.062, 56
 
 
-def _figure(width: float, height: float):
-    """A Figure with matplotlib's constrained layout (the contact figures, harness.report.contact, use it; the
-    figures here use :func:`_grid`)."""
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=(width, height), layout="constrained")
-
-
 def _wrapped(labels: list[str]) -> list[str]:
     """Legend labels broken into lines of at most LEGEND_WRAP characters (a long gain list stays in the canvas)."""
     import textwrap
@@ -120,17 +112,15 @@ def _save(fig, out: Path, pattern: str, scenario: str, title: str = "", caption:
 
 
 def _legend(fig, handles, labels, title: str) -> None:
-    """The figure's legend inside the canvas, below the panels: in the room :func:`_grid` keeps for it, or where
-    a constrained layout (:func:`_figure`) makes room."""
+    """The figure's legend inside the canvas, below the panels, in the room :func:`_grid` keeps for it."""
     if not labels:
         return
     columns, _ = _legend_shape(fig.get_figwidth(), labels)
-    constrained = fig.get_layout_engine() is not None
     fig.legend(
         handles,
         [_drawable(label) for label in _wrapped(labels)],
-        loc="outside lower center" if constrained else "lower center",
-        **({} if constrained else {"bbox_to_anchor": (0.5, 0.06 / fig.get_figheight())}),
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.06 / fig.get_figheight()),
         ncols=columns,
         fontsize=8,
         title=_drawable(title),

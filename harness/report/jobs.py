@@ -155,19 +155,25 @@ def _inputs(kind: str, scenario: _Scenario, verdicts, records: dict[str, Any]) -
 def reuse(job: FigureJob) -> bool:
     """Whether ``job``'s PNG is there with the job's stamp; if so its FigureOut (title and caption from the PNG)
     is set."""
-    if not is_regular_file(job.path):
-        return False
+    job.made = reused_figure(job.path, job.stamp)
+    return job.made is not None
+
+
+def reused_figure(path: Path, stamp: str) -> FigureOut | None:
+    """The FigureOut of the PNG at ``path`` (title and caption from its text) if it holds ``stamp``, else None (no
+    such file, an unreadable or foreign PNG, another stamp: draw it again)."""
+    if not is_regular_file(path):
+        return None
     try:
         from PIL import Image
 
-        with Image.open(job.path) as image:
+        with Image.open(path) as image:
             text = dict(getattr(image, "text", {}) or {})
     except Exception:  # an unreadable or foreign PNG: draw it again
-        return False
-    if text.get(STAMP_KEY) != job.stamp or not text.get("Title"):
-        return False
-    job.made = FigureOut(text["Title"], job.path, text.get("Description", ""))
-    return True
+        return None
+    if text.get(STAMP_KEY) != stamp or not text.get("Title"):
+        return None
+    return FigureOut(text["Title"], path, text.get("Description", ""))
 
 
 def draw(job: FigureJob, out: Path, runs: dict[str, _Run]) -> FigureOut | None:

@@ -199,7 +199,7 @@ def write_report(out_dir: str | Path, workers: int | None = None) -> Path:
     tabs.update(study_tables)
     if study_figure is not None:
         figures.append(study_figure)
-    contact_tables, contact_figures = contact_section(out)  # joint-limit runs only
+    contact_tables, contact_figures = contact_section(out, records)  # joint-limit and contact runs only
     tabs.update(contact_tables)
     figures += [dataclasses.replace(made, figure=None) for made in contact_figures]
     written = [figure.path for figure in figures]
