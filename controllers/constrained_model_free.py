@@ -76,10 +76,6 @@ class ConstrainedModelFree(ModelFree):
             self._u = u - (self._gamma_dt @ e if self._matrix else self._gamma_dt * e)  # rho = 0: exactly ModelFree
         return self._u.copy()
 
-    def batch_key(self) -> tuple:
-        """As ModelFree's, and whether rho is zero (rho = 0 runs ModelFree's update exactly)."""
-        return (*super().batch_key(), bool(self.rho))
-
     @classmethod
     def batch(cls, instances: list["ConstrainedModelFree"]) -> "ConstrainedModelFreeBatch":
         """One batched controller for B reset instances; row i bit-identical to instance i's compute."""
@@ -96,9 +92,11 @@ class ConstrainedModelFree(ModelFree):
 
 
 class ConstrainedModelFreeBatch(ModelFreeBatch):
-    """B constrained model-free controllers in one: eq. 66 on (B, n) arrays. J(q) comes from the constraint
-    model case by case (``ConstraintModel.evaluate_rows``: Pinocchio has no batched Jacobian here), with the scalar
-    form's own products."""
+    """B constrained model-free controllers in one: eq. 66 on (B, n) arrays. rho = 0 and rho > 0 cases share one
+    batch (one estimator batch, one pass over the rows a tick); each row takes its own instance's formula, chosen
+    with ``numpy.where``: rho = 0 is ModelFree's ``u - gamma_dt e``, which is not bitwise ``u - dt (gamma e +
+    0 Phi u)``. J(q) comes from the constraint model case by case (``ConstraintModel.jacobian_rows``: Pinocchio
+    has no batched Jacobian here), with the scalar form's own products."""
 
     def __init__(self, instances: list[ConstrainedModelFree]) -> None:
         for instance in instances:
@@ -106,21 +104,32 @@ class ConstrainedModelFreeBatch(ModelFreeBatch):
                 raise not_reset(instance.name)
         super().__init__(instances)
         self._constraints = instances[0]._constraints
-        self._has_rho = bool(instances[0].rho)
         self._rho = np.array([[instance.rho] for instance in instances])  # (B, 1)
+        self._split_rows()
+
+    def _split_rows(self) -> None:
+        """The rows with rho > 0 (index array and (B, 1) mask), whether that is every row, and a zero Phi u for
+        the others (their eq. 66 value is computed and then not chosen)."""
+        has_rho = self._rho[:, 0] != 0
+        self._rho_rows, self._has_rho = np.flatnonzero(has_rho), has_rho[:, None]
+        self._all_rho = bool(has_rho.all())
+        self._phi_u = np.zeros(self._u.shape)  # (B, n); the rho rows are written every tick
 
     def compute(self, measurement: BatchMeasurement) -> np.ndarray:
         e, u = self._error_and_input(measurement)
-        if self._has_rho:
-            phi_u = np.empty_like(u)
-            for i, jac in enumerate(self._constraints.evaluate_rows(measurement.q)[1]):  # the loop's pass at these q
-                phi_u[i] = jac.T @ (jac @ u[i])
-            gamma_e = self._times(self._gamma, e) if self._matrix else self._gamma * e
-            self._u = u - self._dt * (gamma_e + self._rho * phi_u)  # eq. 66
-        else:
-            self._u = u - (self._times(self._gamma_dt, e) if self._matrix else self._gamma_dt * e)
+        plain = None if self._all_rho else u - (self._times(self._gamma_dt, e) if self._matrix else self._gamma_dt * e)
+        if not len(self._rho_rows):  # rho = 0 everywhere: exactly ModelFree
+            self._u = plain
+            return self._u.copy()
+        phi_u = self._phi_u
+        for i, jac in zip(self._rho_rows, self._constraints.jacobian_rows(measurement.q, self._rho_rows)):
+            phi_u[i] = jac.T @ (jac @ u[i])  # J at the measured q: the loop's pass at these q
+        gamma_e = self._times(self._gamma, e) if self._matrix else self._gamma * e
+        constrained = u - self._dt * (gamma_e + self._rho * phi_u)  # eq. 66
+        self._u = constrained if plain is None else np.where(self._has_rho, constrained, plain)
         return self._u.copy()
 
     def keep(self, rows) -> None:
         super().keep(rows)
         self._rho = self._rho[rows]
+        self._split_rows()

@@ -198,10 +198,11 @@ class ConstraintModel:
 
     # -- the model
     def evaluate(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """phi(q) (m,) and J(q) (m, n) from one Pinocchio pass: ``computeJointJacobians`` and
-        ``updateFramePlacements`` once serve every PinPoint's position and Jacobian. Both arrays are read-only and
-        kept for the last q (compared bit for bit), so the loop's constraint log and the controller's Jacobian at
-        the same measured q cost one pass a tick.
+        """phi(q) (m,) and J(q) (m, n) from one Pinocchio pass: ``computeJointJacobians`` once serves every
+        PinPoint's Jacobian (``getFrameJacobian``) and its position (the frame placement ``getFrameJacobian`` updates,
+        ``oMi[parent] * placement`` as ``updateFramePlacements`` makes it). Both arrays are read-only and kept for
+        the last q (compared bit for bit), so the loop's constraint log and the controller's Jacobian at the same
+        measured q cost one pass a tick.
 
         Bit-identical to the separate ``framesForwardKinematics`` / ``computeJointJacobians`` passes this replaces
         (measured on 20,000 random configurations of fourbar); ``computeFrameJacobian`` is not: it differs by
@@ -222,18 +223,22 @@ class ConstraintModel:
                 q_pin = np.empty(self.n)
                 q_pin[self._pin_order] = q
             pin.computeJointJacobians(model, data, q_pin)
-            pin.updateFramePlacements(model, data)
             for rows, frame, point, anchor, basis, origin in self._pins:
-                placement = data.oMf[frame]
-                offset = placement.rotation @ point  # the point from the frame's origin, world axes (m)
-                if origin:  # offset is exactly +-0 either way, so the cheaper sum is the same to the bit
-                    phi[rows] = basis @ (offset + placement.translation - anchor)
+                # eigenpy hands a 6 x 1 matrix back as a (6,) vector: keep the (6, nv) shape for 1-dof plants
+                frame_jac = np.asarray(pin.getFrameJacobian(model, data, frame, self._world_aligned)).reshape(6, self.n)
+                placement = data.oMf[frame]  # getFrameJacobian's own oMi * placement, which updateFramePlacements makes
+                if origin:
+                    # the point is the frame's origin: its offset R @ 0 is +-0, so adding it (to the position) or
+                    # subtracting its cross product with the angular rows (from the linear rows) leaves every
+                    # non-zero entry's bits as they are; at most an exact zero's sign could differ, and none did
+                    # (phi and J bit-identical on 20,000 random fourbar configurations)
+                    phi[rows] = basis @ (placement.translation - anchor)
+                    linear = frame_jac[:3]
                 else:  # the product of point_position's (4, 4) pose: rotation @ point differs in the last bits
                     pose = placement.homogeneous.copy()
                     phi[rows] = basis @ (pose[:3, :3] @ point + pose[:3, 3] - anchor)
-                # eigenpy hands a 6 x 1 matrix back as a (6,) vector: keep the (6, nv) shape for 1-dof plants
-                frame_jac = np.asarray(pin.getFrameJacobian(model, data, frame, self._world_aligned)).reshape(6, self.n)
-                linear = frame_jac[:3] - _skew(offset) @ frame_jac[3:]
+                    offset = placement.rotation @ point  # the point from the frame's origin, world axes (m)
+                    linear = frame_jac[:3] - _skew(offset) @ frame_jac[3:]
                 jac[rows] = basis @ (linear if self._pin_order is None else linear[:, self._pin_order])
         phi.flags.writeable = False
         jac.flags.writeable = False
@@ -256,6 +261,15 @@ class ConstraintModel:
         jac.flags.writeable = False
         self._last_rows_q, self._last_rows = key, (phi, jac)
         return phi, jac
+
+    def jacobian_rows(self, q, rows: slice | np.ndarray) -> np.ndarray:
+        """J at the rows ``rows`` of q (B, n), (len(rows), m, n): from the last :meth:`evaluate_rows` when q is its q
+        (the loop's log of the same tick), else :meth:`evaluate_rows` of q for a slice and, for an index array, one
+        pass per selected row only."""
+        q = np.asarray(q, dtype=float)
+        if (q.shape, q.tobytes()) == self._last_rows_q or isinstance(rows, slice):
+            return self.evaluate_rows(q)[1][rows]
+        return np.array([self.evaluate(q[i])[1] for i in rows]).reshape(len(rows), self.rows, self.n)
 
     def phi(self, q) -> np.ndarray:
         """Constraint values phi(q), (m,)."""

@@ -117,3 +117,27 @@ def test_a_coupling_needs_no_pinocchio_pass(monkeypatch):
     monkeypatch.setattr(model.ref, "model", None)
     phi, jac = model.evaluate(np.array([0.3, 0.1, -0.2]))
     assert phi.tolist() == [0.1 - 0.3] and jac.tolist() == [[-1.0, 1.0, 0.0]]
+
+
+def test_jacobian_rows_reuse_the_logged_pass_or_evaluate_only_their_rows(monkeypatch):
+    plant = plants.get("fourbar")
+    model = ConstraintModel(plant)
+    q = np.array(plant.q0) + np.random.default_rng(5).normal(0.0, 0.05, (4, plant.n))
+    want = [model.jacobian(row) for row in q]
+    picked = np.array([1, 3])
+    model.evaluate_rows(q)  # the loop's log at this tick
+    passes = []
+    model_evaluate = type(model).evaluate
+
+    def counting(self, q):
+        passes.append(q)
+        return model_evaluate(self, q)
+
+    monkeypatch.setattr(type(model), "evaluate", counting)
+    got = model.jacobian_rows(q.copy(), picked)
+    assert passes == [] and all(np.array_equal(_bits(got[i]), _bits(want[r])) for i, r in enumerate(picked))
+    assert np.array_equal(model.jacobian_rows(q, slice(None)), np.array(want)) and passes == []
+    moved = q + 1e-3  # a q the log did not see: one pass per picked row, none for the others
+    got = model.jacobian_rows(moved, picked)
+    assert len(passes) == len(picked) and got.shape == (2, model.rows, plant.n)
+    assert all(np.array_equal(got[i], model.jacobian(moved[r])) for i, r in enumerate(picked))
