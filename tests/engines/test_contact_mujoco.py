@@ -11,9 +11,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import contact_runs  # tests/engines
 import mujoco
 import numpy as np
 import pytest
+from contact_runs import PRESS_FORCE, G, free_fall
 
 import plants
 from harness.engines import EngineSettings, make_engine, mujoco_contact
@@ -23,17 +25,12 @@ pytestmark = pytest.mark.engines
 
 DT = 1e-3  # s
 FINE_DT = DT / 4
-G = 9.81  # m/s^2
 RADIUS = 0.05  # m
 MU = 0.5
 
-BALL_MASS, BALL_DURATION = 1.0, 1.5  # kg, s
+BALL_MASS = 1.0  # kg
 #: the built-in ball_drop with a sphere on its base, under the ball's path: only self-collision stops the ball on it
 BASE_SPHERE_Z = 0.25  # m
-
-PRESS_FORCE = 10.0  # N, the normal force the arm commands
-PRESS_DURATION, RAMP_RATE = 1.0, 0.5  # s, lateral ratio per s
-SLIP_SPEED = 1e-2  # m/s: the tip slips once its tangential speed exceeds this
 
 
 def _ball_on_base(folder):
@@ -72,73 +69,13 @@ def _engine(plant, dt=DT, preset="rigid"):
 
 
 def drop(plant, dt=DT, preset="rigid", edit=None):
-    """q, q' (K + 1,) of the ball from rest at q0 (the centre's height, m) under zero torque for BALL_DURATION;
-    ``edit(engine)`` may change the compiled model first."""
-    engine = _engine(plant, dt, preset)
-    try:
-        if edit is not None:
-            edit(engine)
-        z0 = float(plant.q0[0])
-        engine.set_state(np.array([z0]), np.zeros(1))
-        q, qd = [z0], [0.0]
-        for _ in range(round(BALL_DURATION / dt)):
-            engine.step(np.zeros(1))
-            a, b = engine.get_state()
-            q.append(float(a[0]))
-            qd.append(float(b[0]))
-        return np.array(q), np.array(qd)
-    finally:
-        engine.close()
-
-
-def free_fall(z0, dt, steps):
-    """Semi-implicit Euler free fall from height z0 (m): q, q' (steps + 1,)."""
-    z, v = np.zeros(steps + 1), np.zeros(steps + 1)
-    z[0] = z0
-    for k in range(steps):
-        v[k + 1] = v[k] - dt * G
-        z[k + 1] = z[k] + dt * v[k + 1]
-    return z, v
-
-
-def tip_kinematics(plant, q):
-    """The tip sphere's lowest point: world position (3,) m and the x, z rows (2, 2) of its Jacobian."""
-    ((link, centre, radius),) = plant.collision_spheres
-    reference = plant.reference()
-    pose = reference.frame_placement(link, q)
-    lowest = np.asarray(centre) + pose[:3, :3].T @ np.array([0.0, 0.0, -radius])
-    return reference.point_position(link, q, lowest), reference.point_jacobian(link, q, lowest)[[0, 2]]
+    return contact_runs.drop(_engine(plant, dt, preset), plant, dt, edit=edit)
 
 
 def press(plant, dt=DT, ramp=False, edit=None, ratio_max=1.0):
-    """Press the tip with PRESS_FORCE for PRESS_DURATION (tau = g(q) - J^T (r F, F)), then (``ramp``) raise the
-    lateral ratio r at RAMP_RATE up to ``ratio_max``. Returns the contact force J^-T tau_c (2,) N at the end of
-    the press and the ratio r at which the tip's tangential speed first exceeds SLIP_SPEED (None: never)."""
-    reference = plant.reference()
-    engine = _engine(plant, dt)
-    try:
-        if edit is not None:
-            edit(engine)
-        q, qd = np.array(plant.q0, dtype=float), np.zeros(2)
-        engine.set_state(q, qd)
-        n_press, n_ramp = round(PRESS_DURATION / dt), round(ratio_max / RAMP_RATE / dt) if ramp else 0
-        force, slip = None, None
-        for k in range(n_press + n_ramp):
-            ratio = 0.0 if k < n_press else RAMP_RATE * (k - n_press) * dt
-            _, jac = tip_kinematics(plant, q)
-            tau = reference.gravity(q) - jac.T @ np.array([ratio * PRESS_FORCE, PRESS_FORCE])
-            engine.step(tau)
-            q_next, qd_next = engine.get_state()
-            if k == n_press - 1:
-                tau_c = implied_limit_torque(reference, np.array([q, q_next]), np.array([qd, qd_next]), [tau, tau], dt)
-                force = np.linalg.solve(jac.T, tau_c[0])
-            q, qd = q_next, qd_next
-            if k >= n_press and abs((tip_kinematics(plant, q)[1] @ qd)[0]) > SLIP_SPEED:
-                slip = ratio
-                break
-        return force, slip
-    finally:
-        engine.close()
+    """The contact force at the end of the press and the slip ratio (contact_runs.press without the penetration)."""
+    force, _, slip = contact_runs.press(_engine(plant, dt), plant, dt, ramp=ramp, ratio_max=ratio_max, edit=edit)
+    return force, slip
 
 
 # -- 1. ball drop
