@@ -70,8 +70,6 @@ def contact_section(out: Path, records: dict[str, Any] | None = None) -> tuple[d
     its inputs (:func:`contact_stamp`; ``records``: case_id -> case.json, read here if not given), else drawn
     (then the FigureOut holds its Figure); ({}, []) without contact.parquet. StoreError (one line) if a stored
     trajectory a figure to draw needs is unreadable."""
-    from matplotlib import style
-
     out = Path(out)
     folder = RunFolder(out)
     if not is_regular_file(out / CONTACT_TABLE):
@@ -86,6 +84,8 @@ def contact_section(out: Path, records: dict[str, Any] | None = None) -> tuple[d
         stamp = contact_stamp(version, scenario, sub, rows[rows["scenario"] == scenario], of_records)
         made = reused_figure(out / CONTACT_FIGURE.format(safe_name(scenario)), stamp)
         if made is None:
+            from matplotlib import style
+
             with style.context("default"):  # the same pixels whatever the caller's rcParams, as harness.report.jobs
                 made = figure_contact(out, folder, sub, scenario, stamp)
         if made is not None:

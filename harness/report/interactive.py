@@ -22,7 +22,7 @@ from harness.report.style import (
     _strided,
 )
 from harness.results.fileio import open_regular
-from harness.results.store import INTERACTIVE_FILE, REPORT_HTML, RunFolder, is_regular_file
+from harness.results.store import INTERACTIVE_FILE, REPORT_HTML, WITH_TRAJECTORY, RunFolder, is_regular_file
 
 
 def _hex(colour: Any) -> str:
@@ -34,6 +34,12 @@ def _hex(colour: Any) -> str:
 def _text(value: Any) -> str:
     """Text for a Plotly figure: Plotly renders a few HTML tags in text, so a user's names are escaped."""
     return escape(str(value))
+
+
+def interactive_cases(scenario: _Scenario) -> set[str]:
+    """The case ids the interactive view draws (the scenario's drawn variants)."""
+    sub = scenario.cases
+    return set(sub.loc[sub["variant"].isin(scenario.drawn) & sub["status"].isin(WITH_TRAJECTORY), "case_id"])
 
 
 def interactive_figures(scenario: _Scenario, runs: dict[str, _Run]) -> list[tuple[str, Any]]:

@@ -66,10 +66,11 @@ class FigureJob:
 
 
 def code_version() -> str:
-    """SHA-256 of the report's sources and matplotlib's version: a stamp changes when the drawing code does."""
-    import matplotlib
+    """SHA-256 of the report's sources and matplotlib's version (from its installed metadata: a report whose
+    figures are all reused never imports matplotlib): a stamp changes when the drawing code does."""
+    from importlib.metadata import version
 
-    digest = hashlib.sha256(matplotlib.__version__.encode())
+    digest = hashlib.sha256(version("matplotlib").encode())
     for path in sorted(Path(__file__).parent.glob("*.py")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
@@ -147,7 +148,9 @@ def _inputs(kind: str, scenario: _Scenario, verdicts, records: dict[str, Any]) -
         groups = set(sub["group_id"])
         shown = [] if verdicts is None else verdicts[verdicts["group_id"].isin(groups)].to_json(orient="records")
         return [scenario.name, sub.to_json(orient="records"), shown]
-    columns = [c for c in _TRAJECTORY_FIGURE_COLUMNS if c in sub]
+    # a column with no value in this scenario is left out: it is there only when another scenario has values, and
+    # the same figure is drawn (harness.report.early stamps a scenario's cases alone)
+    columns = [c for c in _TRAJECTORY_FIGURE_COLUMNS if c in sub and sub[c].notna().any()]
     hashes = [((records.get(c) or {}).get("files") or {}).get("trajectory.parquet") for c in sub["case_id"]]
     return [scenario.name, scenario.q_max_dev, sub[columns].to_json(orient="records"), hashes]
 
@@ -167,8 +170,8 @@ def reused_figure(path: Path, stamp: str) -> FigureOut | None:
     try:
         from PIL import Image
 
-        with Image.open(path) as image:
-            text = dict(getattr(image, "text", {}) or {})
+        with Image.open(path) as image:  # the text chunks matplotlib writes precede the pixels: read without them
+            text = {key: value for key, value in image.info.items() if isinstance(value, str)}
     except Exception:  # an unreadable or foreign PNG: draw it again
         return None
     if text.get(STAMP_KEY) != stamp or not text.get("Title"):
@@ -285,6 +288,16 @@ def cost(job: FigureJob) -> float:
     return len(sub) / 50 + 4  # the sweep figure: points, a few panels
 
 
+def worker_env() -> dict[str, str]:
+    """The environment of a report worker: this one, with the folder holding the harness package on PYTHONPATH
+    (the worker imports it as this process does) and matplotlib's Agg backend."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])  # the folder that holds the harness package
+    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    env["MPLBACKEND"] = "Agg"
+    return env
+
+
 def start_worker(out: Path, jobs: list[FigureJob]):
     """Start ``python -m harness.report.worker IN OUT`` on ``jobs`` (pickled to a temporary file); None if it
     cannot start. A separate interpreter, not a multiprocessing pool: spawn and forkserver re-run the caller's
@@ -296,14 +309,10 @@ def start_worker(out: Path, jobs: list[FigureJob]):
     folder = Path(tempfile.mkdtemp(prefix="simxval-report-"))
     request, answer = folder / "jobs.pickle", folder / "figures.pickle"
     request.write_bytes(pickle.dumps([(out, dataclasses.replace(job, made=None)) for job in jobs]))
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[2])  # the folder that holds the harness package
-    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
-    env["MPLBACKEND"] = "Agg"
     try:
         process = subprocess.Popen(
             [sys.executable, "-m", "harness.report.worker", str(request), str(answer)],
-            env=env,
+            env=worker_env(),
             stdin=subprocess.DEVNULL,
         )
     except OSError:

@@ -38,7 +38,7 @@ from harness.report.figures import (  # noqa: F401 - re-exported
     figure_deviation,
     figure_step_responses,
 )
-from harness.report.interactive import interactive_figures, reused_interactive, write_interactive
+from harness.report.interactive import interactive_cases, interactive_figures, reused_interactive, write_interactive
 from harness.report.jobs import figure_jobs, jobs_stamp, reuse, start_drawing
 from harness.report.plant_changes import PLANT_CHANGES_TEXT, joint_names, plant_changes_tables, plant_records
 from harness.report.scenario import (  # noqa: F401 - re-exported
@@ -50,6 +50,7 @@ from harness.report.scenario import (  # noqa: F401 - re-exported
     _scenario,
     labelled,
     load_runs,
+    scenario_tolerances,
 )
 from harness.report.style import (  # noqa: F401 - re-exported
     DEVIATION_FLOOR,
@@ -79,7 +80,6 @@ from harness.results.store import (
     REPORT_MD,
     TABLES_FOLDER,
     VERDICTS_TABLE,
-    WITH_TRAJECTORY,
     RunFolder,
     is_regular_file,
 )
@@ -153,13 +153,15 @@ _VERDICT_COLOURS = {
 _INTERACTIVE_LINK = "Interactive view of the trajectories and deviations (zoom, hover, toggle; works offline)"
 
 
-def write_report(out_dir: str | Path, workers: int | None = None) -> Path:
+def write_report(out_dir: str | Path, workers: int | None = None, early=None) -> Path:
     """Write report.md, report.html, interactive.html, the figures and tables/*.csv into ``out_dir`` (and remove
     those an earlier report wrote that this one does not); return report.md.
 
     A figure whose inputs did not change since it was written is not drawn again (its PNG holds their stamp,
     harness.report.jobs), nor is the interactive view; the others are drawn in ``workers`` worker processes
-    (default: harness.report.jobs.draw_all's rule; 0 draws here).
+    (default: harness.report.jobs.draw_all's rule; 0 draws here). ``early``: the run's
+    :class:`harness.report.early.EarlyFigures`, whose worker may still be drawing figures of this report: those
+    are waited for after the interactive view and reused if their stamps match, else drawn here.
 
     StoreError (one line) if a stored trajectory a figure needs is missing, altered or unreadable (no engine is
     left out silently), or if a file cannot be written (a symbolic link in its place or on the way to it, a
@@ -172,35 +174,54 @@ def write_report(out_dir: str | Path, workers: int | None = None) -> Path:
     records = {case_id: folder.load_record(case_id) for case_id in cases["case_id"]}
     experiment = folder.experiment_info() or {}
     verdicts = folder.read_table(VERDICTS_TABLE) if is_regular_file(out / VERDICTS_TABLE) else None
-    tolerances = _scenario_tolerances(experiment)
+    tolerances = scenario_tolerances(experiment)
     scenarios = [_scenario(cases, name, tolerances) for name in dict.fromkeys(cases["scenario"])]
     jobs = figure_jobs(out, scenarios, verdicts, records)
+    drawing_early = early.pending() if early is not None else set()
     stale = [job for job in jobs if not reuse(job)]
+    later = [job for job in stale if job.needs_runs and job.scenario.name in drawing_early]
+    stale = [job for job in stale if all(job is not other for other in later)]
     name = experiment.get("name", out.name)
     interactive_stamp = jobs_stamp(jobs)
     interactive_path = reused_interactive(out, interactive_stamp)
-    drawing = start_drawing(stale, out, lambda ids: load_runs(folder, cases[cases["case_id"].isin(ids)]), workers)
-    wanted = set() if interactive_path else {c for scenario in scenarios for c in _interactive_cases(scenario)}
+    view_later = interactive_path is None and early is not None and early.view_pending()
+
+    def load(case_ids: set[str]) -> dict[str, _Run]:
+        return load_runs(folder, cases[cases["case_id"].isin(case_ids)])
+
+    drawing = start_drawing(stale, out, load, workers)
+    here = interactive_path is None and not view_later
+    wanted = {c for scenario in scenarios for c in interactive_cases(scenario)} if here else set()
     try:
         runs = drawing.draw_ours(out, wanted)
-        if interactive_path is None:
-            interactive = [pair for scenario in scenarios for pair in interactive_figures(scenario, runs)]
-            interactive_path = write_interactive(out, f"simxval report: {name}", interactive, interactive_stamp)
+        if here:
+            interactive_path = _interactive_view(out, name, scenarios, runs, interactive_stamp)
     except BaseException:
         drawing.abandon()
         raise
     drawing.finish(out)
-    figures = [job.made for job in jobs if job.made is not None]
     records_of = records.get
     joint_names_of = joint_names(plant_records(cases, records_of))
     tabs = tables(out, cases, joint_names_of)
     tabs.update(plant_changes_tables(cases, records_of))
     study_tables, study_figure = convergence_section(out)
     tabs.update(study_tables)
-    if study_figure is not None:
-        figures.append(study_figure)
     contact_tables, contact_figures = contact_section(out, records)  # joint-limit and contact runs only
     tabs.update(contact_tables)
+    if later or view_later:  # what the early worker was still drawing: reused if it holds the stamp, else drawn here
+        early.wait()
+        _draw_here([job for job in later if not reuse(job)], out, load)
+        if view_later:
+            interactive_path = reused_interactive(out, interactive_stamp) or _interactive_view(
+                out,
+                name,
+                scenarios,
+                load({c for scenario in scenarios for c in interactive_cases(scenario)}),
+                interactive_stamp,
+            )
+    figures = [job.made for job in jobs if job.made is not None]
+    if study_figure is not None:
+        figures.append(study_figure)
     figures += [dataclasses.replace(made, figure=None) for made in contact_figures]
     written = [figure.path for figure in figures]
     for key, frame in tabs.items():
@@ -220,6 +241,18 @@ def write_report(out_dir: str | Path, workers: int | None = None) -> Path:
     return report_md
 
 
+def _draw_here(jobs, out: Path, load) -> None:
+    """Draw ``jobs`` in this process (the figures the early worker did not draw); ``load(case_ids)`` reads runs."""
+    if jobs:
+        start_drawing(jobs, out, load, 0).draw_ours(out)
+
+
+def _interactive_view(out: Path, name: str, scenarios, runs, stamp: str) -> Path | None:
+    """interactive.html of ``scenarios`` drawn from ``runs``, with ``stamp``."""
+    interactive = [pair for scenario in scenarios for pair in interactive_figures(scenario, runs)]
+    return write_interactive(out, f"simxval report: {name}", interactive, stamp)
+
+
 def _sections(tabs: dict[str, Any]) -> list[tuple[str, str, str]]:
     """(title, text, key) of every table section present, in the report's order: the fixed sections, with one
     "what simxval changed" section per plant after the model check."""
@@ -234,18 +267,6 @@ def _sections(tabs: dict[str, Any]) -> list[tuple[str, str, str]]:
         if key == "model_check":
             out += changes
     return [(title, text, key) for title, text, key in out if key in tabs]
-
-
-def _interactive_cases(scenario) -> set[str]:
-    """The case ids the interactive view draws (the scenario's drawn variants)."""
-    sub = scenario.cases
-    return set(sub.loc[sub["variant"].isin(scenario.drawn) & sub["status"].isin(WITH_TRAJECTORY), "case_id"])
-
-
-def _scenario_tolerances(experiment: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """scenario -> its tolerances, as the experiment's record stores them (entries that are not tables left out)."""
-    tolerances = experiment.get("scenario_tolerances")
-    return {k: v for k, v in tolerances.items() if isinstance(v, dict)} if isinstance(tolerances, dict) else {}
 
 
 def _summary(cases, verdicts) -> str:

@@ -146,6 +146,12 @@ def _grid_key(row) -> tuple:
     )
 
 
+def scenario_tolerances(experiment: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """scenario -> its tolerances, as the experiment's record stores them (entries that are not tables left out)."""
+    tolerances = experiment.get("scenario_tolerances")
+    return {k: v for k, v in tolerances.items() if isinstance(v, dict)} if isinstance(tolerances, dict) else {}
+
+
 def _scenario(cases, name: str, tolerances: dict[str, Any]) -> _Scenario:
     sub = cases[cases["scenario"] == name]
     controllers = list(dict.fromkeys(sub["controller"]))

@@ -1,8 +1,14 @@
-"""A worker process of the report (``python -m harness.report.worker JOBS FIGURES``): reads the pickled list of
+"""A worker process of the report.
+
+``python -m harness.report.worker JOBS FIGURES``: reads the pickled list of
 (run folder, harness.report.jobs.FigureJob) from JOBS, loads the trajectories those figures draw (each file
 checked against its case.json, as in the report), draws them with matplotlib's Agg canvas and writes
 ("figures", [FigureOut or None, ...]) to FIGURES, or ("error", exception) if drawing raised. The parent
-(harness.report.jobs.draw_all) draws anything a worker did not."""
+(harness.report.jobs.draw_all) draws anything a worker did not.
+
+``python -m harness.report.worker --serve``: draws each scenario handed over on stdin while the cases still run
+(:mod:`harness.report.early`), a JSON line on stdout after each; anything else the worker's libraries print goes to
+stderr."""
 
 from __future__ import annotations
 
@@ -33,5 +39,17 @@ def main(request: str, answer: str) -> int:
     return 0
 
 
+def serve_main() -> int:
+    import os
+
+    from harness.report.early import serve
+
+    answers = os.fdopen(os.dup(1), "w")  # the answers' own descriptor: a library's print goes to stderr instead
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    serve(answers)
+    return 0
+
+
 if __name__ == "__main__":
-    sys.exit(main(*sys.argv[1:3]))
+    sys.exit(serve_main() if sys.argv[1:2] == ["--serve"] else main(*sys.argv[1:3]))

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+from harness.results.cases_table import cases_frame
 from harness.results.status import Status
 from harness.results.store import CASES_TABLE, MODEL_CHECK_FILE, RunFolder, holds_case
 from harness.run.batching import check_batch_size, make_batches
@@ -42,9 +43,6 @@ from harness.sim.trajectory import html_table, shorten
 from harness.spec.cases import CaseSpec, split_noise_free_duplicates
 from harness.spec.experiment import Experiment
 from harness.verdict.compare import compare_results
-
-#: The columns ``cases.parquet`` is sorted by (stable): an experiment's cases in a fixed order, engines last.
-CASES_ORDER = ["scenario", "controller", "grid_point", "torque_limits", "noise_std", "seed", "engine"]
 
 
 @dataclass
@@ -115,6 +113,7 @@ class _Options:
     batch: int | str
     imports: Sequence[str]
     warnings: Sequence[str] | None
+    early_figures: bool | None = None
 
     def make_executor(self) -> Executor:
         """A new executor as asked; a batch may take as long as its cases one after another (the executors give
@@ -155,6 +154,7 @@ def run_experiment(
     batch: int | str = "auto",
     imports: Sequence[str] = (),
     warnings: Sequence[str] | None = None,
+    early_figures: bool | None = None,
 ) -> RunSummary:
     """Run every case of ``experiment`` (narrowed to ``engines``), store it, compare and report.
 
@@ -169,6 +169,11 @@ def run_experiment(
     ``warnings``: the model-free gain warnings of these cases if the caller already has them
     (``harness.run.preflight.gamma_warnings``, which the CLI prints before the run); None computes them. Either
     way they are ``RunSummary.warnings``.
+
+    ``early_figures``: whether a worker process draws each scenario's figures as soon as its cases are stored, while
+    the others run (:mod:`harness.report.early`; the report reuses them). None: when the report is asked, the
+    executor leaves a core idle (one worker fewer than this process's cores, not Dask) and the cases' estimated
+    work is at least ``EARLY_MIN_WORK_S``.
 
     ``resume`` keeps every stored case that is finished and whole (see ``RunFolder.finished_record``) and runs
     the rest; on an edited experiment (same name, other cases) it keeps the cases whose ids are unchanged, runs the
@@ -189,14 +194,52 @@ def run_experiment(
         batch=check_batch_size(batch),
         imports=imports,
         warnings=warnings,
+        early_figures=early_figures,
     )
     folder = RunFolder(out_dir)
     folder.check_usable()
     with folder.lock():
         started = time.perf_counter()
         plan = _plan(experiment, folder, options)
-        _run_and_store(plan, folder, options)
-        return _conclude(experiment, folder, plan, options, started)
+        early = _early_figures(plan, folder, options)
+        try:
+            _run_and_store(plan, folder, options, early)
+            summary = _conclude(experiment, folder, plan, options, started, early)
+        except BaseException:
+            if early is not None:
+                early.close(kill=True)
+            raise
+        if early is not None:
+            early.close()
+        return summary
+
+
+def _early_figures(plan: "_Plan", folder: RunFolder, options: _Options):
+    """The run's :class:`harness.report.early.EarlyFigures` (started, with the scenarios complete already handed
+    over), or None (see ``run_experiment``'s ``early_figures``; also when its worker cannot start)."""
+    from harness.report.early import EARLY_MIN_WORK_S, EarlyFigures
+    from harness.run.batching import estimated_case_s
+
+    wanted = options.early_figures
+    if wanted is None:
+        workers = options.workers or (1 if options.executor == "serial" else default_workers())
+        wanted = (
+            options.report
+            and options.executor != "dask"
+            and workers < default_workers()
+            and sum(estimated_case_s(task) for task in plan.todo) >= EARLY_MIN_WORK_S
+        )
+    if not (wanted and options.report and plan.todo):
+        return None
+    scenario_cases: dict[str, list[str]] = {}
+    for case in plan.cases:
+        scenario_cases.setdefault(case.scenario.name, []).append(case.case_id)
+    try:
+        early = EarlyFigures(folder.root, scenario_cases, _duplicate_seeds(plan.duplicates))
+    except OSError:
+        return None
+    early.start(plan.rows)
+    return early
 
 
 def _claim(folder: RunFolder, experiment: Experiment, cases: list[CaseSpec], *, force: bool, resume: bool) -> list[str]:
@@ -286,7 +329,7 @@ def _write_experiment_info(folder: RunFolder, experiment: Experiment, engines: l
     )
 
 
-def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options) -> None:
+def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options, early=None) -> None:
     """Run ``plan.todo`` (each case stored by its worker), their rows into ``plan.rows``; then write cases.parquet,
     also when interrupted."""
     workers = options.workers or (1 if options.executor == "serial" else default_workers())
@@ -297,8 +340,8 @@ def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options) -> None:
     bar = progress_bar(options.progress, len(plan.todo))
     try:
         with timed("cases"):
-            rerun = _run_batches(executor, batches, plan.rows, bar)
-            _rerun_alone(rerun, folder, options, plan.rows, bar)
+            rerun = _run_batches(executor, batches, plan.rows, bar, early)
+            _rerun_alone(rerun, folder, options, plan.rows, bar, early)
     finally:
         bar.close()
         _keep_unreported(folder, plan)
@@ -307,9 +350,12 @@ def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options) -> None:
             _write_cases_table(folder, rows, plan.duplicates)
 
 
-def _run_batches(executor: Executor, batches: list[BatchTask], rows: dict[str, dict[str, Any]], bar) -> list:
-    """Run ``batches``, each case's row into ``rows``; returns ``(task, why)`` for each case of a batch whose worker
-    died or timed out (``RerunBatch``), to be rerun alone."""
+def _run_batches(
+    executor: Executor, batches: list[BatchTask], rows: dict[str, dict[str, Any]], bar, early=None
+) -> list:
+    """Run ``batches``, each case's row into ``rows`` (and told to ``early``, the run's EarlyFigures if any);
+    returns ``(task, why)`` for each case of a batch whose worker died or timed out (``RerunBatch``), to be rerun
+    alone."""
     rerun: list[tuple[CaseTask, str]] = []
     for batch_task, result in executor.run(run_batch, batches, crashed_batch):
         if isinstance(result, RerunBatch):
@@ -318,11 +364,18 @@ def _run_batches(executor: Executor, batches: list[BatchTask], rows: dict[str, d
         for task, row in zip(batch_task.tasks, result):
             rows[task.case.case_id] = row
             bar.advance(row)
+        if early is not None:
+            early.stored([task.case.case_id for task in batch_task.tasks], rows)
     return rerun
 
 
 def _rerun_alone(
-    rerun: list[tuple[CaseTask, str]], folder: RunFolder, options: _Options, rows: dict[str, dict[str, Any]], bar
+    rerun: list[tuple[CaseTask, str]],
+    folder: RunFolder,
+    options: _Options,
+    rows: dict[str, dict[str, Any]],
+    bar,
+    early=None,
 ) -> None:
     """The cases of batches whose worker died or timed out (``rerun``: ``(task, why)``), one by one on a new
     executor: only the culprit crashes again. A case stored before its batch's worker died is kept as stored."""
@@ -341,6 +394,8 @@ def _rerun_alone(
         for batch_task, result in options.make_executor().run(run_batch, again, crashed_batch):
             rows[batch_task.tasks[0].case.case_id] = result[0]
             bar.advance(result[0])
+            if early is not None:
+                early.stored([batch_task.tasks[0].case.case_id], rows)
     except ExecutorError:  # the executor is gone (a lost Dask scheduler): the batch's crash is theirs
         for task, why in rerun:
             if task.case.case_id not in rows:
@@ -361,27 +416,24 @@ def _keep_unreported(folder: RunFolder, plan: _Plan) -> None:
 def _write_cases_table(
     folder: RunFolder, rows: list[dict[str, Any]], duplicates: dict[str, list[CaseSpec]] | None = None
 ) -> None:
-    """cases.parquet: one row per case, in ``CASES_ORDER`` (nothing for a run without cases). With noise-free
-    ``duplicates`` (case id -> the other seeds' cases it stands for), a ``duplicate_seeds`` column: on each case,
-    the JSON list of the other seeds whose case is the same run and was not run (``"[]"`` for none); no column
-    without any duplicate, so the table of an experiment without one is unchanged."""
-    import json
-
-    import pandas as pd
-
-    frame = pd.DataFrame(rows)
-    if frame.empty:
-        return
-    if duplicates:
-        seeds = {case_id: [case.seed for case in same] for case_id, same in duplicates.items()}
-        frame["duplicate_seeds"] = [json.dumps(seeds.get(case_id, [])) for case_id in frame["case_id"]]
-    frame = frame.sort_values(CASES_ORDER, kind="stable").reset_index(drop=True)
-    folder.write_table(CASES_TABLE, frame)
+    """cases.parquet: one row per case (:func:`harness.results.cases_table.cases_frame`; nothing for a run without
+    cases), with noise-free ``duplicates`` (case id -> the other seeds' cases it stands for) in its
+    ``duplicate_seeds`` column."""
+    frame = cases_frame(rows, _duplicate_seeds(duplicates))
+    if frame is not None:
+        folder.write_table(CASES_TABLE, frame)
 
 
-def _conclude(experiment: Experiment, folder: RunFolder, plan: _Plan, options: _Options, started: float) -> RunSummary:
-    """The audit (if the experiment asks), the verdicts, the report (if asked); the run's summary. ``started``:
-    ``time.perf_counter()`` when the run began."""
+def _duplicate_seeds(duplicates: dict[str, list[CaseSpec]] | None) -> dict[str, list[int]]:
+    """case id -> the seeds of the noise-free cases it stands for."""
+    return {case_id: [case.seed for case in same] for case_id, same in (duplicates or {}).items()}
+
+
+def _conclude(
+    experiment: Experiment, folder: RunFolder, plan: _Plan, options: _Options, started: float, early=None
+) -> RunSummary:
+    """The audit (if the experiment asks), the verdicts, the report (if asked, with the figures ``early`` drew); the
+    run's summary. ``started``: ``time.perf_counter()`` when the run began."""
     from harness.verdict.metrics import unexpected_outcomes
 
     out = folder.root
@@ -394,7 +446,7 @@ def _conclude(experiment: Experiment, folder: RunFolder, plan: _Plan, options: _
         from harness.report.render import write_report
 
         with phase(options.progress, "writing the report", "report"):
-            report_path = write_report(out)
+            report_path = write_report(out, early=early)
     rows = plan.rows.values()
     statuses: dict[str, int] = {}
     for row in rows:
