@@ -17,6 +17,7 @@ leaves its figures to the report. The sweep figure, which needs the verdicts, is
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pickle
@@ -52,10 +53,10 @@ class EarlyFigures:
         self.cases = {name: list(ids) for name, ids in scenario_cases.items()}
         self.missing = {name: set(ids) for name, ids in self.cases.items()}
         self.duplicates = duplicates or {}
-        self.sent: list[str] = []
-        self.answered: dict[str, dict[str, Any]] = {}
-        self.view_sent = False
-        self.view_answer: dict[str, Any] | None = None
+        self.sent: list[str] = []  # the scenarios handed over
+        #: key of each request handed over -> its answer (None until it comes): ("scenario", name), ("view",),
+        #: ("jobs", k)
+        self.answers: dict[tuple, dict[str, Any] | None] = {}
         self._answers: queue.Queue = queue.Queue()
         self._ended = False
         self.process = subprocess.Popen(
@@ -103,15 +104,37 @@ class EarlyFigures:
             missing.difference_update(done)
             if name in self.sent or missing or not all(case_id in rows for case_id in self.cases[name]):
                 continue
-            self._requests.put(("scenario", str(self.out), name, *self._rows(name, rows)))
+            self._hand(("scenario", name), str(self.out), *self._rows(name, rows))
             self.sent.append(name)
-        if not self.view_sent and len(self.sent) == len(self.cases):
-            self._requests.put(("view", str(self.out), list(self.cases)))
-            self.view_sent = True
+        if ("view",) not in self.answers and len(self.sent) == len(self.cases):
+            self._hand(("view",), str(self.out), list(self.cases))
 
     def start(self, rows: dict[str, dict[str, Any]]) -> None:
         """Hand over the scenarios complete before anything runs (every case resumed or not run)."""
         self.stored(rows, rows)
+
+    def draw(self, jobs: list[Any]) -> tuple | None:
+        """Hand the worker ``jobs`` (harness.report.jobs.FigureJob) to draw; the key of :meth:`figures`, or None if
+        the worker is gone (draw them here)."""
+        if self._ended or self.process.poll() is not None:
+            return None
+        key = ("jobs", len(self.answers))
+        self._hand(key, str(self.out), [dataclasses.replace(job, made=None) for job in jobs])
+        return key
+
+    def figures(self, key: tuple) -> list[Any] | None:
+        """After :meth:`wait`: the FigureOut (or None) of each job handed over as ``key``, or None if the worker
+        did not draw them (it failed or died: draw them here)."""
+        from harness.report.figures import FigureOut
+
+        answer = self.answers.get(key)
+        if not answer or "figures" not in answer:
+            return None
+        return [None if made is None else FigureOut(made[0], Path(made[1]), made[2]) for made in answer["figures"]]
+
+    def _hand(self, key: tuple, *request: Any) -> None:
+        self.answers[key] = None
+        self._requests.put((key, *request))
 
     def _rows(self, name: str, rows: dict[str, dict[str, Any]]) -> tuple[list[dict[str, Any]], dict[str, list[int]]]:
         """The rows of scenario ``name``'s cases and the duplicate seeds of those cases."""
@@ -129,26 +152,25 @@ class EarlyFigures:
         if answer is None:
             self._ended = True
             return False
-        if answer.get("view"):
-            self.view_answer = answer
-        else:
-            self.answered[answer.get("scenario", "")] = answer
+        self.answers[tuple(answer["key"])] = answer
         return True
+
+    def _unanswered(self) -> list[tuple]:
+        while self._take(block=False):
+            pass
+        return [] if self._ended else [key for key, answer in self.answers.items() if answer is None]
 
     def pending(self) -> set[str]:
         """The scenarios handed over and not yet finished (answers read without waiting)."""
-        while self._take(block=False):
-            pass
-        return set() if self._ended else {name for name in self.sent if name not in self.answered}
+        return {key[1] for key in self._unanswered() if key[0] == "scenario"}
 
     def view_pending(self) -> bool:
         """Whether the worker holds the interactive view and has not answered yet (answers read without waiting)."""
-        self.pending()
-        return self.view_sent and self.view_answer is None and not self._ended
+        return ("view",) in self._unanswered()
 
     def wait(self) -> None:
         """Wait until the worker has answered everything handed over (or exited)."""
-        while self.pending() or self.view_pending():
+        while self._unanswered():
             self._take(block=True)
 
     def close(self, kill: bool = False) -> None:
@@ -211,33 +233,72 @@ class _Served:
             write_interactive(Path(out), f"simxval report: {title}", figures, stamp)
         return True
 
+    def draw(self, out: str, jobs: list[Any]) -> list[list[str] | None]:
+        """Draw ``jobs`` (harness.report.jobs.FigureJob); each one's [title, path, caption], or None if the scenario
+        has no such figure."""
+        from harness.report.jobs import draw, needed_runs
+        from harness.report.scenario import load_runs
+        from harness.results.store import RunFolder
+
+        made = []
+        for job in jobs:
+            cases = job.scenario.cases
+            runs = load_runs(RunFolder(out), cases[cases["case_id"].isin(needed_runs(job))])
+            figure = draw(job, Path(out), runs)
+            made.append(None if figure is None else [figure.title, str(figure.path), figure.caption])
+        return made
+
+
+def _warm_up() -> None:
+    """Load, while the cases run, what the first scenario would otherwise wait for: pandas and pyarrow, matplotlib
+    with its Agg canvas and fonts (one small figure drawn), plotly for the interactive view (0.6-1.0 s on a 2-core
+    machine)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import pandas  # noqa: F401
+    import plotly.io  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+    from matplotlib import style
+    from matplotlib.figure import Figure
+
+    import harness.report.interactive  # noqa: F401
+    import harness.report.jobs  # noqa: F401
+    from harness.report.style import _drawable
+
+    with style.context("default"):
+        figure = Figure(figsize=(2, 1))
+        axes = figure.subplots()
+        axes.semilogy([0.0, 1.0], [1e-3, 1.0])
+        axes.set_title(_drawable("warm-up"))
+        figure.savefig(io.BytesIO(), dpi=20, format="png")
+
 
 def serve(answers) -> None:
     """The worker's loop: a pickled request at a time from stdin, a JSON line on ``answers`` after each; ends the
     process at the end of stdin (without the interpreter's teardown of matplotlib and pandas, 0.6 s).
 
-    Requests: ("scenario", out, name, rows, duplicates), answered {"scenario": name, "drawn": [kinds]}; ("view",
-    out, names), answered {"view": true}; either answered with "error" instead if it raised."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import harness.report.interactive  # noqa: F401 - loaded while the cases run, not when the first scenario arrives
-    import harness.report.jobs  # noqa: F401
-    import harness.results.cases_table  # noqa: F401
-
+    Requests (key, out, ...): (("scenario", name), out, rows, duplicates), answered with "drawn" (the kinds
+    drawn); (("view",), out, names); (("jobs", k), out, jobs), answered with "figures". Each answer holds its
+    "key", and "error" instead if it raised."""
+    _warm_up()
     served = _Served()
     while True:
         try:
-            request = pickle.load(sys.stdin.buffer)
+            key, out, *request = pickle.load(sys.stdin.buffer)
         except EOFError:  # every figure is written and closed, every answer flushed: nothing is left to tear down
             os._exit(0)
-        kind, out, *rest = request
-        answer: dict[str, Any] = {"scenario": rest[0]} if kind == "scenario" else {"view": True}
+        answer: dict[str, Any] = {"key": list(key)}
         try:
-            if kind == "scenario":
-                answer["drawn"] = served.scenario(out, *rest)
-            elif not served.view(out, *rest):
-                answer["error"] = "a scenario was not drawn here"
+            if key[0] == "scenario":
+                answer["drawn"] = served.scenario(out, key[1], *request)
+            elif key[0] == "view":
+                if not served.view(out, *request):
+                    answer["error"] = "a scenario was not drawn here"
+            else:
+                answer["figures"] = served.draw(out, *request)
         except Exception as exc:  # the report draws what is left, and raises its own errors
             answer["error"] = f"{type(exc).__name__}: {exc}"
         answers.write(json.dumps(answer) + "\n")

@@ -161,7 +161,8 @@ def write_report(out_dir: str | Path, workers: int | None = None, early=None) ->
     harness.report.jobs), nor is the interactive view; the others are drawn in ``workers`` worker processes
     (default: harness.report.jobs.draw_all's rule; 0 draws here). ``early``: the run's
     :class:`harness.report.early.EarlyFigures`, whose worker may still be drawing figures of this report: those
-    are waited for after the interactive view and reused if their stamps match, else drawn here.
+    are waited for after the tables and reused if their stamps match, else drawn here; the worker draws the other
+    figures to draw too (it has matplotlib loaded), and whatever it does not draw is drawn here.
 
     StoreError (one line) if a stored trajectory a figure needs is missing, altered or unreadable (no engine is
     left out silently), or if a file cannot be written (a symbolic link in its place or on the way to it, a
@@ -181,6 +182,10 @@ def write_report(out_dir: str | Path, workers: int | None = None, early=None) ->
     stale = [job for job in jobs if not reuse(job)]
     later = [job for job in stale if job.needs_runs and job.scenario.name in drawing_early]
     stale = [job for job in stale if all(job is not other for other in later)]
+    handed, key = [], None
+    if early is not None and stale:  # the early worker has matplotlib loaded: it draws the rest meanwhile
+        key = early.draw(stale)
+        handed, stale = (stale, []) if key is not None else ([], stale)
     name = experiment.get("name", out.name)
     interactive_stamp = jobs_stamp(jobs)
     interactive_path = reused_interactive(out, interactive_stamp)
@@ -208,9 +213,12 @@ def write_report(out_dir: str | Path, workers: int | None = None, early=None) ->
     tabs.update(study_tables)
     contact_tables, contact_figures = contact_section(out, records)  # joint-limit and contact runs only
     tabs.update(contact_tables)
-    if later or view_later:  # what the early worker was still drawing: reused if it holds the stamp, else drawn here
+    if later or view_later or handed:  # the early worker's: reused if it holds the stamp, else drawn here
         early.wait()
-        _draw_here([job for job in later if not reuse(job)], out, load)
+        for job, made in zip(handed, early.figures(key) or [None] * len(handed)):
+            job.made = made
+        left = [job for job in handed if job.made is None]
+        _draw_here([job for job in later if not reuse(job)] + left, out, load)
         if view_later:
             interactive_path = reused_interactive(out, interactive_stamp) or _interactive_view(
                 out,

@@ -194,3 +194,45 @@ def test_an_interrupted_run_leaves_no_worker(tmp_path, monkeypatch, recorder):
         )
     assert len(recorder) == 1 and recorder[0].process.poll() is not None
     assert not recorder[0]._reader.is_alive() and not recorder[0]._writer.is_alive()
+
+
+SWEEP = """
+[experiment]
+name = "early_sweep"
+engines = ["mujoco"]
+seeds = [0]
+audit = false
+
+[[scenario]]
+name = "step"
+plant = "pendulum2"
+target = [0.3, -0.1]
+duration = 0.2
+
+[[controller]]
+label = "model_free"
+type = "model_free"
+params = { kp = 25.0, kd = 10.0 }
+grid = { gamma_fraction = [0.2, 0.35, 0.5, 0.65, 0.8] }
+"""
+
+
+def test_the_worker_draws_the_sweep_figure_once_the_verdicts_are_in(tmp_path, monkeypatch):
+    reference = tmp_path / "reference"
+    run_experiment(parse(SWEEP, source="test"), reference, executor="serial", progress=False, early_figures=False)
+    counting = _Counting(monkeypatch)
+    out = tmp_path / "run"
+    run_experiment(parse(SWEEP, source="test"), out, executor="serial", progress=False, early_figures=True)
+    assert counting.figures == [] and counting.views == 0
+    drawn = ["step_response_step.png", "sweep_step.png", "interactive.html"]
+    assert (out / "sweep_step.png").is_file()
+    for name in drawn:
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    figures_listed = [_figure_lines(folder / "report.md") for folder in (out, reference)]
+    assert figures_listed[0] == figures_listed[1] and len(figures_listed[0]) == 2 * 2  # step and sweep, with captions
+
+
+def _figure_lines(report_md: Path) -> list[str]:
+    """The figures report.md shows: each image line and the caption under it."""
+    lines = report_md.read_text().splitlines()
+    return [line for i, line in enumerate(lines) if line.startswith("![") or (i >= 2 and lines[i - 2].startswith("!["))]
