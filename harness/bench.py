@@ -74,8 +74,9 @@ BENCH_LEGEND = (
     ("batched/api", "batched (slower controller) / api_bound: the share of the engine's own bound the harness reaches"),
     (
         "whole_ratio",
-        "wall time of a whole run (simxval run paper, one worker, report included; and a 200-case "
-        "sweep) / wall time of the raw engines building and stepping the same cases' physics steps",
+        "wall time of a whole run (simxval run paper, one worker, report included, its figures drawn by the early "
+        "worker on the idle core as each scenario ends; and a 200-case sweep) / wall time of the raw engines building "
+        "and stepping the same cases' physics steps",
     ),
 )
 

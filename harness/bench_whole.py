@@ -4,7 +4,9 @@ For the paper experiment and for a sweep of ``SWEEP_CASES`` MuJoCo model-free ca
 gamma_fraction values, 2 s each):
 
 - ``whole_s``: wall time of ``run_experiment`` with the serial executor (one worker, in this process), the report
-  included, plus the imports it needed that this process had not yet done (``phases["imports"]``);
+  included, plus the imports it needed that this process had not yet done (``phases["imports"]``). As any
+  one-worker run with a report, it draws each scenario's figures in the early worker (``harness.report.early``)
+  once that scenario's cases are stored, on the core the cases leave idle;
 - ``raw_s``: wall time of the raw engines doing the same physics: each case's plant built on its engine (the
   case's dt and engine settings) and stepped as many physics steps as the case takes, at zero torque through the
   engine's native loop (``Engine.raw_loop``), then closed, one case after the other in one loop;
