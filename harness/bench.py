@@ -9,7 +9,9 @@ Per engine, on one plant (``--plant``, default pendulum3) at dt = 1 ms:
   computed torque and model-free; ``ratio`` = harness / raw.
 - ``substeps_10``: the same with control_dt = 10 dt (a 100 Hz controller on 1 kHz physics), where the
   per-tick Python cost of the controller is shared by ten engine steps.
-- ``batched``: case-steps/s of ``harness.simulate_batch`` with BATCH cases in lock-step at control_dt = dt, for
+- ``batched``: case-steps/s of ``harness.simulate_batch`` with BATCH cases in lock-step at control_dt = dt (BATCH:
+  the engine's own ``--batch auto`` limit, 64 on MuJoCo and 16 on DART, Drake and PyBullet, whose calls slow down
+  past it: ``harness.engines.table``; recorded as ``batched.batch``), for
   computed torque and model-free: ``case_steps_per_s`` counts the ticks (engines built: the same footing as the
   raw loop), ``case_steps_per_s_with_setup`` the whole call (building BATCH engines too). ``batched_ratio`` =
   case_steps_per_s / raw_steps_per_s, the slower controller (target: >= 0.5 on every engine, aim 0.8).
@@ -40,6 +42,7 @@ from typing import Any, Callable
 import numpy as np
 
 from harness.bench_whole import BENCH_PLANT, step_target, sweep_experiment, whole_figures
+from harness.engines.table import auto_batch_limit
 
 #: What each figure of ``simxval bench`` means (printed under its table and in ``simxval bench --help``).
 BENCH_LEGEND = (
@@ -404,7 +407,8 @@ def run_bench(
         out.update(dt=1e-3, batch=batch, seconds=seconds, engines={})
         for engine in chosen:
             steps.start(f"engine figures: {engine}")
-            out["engines"][engine] = engine_figures(engine, plant, batch, seconds, tick=steps.tick)
+            own = auto_batch_limit(engine, batch)  # what --batch auto runs on that engine
+            out["engines"][engine] = engine_figures(engine, plant, own, seconds, tick=steps.tick)
         if "mujoco" in chosen:
             steps.start("mujoco.batch figures")
             out["mujoco_batch"] = mujoco_batch_figures(plant, batch)

@@ -215,7 +215,7 @@ def run_cmd(
         "--batch",
         metavar="N",
         help="Cases a worker runs in lock-step as one batch: auto (the cases with vectorised controllers, up to 64 "
-        "a batch), a number, or 1 for one case at a time.",
+        "a batch, 16 on DART, Drake and PyBullet), a number, or 1 for one case at a time.",
     ),
 ) -> None:
     """Run an experiment on every engine, store the results and write the report."""

@@ -11,13 +11,14 @@ from typing import Any
 
 import numpy as np
 
+from harness.engines.table import auto_batch_limit
 from harness.run.tasks import BatchTask, CaseTask, batch_arguments
 from harness.sim.inputs import control_ticks
 from harness.spec.cases import CaseSpec
 
 #: The largest batch the runner makes by itself (``--batch auto``): past it the per-tick Python cost is already
-#: below a tenth of an engine step, while the engines' memory keeps growing (and caches cool: 64 DART worlds step
-#: about 20 % slower each than 16 do, on this kind of machine).
+#: below a tenth of an engine step, while the engines' memory keeps growing. DART, Drake and PyBullet stop at 16
+#: (``harness.engines.table``'s ``max_batch``: past it their own calls slow down, 2-5x at 64 on a 2-core machine).
 MAX_BATCH = 64
 #: The smallest group of compatible cases ``--batch auto`` runs as a batch. Measured (CPU, median of 3, 2-core
 #: machine, the paper's 5 s cases): a batch of 2 takes 0.68-0.95 of the time of its 2 cases alone on pendulum3
@@ -85,8 +86,9 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
     ``batch = 1``: one case per batch (today's path: ``harness.simulate``). ``batch = N``: every compatible case
     in batches of at most N (a controller without a vectorised form runs case by case inside its batch).
     ``"auto"``: the cases whose controller and estimator are vectorised, in batches of near-equal size with at most
-    min(MAX_BATCH, ceil(cases / workers)) cases, BATCH_LOG_BUDGET bytes of logs and BATCH_WORK_BUDGET_S seconds of
-    estimated work (``estimated_case_s``: an interrupt loses at most that per worker); the others alone, and so are
+    min(MAX_BATCH or the engine's own limit (``auto_batch_limit``), ceil(cases / workers)) cases, BATCH_LOG_BUDGET
+    bytes of logs and BATCH_WORK_BUDGET_S seconds of estimated work (``estimated_case_s``: an interrupt loses at
+    most that per worker); the others alone, and so are
     groups of fewer than AUTO_MIN_BATCH cases.
     """
     if batch == 1:
@@ -106,6 +108,7 @@ def make_batches(tasks: list[CaseTask], batch: int | str = "auto", workers: int 
             continue
         size = limit
         if auto:
+            size = min(size, auto_batch_limit(members[0].case.engine, MAX_BATCH))
             size = max(1, min(size, int(BATCH_LOG_BUDGET // max(_log_bytes(t) for t in members))))
             size = max(1, min(size, int(BATCH_WORK_BUDGET_S // max(estimated_case_s(t) for t in members))))
         count = math.ceil(len(members) / size)

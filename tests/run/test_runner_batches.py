@@ -8,6 +8,7 @@ import json
 import pandas as pd
 import pytest
 
+from harness.engines.table import auto_batch_limit
 from harness.run.runner import AUTO_MIN_BATCH, MAX_BATCH, CaseTask, make_batches, run_experiment
 from harness.spec.experiment import parse
 
@@ -90,7 +91,12 @@ def test_auto_leaves_small_groups_alone_and_splits_large_ones_over_the_workers()
     assert [b.size for b in make_batches(pairs, "auto", workers=1)] == [2, 2]
     tasks = _tasks(_experiment(points=MAX_BATCH + 30))
     one = make_batches(tasks, "auto", workers=1)
-    assert sorted(b.size for b in one if b.size > 1) == [4, 4, 47, 47, 48, 48]  # 95 per engine: two near-equal parts
+    sizes = {
+        engine: sorted(b.size for b in one if b.size > 1 and b.tasks[0].case.engine == engine)
+        for engine in ("mujoco", "dart")
+    }
+    assert sizes["mujoco"] == [4, 47, 48]  # 95: two near-equal parts of at most MAX_BATCH = 64
+    assert sizes["dart"] == [4, 15, 16, 16, 16, 16, 16]  # 95 in parts of at most DART's own 16 (its calls slow past it)
     two = make_batches(tasks, "auto", workers=2)
     assert max(b.size for b in two) <= MAX_BATCH
 
@@ -124,3 +130,10 @@ def test_a_batched_sweep_stores_what_the_one_case_at_a_time_sweep_stores(tmp_pat
             pd.read_parquet(tmp_path / str(batch) / "cases" / case_id / "trajectory.parquet") for batch in ("auto", 1)
         )
         pd.testing.assert_frame_equal(a, b)
+
+
+def test_the_engines_own_batch_limits():
+    assert auto_batch_limit("mujoco", MAX_BATCH) == MAX_BATCH
+    assert [auto_batch_limit(e, MAX_BATCH) for e in ("dart", "drake", "pybullet")] == [16, 16, 16]
+    assert auto_batch_limit("dart", 8) == 8  # never above the caller's
+    assert auto_batch_limit("someone_elses_engine", MAX_BATCH) == MAX_BATCH
