@@ -236,3 +236,28 @@ def _figure_lines(report_md: Path) -> list[str]:
     """The figures report.md shows: each image line and the caption under it."""
     lines = report_md.read_text().splitlines()
     return [line for i, line in enumerate(lines) if line.startswith("![") or (i >= 2 and lines[i - 2].startswith("!["))]
+
+
+def test_a_worker_killed_after_its_first_scenario_loses_nothing(tmp_path, monkeypatch, reference):
+    """The worker draws the first scenario, is killed (after answering it: synchronised on its answer), and the
+    report draws the second scenario and the interactive view itself: the same bytes."""
+    stored = early_module.EarlyFigures.stored
+    killed = []
+
+    def stored_then_kill(self, case_ids, rows):
+        stored(self, case_ids, rows)
+        if self.sent and not killed:
+            self.wait()  # the first scenario is drawn
+            self.process.kill()
+            self.process.wait()
+            killed.append(self.sent[0])
+
+    monkeypatch.setattr(early_module.EarlyFigures, "stored", stored_then_kill)
+    counting = _Counting(monkeypatch)
+    out = tmp_path / "run"
+    run_experiment(parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True)
+    assert len(killed) == 1
+    drawn_by_the_report = {scenario for _, scenario in counting.figures}
+    assert drawn_by_the_report == {"step", "closed_chain"} - set(killed)
+    assert counting.views == 1
+    assert _digests(out) == reference
