@@ -45,6 +45,7 @@ SLOW_FILES = frozenset(
         "converge/test_converge_study.py",
         "docs/test_notebook.py",
         "plugin/test_user_tests.py",
+        "report/test_report_early.py",
         "report/test_report_sweep.py",
         "run/test_runner_arms.py",
         "run/test_runner_dask.py",

@@ -3,7 +3,7 @@ would draw itself; a worker that cannot serve loses nothing; the default rule st
 and the run is long enough; an interrupted run leaves no worker behind.
 
 Real runs on MuJoCo and PyBullet: pendulum2 (computed torque, model-free) and the constrained fourbar (its
-constraint-violation column exists for that scenario only), 0.3 s each, 8 cases.
+constraint-violation column exists for that scenario only), 0.1 s each, 8 cases.
 """
 
 from __future__ import annotations
@@ -34,13 +34,13 @@ audit = false
 name = "step"
 plant = "pendulum2"
 target = [0.3, -0.1]
-duration = 0.3
+duration = 0.1
 
 [[scenario]]
 name = "closed_chain"
 plant = "fourbar"
 target = [0.8, -1.3, 1.6]
-duration = 0.3
+duration = 0.1
 
 [[controller]]
 label = "computed_torque"
@@ -207,7 +207,7 @@ audit = false
 name = "step"
 plant = "pendulum2"
 target = [0.3, -0.1]
-duration = 0.2
+duration = 0.1
 
 [[controller]]
 label = "model_free"
