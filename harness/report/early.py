@@ -4,15 +4,16 @@ its last case is stored, so the report finds them drawn.
 ``simxval run`` with one worker leaves the machine's other core idle while the cases run; the report that follows
 drew every figure at the end (on the paper experiment, its two fig1 figures are about two thirds of the report's
 time). :class:`EarlyFigures` starts one ``python -m harness.report.worker --serve`` when the case phase starts (its
-interpreter and matplotlib load while the first cases run) and hands it each scenario whose cases are all stored:
-its rows, as cases.parquet will hold them. The worker builds that scenario's part of the table, stamps its figures
-as the report does (:func:`harness.report.jobs.figure_jobs`) and draws those whose PNG does not already hold the
-stamp (:func:`draw_scenario`).
+interpreter, pandas and matplotlib load while the first cases run) and hands it each scenario whose cases are all
+stored: its rows, as cases.parquet will hold them. The worker builds that scenario's part of the table, stamps its
+figures as the report does (:func:`harness.report.jobs.figure_jobs`) and draws those whose PNG does not already
+hold the stamp (:meth:`_Served.scenario`); after the last scenario it writes interactive.html, and then draws what
+the report hands it (the sweep figure, which needs the verdicts).
 
 Nothing depends on it being right or quick. The report stamps every figure from the stored files, as always, and
-reuses a PNG only if the stamps match; it draws anything else itself. A scenario still being drawn when the report
-starts is waited for (the report draws its interactive view and tables first), and a worker that failed or died
-leaves its figures to the report. The sweep figure, which needs the verdicts, is always the report's.
+reuses a PNG (or the interactive view) only if the stamps match; it draws anything else itself. What the worker is
+still drawing when the report starts is waited for after the report's tables, and a worker that failed or died
+leaves its figures to the report.
 """
 
 from __future__ import annotations
@@ -236,17 +237,9 @@ class _Served:
     def draw(self, out: str, jobs: list[Any]) -> list[list[str] | None]:
         """Draw ``jobs`` (harness.report.jobs.FigureJob); each one's [title, path, caption], or None if the scenario
         has no such figure."""
-        from harness.report.jobs import draw, needed_runs
-        from harness.report.scenario import load_runs
-        from harness.results.store import RunFolder
+        from harness.report.jobs import draw_each
 
-        made = []
-        for job in jobs:
-            cases = job.scenario.cases
-            runs = load_runs(RunFolder(out), cases[cases["case_id"].isin(needed_runs(job))])
-            figure = draw(job, Path(out), runs)
-            made.append(None if figure is None else [figure.title, str(figure.path), figure.caption])
-        return made
+        return [None if made is None else [made.title, str(made.path), made.caption] for made in draw_each(out, jobs)]
 
 
 def _warm_up() -> None:

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from harness.report.figures import STAMP_KEY, FigureOut, figure_constraints, figure_deviation, figure_step_responses
-from harness.report.scenario import MAX_JOINT_PANELS, _Run, _Scenario
+from harness.report.scenario import MAX_JOINT_PANELS, _Run, _Scenario, load_runs
 from harness.report.sweep import SWEEP_FIGURE, figure_sweep, sweep_metrics, swept_parameters
 from harness.results.store import FIGURE_FILES, WITH_TRAJECTORY, is_regular_file
 from harness.spec.identity import safe_name
@@ -194,6 +194,18 @@ def draw(job: FigureJob, out: Path, runs: dict[str, _Run]) -> FigureOut | None:
     with style.context("default"):  # the same pixels here and in a worker, whatever the caller's rcParams
         made = makers[job.kind]()
     return None if made is None else dataclasses.replace(made, figure=None)
+
+
+def draw_each(out: Path, jobs: list[FigureJob]) -> list[FigureOut | None]:
+    """Draw ``jobs`` one after the other, each with the trajectories it needs read from ``out``: a worker's loop
+    (:mod:`harness.report.worker`, :mod:`harness.report.early`)."""
+    from harness.results.store import RunFolder
+
+    made = []
+    for job in jobs:
+        cases = job.scenario.cases
+        made.append(draw(job, Path(out), load_runs(RunFolder(out), cases[cases["case_id"].isin(needed_runs(job))])))
+    return made
 
 
 @dataclasses.dataclass

@@ -21,18 +21,11 @@ def main(request: str, answer: str) -> int:
     import matplotlib
 
     matplotlib.use("Agg")
-    from harness.report.jobs import draw, needed_runs
-    from harness.report.scenario import load_runs
-    from harness.results.store import RunFolder
+    from harness.report.jobs import draw_each
 
     jobs = pickle.loads(Path(request).read_bytes())
     try:
-        made = []
-        for out, job in jobs:
-            cases = job.scenario.cases
-            runs = load_runs(RunFolder(out), cases[cases["case_id"].isin(needed_runs(job))])
-            made.append(draw(job, out, runs))
-        result: tuple = ("figures", made)
+        result: tuple = ("figures", [made for out, job in jobs for made in draw_each(out, [job])])
     except Exception as exc:  # handed to the parent, which raises it
         result = ("error", exc)
     Path(answer).write_bytes(pickle.dumps(result))
