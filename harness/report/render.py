@@ -182,10 +182,10 @@ def write_report(out_dir: str | Path, workers: int | None = None, early=None) ->
     stale = [job for job in jobs if not reuse(job)]
     later = [job for job in stale if job.needs_runs and job.scenario.name in drawing_early]
     stale = [job for job in stale if all(job is not other for other in later)]
-    handed, key = [], None
+    handed, handed_key = [], None
     if early is not None and stale:  # the early worker has matplotlib loaded: it draws the rest meanwhile
-        key = early.draw(stale)
-        handed, stale = (stale, []) if key is not None else ([], stale)
+        handed_key = early.draw(stale)
+        handed, stale = (stale, []) if handed_key is not None else ([], stale)
     name = experiment.get("name", out.name)
     interactive_stamp = jobs_stamp(jobs)
     interactive_path = reused_interactive(out, interactive_stamp)
@@ -196,7 +196,8 @@ def write_report(out_dir: str | Path, workers: int | None = None, early=None) ->
 
     drawing = start_drawing(stale, out, load, workers)
     here = interactive_path is None and not view_later
-    wanted = {c for scenario in scenarios for c in interactive_cases(scenario)} if here else set()
+    view_cases = {c for scenario in scenarios for c in interactive_cases(scenario)}
+    wanted = view_cases if here else set()
     try:
         runs = drawing.draw_ours(out, wanted)
         if here:
@@ -215,17 +216,13 @@ def write_report(out_dir: str | Path, workers: int | None = None, early=None) ->
     tabs.update(contact_tables)
     if later or view_later or handed:  # the early worker's: reused if it holds the stamp, else drawn here
         early.wait()
-        for job, made in zip(handed, early.figures(key) or [None] * len(handed)):
+        for job, made in zip(handed, early.figures(handed_key) or [None] * len(handed)):
             job.made = made
         left = [job for job in handed if job.made is None]
         _draw_here([job for job in later if not reuse(job)] + left, out, load)
         if view_later:
             interactive_path = reused_interactive(out, interactive_stamp) or _interactive_view(
-                out,
-                name,
-                scenarios,
-                load({c for scenario in scenarios for c in interactive_cases(scenario)}),
-                interactive_stamp,
+                out, name, scenarios, load(view_cases), interactive_stamp
             )
     figures = [job.made for job in jobs if job.made is not None]
     if study_figure is not None:
