@@ -160,8 +160,16 @@ class ConstraintModel:
         import pinocchio as pin
 
         model = self.ref.model
-        self._pin = pin
-        self._world_aligned = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        #: what every pass calls, looked up once
+        world_aligned, one_dof = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, self.n == 1
+        self._pinocchio = (
+            model,
+            self.ref.data,
+            pin.computeJointJacobians,
+            pin.getFrameJacobian,
+            world_aligned,
+            one_dof,
+        )
         order = np.array([model.joints[model.getJointId(j)].idx_v for j in self.plant.joints])
         self._pin_order = None if np.array_equal(order, np.arange(self.n)) else order
         self._pins, self._couplings = [], []
@@ -198,69 +206,93 @@ class ConstraintModel:
 
     # -- the model
     def evaluate(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """phi(q) (m,) and J(q) (m, n) from one Pinocchio pass: ``computeJointJacobians`` once serves every
-        PinPoint's Jacobian (``getFrameJacobian``) and its position (the frame placement ``getFrameJacobian`` updates,
-        ``oMi[parent] * placement`` as ``updateFramePlacements`` makes it). Both arrays are read-only and kept for
-        the last q (compared bit for bit), so the loop's constraint log and the controller's Jacobian at the same
-        measured q cost one pass a tick.
-
-        Bit-identical to the separate ``framesForwardKinematics`` / ``computeJointJacobians`` passes this replaces
-        (measured on 20,000 random configurations of fourbar); ``computeFrameJacobian`` is not: it differs by
-        3e-17 m/rad, which grew to 3.8e-9 rad over a fourbar run on Drake.
-        """
+        """phi(q) (m,) and J(q) (m, n) from one Pinocchio pass (:meth:`_write_pass`), read-only and kept for the last
+        q (compared bit for bit), so the loop's constraint log and the controller's Jacobian at the same measured q
+        cost one pass a tick."""
         q = np.asarray(q, dtype=float)
         key = q.tobytes()
         if key == self._last_q:
             return self._last
         phi = np.empty(self.rows)
-        jac = self._constant_jacobian.copy()
-        for row, a, b, ratio, offset in self._couplings:
-            phi[row] = q[b] - ratio * q[a] - offset
-        if self._pins:
-            pin, model, data = self._pin, self.ref.model, self.ref.data
-            q_pin = q
-            if self._pin_order is not None:
-                q_pin = np.empty(self.n)
-                q_pin[self._pin_order] = q
-            pin.computeJointJacobians(model, data, q_pin)
-            for rows, frame, point, anchor, basis, origin in self._pins:
-                # eigenpy hands a 6 x 1 matrix back as a (6,) vector: keep the (6, nv) shape for 1-dof plants
-                frame_jac = np.asarray(pin.getFrameJacobian(model, data, frame, self._world_aligned)).reshape(6, self.n)
-                placement = data.oMf[frame]  # getFrameJacobian's own oMi * placement, which updateFramePlacements makes
-                if origin:
-                    # the point is the frame's origin: its offset R @ 0 is +-0, so adding it (to the position) or
-                    # subtracting its cross product with the angular rows (from the linear rows) leaves every
-                    # non-zero entry's bits as they are; at most an exact zero's sign could differ, and none did
-                    # (phi and J bit-identical on 20,000 random fourbar configurations)
-                    phi[rows] = basis @ (placement.translation - anchor)
-                    linear = frame_jac[:3]
-                else:  # the product of point_position's (4, 4) pose: rotation @ point differs in the last bits
-                    pose = placement.homogeneous.copy()
-                    phi[rows] = basis @ (pose[:3, :3] @ point + pose[:3, 3] - anchor)
-                    offset = placement.rotation @ point  # the point from the frame's origin, world axes (m)
-                    linear = frame_jac[:3] - _skew(offset) @ frame_jac[3:]
-                jac[rows] = basis @ (linear if self._pin_order is None else linear[:, self._pin_order])
+        jac = self._constant_jacobian.copy() if self._couplings else np.empty((self.rows, self.n))
+        self._write_pass(q, phi, jac)
         phi.flags.writeable = False
         jac.flags.writeable = False
         self._last_q, self._last = key, (phi, jac)
         return phi, jac
 
+    def _write_pass(self, q: np.ndarray, phi: np.ndarray, jac: np.ndarray) -> None:
+        """Write phi(q) into ``phi`` (m,) and J(q) into ``jac`` (m, n), whose CoupleJoints rows already hold their
+        constant Jacobian. ``computeJointJacobians`` once serves every PinPoint's Jacobian (``getFrameJacobian``) and
+        its position (the frame placement ``getFrameJacobian`` updates, ``oMi[parent] * placement`` as
+        ``updateFramePlacements`` makes it).
+
+        Bit-identical to the separate ``framesForwardKinematics`` / ``computeJointJacobians`` passes this replaces
+        (measured on 20,000 random configurations of fourbar); ``computeFrameJacobian`` is not: it differs by
+        3e-17 m/rad, which grew to 3.8e-9 rad over a fourbar run on Drake. The loop calls this every tick for every
+        case of a constrained plant: Pinocchio's calls are looked up once (``_prepare_pass``)."""
+        for row, a, b, ratio, offset in self._couplings:
+            phi[row] = q[b] - ratio * q[a] - offset
+        if not self._pins:
+            return
+        model, data, joint_jacobians, frame_jacobian, world_aligned, one_dof = self._pinocchio
+        order = self._pin_order
+        q_pin = q
+        if order is not None:
+            q_pin = np.empty(self.n)
+            q_pin[order] = q
+        joint_jacobians(model, data, q_pin)
+        frame_placements = data.oMf
+        for rows, frame, point, anchor, basis, origin in self._pins:
+            frame_jac = frame_jacobian(model, data, frame, world_aligned)
+            if one_dof:  # eigenpy hands a 6 x 1 matrix back as a (6,) vector: keep the (6, nv) shape
+                frame_jac = np.asarray(frame_jac).reshape(6, 1)
+            placement = frame_placements[frame]  # getFrameJacobian's own oMi * placement
+            if origin:
+                # the point is the frame's origin: its offset R @ 0 is +-0, so adding it (to the position) or
+                # subtracting its cross product with the angular rows (from the linear rows) leaves every
+                # non-zero entry's bits as they are; at most an exact zero's sign could differ, and none did
+                # (phi and J bit-identical on 20,000 random fourbar configurations)
+                phi[rows] = basis @ (placement.translation - anchor)
+                linear = frame_jac[:3]
+            else:  # the product of point_position's (4, 4) pose: rotation @ point differs in the last bits
+                pose = placement.homogeneous.copy()
+                phi[rows] = basis @ (pose[:3, :3] @ point + pose[:3, 3] - anchor)
+                offset = placement.rotation @ point  # the point from the frame's origin, world axes (m)
+                linear = frame_jac[:3] - _skew(offset) @ frame_jac[3:]
+            jac[rows] = basis @ (linear if order is None else linear[:, order])
+
     def evaluate_rows(self, q) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`evaluate` at each row of q (B, n): phi (B, m) and J (B, m, n), read-only and kept for the last q,
         so a lock-step batch's log and its batched controller share one pass per case a tick. (Pinocchio has no
-        batched Jacobian: the pass is per row, its Python wrapping is what the cache saves.)"""
+        batched Jacobian: the pass is per row, written straight into the stacks.)"""
         q = np.asarray(q, dtype=float)
         key = (q.shape, q.tobytes())
         if key == self._last_rows_q:
             return self._last_rows
         phi = np.empty((len(q), self.rows))
         jac = np.empty((len(q), self.rows, self.n))
-        for position, row in enumerate(q):
-            phi[position], jac[position] = self.evaluate(row)
+        if self._couplings:
+            jac[:] = self._constant_jacobian
+        for position in range(len(q)):
+            self._write_pass(q[position], phi[position], jac[position])
         phi.flags.writeable = False
         jac.flags.writeable = False
         self._last_rows_q, self._last_rows = key, (phi, jac)
         return phi, jac
+
+    def violations_rows(self, q, qd) -> tuple[list[float], list[float]]:
+        """||phi(q)|| and ||J(q) q'|| at each row of q and qd (B, n), from :meth:`evaluate_rows` (whose pass the
+        controller's Jacobian at the same q then reuses); each as :meth:`violation` and :meth:`velocity_violation`
+        compute it."""
+        phis, jacs = self.evaluate_rows(q)
+        violation, velocity = [], []
+        for residual, jac, qd_row in zip(phis, jacs, qd):
+            moving = jac @ qd_row
+            # sqrt(x . x): numpy.linalg.norm's own formula, without its checks
+            violation.append(math.sqrt(residual.dot(residual)))
+            velocity.append(math.sqrt(moving.dot(moving)))
+        return violation, velocity
 
     def jacobian_rows(self, q, rows: slice | np.ndarray) -> np.ndarray:
         """J at the rows ``rows`` of q (B, n), (len(rows), m, n): from the last :meth:`evaluate_rows` when q is its q

@@ -72,7 +72,7 @@ class Logs:
 
     def constraints(self, cases: np.ndarray, slot: int, model: "ConstraintModel", q: np.ndarray, qd: np.ndarray):
         """Log the constraint violations of the running ``cases`` (case indices) at their state (q, qd): one Pinocchio
-        pass per case (``ConstraintModel.evaluate_rows``), which the controller's Jacobian at the same q reuses (one
+        pass per case (``ConstraintModel.violations_rows``), which the controller's Jacobian at the same q reuses (one
         case: ``evaluate``, which a batched controller's single row reuses too)."""
         if len(cases) == 1:
             residual, jac = model.evaluate(q[0])
@@ -81,10 +81,7 @@ class Logs:
             self.violation[cases[0], slot] = math.sqrt(residual.dot(residual))
             self.velocity_violation[cases[0], slot] = math.sqrt(velocity.dot(velocity))
             return
-        phis, jacs = model.evaluate_rows(q)
-        velocities = [jac @ qd_case for jac, qd_case in zip(jacs, qd)]
-        self.violation[cases, slot] = [math.sqrt(residual.dot(residual)) for residual in phis]
-        self.velocity_violation[cases, slot] = [math.sqrt(velocity.dot(velocity)) for velocity in velocities]
+        self.violation[cases, slot], self.velocity_violation[cases, slot] = model.violations_rows(q, qd)
 
     def kept_ticks(self, recorded: int) -> np.ndarray:
         """The ticks kept of a case that recorded ``recorded`` ticks: every ``every``-th and the last."""
