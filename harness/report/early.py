@@ -31,6 +31,9 @@ from typing import Any, Iterable, Sequence
 
 from harness.report.jobs import worker_env
 
+#: Bytes of trajectory arrays handed to the worker to store and not yet confirmed, past which ``store`` waits for it
+#: (what the parent keeps in case the worker fails to write them)
+MAX_UNCONFIRMED_BYTES = 256e6
 #: The estimated case work (s, ``harness.run.batching.estimated_case_s`` summed) from which a run draws figures
 #: early: the worker's interpreter with numpy, pandas, pyarrow and matplotlib costs about 1.2 s of CPU, so a
 #: shorter run would only pay for it (the paper experiment's estimate is 8 s, the bench's 200-case sweep 14 s).
@@ -60,6 +63,9 @@ class EarlyFigures:
         self.answers: dict[tuple, dict[str, Any] | None] = {}
         self._answers: queue.Queue = queue.Queue()
         self._ended = False
+        #: cases handed over to store and not yet confirmed: case id -> (out dir, record, trajectory table, bytes)
+        self.unconfirmed: dict[str, tuple[str, dict[str, Any], Any, int]] = {}
+        self._unconfirmed_bytes = 0
         self.process = subprocess.Popen(
             list(self.COMMAND),
             env=worker_env(),
@@ -110,6 +116,31 @@ class EarlyFigures:
         if ("view",) not in self.answers and len(self.sent) == len(self.cases):
             self._hand(("view",), str(self.out), list(self.cases))
 
+    def store(self, out_dir: str, record: dict[str, Any], table: Any) -> bool:
+        """Hand the worker a case's files to write (``RunFolder.save_case(record, table)``, ``table`` its trajectory's
+        LongTable), before any scenario that needs them (requests are served in order); False if the worker is gone
+        (store it here). Kept until the worker confirms it (:meth:`unstored` gives back the rest); past
+        MAX_UNCONFIRMED_BYTES waits for confirmations."""
+        if self._ended or self.process.poll() is not None:
+            return False
+        size = sum(getattr(value, "nbytes", 0) for value in table.columns.values())
+        self.unconfirmed[record["case_id"]] = (out_dir, record, table, size)
+        self._unconfirmed_bytes += size
+        self._hand(("store", record["case_id"]), str(out_dir), record, table)
+        while self._take(block=self._unconfirmed_bytes > MAX_UNCONFIRMED_BYTES):
+            pass
+        return True
+
+    def unstored(self) -> list[tuple[str, dict[str, Any], Any]]:
+        """Wait until the worker has confirmed or refused every case handed over to store (or has exited); the
+        (out dir, record, table) of those it did not store, to be stored here. Nothing stays handed over."""
+        while not self._ended and any(self.answers.get(("store", case_id)) is None for case_id in self.unconfirmed):
+            self._take(block=True)
+        left = [(out_dir, record, table) for out_dir, record, table, _ in self.unconfirmed.values()]
+        self.unconfirmed.clear()
+        self._unconfirmed_bytes = 0
+        return left
+
     def start(self, rows: dict[str, dict[str, Any]]) -> None:
         """Hand over the scenarios complete before anything runs (every case resumed or not run)."""
         self.stored(rows, rows)
@@ -153,7 +184,10 @@ class EarlyFigures:
         if answer is None:
             self._ended = True
             return False
-        self.answers[tuple(answer["key"])] = answer
+        key = tuple(answer["key"])
+        self.answers[key] = answer
+        if key[0] == "store" and "error" not in answer and key[1] in self.unconfirmed:
+            self._unconfirmed_bytes -= self.unconfirmed.pop(key[1])[3]
         return True
 
     def _unanswered(self) -> list[tuple]:
@@ -234,6 +268,13 @@ class _Served:
             write_interactive(Path(out), f"simxval report: {title}", figures, stamp)
         return True
 
+    @staticmethod
+    def store(out: str, record: dict[str, Any], table: Any) -> None:
+        """Write a case's trajectory and case.json, as the run would (``RunFolder.save_case``)."""
+        from harness.results.store import RunFolder
+
+        RunFolder(out).save_case(record, table)
+
     def draw(self, out: str, jobs: list[Any]) -> list[list[str] | None]:
         """Draw ``jobs`` (harness.report.jobs.FigureJob); each one's [title, path, caption], or None if the scenario
         has no such figure."""
@@ -273,9 +314,10 @@ def serve(answers) -> None:
     """The worker's loop: a pickled request at a time from stdin, a JSON line on ``answers`` after each; ends the
     process at the end of stdin (without the interpreter's teardown of matplotlib and pandas, 0.6 s).
 
-    Requests (key, out, ...): (("scenario", name), out, rows, duplicates), answered with "drawn" (the kinds
-    drawn); (("view",), out, names); (("jobs", k), out, jobs), answered with "figures". Each answer holds its
-    "key", and "error" instead if it raised."""
+    Requests (key, out, ...): (("store", case id), out, record, table), a case's files to write;
+    (("scenario", name), out, rows, duplicates), answered with "drawn" (the kinds drawn); (("view",), out, names);
+    (("jobs", k), out, jobs), answered with "figures". Each answer holds its "key", and "error" instead if it
+    raised."""
     _warm_up()
     served = _Served()
     while True:
@@ -285,7 +327,9 @@ def serve(answers) -> None:
             os._exit(0)
         answer: dict[str, Any] = {"key": list(key)}
         try:
-            if key[0] == "scenario":
+            if key[0] == "store":
+                served.store(out, *request)
+            elif key[0] == "scenario":
                 answer["drawn"] = served.scenario(out, key[1], *request)
             elif key[0] == "view":
                 if not served.view(out, *request):

@@ -34,8 +34,10 @@ from harness.run.tasks import (
     RerunBatch,
     crashed_batch,
     crashed_case,
+    files_written_by,
     mismatched_case,
     run_batch,
+    store_here,
     summary_row,
 )
 from harness.run.timing import timed
@@ -338,12 +340,17 @@ def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options, early=None
     if plan.todo:
         preload(sorted({task.case.engine for task in plan.todo}))
     bar = progress_bar(options.progress, len(plan.todo))
+    # a serial run's cases are stored by the early worker, on the core the cases leave idle
+    writer = early.store if early is not None and options.executor == "serial" else None
     try:
-        with timed("cases"):
+        with timed("cases"), files_written_by(writer):
             rerun = _run_batches(executor, batches, plan.rows, bar, early)
             _rerun_alone(rerun, folder, options, plan.rows, bar, early)
     finally:
         bar.close()
+        if writer is not None:  # what the worker did not store (it failed, died or was interrupted): stored here
+            for out_dir, record, table in early.unstored():
+                plan.rows[record["case_id"]] = store_here(out_dir, record, table)
         _keep_unreported(folder, plan)
         with timed("store"):
             rows = [plan.rows[c.case_id] for c in plan.cases if c.case_id in plan.rows]

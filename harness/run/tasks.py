@@ -11,8 +11,9 @@ from __future__ import annotations
 import math
 import time
 import traceback
+from contextlib import contextmanager
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, Callable, Iterator
 
 from harness.results.status import Status
 from harness.results.store import RunFolder, StoreError
@@ -133,12 +134,39 @@ def _store(task: CaseTask, trajectory, wall_time_s: float, extra: dict[str, Any]
             frame = trajectory.to_table()
     record.update(extra or {})
     record["wall_time_s"] = wall_time_s
+    with timed("store"):
+        handed = frame is not None and _files_writer is not None and _files_writer(task.out_dir, record, frame)
+    return summary_row(record) if handed else store_here(task.out_dir, record, frame)
+
+
+def store_here(out_dir: str, record: dict[str, Any], frame: Any) -> dict[str, Any]:
+    """Write a case's files in this process (``RunFolder.save_case``: ``frame`` the trajectory's table, or None) and
+    return its cases.parquet row; a store that fails makes the case's status an error, saying why."""
     try:
         with timed("store"):
-            RunFolder(task.out_dir).save_case(record, frame)
+            RunFolder(out_dir).save_case(record, frame)
     except StoreError as exc:  # a full disk or a vanished folder: report it, keep the sweep going
         record.update(status=Status.ERROR, message=f"could not store the case: {exc}", metrics={})
     return summary_row(record)
+
+
+#: Who writes the cases' files: None, this process (``store_here``); or, while :func:`files_written_by` holds, a
+#: function (out dir, record, trajectory table) -> whether it took the case's files to write them itself.
+_files_writer: Callable[[str, dict[str, Any], Any], bool] | None = None
+
+
+@contextmanager
+def files_written_by(writer: Callable[[str, dict[str, Any], Any], bool] | None) -> Iterator[None]:
+    """While the block runs, ``_store`` hands each case's trajectory and case.json to ``writer`` (the serial run's
+    early worker, ``harness.report.early.EarlyFigures.store``), which writes them in its own process; the case's
+    cases.parquet row is the same, and the caller stores whatever ``writer`` did not confirm (``store_here``). Only
+    for tasks run in this process (the serial executor): a forked worker must not inherit it."""
+    global _files_writer
+    previous, _files_writer = _files_writer, writer
+    try:
+        yield
+    finally:
+        _files_writer = previous
 
 
 def run_case(task: CaseTask, rerun_after: str | None = None) -> dict[str, Any]:

@@ -9,6 +9,7 @@ constraint-violation column exists for that scenario only), 0.1 s each, 8 cases.
 from __future__ import annotations
 
 import hashlib
+import json
 import shutil
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import pytest
 import harness.report.early as early_module
 from harness.report import jobs as report_jobs
 from harness.report import render as report
+from harness.results.store import RunFolder
 from harness.run import experiment as run_module
 from harness.run.runner import run_experiment
 from harness.spec.experiment import parse
@@ -105,11 +107,43 @@ class _Counting:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> dict[str, str]:
-    """The figures' digests of the experiment run without early figures."""
+def reference_run(tmp_path_factory) -> Path:
+    """The experiment run without early figures (every case stored by this process)."""
     out = tmp_path_factory.mktemp("early") / "reference"
     run_experiment(parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=False)
-    return _digests(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(reference_run) -> dict[str, str]:
+    """The figures' digests of the experiment run without early figures."""
+    return _digests(reference_run)
+
+
+def _stored(folder: Path) -> dict[str, object]:
+    """What a run stored: cases.parquet's bytes, each trajectory's bytes, and each case.json without its wall times."""
+    out: dict[str, object] = {"cases.parquet": (folder / "cases.parquet").read_bytes()}
+    for case in sorted((folder / "cases").iterdir()):
+        out[f"{case.name}/trajectory"] = (case / "trajectory.parquet").read_bytes()
+        record = json.loads((case / "case.json").read_text())
+        timeless = {k: v for k, v in record.items() if k not in ("wall_time_s", "batch_wall_time_s")}
+        out[f"{case.name}/case.json"] = json.dumps(timeless, sort_keys=True)  # text: a NaN metric equals itself
+    return out
+
+
+class _SavedHere:
+    """Counts the cases this process writes (RunFolder.save_case with a trajectory); the early worker's are its own."""
+
+    def __init__(self, monkeypatch) -> None:
+        self.cases: list[str] = []
+        save_case = RunFolder.save_case
+
+        def counted(folder, record, frame=None):
+            if frame is not None:
+                self.cases.append(record["case_id"])
+            return save_case(folder, record, frame)
+
+        monkeypatch.setattr(RunFolder, "save_case", counted)
 
 
 def test_the_report_reuses_what_the_worker_drew_byte_for_byte(tmp_path, monkeypatch, reference):
@@ -194,6 +228,12 @@ def test_an_interrupted_run_leaves_no_worker(tmp_path, monkeypatch, recorder):
         )
     assert len(recorder) == 1 and recorder[0].process.poll() is not None
     assert not recorder[0]._reader.is_alive() and not recorder[0]._writer.is_alive()
+    # the first batch's cases, handed to the worker to store, are kept whole (cases.parquet and their files)
+    folder = RunFolder(tmp_path / "run")
+    kept = folder.read_cases()
+    assert len(kept) == ran[0].size
+    for task in ran[0].tasks:
+        assert folder.finished_record(task.case) is not None
 
 
 SWEEP = """
@@ -261,3 +301,65 @@ def test_a_worker_killed_after_its_first_scenario_loses_nothing(tmp_path, monkey
     assert drawn_by_the_report == {"step", "closed_chain"} - set(killed)
     assert counting.views == 1
     assert _digests(out) == reference
+
+
+def test_the_worker_stores_the_cases_as_this_process_would(tmp_path, monkeypatch, reference_run):
+    """A serial run's early worker writes every case's trajectory and case.json (on the core the cases leave idle):
+    the same bytes, and the same records but their wall times, as the run storing them itself."""
+    saved_here = _SavedHere(monkeypatch)
+    out = tmp_path / "run"
+    run_experiment(parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True)
+    assert saved_here.cases == []
+    assert _stored(out) == _stored(reference_run)
+
+
+def test_a_case_the_worker_cannot_store_is_stored_here(tmp_path, monkeypatch, reference_run):
+    """The worker is handed a folder it cannot write for the first case (a file where the folder goes): it answers
+    with the error, and the run stores that case itself; nothing differs."""
+    blocked = tmp_path / "a_file"
+    blocked.write_text("not a folder")
+    hand = early_module.EarlyFigures._hand
+    refused = []
+
+    def hand_one_wrong(self, key, *request):
+        if key[0] == "store" and not refused:
+            refused.append(key[1])
+            request = (str(blocked / "run"), *request[1:])
+        return hand(self, key, *request)
+
+    monkeypatch.setattr(early_module.EarlyFigures, "_hand", hand_one_wrong)
+    saved_here = _SavedHere(monkeypatch)
+    out = tmp_path / "run"
+    summary = run_experiment(
+        parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True
+    )
+    assert summary.statuses == {"ok": 8}
+    assert saved_here.cases == refused and len(refused) == 1
+    assert _stored(out) == _stored(reference_run)
+
+
+def test_a_worker_killed_while_storing_loses_no_case(tmp_path, monkeypatch, reference_run):
+    """The worker is killed right after it is handed the first case to store: that case (stored or not, whatever the
+    worker managed) and every later one are stored by the run itself, to the same bytes."""
+    store = early_module.EarlyFigures.store
+    handed = []
+
+    def store_then_kill(self, out_dir, record, table):
+        took = store(self, out_dir, record, table)
+        if took and not handed:
+            handed.append(record["case_id"])
+            self.process.kill()
+            self.process.wait()
+        return took
+
+    monkeypatch.setattr(early_module.EarlyFigures, "store", store_then_kill)
+    saved_here = _SavedHere(monkeypatch)
+    out = tmp_path / "run"
+    summary = run_experiment(
+        parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True
+    )
+    assert summary.statuses == {"ok": 8}
+    every = sorted(case.name for case in (reference_run / "cases").iterdir())
+    assert len(handed) == 1 and sorted(set(saved_here.cases) | set(handed)) == every
+    assert sorted(set(saved_here.cases) - set(handed)) == sorted(set(every) - set(handed))  # the later ones, here
+    assert _stored(out) == _stored(reference_run)
