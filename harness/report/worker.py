@@ -34,8 +34,13 @@ def main(request: str, answer: str) -> int:
 
 def serve_main() -> int:
     import os
+    import signal
 
     from harness.report.early import serve
+
+    # Ctrl-C reaches the whole process group: the run decides what this worker still does (it waits for the cases
+    # handed over to store, then ends it), so the worker neither dies half-way nor prints a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     answers = os.fdopen(os.dup(1), "w")  # the answers' own descriptor: a library's print goes to stderr instead
     os.dup2(2, 1)

@@ -223,3 +223,62 @@ def test_stopped_run_resumes_to_the_uninterrupted_result(stopped, sweep_file, re
     assert f"{SWEEP_CASES} cases ({SWEEP_CASES - NORMAL_CASES} run, {NORMAL_CASES} already done)" in done.stdout
     pd.testing.assert_frame_equal(pd.read_parquet(out / "cases.parquet"), reference_cases)
     assert not alive(list(stopped.gate.blocked()))
+
+
+# ---- a serial run whose early worker stores the cases (harness.report.early)
+
+#: one engine, two model-free cases long enough (estimated work >= EARLY_MIN_WORK_S) for the early worker to start
+#: by the default rule, then the gate
+EARLY_SWEEP = SWEEP.format(engines='["mujoco"]').replace("duration = 0.5", "duration = 45.0")
+
+
+def test_ctrl_c_of_a_serial_run_keeps_what_its_early_worker_was_handed(tmp_path, make_gate):
+    """Ctrl-C reaches the early worker too (the whole process group): it prints nothing, the run waits for the
+    cases handed to it to store, keeps them whole and ends it; one line, exit 130."""
+    from harness.report.early import EARLY_MIN_WORK_S
+    from harness.run.batching import estimated_case_s
+    from harness.run.tasks import CaseTask
+
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(EARLY_SWEEP)
+    gate = make_gate(tmp_path / "gate")
+    with gate.active():
+        experiment = load(sweep)
+        plants = experiment.plants()
+        work = sum(estimated_case_s(CaseTask(c, plants[c.scenario.name], "")) for c in experiment.cases())
+    assert work >= EARLY_MIN_WORK_S  # the default rule starts the early worker for this run
+    out = tmp_path / "out"
+    argv = [*console_script(), "run", str(sweep), "--out", str(out), "--executor", "serial", "--no-progress"]
+    proc = subprocess.Popen(
+        argv,
+        env=gate.env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_as_from_a_terminal,
+    )
+    try:
+        gate.wait_blocked(1, proc)  # the two model-free cases are done and handed over by now
+        processes = descendants(proc.pid)
+        assert any("harness.report.worker" in " ".join(_command(pid)) for pid in processes), processes
+        os.killpg(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=EXIT_DEADLINE)
+    finally:
+        if proc.poll() is None:  # never leave a process behind, whatever failed above
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    assert proc.returncode == 130, stderr
+    assert stderr.splitlines() == [
+        "simxval: interrupted; 2 of 3 cases finished and are kept, 1 not (--resume runs them)"
+    ], stderr
+    assert len(_stored_cases(out)) == 2 and len(pd.read_parquet(out / "cases.parquet")) == 2
+    wait_until_gone(processes, "processes of the interrupted serial run")
+
+
+def _command(pid: int) -> list[str]:
+    """The command line of process ``pid`` ([] once it is gone)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+    except OSError:
+        return []
