@@ -21,7 +21,11 @@ def _runaway() -> controllers.ModelFree:
 def test_a_mujoco_warning_leaves_no_log_file_in_the_working_folder(tmp_path, monkeypatch, caplog):
     pytest.importorskip("mujoco")
     monkeypatch.chdir(tmp_path)
-    with caplog.at_level(logging.WARNING, logger="harness.engines.mujoco_engine"):
+    # the runaway gain is on purpose: its GammaWarning (twice, the case alone and in the batch) says so
+    with (
+        caplog.at_level(logging.WARNING, logger="harness.engines.mujoco_engine"),
+        pytest.warns(controllers.GammaWarning),
+    ):
         alone = harness.simulate("pendulum3", "mujoco", _runaway(), q_ref=[0.5, 0.0, 0.0], duration=0.1)
         batch = harness.simulate_batch(
             "pendulum3",
