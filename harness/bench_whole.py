@@ -13,7 +13,9 @@ gamma_fraction values, 2 s each):
 - ``whole_ratio`` = whole_s / raw_s (targets: <= 3 for the paper, aim 2; <= 2 for the sweep);
 - ``phases``: seconds of the runner's own phases (``harness.run.timing``: imports, model check, cases, store,
   audit, compare, report), each without the phases inside it (the cases without their store), and ``other``: the
-  rest of whole_s (planning, gain warnings, claiming the folder, the summary).
+  rest of whole_s (planning, gain warnings, claiming the folder, the summary). With the early worker the cases'
+  files are written in its process (``EarlyFigures.store``): ``store`` is then cases.parquet and whatever the
+  worker left.
 
 The paper runs first, so its ``imports`` are those of a fresh ``simxval run`` once the CLI has started; the sweep
 after it finds them done (its figure is then the run alone).
