@@ -303,13 +303,22 @@ def test_a_worker_killed_after_its_first_scenario_loses_nothing(tmp_path, monkey
     assert _digests(out) == reference
 
 
+def _run_with_the_worker(tmp_path: Path, monkeypatch) -> tuple[Path, list[str]]:
+    """The experiment run serially with the early worker: its folder and the cases this process stored itself."""
+    saved_here = _SavedHere(monkeypatch)
+    out = tmp_path / "run"
+    summary = run_experiment(
+        parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True
+    )
+    assert summary.statuses == {"ok": 8}
+    return out, saved_here.cases
+
+
 def test_the_worker_stores_the_cases_as_this_process_would(tmp_path, monkeypatch, reference_run):
     """A serial run's early worker writes every case's trajectory and case.json (on the core the cases leave idle):
     the same bytes, and the same records but their wall times, as the run storing them itself."""
-    saved_here = _SavedHere(monkeypatch)
-    out = tmp_path / "run"
-    run_experiment(parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True)
-    assert saved_here.cases == []
+    out, saved_here = _run_with_the_worker(tmp_path, monkeypatch)
+    assert saved_here == []
     assert _stored(out) == _stored(reference_run)
 
 
@@ -328,13 +337,8 @@ def test_a_case_the_worker_cannot_store_is_stored_here(tmp_path, monkeypatch, re
         return hand(self, key, *request)
 
     monkeypatch.setattr(early_module.EarlyFigures, "_hand", hand_one_wrong)
-    saved_here = _SavedHere(monkeypatch)
-    out = tmp_path / "run"
-    summary = run_experiment(
-        parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True
-    )
-    assert summary.statuses == {"ok": 8}
-    assert saved_here.cases == refused and len(refused) == 1
+    out, saved_here = _run_with_the_worker(tmp_path, monkeypatch)
+    assert saved_here == refused and len(refused) == 1
     assert _stored(out) == _stored(reference_run)
 
 
@@ -353,13 +357,7 @@ def test_a_worker_killed_while_storing_loses_no_case(tmp_path, monkeypatch, refe
         return took
 
     monkeypatch.setattr(early_module.EarlyFigures, "store", store_then_kill)
-    saved_here = _SavedHere(monkeypatch)
-    out = tmp_path / "run"
-    summary = run_experiment(
-        parse(TWO_SCENARIOS, source="test"), out, executor="serial", progress=False, early_figures=True
-    )
-    assert summary.statuses == {"ok": 8}
+    out, saved_here = _run_with_the_worker(tmp_path, monkeypatch)
     every = sorted(case.name for case in (reference_run / "cases").iterdir())
-    assert len(handed) == 1 and sorted(set(saved_here.cases) | set(handed)) == every
-    assert sorted(set(saved_here.cases) - set(handed)) == sorted(set(every) - set(handed))  # the later ones, here
+    assert len(handed) == 1 and sorted(set(saved_here) | set(handed)) == every  # the later ones stored here
     assert _stored(out) == _stored(reference_run)

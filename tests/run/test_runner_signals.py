@@ -16,7 +16,9 @@ import os
 import shutil
 import signal
 import subprocess
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import pandas as pd
 import pytest
@@ -133,16 +135,7 @@ def stopped(request, sweep_file, tmp_path_factory, make_gate) -> StoppedRun:
         executor,
         "--no-progress",
     ]
-    proc = subprocess.Popen(
-        argv,
-        env=gate.env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=_as_from_a_terminal,
-    )
-    try:
+    with _cli_run(argv, gate) as proc:
         gate.wait_blocked(WORKERS, proc)
         processes = descendants(proc.pid)
         assert set(gate.blocked()) <= set(processes)
@@ -153,8 +146,26 @@ def stopped(request, sweep_file, tmp_path_factory, make_gate) -> StoppedRun:
         stdout, stderr = proc.communicate(timeout=EXIT_DEADLINE)
         done = subprocess.CompletedProcess(argv, proc.returncode, stdout, stderr)
         return StoppedRun(executor, how, out, gate, done, processes)
+
+
+@contextmanager
+def _cli_run(argv: list[str], gate) -> Iterator[subprocess.Popen]:
+    """The CLI started as a terminal starts a command (its own process group, SIGINT at its default) with the
+    gate's environment; killed with its whole group on leaving if it has not ended (never leave a process behind,
+    whatever failed in the block)."""
+    proc = subprocess.Popen(
+        argv,
+        env=gate.env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=_as_from_a_terminal,
+    )
+    try:
+        yield proc
     finally:
-        if proc.poll() is None:  # never leave a process behind, whatever failed above
+        if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=30)
 
@@ -249,25 +260,12 @@ def test_ctrl_c_of_a_serial_run_keeps_what_its_early_worker_was_handed(tmp_path,
     assert work >= EARLY_MIN_WORK_S  # the default rule starts the early worker for this run
     out = tmp_path / "out"
     argv = [*console_script(), "run", str(sweep), "--out", str(out), "--executor", "serial", "--no-progress"]
-    proc = subprocess.Popen(
-        argv,
-        env=gate.env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=_as_from_a_terminal,
-    )
-    try:
+    with _cli_run(argv, gate) as proc:
         gate.wait_blocked(1, proc)  # the two model-free cases are done and handed over by now
         processes = descendants(proc.pid)
         assert any("harness.report.worker" in " ".join(_command(pid)) for pid in processes), processes
         os.killpg(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=EXIT_DEADLINE)
-    finally:
-        if proc.poll() is None:  # never leave a process behind, whatever failed above
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=30)
     assert proc.returncode == 130, stderr
     assert stderr.splitlines() == [
         "simxval: interrupted; 2 of 3 cases finished and are kept, 1 not (--resume runs them)"
