@@ -108,7 +108,7 @@ def whole_run(name: str, load: Callable[[], Any], say: Callable[[str], None]) ->
         with tempfile.TemporaryDirectory() as out, warnings.catch_warnings():
             warnings.simplefilter("ignore", controllers.GammaWarning)
             summary = run_experiment(experiment, out, executor="serial", workers=1, progress=False, report=True)
-        whole = time.perf_counter() - start
+            whole = time.perf_counter() - start  # a run ends here: removing the bench's folder is not part of it
     shown = {phase: phases.get(phase, 0.0) for phase in PHASES}
     shown["other"] = whole - sum(phases.values())
     for phase, seconds in shown.items():
