@@ -29,45 +29,50 @@ if TYPE_CHECKING:
 
 
 class Logs:
-    """Every case's samples, preallocated: q, qd, q_ref, tau_cmd, tau as (B, slots, n) and, for a constrained plant,
-    the constraint violation ||phi(q)|| and velocity ||J(q) q'|| as (B, slots); for a plant whose engines report
+    """Every case's samples, preallocated: q, qd, q_ref, tau_cmd, tau as (slots, B, n) and, for a constrained plant,
+    the constraint violation ||phi(q)|| and velocity ||J(q) q'|| as (slots, B); for a plant whose engines report
     contact or limit forces (``EngineBase.contact_report``), each field of their report after the tick's step
     (:attr:`contact`, the trajectories' ``extras``). NaN where nothing was recorded.
 
     Tick k goes to slot ceil(k / every): ``every`` = 1 keeps every tick; larger keeps every N-th tick in its own
-    slot and each later tick provisionally in the next one, so the last tick recorded is always kept."""
+    slot and each later tick provisionally in the next one, so the last tick recorded is always kept.
+
+    Time-major, so that a tick writes one contiguous block per log instead of one row in each case's own stretch
+    (B pages apart): at B = 64 those scattered writes pushed the engines' states out of the caches between ticks
+    (batched case-step 5-10 % slower on MuJoCo, DART and PyBullet, 14 of 18 alternated pairs). A case's arrays are
+    strided views (:meth:`arrays`)."""
 
     def __init__(self, size: int, max_ticks: int, n: int, every: int, constrained: bool) -> None:
         slots = -(-max_ticks // every) + 1
         self.every = every
-        self.q, self.qd, self.q_ref, self.tau_cmd, self.tau = (np.full((size, slots, n), np.nan) for _ in range(5))
-        self.violation = np.full((size, slots), np.nan) if constrained else None
-        self.velocity_violation = np.full((size, slots), np.nan) if constrained else None
-        #: the engines' own contact and limit forces (``EngineBase.contact_report``), by field: (B, slots) or
-        #: (B, slots, n); None when the engines report nothing (a contact-free plant)
+        self.q, self.qd, self.q_ref, self.tau_cmd, self.tau = (np.full((slots, size, n), np.nan) for _ in range(5))
+        self.violation = np.full((slots, size), np.nan) if constrained else None
+        self.velocity_violation = np.full((slots, size), np.nan) if constrained else None
+        #: the engines' own contact and limit forces (``EngineBase.contact_report``), by field: (slots, B) or
+        #: (slots, B, n); None when the engines report nothing (a contact-free plant)
         self.contact: dict[str, np.ndarray] | None = None
 
     def start_contact(self, first: dict[str, Any]) -> None:
         """Allocate the contact log of the fields of ``first`` (one engine's report: floats or (n,) arrays)."""
-        size, slots = self.q.shape[:2]
-        self.contact = {name: np.full((size, slots, *np.shape(v)), np.nan) for name, v in first.items()}
+        slots, size = self.q.shape[:2]
+        self.contact = {name: np.full((slots, size, *np.shape(v)), np.nan) for name, v in first.items()}
 
     def contact_tick(self, cases: np.ndarray, slot: int, reports: Sequence[dict[str, Any] | None]) -> None:
         """Log the running ``cases``' engine reports after their step from the tick of ``slot`` (the step's force,
         as ``tau``); a missing report leaves NaN."""
         for case, report in zip(cases, reports):
             for name, values in (report or {}).items():
-                self.contact[name][case, slot] = values
+                self.contact[name][slot, case] = values
 
     def start_tick(self, at: Any, k: int, q: np.ndarray, qd: np.ndarray) -> int:
         """Log the state (q, qd) of tick ``k`` of the cases ``at`` (an index array, or a slice for all); its slot."""
         slot = -(-k // self.every)
-        self.q[at, slot], self.qd[at, slot] = q, qd
+        self.q[slot, at], self.qd[slot, at] = q, qd
         if self.every > 1 and k % self.every:  # a provisional slot: clear what an earlier tick left in it
-            self.tau_cmd[at, slot] = np.nan
-            self.tau[at, slot] = np.nan
+            self.tau_cmd[slot, at] = np.nan
+            self.tau[slot, at] = np.nan
             for values in (self.contact or {}).values():
-                values[at, slot] = np.nan
+                values[slot, at] = np.nan
         return slot
 
     def constraints(self, cases: np.ndarray, slot: int, model: "ConstraintModel", q: np.ndarray, qd: np.ndarray):
@@ -78,10 +83,10 @@ class Logs:
             residual, jac = model.evaluate(q[0])
             velocity = jac @ qd[0]
             # sqrt(x . x): numpy.linalg.norm's own formula (ConstraintModel.violation), without its checks
-            self.violation[cases[0], slot] = math.sqrt(residual.dot(residual))
-            self.velocity_violation[cases[0], slot] = math.sqrt(velocity.dot(velocity))
+            self.violation[slot, cases[0]] = math.sqrt(residual.dot(residual))
+            self.velocity_violation[slot, cases[0]] = math.sqrt(velocity.dot(velocity))
             return
-        self.violation[cases, slot], self.velocity_violation[cases, slot] = model.violations_rows(q, qd)
+        self.violation[slot, cases], self.velocity_violation[slot, cases] = model.violations_rows(q, qd)
 
     def kept_ticks(self, recorded: int) -> np.ndarray:
         """The ticks kept of a case that recorded ``recorded`` ticks: every ``every``-th and the last."""
@@ -91,10 +96,10 @@ class Logs:
         return ticks
 
     def arrays(self, case: int, used: int) -> dict[str, np.ndarray | None]:
-        """The :class:`Trajectory` arrays of ``case`` (its first ``used`` slots)."""
+        """The :class:`Trajectory` arrays of ``case`` (its first ``used`` slots), views of the logs."""
 
         def rows(log: np.ndarray | None) -> np.ndarray | None:
-            return None if log is None else log[case, :used]
+            return None if log is None else log[:used, case]
 
         return {
             "q": rows(self.q),
@@ -104,7 +109,7 @@ class Logs:
             "tau": rows(self.tau),
             "constraint_violation": rows(self.violation),
             "constraint_velocity": rows(self.velocity_violation),
-            "extras": {name: values[case, :used] for name, values in (self.contact or {}).items()},
+            "extras": {name: values[:used, case] for name, values in (self.contact or {}).items()},
         }
 
 
@@ -155,7 +160,7 @@ class Lockstep:
         # a constant target is the same every tick: its log is filled once (a case's unused slots are never read)
         self._log_reference = self.references.target is None
         if not self._log_reference:
-            self.logs.q_ref[:] = self.references.target[:, np.newaxis]
+            self.logs.q_ref[:] = self.references.target
         self._state = stepper.state(self.index)
         self._reporters = _contact_reporters(stepper, self.size)
         if self._reporters is not None:
@@ -195,14 +200,14 @@ class Lockstep:
         time_k = self.t[k]
         targets = self.references.at(time_k)
         if self._log_reference:
-            self.logs.q_ref[at, slot] = targets[0]
+            self.logs.q_ref[slot, at] = targets[0]
         if k in self._end_ticks and (self.ticks == k).any():
             kept = self._stop(np.flatnonzero(self.ticks == k), k)
             if kept is None:
                 return None
             q, qd, targets, at = q[kept], qd[kept], tuple(x[kept] for x in targets), self.index
         tau_cmd = self._command(k, time_k, q, qd, targets)
-        self.logs.tau_cmd[at, slot] = tau_cmd
+        self.logs.tau_cmd[slot, at] = tau_cmd
         bad = nonfinite_rows(tau_cmd)
         if len(bad):
             kept = self._stop(bad, k, STATUS_DIVERGED, time_k, self._nonfinite_message(time_k))
@@ -210,7 +215,7 @@ class Lockstep:
                 return None
             q, qd, tau_cmd, at = q[kept], qd[kept], tau_cmd[kept], self.index
         tau = self.limits.apply(tau_cmd)
-        self.logs.tau[at, slot] = tau
+        self.logs.tau[slot, at] = tau
         q_next, qd_next, failures = self.stepper.step(self.index, tau, self.substeps)
         if self._reporters is not None:
             reporters = self._reporters
