@@ -76,9 +76,11 @@ def print_bench(result: dict[str, Any]) -> None:
     terminal = console()
     for name, whole in result.get("whole", {}).items():
         phases = ", ".join(f"{phase} {seconds:.2f}" for phase, seconds in whole["phases"].items())
+        runs = whole.get("whole_s_runs")
+        best_of = f" (best of {len(runs)}: {', '.join(f'{s:.2f}' for s in runs)} s)" if runs else ""
         terminal.print(
             f"whole run, {name} ({whole['cases']} cases, {whole['physics_steps']:,} physics steps): "
-            f"{whole['whole_s']:.2f} s against {whole['raw_s']:.2f} s for the raw engines: whole_ratio "
+            f"{whole['whole_s']:.2f} s{best_of} against {whole['raw_s']:.2f} s for the raw engines: whole_ratio "
             f"{whole['whole_ratio']:.2f}; phases (s): {phases}",
             highlight=False,
         )

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from harness.bench_whole import sweep_experiment, whole_run
+from harness.bench_whole import sweep_experiment, whole_figures, whole_run
 from harness.cli_tables import print_bench
 from harness.run import timing
 from harness.verdict.metrics import RISE_LIMITS, SETTLING_THRESHOLD, step_metrics, unit_step_info
@@ -97,6 +97,30 @@ def test_whole_run_figures_of_a_small_sweep():
     assert figures["phases"]["other"] > -1e-6  # the phases are inside the whole run, none counted twice
     assert figures["whole_ratio"] == figures["whole_s"] / figures["raw_s"]
     assert any("whole_ratio" in line for line in lines) and any(line.startswith("small sweep: store") for line in lines)
+
+
+@pytest.mark.engines
+def test_whole_figures_are_the_best_of_fresh_processes():
+    lines: list[str] = []
+    figures = whole_figures(lines.append, sweep_cases=4, repeats=2, paper=False)
+    assert list(figures) == ["sweep"]
+    sweep = figures["sweep"]
+    assert sweep["cases"] == 4 and sweep["statuses"] == {"ok": 4} and sweep["repeats"] == 2
+    assert len(sweep["whole_s_runs"]) == 2 and len(sweep["raw_s_runs"]) == 2
+    assert sweep["whole_s"] == min(sweep["whole_s_runs"]) and sweep["raw_s"] == min(sweep["raw_s_runs"])
+    assert sweep["whole_ratio"] == sweep["whole_s"] / sweep["raw_s"]
+    assert list(sweep["phases"]) == [*timing.PHASES, "other"] and sweep["phases"]["cases"] > 0
+    # each fresh process's progress lines reach ``say``
+    assert sum(line.startswith("sweep of 4: cases") for line in lines) == 2
+    assert sum(line.startswith("whole runs, ") for line in lines) == 2
+
+
+def test_a_failed_whole_run_process_is_one_line(monkeypatch):
+    import harness.bench_whole as bench_whole
+
+    monkeypatch.setattr(sys, "executable", "/bin/false")
+    with pytest.raises(RuntimeError, match="^the whole-run benchmark's process failed: exit status 1$"):
+        bench_whole._fresh_runs(4, paper=False)
 
 
 @pytest.mark.engines
