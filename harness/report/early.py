@@ -225,12 +225,12 @@ class _Served:
 
     def __init__(self) -> None:
         self.jobs: dict[str, list[Any]] = {}  # scenario -> the FigureJobs of its trajectory figures
-        self.views: dict[str, list[tuple[str, Any]]] = {}  # scenario -> its interactive figures
+        self.views: dict[str, list[tuple[str, str]]] = {}  # scenario -> its interactive figures, encoded
 
     def scenario(self, out: str, name: str, rows: list[dict[str, Any]], duplicates: dict[str, list[int]]) -> list[str]:
         """Draw scenario ``name``'s trajectory figures from its cases' ``rows`` (as the run stores them) unless a PNG
         already holds the stamp, and make its interactive figures; the kinds drawn."""
-        from harness.report.interactive import interactive_cases, interactive_figures
+        from harness.report.interactive import encoded, interactive_cases, interactive_figures
         from harness.report.jobs import draw, figure_jobs, needed_runs, reuse
         from harness.report.scenario import _scenario, labelled, load_runs, scenario_tolerances
         from harness.results.cases_table import as_stored, cases_frame
@@ -248,7 +248,7 @@ class _Served:
         for job in stale:
             draw(job, Path(out), runs)
         self.jobs[name] = jobs
-        self.views[name] = interactive_figures(scenario, runs)
+        self.views[name] = encoded(interactive_figures(scenario, runs))  # now: the view at the end only joins them
         return [job.kind for job in stale]
 
     def view(self, out: str, names: list[str]) -> bool:

@@ -179,9 +179,15 @@ def reused_interactive(out: Path, stamp: str) -> Path | None:
     return path if _STAMP_META.format(stamp) in first else None
 
 
+def encoded(figures: list[tuple[str, Any]]) -> list[tuple[str, str]]:
+    """``figures`` (heading, figure) with each figure as the JSON :func:`write_interactive` writes of it: the early
+    worker encodes a scenario's figures as soon as they are made, so the view at the end only joins them."""
+    return [(heading, figure if isinstance(figure, str) else _script_json(figure)) for heading, figure in figures]
+
+
 def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]], stamp: str = "") -> Path | None:
-    """interactive.html: every figure, with plotly.js inlined (no network at view time), fixed element ids (the
-    file is reproducible) and the stamp of its inputs."""
+    """interactive.html: every figure (a figure, or its JSON from :func:`encoded`), with plotly.js inlined (no
+    network at view time), fixed element ids (the file is reproducible) and the stamp of its inputs."""
     if not figures:
         return None
     from plotly.offline import get_plotlyjs
@@ -200,11 +206,11 @@ def write_interactive(out: Path, title: str, figures: list[tuple[str, Any]], sta
         "static figures do. The static figures "
         f"and the tables are in <a href='{REPORT_HTML}'>{REPORT_HTML}</a>.</p>".format(INTERACTIVE_POINTS),
     ]
-    for i, (heading, fig) in enumerate(figures):
+    for i, (heading, fig) in enumerate(encoded(figures)):
         parts += [
             f"<h2>{escape(heading)}</h2>",
             f"<div id='figure-{i}'></div>",
-            f"<script>(function(){{var f={_script_json(fig)};Plotly.newPlot('figure-{i}',f.data,f.layout,"
+            f"<script>(function(){{var f={fig};Plotly.newPlot('figure-{i}',f.data,f.layout,"
             "{responsive:true,displaylogo:false});})();</script>",
         ]
     parts.append("</body></html>")
