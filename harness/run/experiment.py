@@ -337,11 +337,11 @@ def _run_and_store(plan: _Plan, folder: RunFolder, options: _Options, early=None
     workers = options.workers or (1 if options.executor == "serial" else default_workers())
     batches = make_batches(plan.todo, options.batch, workers)
     executor = options.make_executor()
-    if plan.todo:
-        preload(sorted({task.case.engine for task in plan.todo}))
-    bar = progress_bar(options.progress, len(plan.todo))
     # a serial run's cases are stored by the early worker, on the core the cases leave idle
     writer = early.store if early is not None and options.executor == "serial" else None
+    if plan.todo:
+        preload(sorted({task.case.engine for task in plan.todo}), store=writer is None)
+    bar = progress_bar(options.progress, len(plan.todo))
     try:
         with timed("cases"), files_written_by(writer):
             rerun = _run_batches(executor, batches, plan.rows, bar, early)

@@ -215,13 +215,15 @@ def _gamma_warning(case: CaseSpec, plant: Any, params: dict[str, Any], loops: _L
     )
 
 
-def preload(engines: list[str]) -> None:
-    """Import what every case needs before workers are forked, so each worker does not pay for it again (pandas
-    and pyarrow for the store, each engine's simulator), and look up the provenance every case records (timed as
-    the run's "imports" phase, ``harness.run.timing``)."""
+def preload(engines: list[str], store: bool = True) -> None:
+    """Import what every case needs before workers are forked, so each worker does not pay for it again (with
+    ``store``, pandas and pyarrow for the store; each engine's simulator), and look up the provenance every case
+    records (timed as the run's "imports" phase, ``harness.run.timing``). A serial run whose early worker stores
+    its cases imports pandas only for cases.parquet, after the cases, while that worker draws the last figures."""
     with timed("imports"):
-        import pandas  # noqa: F401
-        import pyarrow.parquet  # noqa: F401
+        if store:
+            import pandas  # noqa: F401
+            import pyarrow.parquet  # noqa: F401
 
         from harness.engines import get_engine_class
         from harness.results.provenance import git_revision, package_versions
