@@ -4,9 +4,15 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test test-fast lint docs bench audit clean
+.PHONY: install bytecode run test test-fast lint docs bench audit clean
 
 install: $(STAMP)
+
+# the project's own modules compiled once (pip compiles the installed packages, not an editable install's sources):
+# with PYTHONDONTWRITEBYTECODE set, as on CI machines, every process would otherwise compile them again at import
+# (0.12 s a process start here); a module edited since is compiled at import as before
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q harness plants controllers simxval > /dev/null
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -14,18 +20,18 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test,docs]'
 	touch $(STAMP)
 
-run: $(STAMP)
+run: bytecode
 	$(BIN)/simxval run paper --out reports/paper --no-report
 	$(BIN)/simxval converge paper:fig1:computed_torque:0 --levels 4 --out reports/paper/converge
 	$(BIN)/simxval report reports/paper
 
 # -n 2: the suite's files spread over two processes (this machine has two cores); a file's tests stay together, so
 # a module's fixture (one experiment run shared by its tests) runs once
-test: $(STAMP)
+test: bytecode
 	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 # the edit-test loop: everything but the tests marked slow (tests/conftest.py SLOW_FILES); CI runs `make test`
-test-fast: $(STAMP)
+test-fast: bytecode
 	$(BIN)/python -m pytest -n 2 --dist loadfile -m "not slow" -q
 
 # the style CI checks before the tests: ruff's lint rules and formatter (pyproject.toml [tool.ruff])
@@ -39,7 +45,7 @@ docs: $(STAMP)
 	$(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python tools/check_offline_site.py site
 
-bench: $(STAMP)
+bench: bytecode
 	$(BIN)/simxval bench
 
 audit: $(STAMP)
