@@ -17,7 +17,8 @@ bytecode: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test,docs]'
+	$(BIN)/python -m pip install --quiet --no-compile -c constraints.txt -e '.[test,docs]'
+	$(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null  # on every core: pip compiles on one (20 s)
 	touch $(STAMP)
 
 run: bytecode
