@@ -62,44 +62,15 @@ SLOW_FILES = frozenset(
 )
 
 
-#: Seconds of test time of the longest files (`pytest -n 2 --dist loadfile --durations=0`, summed per file, 2-core
-#: machine, 2026-12-20): they are collected first, longest first, so that ``--dist loadfile`` hands them out before
-#: the short ones and the two workers finish together (the suite's 344 s of test time ran in 187 s of wall).
-LONGEST_FILES = {
-    "run/test_runner_timeouts.py": 50,
-    "run/test_runner_signals.py": 36,
-    "run/test_runner_dask.py": 27,
-    "constraints/test_constraint_engines.py": 21,
-    "report/test_report_early.py": 18,
-    "sim/loop/test_loop_paper_claims.py": 17,
-    "run/test_runner_robustness.py": 14,
-    "verdict/test_contact_verdict.py": 11,
-    "api/test_api_plugins.py": 10,
-    "converge/test_converge_study.py": 10,
-    "report/test_report_readable.py": 8,
-    "run/test_runner_arms.py": 8,
-    "test_cli_run.py": 7,
-    "report/test_report_sweep.py": 7,
-    "run/test_runner_faults.py": 7,
-    "engines/test_contact_drake.py": 6,
-    "run/test_runner_reproducible.py": 6,
-    "docs/test_notebook.py": 6,
-    "test_bench.py": 5,
-}
-
-
 def pytest_collection_modifyitems(config, items) -> None:
     root = Path(__file__).parent
-    seconds = {}
     for item in items:
         try:
             relative = Path(str(item.fspath)).relative_to(root).as_posix()
         except ValueError:  # a test file outside tests/ (a user's, run through the plugin)
             continue
-        seconds[item.nodeid] = LONGEST_FILES.get(relative, 0)
         if relative in SLOW_FILES:
             item.add_marker(pytest.mark.slow)
-    items.sort(key=lambda item: -seconds.get(item.nodeid, 0))  # stable: each file's tests keep their order
 
 
 def pytest_configure(config) -> None:
