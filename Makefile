@@ -9,8 +9,8 @@ STAMP := $(VENV)/.installed
 install: $(STAMP)
 
 # the project's own modules compiled once (pip compiles the installed packages, not an editable install's sources):
-# with PYTHONDONTWRITEBYTECODE set, as on CI machines, every process would otherwise compile them again at import
-# (0.12 s a process start here); a module edited since is compiled at import as before
+# with PYTHONDONTWRITEBYTECODE set (it is on this project's machines), every process would otherwise compile them
+# at import (0.12 s a process start here); a module edited since is compiled at import as before
 bytecode: $(STAMP)
 	$(BIN)/python -m compileall -q harness plants controllers simxval > /dev/null
 

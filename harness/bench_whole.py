@@ -40,7 +40,7 @@ SWEEP_CASES = 200
 SWEEP_SECONDS = 2.0
 #: Fresh processes the whole runs are measured in, each followed by the raw engines; the best of each is reported,
 #: as the per-engine figures report their best of ``harness.bench.REPEATS``: on a shared machine a slower repeat
-#: measures the other tenants (measured here: the same run 7.0-10.2 s within a quarter of an hour), not the run.
+#: measures the other tenants (measured here: the same paper run, report off, 6.6-9.3 s within a quarter of an hour).
 WHOLE_REPEATS = 3
 
 
