@@ -141,7 +141,9 @@ def read_positions(data: bytes) -> tuple[np.ndarray, np.ndarray, list[str]]:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pq.read_table(pa.BufferReader(data), columns=["t", "joint", "q"])
+    # ParquetFile, not pq.read_table: that goes through pyarrow.dataset, whose import takes pandas with it (0.33 s
+    # for a process's first read), and it reads a trajectory in 1.25 ms against 1.0 ms
+    table = pq.ParquetFile(pa.BufferReader(data)).read(columns=["t", "joint", "q"])
     t = table.column("t").to_numpy()
     n = int(np.count_nonzero(t == t[0])) if len(t) else 0  # rows of the first tick: one per joint
     joints = table.column("joint").slice(0, n).to_pylist()
