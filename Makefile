@@ -16,12 +16,14 @@ install: $(STAMP)
 # __pycache__, as on any machine without that setting
 unexport PYTHONDONTWRITEBYTECODE
 
-# uv installs the pinned set (constraints.txt) from the same registry as pip, downloading and unpacking in parallel:
-# 6.6 s on a 2-core machine with an empty cache, against 31 s for pip install (the same 127 packages and versions)
+# uv installs the pinned set (constraints.txt) from PyPI, downloading and unpacking in parallel: 6.6 s on a 2-core
+# machine with an empty cache, against 31 s for pip install (the same 127 packages and versions). uv does not read
+# pip's configuration: where it cannot install (a registry only pip is set up for), pip installs the same set
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet uv==$(UV_VERSION)
-	$(BIN)/uv pip install --quiet --python $(BIN)/python -c constraints.txt -e '.[test,docs]'
+	( $(BIN)/python -m pip install --quiet uv==$(UV_VERSION) \
+	  && $(BIN)/uv pip install --quiet --python $(BIN)/python -c constraints.txt -e '.[test,docs]' ) \
+	  || $(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test,docs]'
 	touch $(STAMP)
 
 run: $(STAMP)
