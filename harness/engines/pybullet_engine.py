@@ -7,7 +7,8 @@ Traps handled here (each measured, see docs/engines.md):
 - Gravity defaults to 0 and the time step to 1/240 s: both set from the settings.
 - ``TORQUE_CONTROL`` forces are cleared after every ``stepSimulation``: they are sent before every step.
 - A load failure raises ``pybullet.error``: turned into EngineError naming the file.
-- Each engine owns its own DIRECT physics client, so several engines can live in one process.
+- Each engine owns its own DIRECT physics client, so several engines can live in one process. A batch of bodies
+  that need no solver steps copies of them in shared clients (``harness.engines.pybullet_batch``).
 - Joint position limits (a plant with ``limits == "keep"``) are PyBullet's native ones (a multibody joint-limit
   constraint per joint), set from ``Plant.position_limits`` with ``changeDynamics(jointLowerLimit,
   jointUpperLimit)`` in a call of their own: passed in the same call as ``maxJointVelocity``, ``linearDamping`` or
@@ -41,7 +42,6 @@ from harness.engines.base import (
     CAP_COUPLE_JOINTS,
     CAP_JOINT_LIMITS,
     CAP_PIN_POINT,
-    BatchStepper,
     EngineBase,
     EngineError,
     EngineOption,
@@ -49,6 +49,7 @@ from harness.engines.base import (
     UnsupportedFeatureError,
     number,
 )
+from harness.engines.pybullet_batch import PybulletBatchStepper, PybulletCalls
 from plants.urdf import LOCK_RANGE
 
 
@@ -80,6 +81,54 @@ with _quiet_stdout():
 # bound once: the hooks below run before / at every physics step
 _set_joint_motors, _TORQUE_CONTROL = pybullet.setJointMotorControlArray, pybullet.TORQUE_CONTROL
 _step_simulation, _get_joint_states = pybullet.stepSimulation, pybullet.getJointStates
+
+
+def _new_client(settings: EngineSettings) -> int:
+    """A new DIRECT physics client with the settings' time step and gravity (``neutralised``)."""
+    client = pybullet.connect(pybullet.DIRECT)
+    try:
+        pybullet.resetSimulation(physicsClientId=client)
+        pybullet.setGravity(*settings.gravity, physicsClientId=client)
+        pybullet.setPhysicsEngineParameter(
+            fixedTimeStep=settings.dt, numSubSteps=0, deterministicOverlappingPairs=1, physicsClientId=client
+        )
+    except BaseException:
+        pybullet.disconnect(physicsClientId=client)
+        raise
+    return client
+
+
+def _shared_world(engines) -> tuple[int, list[int]]:
+    """A new physics client holding one body per engine of ``engines`` (one plant and settings), each configured
+    as the engine's own and in its current state: (client, bodies)."""
+    first = engines[0]
+    client = _new_client(first.settings)
+    try:
+        bodies = []
+        for engine in engines:
+            body = first._load_body(client)
+            first._configure_body(client, body)
+            q, qd = engine._read_state()
+            pybullet.resetJointStatesMultiDof(
+                body, first.joint_index, [[v] for v in q], targetVelocities=[[v] for v in qd], physicsClientId=client
+            )
+            bodies.append(body)
+    except BaseException:
+        pybullet.disconnect(physicsClientId=client)
+        raise
+    return client, bodies
+
+
+#: PyBullet's calls as the batch stepper (``harness.engines.pybullet_batch``) makes them
+_CALLS = PybulletCalls(
+    set_joint_motors=_set_joint_motors,
+    torque_control=_TORQUE_CONTROL,
+    step_simulation=_step_simulation,
+    get_joint_states=_get_joint_states,
+    reset_joint_states=pybullet.resetJointStatesMultiDof,
+    shared_world=_shared_world,
+    disconnect=pybullet.disconnect,
+)
 
 
 class PybulletEngine(EngineBase):
@@ -117,24 +166,9 @@ class PybulletEngine(EngineBase):
 
     def __init__(self, plant, settings: EngineSettings | None = None):
         super().__init__(plant, settings)
-        self.client = pybullet.connect(pybullet.DIRECT)
-        c = self.client
+        self.client = c = _new_client(self.settings)
         try:
-            pybullet.resetSimulation(physicsClientId=c)
-            pybullet.setGravity(*self.settings.gravity, physicsClientId=c)
-            pybullet.setPhysicsEngineParameter(
-                fixedTimeStep=self.settings.dt, numSubSteps=0, deterministicOverlappingPairs=1, physicsClientId=c
-            )
-            try:
-                with _quiet_stdout():
-                    self.body = pybullet.loadURDF(
-                        str(plant.prepared.engine_path),
-                        useFixedBase=True,
-                        flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
-                        physicsClientId=c,
-                    )
-            except pybullet.error as exc:
-                raise EngineError(f"PyBullet could not load {plant.urdf}: {exc}") from None
+            self.body = self._load_body(c)
             names = {}
             for index in range(pybullet.getNumJoints(self.body, physicsClientId=c)):
                 info = pybullet.getJointInfo(self.body, index, physicsClientId=c)
@@ -151,20 +185,7 @@ class PybulletEngine(EngineBase):
                 pybullet.getJointInfo(self.body, i, physicsClientId=c)[12].decode(): i for i in range(self.n)
             }
             self._link_index[plant.prepared.root] = -1
-            pybullet.setJointMotorControlArray(
-                self.body, self.joint_index, pybullet.VELOCITY_CONTROL, forces=[0.0] * self.n, physicsClientId=c
-            )
-            for link in range(-1, self.n):
-                pybullet.changeDynamics(
-                    self.body,
-                    link,
-                    linearDamping=0.0,
-                    angularDamping=0.0,
-                    jointDamping=0.0,
-                    maxJointVelocity=float(self.settings.max_abs_qd) * 10,
-                    physicsClientId=c,
-                )
-                pybullet.setCollisionFilterGroupMask(self.body, link, 0, 0, physicsClientId=c)
+            self._configure_body(c, self.body)
             self.neutralised += [
                 f"time step {self.settings.dt} s (PyBullet default 1/240 s), numSubSteps 0",
                 f"gravity {list(self.settings.gravity)} m/s^2 (PyBullet default 0)",
@@ -184,6 +205,8 @@ class PybulletEngine(EngineBase):
             self._environment = None if environment is None or environment.empty else environment
             self._contact_record: dict[str, Any] = {}
             self._report = None  # pybullet_contact.contact_report of this client and body, with an environment
+            # a body that needs no solver (no constraint, limit or contact) can share a client (PybulletBatchStepper)
+            self._shareable = not plant.constraints and not self._keeps_limits and self._environment is None
             if plant.constraints:
                 self._translate_constraints()
                 self._configure_constraint_solver()
@@ -196,6 +219,37 @@ class PybulletEngine(EngineBase):
         except BaseException:
             self.close()
             raise
+
+    def _load_body(self, client: int) -> int:
+        """The plant's URDF loaded into ``client`` (fixed base, the file's inertia); EngineError if PyBullet cannot."""
+        try:
+            with _quiet_stdout():
+                return pybullet.loadURDF(
+                    str(self.plant.prepared.engine_path),
+                    useFixedBase=True,
+                    flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+                    physicsClientId=client,
+                )
+        except pybullet.error as exc:
+            raise EngineError(f"PyBullet could not load {self.plant.urdf}: {exc}") from None
+
+    def _configure_body(self, client: int, body: int) -> None:
+        """Switch off ``body``'s hidden defaults (``neutralised``): velocity motors, damping, the joint speed clamp
+        and self-collision."""
+        pybullet.setJointMotorControlArray(
+            body, self.joint_index, pybullet.VELOCITY_CONTROL, forces=[0.0] * self.n, physicsClientId=client
+        )
+        for link in range(-1, self.n):
+            pybullet.changeDynamics(
+                body,
+                link,
+                linearDamping=0.0,
+                angularDamping=0.0,
+                jointDamping=0.0,
+                maxJointVelocity=float(self.settings.max_abs_qd) * 10,
+                physicsClientId=client,
+            )
+            pybullet.setCollisionFilterGroupMask(body, link, 0, 0, physicsClientId=client)
 
     def _add_pin_point(self, constraint) -> None:
         c = self.client
@@ -390,8 +444,8 @@ class PybulletEngine(EngineBase):
             _step_simulation(physicsClientId=client)
 
     @classmethod
-    def batch_stepper(cls, engines, threads: int = 1) -> "PybulletBatchStepper":
-        return PybulletBatchStepper(engines, threads)
+    def batch_stepper(cls, engines, threads: int = 1) -> PybulletBatchStepper:
+        return PybulletBatchStepper(engines, threads, _CALLS)
 
     def raw_loop(self, steps: int) -> float:
         c, body, joints = self.client, self.body, self.joint_index
@@ -491,60 +545,3 @@ class PybulletEngine(EngineBase):
             except pybullet.error:  # pragma: no cover - already gone
                 pass
             self.client = self._physics_step = None
-
-
-class PybulletBatchStepper(BatchStepper):
-    """B PyBullet engines (one physics client each): the torques sent, ``stepSimulation`` called and the joint states
-    read per engine in one tight loop (the read right after the step, while the client is still in the caches: a
-    second pass over the clients cost up to 1.5x the read), and the B ``getJointStates`` replies turned into one array.
-
-    Where the time goes (pendulum3, 64 cases, model-free, 2-core machine): the three calls are about 90 % of a
-    batched tick (the harness outside them 0.7-1.8 us a case-step), and they cost 2-4x more with 64 clients than with
-    8 (6.6 us a case-step for the three at B = 1 or 8, 15-27 us at B = 64 under load: caches), so the bound is
-    PyBullet's own (``api_loop``). One client holding several bodies would save stepSimulation calls but not the
-    per-body setJointMotorControlArray and getJointStates."""
-
-    method = "pybullet: setJointMotorControlArray + stepSimulation per client"
-    api_calls = "setJointMotorControlArray, stepSimulation, getJointStates (one client per case)"
-
-    def __init__(self, engines, threads: int = 1) -> None:
-        super().__init__(engines, threads)
-        self._targets = [(engine.body, engine.joint_index, engine.client) for engine in self.engines]
-        self._replies: dict = {}  # {row: getJointStates reply} read by _hold right after the row's last step
-
-    def state(self, rows) -> tuple[np.ndarray, np.ndarray]:
-        self._replies.clear()  # only a step's own _read may use what its _hold read
-        return super().state(rows)
-
-    def _hold(self, rows, tau, n_steps) -> dict:
-        targets, replies = self._targets, self._replies
-        for row, forces in zip(rows, tau.tolist()):
-            body, joints, client = targets[row]
-            for _ in range(n_steps):  # stepSimulation clears TORQUE_CONTROL forces: send them before every step
-                _set_joint_motors(body, joints, _TORQUE_CONTROL, forces=forces, physicsClientId=client)
-                _step_simulation(physicsClientId=client)
-            # read while this client is still in the caches: a second pass over 64 clients cost 1.5-2x the read
-            replies[row] = _get_joint_states(body, joints, physicsClientId=client)
-        return {}
-
-    def api_loop(self, ticks: int) -> float:
-        targets, forces = self._targets, [0.0] * self.n
-        start = time.perf_counter()
-        for _ in range(ticks):
-            for body, joints, client in targets:
-                _set_joint_motors(body, joints, _TORQUE_CONTROL, forces=forces, physicsClientId=client)
-                _step_simulation(physicsClientId=client)
-                _get_joint_states(body, joints, physicsClientId=client)
-        return time.perf_counter() - start
-
-    def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
-        targets, fresh = self._targets, self._replies
-        replies = [
-            fresh.pop(row, None) or _get_joint_states(*targets[row][:2], physicsClientId=targets[row][2])
-            for row in rows
-        ]
-        fresh.clear()
-        return (
-            np.array([[joint[0] for joint in reply] for reply in replies]),
-            np.array([[joint[1] for joint in reply] for reply in replies]),
-        )
