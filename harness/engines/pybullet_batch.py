@@ -160,7 +160,9 @@ class PybulletBatchStepper(BatchStepper):
                 step(physicsClientId=client)
                 for body in bodies:
                     read(body, joints, physicsClientId=client)
-        return time.perf_counter() - start
+        elapsed = time.perf_counter() - start
+        self._write_back()  # the engines stepped, as the base's api_loop leaves them
+        return elapsed
 
     def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
         targets, fresh, frozen, joints = self._targets, self._replies, self._frozen, self._joints
@@ -183,14 +185,19 @@ class PybulletBatchStepper(BatchStepper):
     def close(self) -> None:
         """Leave each engine holding its row's state (a shared client's body's, written back), then disconnect the
         shared clients."""
-        if not self._worlds:
-            return
         try:
-            q, qd = self._read(np.arange(self.size))
-            for row, engine in enumerate(self.engines):
-                engine._write_state(q[row], qd[row])
+            self._write_back()
         finally:
             self._disconnect()
+
+    def _write_back(self) -> None:
+        """Each engine's own body set to its row's state in the shared clients (none: nothing to do)."""
+        if not self._worlds:
+            return
+        self._replies.clear()  # read the bodies as they are now
+        q, qd = self._read(np.arange(self.size))
+        for row, engine in enumerate(self.engines):
+            engine._write_state(q[row], qd[row])
 
     def _disconnect(self) -> None:
         for client in self._worlds:
