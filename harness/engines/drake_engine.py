@@ -75,6 +75,8 @@ from harness.engines.drake_plant import (  # noqa: F401  (DEFAULT_*, DRAKE_DEFAU
     DISCRETE_APPROXIMATIONS,
     DRAKE_DEFAULTS,
     SAP_LIMIT,
+    Forest,
+    load_forest,
     load_plant,
 )
 
@@ -110,6 +112,20 @@ def _approximation(value: Any) -> str:
     if value not in DISCRETE_APPROXIMATIONS:
         raise ValueError(f"must be one of {', '.join(map(repr, DISCRETE_APPROXIMATIONS))}")
     return str(value)
+
+
+def _forest(engines) -> "Forest":
+    """The batch's cases as the models of one plant, set up as each engine's own (``DrakeBatchStepper``)."""
+    first = engines[0]
+    return load_forest(
+        first.plant.prepared.engine_path,
+        len(engines),
+        first.plant.joints,
+        time_step=first.settings.dt,
+        gravity=first.settings.gravity,
+        root=first.plant.prepared.root,
+        approximation=first.option_values["drake_discrete_approximation"],
+    )
 
 
 class DrakeEngine(EngineBase):
@@ -208,6 +224,15 @@ class DrakeEngine(EngineBase):
         self._q_index, self._v_index = np.array(q_index), np.array(v_index)
         in_order = np.arange(self.n)
         self._identity = bool(np.all(self._q_index == in_order) and np.all(self._v_index == in_order))
+        #: whether a batch may step this case as one model of a plant holding every case's (DrakeBatchStepper)
+        self._shares_a_plant = bool(
+            self.discrete
+            and self._identity
+            and self._scene is None
+            and not self._kept_limits
+            and not plant.constraints
+            and self.option_values["drake_discrete_approximation"] == "sap"
+        )
         self._root_context = None  # the diagram's context of a plant in contact (its plant context is self.context)
         if self._scene is None:
             self.context = mbp.CreateDefaultContext()
@@ -425,7 +450,9 @@ class DrakeEngine(EngineBase):
     @classmethod
     def batch_stepper(cls, engines, threads: int = 1) -> BatchStepper:
         # in contact, the hooks: _physics_step takes the contact record before each step
-        return (BatchStepper if engines and engines[0]._scene is not None else DrakeBatchStepper)(engines, threads)
+        if engines and engines[0]._scene is not None:
+            return BatchStepper(engines, threads)
+        return DrakeBatchStepper(engines, threads, forest=_forest)
 
     def _hold_torque(self, tau: np.ndarray, n_steps: int) -> None:
         # the input port keeps its value: set once for the whole undamped interval

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import logging
 from contextlib import contextmanager
-from typing import Collection, Mapping
+from dataclasses import dataclass
+from typing import Any, Collection, Mapping
 
 import numpy as np
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import DiscreteContactApproximation, MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
 
 from harness.engines.base import EngineError
 
@@ -67,6 +69,7 @@ def load_plant(
     position_limits: Mapping[str, tuple[float, float]] | None = None,
     approximation: str = "sap",
     scene_graph=None,
+    copies: int = 1,
 ) -> tuple[MultibodyPlant, list[str], list[str]]:
     """An unfinalised ``MultibodyPlant`` of the URDF at ``path`` with Drake's hidden defaults neutralised.
 
@@ -82,6 +85,7 @@ def load_plant(
         scene_graph: None (contact-free: no SceneGraph, no geometry registered), or the SceneGraph the plant
             registers with before parsing, so that the parser registers the URDF's collision shapes
             (``harness.engines.drake_contact``).
+        copies: model instances of the URDF in the plant (:func:`load_forest`), each set up alike.
 
     Returns ``(plant, neutralised, messages)``: what was changed from Drake's defaults, one line each, and what
     Drake logged while parsing.
@@ -96,9 +100,12 @@ def load_plant(
     else:
         plant.RegisterAsSourceForSceneGraph(scene_graph)
         neutralised = []
+    parser = Parser(plant)
+    if copies > 1:
+        parser.SetAutoRenaming(True)  # the copies' models, bodies and joints: name, name_1, name_2...
     try:
         with collect_drake_log(messages):
-            models = Parser(plant).AddModels(str(path))
+            models = [model for _ in range(copies) for model in parser.AddModels(str(path))]
     except RuntimeError as exc:
         raise EngineError(f"Drake could not load {path}: {exc}") from None
     if time_step > 0:
@@ -117,7 +124,8 @@ def load_plant(
     if root == "world":
         neutralised.append("root link 'world' is Drake's world body (its <inertial> is ignored: welded, no effect)")
     elif DEFAULT_FLOATING_ROOT not in restore:
-        plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(root).body_frame())
+        for model in models:
+            plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(root, model).body_frame())
         neutralised.append(f"root link {root!r} welded to the world (Drake default: a floating joint at Finalize)")
     return plant, neutralised, messages
 
@@ -172,3 +180,33 @@ def _joint_settings(
             plant.GetJointByName(name).set_position_limits(np.array([float(lower)]), np.array([float(upper)]))
         neutralised.append(f"joint position limits kept on {list(position_limits)} (the plant's, in rad or m)")
     return neutralised
+
+
+@dataclass(frozen=True)
+class Forest:
+    """Copies of one plant as the model instances of one finalised discrete ``MultibodyPlant``: one discrete update
+    steps them all (``harness.engines.drake_batch``)."""
+
+    plant: MultibodyPlant
+    context: Any
+    #: the FixedInputPortValue of the applied generalized force port, (copies x n,) N m
+    applied: Any
+    #: (copies, n): copy i's joint positions and velocities in the plant's q and v, in the given joint order
+    q_index: np.ndarray
+    v_index: np.ndarray
+
+
+def load_forest(path, copies: int, joints, *, time_step: float, gravity, root: str, approximation: str) -> Forest:
+    """``copies`` copies of the URDF at ``path`` in one discrete plant, each set up by :func:`load_plant`'s own calls
+    (contact-free, no kept limits), finalised, with a default context whose applied generalized force is fixed.
+    ``joints``: the joint names of one copy, in the plant's order."""
+    plant, _, _ = load_plant(
+        path, time_step=time_step, gravity=gravity, root=root, approximation=approximation, copies=copies
+    )
+    plant.Finalize()
+    models = [ModelInstanceIndex(i) for i in range(2, plant.num_model_instances())]  # 0: world, 1: default
+    q_index = np.array([[plant.GetJointByName(name, model).position_start() for name in joints] for model in models])
+    v_index = np.array([[plant.GetJointByName(name, model).velocity_start() for name in joints] for model in models])
+    context = plant.CreateDefaultContext()
+    applied = plant.get_applied_generalized_force_input_port().FixValue(context, np.zeros(plant.num_velocities()))
+    return Forest(plant, context, applied, q_index, v_index)
