@@ -152,6 +152,10 @@ class DartEngine(EngineBase):
             # the pin is built at a feasible state projected from q0 (see _add_pin_point): set q0 first
             self.set_state(plant.q0, plant.qd0)
             self._add_constraints()
+        #: whether a batch may step a copy of this skeleton in a world holding every case's (DartBatchStepper)
+        self._shares_a_world = bool(
+            self._identity and not plant.constraints and not kept_limits and self._contact_record is None
+        )
 
     def _enforce_position_limits(self) -> None:
         """Enforce ``plant.position_limits`` ((n, 2) rad or m) with DART's joint-limit constraint at the preset's
@@ -425,20 +429,86 @@ class DartEngine(EngineBase):
 class DartBatchStepper(BatchStepper):
     """B DART engines: each engine's own ``setForces`` and ``world.step`` in one tight loop (no Python frame per
     engine and step), and the B states read into one array; a plant with a MIMIC joint or another joint order takes
-    the hooks (:class:`BatchStepper`)."""
+    the hooks (:class:`BatchStepper`).
+
+    Skeletons that need no solver (no constraint, kept limit, contact or damping, the plant's joint order) are
+    stepped as copies (``Skeleton.clone``, not collidable: the copies overlap) in one world, one ``world.step`` a
+    step for all of them. Measured (pendulum3, 2000 random torques a step): every copy's state bit-identical to
+    its own engine's at B = 2 and 10, and with another copy's velocity at 1e12; 5.3-5.4 against 6.7 us a case-step
+    at B = 10, 6.5 against 10.0 at B = 2. A diverged copy left in the world makes DART warn at every step (and step
+    at 49 us a case): a row left out of a step is taken out of the world, its state kept, and put back when asked
+    again."""
 
     method = "dart: setForces + world.step per engine"
 
     def __init__(self, engines, threads: int = 1) -> None:
         super().__init__(engines, threads)
         self._direct = all(engine._identity and not engine._mimic for engine in self.engines)
-        self._calls = [(engine._set_forces, engine.world.step) for engine in self.engines]
-        self._getters = [(engine.skeleton.getPositions, engine.skeleton.getVelocities) for engine in self.engines]
+        self._world = None
+        skeletons = [engine.skeleton for engine in self.engines]
+        if self._direct and self.size > 1 and not self._has_damping:
+            if all(engine._shares_a_world for engine in self.engines):
+                skeletons = self._start_world()
+        self._calls = [
+            (skeleton.setForces, None if self._world else engine.world.step)
+            for skeleton, engine in zip(skeletons, self.engines)
+        ]
+        self._getters = [(skeleton.getPositions, skeleton.getVelocities) for skeleton in skeletons]
+
+    def _start_world(self) -> list:
+        """The copies of the engines' skeletons in one new world, each in its engine's state."""
+        first = self.engines[0]
+        world = dart.simulation.World()
+        world.setTimeStep(first.settings.dt)
+        world.setGravity(np.asarray(first.settings.gravity, dtype=float))
+        copies = []
+        for row, engine in enumerate(self.engines):
+            copy = engine.skeleton.clone(f"{engine.skeleton.getName()}_case{row}")
+            for index in range(copy.getNumBodyNodes()):
+                copy.getBodyNode(index).setCollidable(False)
+            copy.setPositions(engine.skeleton.getPositions())
+            copy.setVelocities(engine.skeleton.getVelocities())
+            world.addSkeleton(copy)
+            copies.append(copy)
+        self._world, self._copies = world, copies
+        self._frozen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # {row: (q, q')} of rows out of the world
+        self._rows_key: bytes | None = None
+        self.method = "dart: one world holding a copy of every case's skeleton (one world.step a step)"
+        return copies
+
+    def _keep_rows(self, rows: np.ndarray) -> None:
+        """Take the rows left out of this step out of the world (their state kept) and put back the ones asked for
+        again; nothing to do while the rows are the last step's."""
+        key = rows.tobytes()
+        if key == self._rows_key:
+            return
+        self._rows_key = key
+        asked, frozen, world = set(rows.tolist()), self._frozen, self._world
+        for row, copy in enumerate(self._copies):
+            if row not in asked and row not in frozen:
+                frozen[row] = (
+                    np.asarray(copy.getPositions(), dtype=float),
+                    np.asarray(copy.getVelocities(), dtype=float),
+                )
+                world.removeSkeleton(copy)
+            elif row in asked and row in frozen:
+                q, qd = frozen.pop(row)
+                copy.setPositions(q)
+                copy.setVelocities(qd)
+                world.addSkeleton(copy)
 
     def _hold(self, rows, tau, n_steps) -> dict:
         if not self._direct:
             return super()._hold(rows, tau, n_steps)
         calls = self._calls
+        if self._world is not None:
+            self._keep_rows(np.asarray(rows))
+            step, forces = self._world.step, [(calls[row][0], torque) for row, torque in zip(rows, tau)]
+            for _ in range(n_steps):  # world.step() clears the forces: set before every step
+                for set_forces, torque in forces:
+                    set_forces(torque)
+                step()
+            return {}
         for row, torque in zip(rows, tau):
             set_forces, step = calls[row]
             for _ in range(n_steps):  # world.step() clears the forces: set before every step
@@ -446,11 +516,45 @@ class DartBatchStepper(BatchStepper):
                 step()
         return {}
 
+    def api_loop(self, ticks: int) -> float:
+        if self._world is None:
+            return super().api_loop(ticks)
+        setters, getters, step, zero = [c[0] for c in self._calls], self._getters, self._world.step, np.zeros(self.n)
+        start = time.perf_counter()
+        for _ in range(ticks):
+            for set_forces in setters:
+                set_forces(zero)
+            step()
+            for positions, velocities in getters:
+                positions(), velocities()
+        elapsed = time.perf_counter() - start
+        self._write_back()  # the engines stepped, as the base's api_loop leaves them
+        return elapsed
+
     def _read(self, rows) -> tuple[np.ndarray, np.ndarray]:
         if not self._direct:
             return super()._read(rows)
         getters = self._getters
-        return (
-            np.array([getters[row][0]() for row in rows], dtype=float),
-            np.array([getters[row][1]() for row in rows], dtype=float),
-        )
+        q = np.array([getters[row][0]() for row in rows], dtype=float)
+        qd = np.array([getters[row][1]() for row in rows], dtype=float)
+        if self._world is not None and self._frozen:
+            for position, row in enumerate(rows.tolist()):
+                if row in self._frozen:
+                    q[position], qd[position] = self._frozen[row]
+        return q, qd
+
+    def _write_back(self) -> None:
+        """Each engine's own skeleton set to its row's state (its copy's, or the one kept)."""
+        q, qd = self._read(np.arange(self.size))
+        for engine, q_row, qd_row in zip(self.engines, q, qd):
+            engine.skeleton.setPositions(q_row)
+            engine.skeleton.setVelocities(qd_row)
+
+    def close(self) -> None:
+        """Leave each engine holding its row's state (its copy's, written back) and empty the shared world."""
+        if self._world is not None:
+            try:
+                self._write_back()
+            finally:
+                self._world.removeAllSkeletons()
+                self._world = None
