@@ -440,6 +440,7 @@ class DartBatchStepper(BatchStepper):
     again."""
 
     method = "dart: setForces + world.step per engine"
+    api_calls = "setForces, world.step, getPositions, getVelocities (per engine, or one world.step for all copies)"
 
     def __init__(self, engines, threads: int = 1) -> None:
         super().__init__(engines, threads)

@@ -41,7 +41,7 @@ class DrakeBatchStepper(BatchStepper):
     method = "drake: each engine's step"
     api_calls = (
         "GetMutableData().get_mutable_value().SetFromVector, SetDiscreteState(EvalUniquePeriodicDiscreteUpdate), "
-        "GetPositionsAndVelocities"
+        "GetPositionsAndVelocities (per engine, or once for one plant holding every case's model)"
     )
 
     def __init__(self, engines, threads: int = 1, forest: Callable[[list], Any] | None = None) -> None:
