@@ -37,6 +37,7 @@ from harness.engines.base import (
     number,
 )
 from harness.engines.dart_contact import build_contact, contact_report
+from harness.engines.stepper import LeftOutRows
 
 #: DART's joint-limit constraint (``dart.constraint.JointConstraint``, process-wide statics of the class) per
 #: ``EngineSettings.contact_preset``: error reduction per step (fraction), error allowance (rad), error reduction
@@ -473,30 +474,26 @@ class DartBatchStepper(BatchStepper):
             copies.append(copy)
         self._world, self._copies = world, copies
         self._frozen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # {row: (q, q')} of rows out of the world
-        self._rows_key: bytes | None = None
+        self._left_out = LeftOutRows(self.size)
         self.method = "dart: one world holding a copy of every case's skeleton (one world.step a step)"
         return copies
 
     def _keep_rows(self, rows: np.ndarray) -> None:
         """Take the rows left out of this step out of the world (their state kept) and put back the ones asked for
-        again; nothing to do while the rows are the last step's."""
-        key = rows.tobytes()
-        if key == self._rows_key:
-            return
-        self._rows_key = key
-        asked, frozen, world = set(rows.tolist()), self._frozen, self._world
-        for row, copy in enumerate(self._copies):
-            if row not in asked and row not in frozen:
-                frozen[row] = (
-                    np.asarray(copy.getPositions(), dtype=float),
-                    np.asarray(copy.getVelocities(), dtype=float),
-                )
-                world.removeSkeleton(copy)
-            elif row in asked and row in frozen:
-                q, qd = frozen.pop(row)
-                copy.setPositions(q)
-                copy.setVelocities(qd)
-                world.addSkeleton(copy)
+        again."""
+        leaving, back = self._left_out.changes(rows)
+        for row in leaving:
+            copy = self._copies[row]
+            self._frozen[row] = (
+                np.asarray(copy.getPositions(), dtype=float),
+                np.asarray(copy.getVelocities(), dtype=float),
+            )
+            self._world.removeSkeleton(copy)
+        for row in back:
+            copy, (q, qd) = self._copies[row], self._frozen.pop(row)
+            copy.setPositions(q)
+            copy.setVelocities(qd)
+            self._world.addSkeleton(copy)
 
     def _hold(self, rows, tau, n_steps) -> dict:
         if not self._direct:

@@ -10,7 +10,7 @@ from typing import Any, Callable
 import numpy as np
 
 from harness.engines.errors import PhysicsError
-from harness.engines.stepper import BatchStepper
+from harness.engines.stepper import BatchStepper, LeftOutRows
 
 
 def step_error(exc: RuntimeError, context) -> PhysicsError:
@@ -86,7 +86,7 @@ class DrakeBatchStepper(BatchStepper):
         self._forest_state.SetFromVector(x)
         self._x: np.ndarray | None = None  # the forest's state after the last step
         self._frozen: dict[int, np.ndarray] = {}  # {row: its [q; q']} of rows left out of a step
-        self._rows_key: bytes | None = None
+        self._left_out = LeftOutRows(self.size)
 
     def state(self, rows) -> tuple[np.ndarray, np.ndarray]:
         self._states.clear()  # only a step's own _read may use what its _hold read
@@ -137,22 +137,16 @@ class DrakeBatchStepper(BatchStepper):
 
     def _keep_rows(self, rows: np.ndarray) -> None:
         """Freeze the rows left out of this step (their [q; q'] kept aside) and put back the frozen rows asked for
-        again; nothing to do while the rows are the last step's."""
-        key = rows.tobytes()
-        if key == self._rows_key:
+        again."""
+        leaving, back = self._left_out.changes(rows)
+        if not (leaving or back):
             return
-        self._rows_key = key
-        asked, frozen = set(rows.tolist()), self._frozen
         x = self._forest.plant.GetPositionsAndVelocities(self._forest.context)
-        changed = False
-        for row in range(self.size):
-            slots = np.r_[self._x_q[row], self._x_v[row]]
-            if row not in asked and row not in frozen:
-                frozen[row] = x[slots]
-            elif row in asked and row in frozen:
-                x[slots] = frozen.pop(row)
-                changed = True
-        if changed:
+        for row in leaving:
+            self._frozen[row] = x[np.r_[self._x_q[row], self._x_v[row]]]
+        for row in back:
+            x[np.r_[self._x_q[row], self._x_v[row]]] = self._frozen.pop(row)
+        if back:
             self._forest_state.SetFromVector(x)
         self._x = None
 

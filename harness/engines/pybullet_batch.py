@@ -19,7 +19,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from harness.engines.stepper import BatchStepper
+from harness.engines.stepper import BatchStepper, LeftOutRows
 
 #: Bodies a shared client holds at most. Measured (pendulum3, 2-core machine, per case-step of the three calls):
 #: 16 cases in 16 clients 11.9 / 8.5 us, in clients of 4 bodies 10.5 / 7.7 us, of 8 10.9 / 8.1 us, one of 16 10.6 /
@@ -68,6 +68,7 @@ class PybulletBatchStepper(BatchStepper):
         self._joints = self.engines[0].joint_index
         self._replies: dict = {}  # {row: getJointStates reply} read by _hold right after the row's last step
         self._frozen: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # {row: its state} of rows left out of a step
+        self._left_out = LeftOutRows(self.size)
         self._plan_key: bytes | None = None
         self._plan: list = []
         self._worlds: list[int] = []  # the shared clients, disconnected by close()
@@ -96,26 +97,25 @@ class PybulletBatchStepper(BatchStepper):
         return super().state(rows)
 
     def _step_plan(self, rows) -> list:
-        """[(client, [(position in rows, row, body)])] for the clients holding a row of ``rows``; a shared client's
-        row left out is frozen (its state kept, as the client's steps move its body), a frozen row asked for again
+        """[(client, [(position in rows, row, body)])] for the clients holding a row of ``rows``; in shared clients a
+        row left out is frozen (its state kept, as its client's steps move its body) and a frozen row asked for again
         is put back. Kept while the rows are the same."""
         key = rows.tobytes()
         if key == self._plan_key:
             return self._plan
+        if self._worlds:
+            leaving, back = self._left_out.changes(rows)
+            for row in leaving:
+                self._frozen[row] = self._read_body(*self._targets[row])
+            for row in back:
+                (client, body), (q, qd) = self._targets[row], self._frozen.pop(row)
+                self._calls.reset_joint_states(
+                    body, self._joints, [[v] for v in q], targetVelocities=[[v] for v in qd], physicsClientId=client
+                )
         position_of = {int(row): position for position, row in enumerate(rows)}
-        calls, joints, plan = self._calls, self._joints, []
+        plan = []
         for client, members in self._members:
             stepped = [(position_of[row], row, self._targets[row][1]) for row in members if row in position_of]
-            if len(members) > 1:
-                for row in members:
-                    body = self._targets[row][1]
-                    if row not in position_of and row not in self._frozen:
-                        self._frozen[row] = self._read_body(client, body)
-                    elif row in position_of and row in self._frozen:
-                        q, qd = self._frozen.pop(row)
-                        calls.reset_joint_states(
-                            body, joints, [[v] for v in q], targetVelocities=[[v] for v in qd], physicsClientId=client
-                        )
             if stepped:
                 plan.append((client, stepped))
         self._plan_key, self._plan = key, plan

@@ -198,3 +198,28 @@ class BatchStepper:
         engines = self.engines
         states = [engines[row]._read_state() for row in rows]
         return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+
+class LeftOutRows:
+    """The rows a shared simulator (one world, plant or client stepping every case's copy) must set aside: a row
+    left out of a step keeps its state, but its copy would move with the others, so it is taken out (its state
+    kept) and put back when a step asks for it again. Tracks the rows out across steps."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.out: set[int] = set()
+        self._key: bytes | None = None
+
+    def changes(self, rows: np.ndarray) -> tuple[list[int], list[int]]:
+        """(the rows leaving, the rows coming back) since the last call, for the increasing rows ``rows``; nothing
+        while they are the last call's."""
+        key = rows.tobytes()
+        if key == self._key:
+            return [], []
+        self._key = key
+        asked = set(rows.tolist())
+        leaving = [row for row in range(self.size) if row not in asked and row not in self.out]
+        back = [row for row in sorted(self.out) if row in asked]
+        self.out.difference_update(back)
+        self.out.update(leaving)
+        return leaving, back
