@@ -37,7 +37,9 @@ TOLERANCES = _load_tolerances()
 #: the executors' signal, timeout, Dask and robustness tests wait on real processes and clusters (74, 56, 40, 20 s),
 #: the constraint, paper-claim, example and arm sweeps run whole experiments (34, 30, 23, 13 s), and so on down to
 #: about 7 s a file. Together they are about 360 of the suite's 430 s. The example notebook's test starts a Jupyter
-#: kernel that runs four engines (5.5-6 s alone).
+#: kernel that runs four engines (5.5-6 s alone). The contact verdict's file runs the contact experiment and the
+#: report's readability file draws real reports (14 and 10 s of a slow hour's 115 s left to test-fast, which took
+#: 64-73 s on that host then; 59 s with the first marked).
 SLOW_FILES = frozenset(
     {
         "api/test_api_plugins.py",
@@ -46,6 +48,7 @@ SLOW_FILES = frozenset(
         "docs/test_notebook.py",
         "plugin/test_user_tests.py",
         "report/test_report_early.py",
+        "report/test_report_readable.py",
         "report/test_report_sweep.py",
         "run/test_runner_arms.py",
         "run/test_runner_dask.py",
@@ -58,6 +61,7 @@ SLOW_FILES = frozenset(
         "run/test_runner_timeouts.py",
         "sim/loop/test_loop_paper_claims.py",
         "test_cli_run.py",
+        "verdict/test_contact_verdict.py",
     }
 )
 
