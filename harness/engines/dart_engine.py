@@ -451,8 +451,9 @@ class DartBatchStepper(BatchStepper):
         if self._direct and self.size > 1 and not self._has_damping:
             if all(engine._shares_a_world for engine in self.engines):
                 skeletons = self._start_world()
+        # (setForces, the world.step that advances it): with the shared world, one call steps every copy
         self._calls = [
-            (skeleton.setForces, None if self._world else engine.world.step)
+            (skeleton.setForces, (engine.world if self._world is None else self._world).step)
             for skeleton, engine in zip(skeletons, self.engines)
         ]
         self._getters = [(skeleton.getPositions, skeleton.getVelocities) for skeleton in skeletons]
